@@ -1,0 +1,419 @@
+//! `vicinity`: compute light volumes (vicinity shading) from CT and MRI volumes.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use serde_json::json;
+use vicinity::io::raw::RawSpec;
+use vicinity::{Backend, Error, Occlusion, Params, Radius, ScalarType, StepHeuristic, Volume};
+
+/// The built-in default volume: VTK's quarter-resolution CT head (Apache-2.0, see data/NOTICE).
+const HEADSQ: &[u8] = include_bytes!("../../../data/headsq.nrrd");
+
+#[derive(Parser)]
+#[command(
+    name = "vicinity",
+    version,
+    about = "Vicinity shading (Stewart 2003) light volumes for CT and MRI"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Compute the light volume Ẽ of INPUT (the built-in CT head when INPUT is left out).
+    Compute(ComputeArgs),
+    /// Time the CPU sweep (per sweep, r-independence, speed-up over the brute-force oracle).
+    Bench(BenchArgs),
+}
+
+#[derive(Args)]
+struct ComputeArgs {
+    /// NRRD file (.nrrd or .nhdr), or a headerless file with --raw-dims and --raw-type.
+    input: Option<PathBuf>,
+    /// Output light volume (NRRD, float32; gzip-compressed when it ends in .nrrd.gz or with --gzip).
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Number of icosphere directions: 12, 42, 162, 642, 2562 or 10242.
+    #[arg(long, default_value_t = 642)]
+    directions: usize,
+    /// Vicinity radius: in voxel widths (e.g. 100), or physical with a unit suffix (e.g. 40mm).
+    #[arg(long, default_value = "100")]
+    radius: String,
+    #[arg(long, value_enum, default_value_t = OcclusionArg::Partial)]
+    occlusion: OcclusionArg,
+    /// Switch off the step heuristic of §3.3.2.
+    #[arg(long)]
+    no_step_heuristic: bool,
+    /// Step heuristic: largest distance of an excused voxel, in voxel widths.
+    #[arg(long, default_value_t = 3.0)]
+    step_distance: f64,
+    /// Step heuristic: largest distance from the tangent plane, in voxel widths.
+    #[arg(long, default_value_t = 1.5)]
+    step_tangent: f64,
+    #[arg(long, value_enum, default_value_t = BackendArg::Auto)]
+    backend: BackendArg,
+    /// Compress the output with gzip.
+    #[arg(long)]
+    gzip: bool,
+    /// Print one JSON object describing the run on stdout.
+    #[arg(long)]
+    json: bool,
+    /// No progress bar and no summary line.
+    #[arg(long, short)]
+    quiet: bool,
+    #[command(flatten)]
+    raw: RawArgs,
+}
+
+#[derive(Args)]
+struct RawArgs {
+    /// Sizes of a headerless input, X,Y,Z.
+    #[arg(long, value_name = "X,Y,Z")]
+    raw_dims: Option<String>,
+    /// Sample type of a headerless input.
+    #[arg(long, value_name = "TYPE")]
+    raw_type: Option<String>,
+    /// Spacing of a headerless input, a,b,c (default 1,1,1).
+    #[arg(long, value_name = "A,B,C")]
+    raw_spacing: Option<String>,
+    /// Byte order of a headerless input.
+    #[arg(long, value_enum, default_value_t = EndianArg::Little)]
+    raw_endian: EndianArg,
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    /// Sweeps timed per measurement (spread over the sphere).
+    #[arg(long, default_value_t = 8)]
+    sweeps: usize,
+    /// A real CT to include (skipped with a message when absent).
+    #[arg(long, default_value = "../shared/data/cthead.nrrd")]
+    cthead: PathBuf,
+    /// Largest synthetic phantom edge (128 and this are timed).
+    #[arg(long, default_value_t = 256)]
+    size: usize,
+    /// Voxels sampled for the brute-force oracle's rate.
+    #[arg(long, default_value_t = 2000)]
+    oracle_voxels: usize,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum OcclusionArg {
+    Partial,
+    Binary,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum BackendArg {
+    Auto,
+    Cpu,
+    Gpu,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum EndianArg {
+    Little,
+    Big,
+}
+
+/// A failure and its exit code: 2 for bad input or parameters, 1 for anything else.
+struct Failure {
+    code: u8,
+    message: String,
+}
+
+impl From<Error> for Failure {
+    fn from(e: Error) -> Self {
+        let code = match e {
+            Error::Io { .. } | Error::BackendUnavailable(_) => 1,
+            _ => 2,
+        };
+        // An input file that cannot be opened is bad input too.
+        let code = match &e {
+            Error::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => 2,
+            _ => code,
+        };
+        Failure {
+            code,
+            message: e.to_string(),
+        }
+    }
+}
+
+fn usage(message: impl Into<String>) -> Failure {
+    Failure {
+        code: 2,
+        message: message.into(),
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Compute(args) => compute(args),
+        Command::Bench(args) => bench(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(f) => {
+            eprintln!("vicinity: error: {}", f.message.replace('\n', " "));
+            ExitCode::from(f.code)
+        }
+    }
+}
+
+fn parse_list<T: std::str::FromStr>(flag: &str, s: &str) -> Result<[T; 3], Failure> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    let bad = || {
+        usage(format!(
+            "{flag} {s:?}: expected three comma-separated numbers"
+        ))
+    };
+    if parts.len() != 3 {
+        return Err(bad());
+    }
+    let v: Vec<T> = parts
+        .iter()
+        .map(|p| p.parse().map_err(|_| bad()))
+        .collect::<Result<_, _>>()?;
+    let mut it = v.into_iter();
+    Ok([it.next().unwrap(), it.next().unwrap(), it.next().unwrap()])
+}
+
+fn parse_radius(s: &str) -> Result<Radius, Failure> {
+    let s = s.trim();
+    let (number, physical) = match s.strip_suffix("mm") {
+        Some(n) => (n.trim(), true),
+        None => (s, false),
+    };
+    let v: f64 = number.parse().map_err(|_| {
+        usage(format!(
+            "--radius {s:?}: expected a number of voxel widths (100) or a length in mm (40mm)"
+        ))
+    })?;
+    Ok(if physical {
+        Radius::Physical(v)
+    } else {
+        Radius::Voxels(v)
+    })
+}
+
+fn read_input(args: &ComputeArgs) -> Result<(Volume, String), Failure> {
+    let Some(path) = &args.input else {
+        if args.raw.raw_dims.is_some() || args.raw.raw_type.is_some() {
+            return Err(usage("--raw-dims and --raw-type need an INPUT file"));
+        }
+        let volume = vicinity::io::nrrd::read_bytes(Path::new("<built-in headsq>"), HEADSQ)?;
+        return Ok((volume, "built-in headsq (VTK CT head, 64×64×93)".into()));
+    };
+    let volume = match (&args.raw.raw_dims, &args.raw.raw_type) {
+        (None, None) => vicinity::io::read(path)?,
+        (Some(dims), Some(ty)) => {
+            let dims: [usize; 3] = parse_list("--raw-dims", dims)?;
+            let scalar_type = ScalarType::from_name(ty).ok_or_else(|| {
+                usage(format!(
+                    "--raw-type {ty:?}: expected u8, i8, u16, i16, u32, i32, f32 or f64"
+                ))
+            })?;
+            let spacing = match &args.raw.raw_spacing {
+                Some(s) => parse_list("--raw-spacing", s)?,
+                None => [1.0; 3],
+            };
+            let spec = RawSpec {
+                dims,
+                scalar_type,
+                spacing,
+                big_endian: matches!(args.raw.raw_endian, EndianArg::Big),
+            };
+            vicinity::io::raw::read(path, &spec)?
+        }
+        _ => {
+            return Err(usage(
+                "headerless input needs both --raw-dims and --raw-type",
+            ))
+        }
+    };
+    Ok((volume, path.display().to_string()))
+}
+
+fn compute(args: ComputeArgs) -> Result<(), Failure> {
+    let (volume, input_name) = read_input(&args)?;
+    let params = Params {
+        directions: args.directions,
+        radius: parse_radius(&args.radius)?,
+        occlusion: match args.occlusion {
+            OcclusionArg::Partial => Occlusion::Partial,
+            OcclusionArg::Binary => Occlusion::Binary,
+        },
+        step_heuristic: (!args.no_step_heuristic).then_some(StepHeuristic {
+            distance: args.step_distance,
+            tangent: args.step_tangent,
+        }),
+        backend: match args.backend {
+            BackendArg::Auto => Backend::Auto,
+            BackendArg::Cpu => Backend::Cpu,
+            BackendArg::Gpu => Backend::Gpu,
+        },
+    };
+    let show_progress = !args.quiet && std::io::stderr().is_terminal();
+    let bar = show_progress.then(|| {
+        let bar = indicatif::ProgressBar::new(0);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{spinner} sweeps {pos}/{len} {wide_bar} {eta}",
+            )
+            .expect("valid template"),
+        );
+        bar
+    });
+    let mut progress = |done: usize, total: usize| {
+        if let Some(bar) = &bar {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        }
+    };
+    let origin = args.input.clone();
+    let (light, stats) = vicinity::compute_with_progress(&volume, &params, &mut progress).map_err(
+        |e| match &origin {
+            Some(p) => e.with_origin(p),
+            None => e,
+        },
+    )?;
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    let gzip = args.gzip || args.output.to_string_lossy().ends_with(".gz");
+    vicinity::io::nrrd::write(&args.output, &light, gzip)?;
+    let rate = stats.voxel_directions_per_second();
+    if args.json {
+        let report = json!({
+            "input": input_name,
+            "output": args.output.display().to_string(),
+            "backend": stats.backend,
+            "adapter": stats.adapter,
+            "dims": stats.dims,
+            "spacing": volume.spacing(),
+            "directions": stats.directions,
+            "sweeps": stats.sweeps,
+            "radius": stats.radius,
+            "radius_voxels": stats.radius_voxels,
+            "occlusion": format!("{:?}", params.occlusion).to_lowercase(),
+            "step_heuristic": params.step_heuristic.is_some(),
+            "threads": rayon::current_num_threads(),
+            "seconds": stats.seconds,
+            "voxel_directions_per_second": rate,
+        });
+        println!("{report}");
+    } else if !args.quiet {
+        eprintln!(
+            "{}: {}×{}×{} voxels, {} directions ({} sweeps), r = {:.4} ({} voxel widths), {} backend: {:.3} s ({:.3e} voxel-directions/s) -> {}",
+            input_name,
+            stats.dims[0],
+            stats.dims[1],
+            stats.dims[2],
+            stats.directions,
+            stats.sweeps,
+            stats.radius,
+            stats.radius_voxels,
+            stats.backend,
+            stats.seconds,
+            rate,
+            args.output.display()
+        );
+    }
+    Ok(())
+}
+
+fn bench(args: BenchArgs) -> Result<(), Failure> {
+    use vicinity::bench::{oracle_seconds_per_update, seconds_per_sweep, spread_pairs};
+    use vicinity::field::Field;
+    let pairs = spread_pairs(args.sweeps.max(1));
+    let params = |r: f64| Params {
+        radius: Radius::Voxels(r),
+        ..Params::default()
+    };
+    let mut volumes: Vec<(String, Volume)> = vec![
+        ("phantom 128³".into(), vicinity::synthetic::phantom(128)),
+        (
+            format!("phantom {0}³", args.size),
+            vicinity::synthetic::phantom(args.size),
+        ),
+    ];
+    match vicinity::io::read(&args.cthead) {
+        Ok(v) => volumes.insert(1, (args.cthead.display().to_string(), v)),
+        Err(e) => eprintln!("skipping cthead: {e}"),
+    }
+    let mut rows = Vec::new();
+    if !args.json {
+        println!(
+            "CPU sweep, {} threads, r in voxel widths, {} sweeps timed per row (directions spread over the 2562-sphere)",
+            rayon::current_num_threads(),
+            pairs.len()
+        );
+        println!(
+            "| volume | dims | ms/sweep r=100 | updates/s | ms/sweep r=8 | ms/sweep r=200 | r200/r8 | 1281 sweeps (s) |"
+        );
+        println!("|---|---|---|---|---|---|---|---|");
+    }
+    for (name, volume) in &volumes {
+        let field = Field::new(volume)?;
+        let n = volume.len() as f64;
+        let t100 = seconds_per_sweep(&field, &params(100.0), &pairs)?;
+        let t8 = seconds_per_sweep(&field, &params(8.0), &pairs)?;
+        let t200 = seconds_per_sweep(&field, &params(200.0), &pairs)?;
+        let d = volume.dims();
+        if !args.json {
+            println!(
+                "| {name} | {}×{}×{} | {:.1} | {:.3e} | {:.1} | {:.1} | {:.2} | {:.1} |",
+                d[0],
+                d[1],
+                d[2],
+                t100 * 1e3,
+                2.0 * n / t100,
+                t8 * 1e3,
+                t200 * 1e3,
+                t200 / t8,
+                t100 * 1281.0
+            );
+        }
+        rows.push(
+            json!({"volume": name, "dims": d, "seconds_per_sweep_r100": t100,
+            "updates_per_second": 2.0 * n / t100, "seconds_per_sweep_r8": t8,
+            "seconds_per_sweep_r200": t200, "ratio_r200_r8": t200 / t8}),
+        );
+    }
+    // Speed-up over the oracle, on the 128³ phantom.
+    let (name, volume) = &volumes[0];
+    let field = Field::new(volume)?;
+    let dirs = vicinity::DirectionSet::from_pairs(&pairs)?;
+    let mut speedups = Vec::new();
+    for r in [32.0, 100.0] {
+        let sweep = seconds_per_sweep(&field, &params(r), &pairs)? / (2.0 * volume.len() as f64);
+        let oracle =
+            oracle_seconds_per_update(volume, &field, &params(r), &dirs, args.oracle_voxels)?;
+        if !args.json {
+            println!(
+                "sweep vs brute-force oracle on {name}, r = {r}: {:.2} ns vs {:.1} ns per voxel-direction: {:.0}× faster",
+                sweep * 1e9,
+                oracle * 1e9,
+                oracle / sweep
+            );
+        }
+        speedups.push(json!({"radius": r, "sweep_ns": sweep * 1e9, "oracle_ns": oracle * 1e9, "speedup": oracle / sweep}));
+    }
+    if args.json {
+        println!(
+            "{}",
+            json!({"threads": rayon::current_num_threads(), "rows": rows, "oracle": speedups})
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,258 @@
+//! The CPU sweep (§3.3.2): one call of [`sweep_line`] per discrete line, in parallel over lines,
+//! shaped like the GPU kernel `shaders/sweep.wgsl` will be (one invocation per line).
+//!
+//! ## The walk
+//! A line's voxels are numbered p = 0..m in the sense being served. The blocker of u = p is the
+//! first v > p with ρ(v) ≥ ρ(u) that the step heuristic does not excuse. The heuristic can excuse
+//! v only within K = ⌊D/s_a⌋ steps (each step moves s_a along the dominant axis), so:
+//!
+//! 1. the K voxels after u are tested one by one (rank, then the exact integer heuristic);
+//! 2. beyond them, the blocker is simply the first v ≥ p + K + 1 with ρ(v) ≥ ρ(u). Walking the
+//!    line backwards, a stack (the *chain*) holds the records of the suffix starting K + 1 voxels
+//!    ahead of u: the positions whose rank exceeds every rank before them, nearest on top with
+//!    ranks strictly increasing downwards. The first v with ρ(v) ≥ ρ(u) is always such a record,
+//!    so it is the first chain entry (from the top) with rank ≥ rank(u).
+//!
+//! Pushing a voxel pops the entries it hides (rank ≤ its own), so each voxel is pushed and popped
+//! once and a query scans only entries that a push within the next K steps pops: O(K + 1)
+//! amortised per voxel, independent of r. Entries more than R = ⌊r/λ⌋ steps ahead can only ever
+//! answer "unblocked within r" and are dropped from the bottom, so the chain never holds more
+//! than R − K entries (the bound the GPU's fixed-depth stack is sized by) nor more entries than
+//! the line has distinct values.
+//!
+//! Both senses of the line are walked in turn, serving ω and −ω of the pair.
+
+use rayon::prelude::*;
+
+use crate::field::Field;
+use crate::heuristic::{quantize_normal, StepTest};
+use crate::lines::LineSet;
+use crate::params::Occlusion;
+
+/// Per-sweep constants.
+#[derive(Debug, Clone, Copy)]
+pub struct SweepConsts<'a> {
+    pub lines: &'a LineSet,
+    pub occlusion: Occlusion,
+    /// Vicinity radius r in physical units.
+    pub radius: f64,
+    /// R = the largest k with k·λ ≤ r.
+    pub reach: usize,
+    pub step_test: Option<&'a StepTest>,
+}
+
+impl<'a> SweepConsts<'a> {
+    pub fn new(
+        lines: &'a LineSet,
+        occlusion: Occlusion,
+        radius: f64,
+        step_test: Option<&'a StepTest>,
+    ) -> Self {
+        SweepConsts {
+            lines,
+            occlusion,
+            radius,
+            reach: reach_steps(radius, lines.step),
+            step_test,
+        }
+    }
+}
+
+/// The largest k ≥ 0 with k·λ ≤ r, evaluated exactly as SPEC's comparison d_b ≤ r.
+pub fn reach_steps(radius: f64, step: f64) -> usize {
+    let mut k = (radius / step).floor().max(0.0) as usize;
+    while k > 0 && k as f64 * step > radius {
+        k -= 1;
+    }
+    while (k + 1) as f64 * step <= radius {
+        k += 1;
+    }
+    k
+}
+
+/// Rank types: u8, u16 or u32.
+pub trait Rank: Copy + Ord + Default + Send + Sync + 'static {}
+impl Rank for u8 {}
+impl Rank for u16 {}
+impl Rank for u32 {}
+
+/// Σ L·c and Σ L_max·c per voxel.
+pub type Accum = [f64; 2];
+
+/// Adds one sweep (ω and −ω) into `accum`, in parallel over the lines.
+pub fn sweep<R: Rank>(consts: &SweepConsts, ranks: &[R], field: &Field, accum: &mut [Accum]) {
+    let target = SharedAccum(accum.as_mut_ptr());
+    (0..consts.lines.line_count())
+        .into_par_iter()
+        .with_min_len(32)
+        .for_each_init(Scratch::default, |scratch, line| {
+            sweep_line(consts, line, ranks, &field.normals, scratch, &target)
+        });
+}
+
+/// A raw pointer to the accumulators, shared by the line workers.
+struct SharedAccum(*mut Accum);
+// SAFETY: the lines of one LineSet are disjoint (each voxel lies on exactly one line, tested in
+// `lines::tests` for every direction count on odd sizes), so no two workers touch one element.
+unsafe impl Sync for SharedAccum {}
+
+/// Per-worker buffers, reused from line to line.
+#[derive(Default)]
+struct Scratch<R> {
+    index: Vec<usize>,
+    t: Vec<u32>,
+    rank: Vec<R>,
+    cos: Vec<f64>,
+    normal: Vec<[f32; 3]>,
+    sum: Vec<Accum>,
+    chain: Vec<(u32, R)>,
+}
+
+fn sweep_line<R: Rank>(
+    consts: &SweepConsts,
+    line: usize,
+    ranks: &[R],
+    normals: &[[f32; 3]],
+    s: &mut Scratch<R>,
+    target: &SharedAccum,
+) {
+    let lines = consts.lines;
+    let Some(l) = lines.line(line) else { return };
+    let omega = lines.omega;
+    s.index.clear();
+    s.t.clear();
+    s.rank.clear();
+    s.cos.clear();
+    s.normal.clear();
+    for t in l.start..l.end {
+        let idx = (lines.base_index[t] + l.shift) as usize;
+        let n = normals[idx];
+        s.index.push(idx);
+        s.t.push(t as u32);
+        s.rank.push(ranks[idx]);
+        s.normal.push(n);
+        s.cos
+            .push(n[0] as f64 * omega.x + n[1] as f64 * omega.y + n[2] as f64 * omega.z);
+    }
+    let m = l.len();
+    s.sum.clear();
+    s.sum.resize(m, [0.0; 2]);
+    // Sense ω: voxel p of the walk is voxel p of the line.
+    walk(consts, m, |p| p, 1.0, s);
+    // Sense −ω: the same line backwards.
+    walk(consts, m, |p| m - 1 - p, -1.0, s);
+    for (j, &idx) in s.index.iter().enumerate() {
+        // SAFETY: `idx` lies on this line only (see `SharedAccum`).
+        unsafe {
+            let a = &mut *target.0.add(idx);
+            a[0] += s.sum[j][0];
+            a[1] += s.sum[j][1];
+        }
+    }
+}
+
+/// Resolves every voxel of one sense of a line; `at(p)` is the line index of walk position p and
+/// `sense` is +1 for ω, −1 for −ω.
+#[inline(always)]
+fn walk<R: Rank>(
+    consts: &SweepConsts,
+    m: usize,
+    at: impl Fn(usize) -> usize,
+    sense: f64,
+    s: &mut Scratch<R>,
+) {
+    let lines = consts.lines;
+    let step = lines.step;
+    let reach = consts.reach;
+    let lag = consts.step_test.map_or(0, |h| h.window[lines.axis]);
+    let window = lag.min(reach);
+    s.chain.clear();
+    let mut bottom = 0usize;
+    for p in (0..m).rev() {
+        // The chain covers the suffix starting `lag + 1` voxels ahead of p.
+        let q = p + lag + 1;
+        if q < m {
+            let rq = s.rank[at(q)];
+            while s.chain.len() > bottom && s.chain.last().unwrap().1 <= rq {
+                s.chain.pop();
+            }
+            s.chain.push((q as u32, rq));
+        }
+        while bottom < s.chain.len() && s.chain[bottom].0 as usize > p + reach {
+            bottom += 1;
+        }
+        if bottom == s.chain.len() {
+            s.chain.clear();
+            bottom = 0;
+        }
+
+        let j = at(p);
+        let n = s.normal[j];
+        let flat = n == [0.0; 3];
+        let weight = if flat { 1.0 } else { sense * s.cos[j] };
+        if weight <= 0.0 {
+            continue;
+        }
+        let ru = s.rank[j];
+        let ahead = m - 1 - p;
+        // 1. The heuristic window, voxel by voxel.
+        let mut blocker = None;
+        let nq = quantize_normal(n);
+        for k in 1..=window.min(ahead) {
+            let v = at(p + k);
+            if s.rank[v] < ru {
+                continue;
+            }
+            let excused = match consts.step_test {
+                Some(test) if !flat => test.excused(nq, displacement(lines, s.t[j], s.t[v])),
+                _ => false,
+            };
+            if !excused {
+                blocker = Some(k);
+                break;
+            }
+        }
+        // 2. Beyond the window: the first chain record at least as dense as u.
+        if blocker.is_none() {
+            blocker = s.chain[bottom..]
+                .iter()
+                .rev()
+                .find(|e| e.1 >= ru)
+                .map(|e| e.0 as usize - p);
+        }
+        let (light, light_max) = match consts.occlusion {
+            Occlusion::Binary => (if blocker.is_some() { 0.0 } else { 1.0 }, 1.0),
+            Occlusion::Partial => {
+                let light_max = consts.radius.min(ahead as f64 * step);
+                (blocker.map_or(light_max, |k| k as f64 * step), light_max)
+            }
+        };
+        s.sum[j][0] += light * weight;
+        s.sum[j][1] += light_max * weight;
+    }
+}
+
+/// Voxel displacement (x, y, z) from the line voxel at t_u to the one at t_v.
+#[inline]
+pub fn displacement(lines: &LineSet, tu: u32, tv: u32) -> [i32; 3] {
+    let (tu, tv) = (tu as usize, tv as usize);
+    let mut d = [0i32; 3];
+    d[lines.axis] = tv as i32 - tu as i32;
+    for s in 0..2 {
+        d[lines.others[s]] = lines.offsets[s][tv] - lines.offsets[s][tu];
+    }
+    d
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reach_is_the_exact_floor() {
+        assert_eq!(reach_steps(100.0, 1.0), 100);
+        assert_eq!(reach_steps(0.5, 1.0), 0);
+        assert_eq!(reach_steps(0.3, 0.1), 2); // 3·0.1 = 0.30000000000000004 > 0.3
+        assert_eq!(reach_steps(3.0 * 0.1, 0.1), 3);
+    }
+}

@@ -1,0 +1,166 @@
+//! Volume in, light volume out: the sweeps over all direction pairs and the final ratio (Eq. 1).
+
+use std::time::Instant;
+
+use glam::DVec3;
+
+use crate::cpu::sweep::{sweep, Accum, SweepConsts};
+use crate::directions::DirectionSet;
+use crate::error::{Error, Result};
+use crate::field::{Field, Ranks};
+use crate::heuristic::StepTest;
+use crate::lines::LineSet;
+use crate::params::{Backend, Occlusion, Params};
+use crate::volume::{Geometry, Volume};
+
+/// Ẽ per voxel, in [0, 1], on the input's grid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LightVolume {
+    pub dims: [usize; 3],
+    pub geometry: Geometry,
+    pub values: Vec<f32>,
+}
+
+/// What a run did and how long it took.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunStats {
+    pub backend: &'static str,
+    /// The GPU adapter, for GPU runs.
+    pub adapter: Option<String>,
+    pub dims: [usize; 3],
+    pub directions: usize,
+    pub sweeps: usize,
+    /// r in physical units.
+    pub radius: f64,
+    /// r in voxel widths.
+    pub radius_voxels: f64,
+    /// Wall time of the computation (normals, ranks, sweeps, ratio), excluding file I/O.
+    pub seconds: f64,
+}
+
+impl RunStats {
+    /// Voxel-direction updates per second.
+    pub fn voxel_directions_per_second(&self) -> f64 {
+        let n = self.dims.iter().product::<usize>() as f64;
+        n * self.directions as f64 / self.seconds
+    }
+}
+
+/// Computes the light volume of `volume` with the icosphere of `params.directions`.
+pub fn compute(volume: &Volume, params: &Params) -> Result<LightVolume> {
+    compute_with_progress(volume, params, &mut |_, _| {}).map(|(light, _)| light)
+}
+
+/// As [`compute`], calling `progress(done, total)` after each sweep, and returning run statistics.
+pub fn compute_with_progress(
+    volume: &Volume,
+    params: &Params,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<(LightVolume, RunStats)> {
+    let directions = DirectionSet::icosphere(params.directions)?;
+    compute_with_directions(volume, &directions, params, progress)
+}
+
+/// As [`compute_with_progress`] with any symmetric direction set (`params.directions` is ignored).
+pub fn compute_with_directions(
+    volume: &Volume,
+    directions: &DirectionSet,
+    params: &Params,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<(LightVolume, RunStats)> {
+    let w = volume
+        .spacing()
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
+    let radius = params.validate(w)?;
+    match params.backend {
+        Backend::Cpu | Backend::Auto => {}
+        Backend::Gpu => {
+            return Err(Error::BackendUnavailable(
+                "this build has no GPU backend yet; use --backend cpu or auto".into(),
+            ))
+        }
+    }
+    let start = Instant::now();
+    let field = Field::new(volume)?;
+    let values = accumulate(&field, directions, params, radius, progress);
+    let stats = RunStats {
+        backend: "cpu",
+        adapter: None,
+        dims: volume.dims(),
+        directions: directions.len(),
+        sweeps: directions.pairs().len(),
+        radius,
+        radius_voxels: radius / w,
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    Ok((
+        LightVolume {
+            dims: volume.dims(),
+            geometry: volume.geometry.clone(),
+            values,
+        },
+        stats,
+    ))
+}
+
+/// All sweeps on the CPU, then Ẽ = Σ L·c / Σ L_max·c (1 where the denominator is 0).
+pub fn accumulate(
+    field: &Field,
+    directions: &DirectionSet,
+    params: &Params,
+    radius: f64,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Vec<f32> {
+    let sweeper = Sweeper::new(field, params, radius);
+    let mut accum = vec![[0.0f64; 2]; field.len()];
+    let total = directions.pairs().len();
+    for (i, &w) in directions.pairs().iter().enumerate() {
+        sweeper.sweep(w, &mut accum);
+        progress(i + 1, total);
+    }
+    accum.iter().map(|&a| ratio(a)).collect()
+}
+
+/// Runs single sweeps on the CPU (one direction pair each) over a prepared field.
+pub struct Sweeper<'a> {
+    field: &'a Field,
+    occlusion: Occlusion,
+    radius: f64,
+    step_test: Option<StepTest>,
+}
+
+impl<'a> Sweeper<'a> {
+    pub fn new(field: &'a Field, params: &Params, radius: f64) -> Self {
+        Sweeper {
+            field,
+            occlusion: params.occlusion,
+            radius,
+            step_test: params
+                .step_heuristic
+                .map(|h| StepTest::new(h, field.spacing, field.voxel_width)),
+        }
+    }
+
+    /// Adds the sweep of the pair ±w into `accum` (Σ L·c, Σ L_max·c per voxel).
+    pub fn sweep(&self, w: DVec3, accum: &mut [Accum]) {
+        let field = self.field;
+        let lines = LineSet::new(w, field.dims, field.spacing);
+        let consts = SweepConsts::new(&lines, self.occlusion, self.radius, self.step_test.as_ref());
+        match &field.ranks {
+            Ranks::U8(r) => sweep(&consts, r, field, accum),
+            Ranks::U16(r) => sweep(&consts, r, field, accum),
+            Ranks::U32(r) => sweep(&consts, r, field, accum),
+        }
+    }
+}
+
+/// Ẽ from the two sums: in [0, 1], never NaN.
+pub fn ratio([num, den]: Accum) -> f32 {
+    if den > 0.0 {
+        (num / den).clamp(0.0, 1.0) as f32
+    } else {
+        1.0
+    }
+}

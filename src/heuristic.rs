@@ -1,0 +1,128 @@
+//! The step heuristic (§3.3.2, Fig. 6; SPEC "Blocking"), evaluated exactly in integers.
+//!
+//! A voxel v is excused from blocking u when |P(v) − P(u)| ≤ D and |N(u)·(P(v) − P(u))| ≤ T.
+//! SPEC states the test over the reals. Evaluated in floating point, the GPU (f32, with whatever
+//! fused multiply-adds its compiler chooses) and the CPU (f64) would decide differently on the
+//! exact ties that voxel data is full of (axis-aligned normals, displacements of whole voxels),
+//! and one flipped decision changes a voxel's Ẽ by a large amount. So every backend evaluates the
+//! test in 32-bit integer arithmetic on fixed-point operands:
+//!
+//! - N(u) as round_ties_even(N·2¹⁴) per component (N is stored as f32; scaling by a power of two
+//!   and rounding are exact on every backend),
+//! - each displacement component Δ_b·s_b as round_ties_even(Δ_b·s_b / D · 2¹⁴), from a table
+//!   computed once in f64 on the CPU (components beyond D are clamped to 2¹⁴ + 1, which fails the
+//!   distance test),
+//! - distance: Σ d_b² ≤ 2²⁸; tangent: |Σ n_b·d_b| ≤ ⌊T/D · 2²⁸⌋.
+//!
+//! All sums stay below 2³¹. The test differs from the real-number one only when a quantity lies
+//! within about 2⁻¹³·D of its threshold; then it is still the same on every backend.
+
+use crate::params::StepHeuristic;
+
+/// Fixed-point one: 2¹⁴.
+pub const ONE: i32 = 1 << 14;
+
+/// The integer form of the step heuristic for one grid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepTest {
+    /// Largest number of steps along each dominant axis at which v can be excused.
+    pub window: [usize; 3],
+    /// Largest |Δ| in the tables: max(window).
+    pub max_steps: usize,
+    /// Per axis, fixed-point displacement of Δ voxels, at index Δ + max_steps.
+    pub table: [Vec<i32>; 3],
+    /// Fixed-point tangent threshold ⌊T/D · 2²⁸⌋ (clamped to i32::MAX).
+    pub tangent: i32,
+}
+
+impl StepTest {
+    /// The test for heuristic `h` (in voxel widths) on a grid of `spacing` with voxel width `w`.
+    pub fn new(h: StepHeuristic, spacing: [f64; 3], w: f64) -> StepTest {
+        let d = h.distance * w;
+        // k steps along axis a move k·s_a along it, so k > D/s_a can never be excused. The
+        // quantised distance test admits at most half a unit more: widen by 2⁻¹⁴.
+        let window = spacing.map(|s| (d / s * (1.0 + 1.0 / ONE as f64)).floor() as usize);
+        let max_steps = window.into_iter().max().unwrap_or(0);
+        let table = spacing.map(|s| {
+            (-(max_steps as i64)..=max_steps as i64)
+                .map(|delta| {
+                    let q = (delta as f64 * s / d * ONE as f64).round_ties_even();
+                    q.clamp(-(ONE as f64 + 1.0), ONE as f64 + 1.0) as i32
+                })
+                .collect()
+        });
+        let tangent = ((h.tangent / h.distance) * (1u64 << 28) as f64)
+            .floor()
+            .min(i32::MAX as f64) as i32;
+        StepTest {
+            window,
+            max_steps,
+            table,
+            tangent,
+        }
+    }
+
+    /// Whether v, displaced by `delta` voxels from u with fixed-point normal `n`, is excused.
+    #[inline]
+    pub fn excused(&self, n: [i32; 3], delta: [i32; 3]) -> bool {
+        let m = self.max_steps as i32;
+        // Beyond the tables a component alone exceeds the distance D.
+        if delta.iter().any(|d| d.abs() > m) {
+            return false;
+        }
+        let d = [0, 1, 2].map(|b| self.table[b][(delta[b] + m) as usize]);
+        let dist2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        if dist2 > ONE * ONE {
+            return false;
+        }
+        let dot = n[0] * d[0] + n[1] * d[1] + n[2] * d[2];
+        dot.abs() <= self.tangent
+    }
+}
+
+/// Fixed-point normal: round_ties_even(N·2¹⁴), exact from the stored f32 normal.
+#[inline]
+pub fn quantize_normal(n: [f32; 3]) -> [i32; 3] {
+    n.map(|x| (x * ONE as f32).round_ties_even() as i32)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn paper() -> StepTest {
+        StepTest::new(StepHeuristic::default(), [1.0; 3], 1.0)
+    }
+
+    #[test]
+    fn exact_ties_are_included_as_spec_says() {
+        let t = paper();
+        assert_eq!(t.window, [3, 3, 3]);
+        let up = quantize_normal([0.0, 0.0, 1.0]);
+        // Three voxels along x: distance exactly 3w, in the tangent plane: excused.
+        assert!(t.excused(up, [3, 0, 0]));
+        // Distance √10 > 3: not excused.
+        assert!(!t.excused(up, [3, 1, 0]));
+        // One up, one across: |N·Δ| = 1 ≤ 1.5: excused; two up: 2 > 1.5: not.
+        assert!(t.excused(up, [1, 0, 1]));
+        assert!(!t.excused(up, [1, 0, 2]));
+        // Normal (1, 0, 1)/√2 and Δ = (1, 0, 1): N·Δ = √2 ≤ 1.5.
+        let diag = quantize_normal([
+            std::f32::consts::FRAC_1_SQRT_2,
+            0.0,
+            std::f32::consts::FRAC_1_SQRT_2,
+        ]);
+        assert!(t.excused(diag, [1, 0, 1]));
+        assert!(!t.excused(diag, [2, 0, 1]));
+    }
+
+    #[test]
+    fn anisotropic_spacing_narrows_the_window() {
+        let t = StepTest::new(StepHeuristic::default(), [0.3, 0.3, 5.0], 0.3);
+        assert_eq!(t.window, [3, 3, 0]);
+        let t = StepTest::new(StepHeuristic::default(), [1.0, 1.5, 2.0], 1.0);
+        assert_eq!(t.window, [3, 2, 1]);
+        // Δy = 1 is 1.5 mm: on the tangent threshold exactly, still excused.
+        assert!(t.excused(quantize_normal([0.0, 1.0, 0.0]), [0, 1, 0]));
+    }
+}

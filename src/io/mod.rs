@@ -1,0 +1,96 @@
+//! Reading volumes and writing light volumes. Every reader checks declared sizes against the
+//! data actually present before allocating, and names the file in every error.
+
+pub mod nrrd;
+pub mod raw;
+
+use std::fs::File;
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::volume::Volume;
+
+/// Reads a volume, choosing the format by content (NRRD magic) or extension.
+pub fn read(path: &Path) -> Result<Volume> {
+    let mut magic = [0u8; 4];
+    let mut file = File::open(path).map_err(|e| Error::io(path, e))?;
+    let got = read_up_to(&mut file, &mut magic).map_err(|e| Error::io(path, e))?;
+    if &magic[..got] == b"NRRD" {
+        return nrrd::read(path);
+    }
+    if path.is_dir() {
+        return Err(Error::format(path, "is a directory, not a volume file"));
+    }
+    Err(Error::format(
+        path,
+        "unrecognised format: expected a NRRD file (magic \"NRRD000x\"); for headerless data give --raw-dims and --raw-type",
+    ))
+}
+
+fn read_up_to(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut n = 0;
+    while n < buf.len() {
+        match r.read(&mut buf[n..])? {
+            0 => break,
+            k => n += k,
+        }
+    }
+    Ok(n)
+}
+
+/// Inflates a gzip stream that must hold exactly `expected` bytes, refusing more without
+/// inflating past `expected + 1`.
+pub(crate) fn inflate_exact(path: &Path, compressed: &[u8], expected: usize) -> Result<Vec<u8>> {
+    let mut out = Vec::with_capacity(expected.min(compressed.len().saturating_mul(64)));
+    let mut decoder = flate2::read::MultiGzDecoder::new(compressed).take(expected as u64 + 1);
+    decoder
+        .read_to_end(&mut out)
+        .map_err(|e| Error::format(path, format!("corrupt gzip data: {e}")))?;
+    match out.len().cmp(&expected) {
+        std::cmp::Ordering::Equal => Ok(out),
+        std::cmp::Ordering::Less => Err(Error::format(
+            path,
+            format!(
+                "gzip data inflates to {} bytes, the header declares {expected}",
+                out.len()
+            ),
+        )),
+        std::cmp::Ordering::Greater => Err(Error::format(
+            path,
+            format!("gzip data inflates past the {expected} bytes the header declares"),
+        )),
+    }
+}
+
+/// Writes a file atomically: the bytes go to a temporary file beside `path`, renamed into place
+/// only once complete, so a failure never leaves a partial output.
+pub fn write_atomic(
+    path: &Path,
+    write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+) -> Result<()> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .ok_or_else(|| Error::format(path, "output path has no file name"))?;
+    let tmp: PathBuf = dir.join(format!(
+        ".{}.tmp-{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    let result = (|| {
+        let file = File::create(&tmp)?;
+        let mut out = std::io::BufWriter::new(file);
+        write(&mut out)?;
+        let file = out.into_inner().map_err(|e| e.into_error())?;
+        file.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    result.map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        Error::io(path, e)
+    })
+}

@@ -1,0 +1,725 @@
+//! NRRD (teem's "nearly raw raster data"), versions NRRD0001 to NRRD0005: attached and detached
+//! headers, raw, gzip and ascii encodings, every scalar type name, both byte orders, `spacings`
+//! or `space directions`, `space origin`. The writer produces NRRD0005 with the input's geometry,
+//! so 3D Slicer, ParaView and teem open a light volume aligned with its input.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use crate::engine::LightVolume;
+use crate::error::{Error, Result};
+use crate::volume::{checked_voxel_count, Geometry, Samples, ScalarType, Volume};
+
+/// Largest header accepted: real headers are a few hundred bytes.
+const MAX_HEADER: usize = 1 << 20;
+
+/// Element type as declared, before 64-bit integers are narrowed to f64.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum NrrdType {
+    Scalar(ScalarType),
+    I64,
+    U64,
+}
+
+impl NrrdType {
+    fn size(self) -> usize {
+        match self {
+            NrrdType::Scalar(t) => t.size(),
+            NrrdType::I64 | NrrdType::U64 => 8,
+        }
+    }
+}
+
+/// Parses every type name the NRRD format allows.
+fn parse_type(name: &str) -> Option<NrrdType> {
+    let n = name.split_whitespace().collect::<Vec<_>>().join(" ");
+    use ScalarType::*;
+    Some(match n.as_str() {
+        "signed char" | "int8" | "int8_t" => NrrdType::Scalar(I8),
+        "uchar" | "unsigned char" | "uint8" | "uint8_t" => NrrdType::Scalar(U8),
+        "short" | "short int" | "signed short" | "signed short int" | "int16" | "int16_t" => {
+            NrrdType::Scalar(I16)
+        }
+        "ushort" | "unsigned short" | "unsigned short int" | "uint16" | "uint16_t" => {
+            NrrdType::Scalar(U16)
+        }
+        "int" | "signed int" | "int32" | "int32_t" => NrrdType::Scalar(I32),
+        "uint" | "unsigned int" | "uint32" | "uint32_t" => NrrdType::Scalar(U32),
+        "longlong"
+        | "long long"
+        | "long long int"
+        | "signed long long"
+        | "signed long long int"
+        | "int64"
+        | "int64_t" => NrrdType::I64,
+        "ulonglong" | "unsigned long long" | "unsigned long long int" | "uint64" | "uint64_t" => {
+            NrrdType::U64
+        }
+        "float" => NrrdType::Scalar(F32),
+        "double" => NrrdType::Scalar(F64),
+        _ => return None,
+    })
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Encoding {
+    Raw,
+    Gzip,
+    Ascii,
+}
+
+/// The parsed header fields this reader uses.
+#[derive(Debug, Default)]
+struct Header {
+    ty: Option<NrrdType>,
+    dimension: Option<usize>,
+    sizes: Option<Vec<usize>>,
+    encoding: Option<Encoding>,
+    big_endian: Option<bool>,
+    spacings: Option<Vec<f64>>,
+    space_directions: Option<Vec<Option<Vec<f64>>>>,
+    space_origin: Option<Vec<f64>>,
+    space: Option<String>,
+    space_dimension: Option<usize>,
+    data_file: Option<String>,
+    line_skip: usize,
+    byte_skip: i64,
+}
+
+/// Reads a NRRD file (attached or detached header).
+pub fn read(path: &Path) -> Result<Volume> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    read_bytes(path, &bytes)
+}
+
+/// Reads NRRD from memory; `path` names it in errors and anchors a relative `data file`.
+pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<Volume> {
+    let (header, data_start) = parse_header(path, bytes)?;
+    let bad = |m: String| Error::format(path, m);
+
+    let ty = header
+        .ty
+        .ok_or_else(|| bad("missing field \"type\"".into()))?;
+    let dimension = header
+        .dimension
+        .ok_or_else(|| bad("missing field \"dimension\"".into()))?;
+    let sizes = header
+        .sizes
+        .clone()
+        .ok_or_else(|| bad("missing field \"sizes\"".into()))?;
+    if sizes.len() != dimension {
+        return Err(bad(format!(
+            "\"sizes\" lists {} values for dimension {dimension}",
+            sizes.len()
+        )));
+    }
+    let encoding = header
+        .encoding
+        .ok_or_else(|| bad("missing field \"encoding\"".into()))?;
+    // Axes of size 1 beyond the third carry nothing; more than three real axes is not a volume.
+    let axes: Vec<usize> = if dimension <= 3 {
+        (0..dimension).collect()
+    } else {
+        let keep: Vec<usize> = (0..dimension).filter(|&a| sizes[a] != 1).collect();
+        if keep.len() > 3 {
+            return Err(bad(format!(
+                "dimension {dimension} with sizes {sizes:?} is not a 3-D scalar volume"
+            )));
+        }
+        keep
+    };
+    let mut dims = [1usize; 3];
+    for (d, &a) in axes.iter().enumerate() {
+        dims[d] = sizes[a];
+    }
+    let count = checked_voxel_count(dims).map_err(|e| bad(e.to_string()))?;
+    let needed = count
+        .checked_mul(ty.size())
+        .ok_or_else(|| bad("declared data size overflows".into()))?;
+    let big_endian = match (header.big_endian, ty.size(), encoding) {
+        (Some(b), _, _) => b,
+        (None, 1, _) | (None, _, Encoding::Ascii) => false,
+        (None, _, _) => {
+            return Err(bad(
+                "missing field \"endian\", required for multi-byte types".into(),
+            ))
+        }
+    };
+    let geometry = geometry(path, &header, &axes)?;
+
+    // The data: after the header, or in the detached file.
+    let (data_path, data_bytes): (PathBuf, Vec<u8>) = match &header.data_file {
+        None => {
+            if data_start.is_none() {
+                return Err(bad(
+                    "header ends without a blank line and names no \"data file\"".into(),
+                ));
+            }
+            (path.to_path_buf(), Vec::new())
+        }
+        Some(name) => {
+            let base = path.parent().unwrap_or(Path::new("."));
+            let p = base.join(name);
+            let b = std::fs::read(&p)
+                .map_err(|e| Error::format(path, format!("data file {}: {e}", p.display())))?;
+            (p, b)
+        }
+    };
+    let data: &[u8] = match (&header.data_file, data_start) {
+        (None, Some(start)) => &bytes[start..],
+        _ => &data_bytes,
+    };
+    let data = skip_lines(&data_path, data, header.line_skip)?;
+    let payload = match encoding {
+        Encoding::Raw => take_raw(&data_path, data, header.byte_skip, needed)?,
+        Encoding::Gzip => {
+            let inflated = skip_bytes_then_inflate(&data_path, data, header.byte_skip, needed)?;
+            return finish(
+                path,
+                dims,
+                decode(ty, &inflated, big_endian, &data_path)?,
+                geometry,
+            );
+        }
+        Encoding::Ascii => {
+            return finish(
+                path,
+                dims,
+                parse_ascii(&data_path, data, ty, count)?,
+                geometry,
+            );
+        }
+    };
+    finish(
+        path,
+        dims,
+        decode(ty, payload, big_endian, &data_path)?,
+        geometry,
+    )
+}
+
+fn finish(path: &Path, dims: [usize; 3], samples: Samples, geometry: Geometry) -> Result<Volume> {
+    Volume::new(dims, samples, geometry).map_err(|e| Error::format(path, e.to_string()))
+}
+
+/// Splits the header into fields; returns the offset just after the blank line, if any.
+fn parse_header(path: &Path, bytes: &[u8]) -> Result<(Header, Option<usize>)> {
+    let bad = |m: String| Error::format(path, m);
+    let mut pos = 0;
+    let mut lines = Vec::new();
+    let mut data_start = None;
+    while pos < bytes.len() {
+        let end = bytes[pos..]
+            .iter()
+            .position(|&b| b == b'\n')
+            .map_or(bytes.len(), |e| pos + e);
+        let raw = &bytes[pos..end];
+        let raw = raw.strip_suffix(b"\r").unwrap_or(raw);
+        pos = (end + 1).min(bytes.len());
+        if raw.is_empty() {
+            if lines.is_empty() {
+                return Err(bad("empty first line: not a NRRD file".into()));
+            }
+            data_start = Some(pos);
+            break;
+        }
+        if pos > MAX_HEADER {
+            return Err(bad(format!("header longer than {MAX_HEADER} bytes")));
+        }
+        let line = std::str::from_utf8(raw)
+            .map_err(|_| bad(format!("header line {} is not text", lines.len() + 1)))?;
+        lines.push(line.to_string());
+    }
+    let magic = lines.first().map(String::as_str).unwrap_or("");
+    match magic.strip_prefix("NRRD000") {
+        Some("1" | "2" | "3" | "4" | "5") => {}
+        _ => {
+            return Err(bad(format!(
+                "magic line {magic:?} is not NRRD0001 to NRRD0005"
+            )))
+        }
+    }
+    let mut h = Header::default();
+    for (i, line) in lines.iter().enumerate().skip(1) {
+        if line.starts_with('#') {
+            continue;
+        }
+        if line.contains(":=") && !line.contains(": ") {
+            continue; // key/value pair: not ours to interpret
+        }
+        let (key, value) = line.split_once(": ").ok_or_else(|| {
+            bad(format!(
+                "header line {} {line:?} is not \"field: value\"",
+                i + 1
+            ))
+        })?;
+        let value = value.trim();
+        let field = |m: &str| bad(format!("field \"{key}\": {m} (got {value:?})"));
+        match key.trim().to_ascii_lowercase().as_str() {
+            "type" => {
+                h.ty = Some(parse_type(&value.to_ascii_lowercase()).ok_or_else(|| {
+                    if value == "block" {
+                        field("type \"block\" is not a scalar type")
+                    } else {
+                        field("unknown type")
+                    }
+                })?)
+            }
+            "dimension" => {
+                let d: usize = value.parse().map_err(|_| field("not a whole number"))?;
+                if d == 0 || d > 16 {
+                    return Err(field("must be 1 to 16"));
+                }
+                h.dimension = Some(d);
+            }
+            "sizes" => {
+                h.sizes = Some(
+                    value
+                        .split_whitespace()
+                        .map(|s| s.parse::<usize>().ok().filter(|&n| n > 0))
+                        .collect::<Option<Vec<_>>>()
+                        .ok_or_else(|| field("sizes must be positive whole numbers"))?,
+                )
+            }
+            "encoding" => {
+                h.encoding = Some(match value.to_ascii_lowercase().as_str() {
+                    "raw" => Encoding::Raw,
+                    "gzip" | "gz" => Encoding::Gzip,
+                    "ascii" | "text" | "txt" => Encoding::Ascii,
+                    "bzip2" | "bz2" | "hex" | "zrl" => {
+                        return Err(field("unsupported encoding (use raw, gzip or ascii)"))
+                    }
+                    _ => return Err(field("unknown encoding")),
+                })
+            }
+            "endian" => {
+                h.big_endian = Some(match value {
+                    "little" => false,
+                    "big" => true,
+                    _ => return Err(field("must be little or big")),
+                })
+            }
+            "spacings" => {
+                h.spacings = Some(
+                    value
+                        .split_whitespace()
+                        .map(parse_f64)
+                        .collect::<Option<Vec<_>>>()
+                        .ok_or_else(|| field("not numbers"))?,
+                )
+            }
+            "space directions" => {
+                h.space_directions = Some(
+                    value
+                        .split_whitespace()
+                        .map(|t| {
+                            if t == "none" {
+                                Ok(None)
+                            } else {
+                                parse_vector(t).map(Some).ok_or(())
+                            }
+                        })
+                        .collect::<std::result::Result<Vec<_>, ()>>()
+                        .map_err(|_| field("expected vectors like (1,0,0) or none"))?,
+                )
+            }
+            "space origin" => {
+                h.space_origin = Some(
+                    parse_vector(value).ok_or_else(|| field("expected a vector like (0,0,0)"))?,
+                )
+            }
+            "space" => {
+                h.space_dimension =
+                    Some(space_dimension(value).ok_or_else(|| field("unknown space"))?);
+                h.space = Some(value.to_string());
+            }
+            "space dimension" => {
+                h.space_dimension = Some(
+                    value
+                        .parse()
+                        .ok()
+                        .filter(|d| (1..=16).contains(d))
+                        .ok_or_else(|| field("not a whole number from 1 to 16"))?,
+                )
+            }
+            "data file" | "datafile" => {
+                if value.starts_with("LIST") || value.contains('%') {
+                    return Err(field(
+                        "multi-file data (LIST or a name pattern) is not supported",
+                    ));
+                }
+                h.data_file = Some(value.to_string());
+            }
+            "line skip" | "lineskip" => {
+                h.line_skip = value.parse().map_err(|_| field("not a whole number"))?
+            }
+            "byte skip" | "byteskip" => {
+                h.byte_skip = value
+                    .parse()
+                    .ok()
+                    .filter(|&b: &i64| b >= -1)
+                    .ok_or_else(|| field("must be -1 or a whole number"))?
+            }
+            _ => {} // kinds, units, centers, labels, content, measurement frame, …
+        }
+    }
+    Ok((h, data_start))
+}
+
+fn space_dimension(space: &str) -> Option<usize> {
+    Some(match space.to_ascii_lowercase().as_str() {
+        "right-anterior-superior"
+        | "ras"
+        | "left-anterior-superior"
+        | "las"
+        | "left-posterior-superior"
+        | "lps"
+        | "scanner-xyz"
+        | "3d-right-handed"
+        | "3d-left-handed" => 3,
+        "right-anterior-superior-time"
+        | "ras-time"
+        | "left-anterior-superior-time"
+        | "las-time"
+        | "left-posterior-superior-time"
+        | "lps-time"
+        | "scanner-xyz-time"
+        | "3d-right-handed-time"
+        | "3d-left-handed-time" => 4,
+        _ => return None,
+    })
+}
+
+fn parse_f64(s: &str) -> Option<f64> {
+    match s.to_ascii_lowercase().as_str() {
+        "nan" => Some(f64::NAN),
+        t => t.parse().ok(),
+    }
+}
+
+fn parse_vector(s: &str) -> Option<Vec<f64>> {
+    let inner = s.trim().strip_prefix('(')?.strip_suffix(')')?;
+    let v = inner
+        .split(',')
+        .map(|c| c.trim().parse::<f64>().ok().filter(|x| x.is_finite()))
+        .collect::<Option<Vec<f64>>>()?;
+    (!v.is_empty()).then_some(v)
+}
+
+/// Spacing and orientation of the kept axes from `space directions`, else `spacings`, else 1.
+fn geometry(path: &Path, h: &Header, axes: &[usize]) -> Result<Geometry> {
+    let bad = |m: String| Error::format(path, m);
+    let dimension = h.dimension.unwrap_or(axes.len());
+    let mut g = Geometry {
+        space: h.space.clone(),
+        ..Geometry::default()
+    };
+    if let Some(dirs) = &h.space_directions {
+        if dirs.len() != dimension {
+            return Err(bad(format!(
+                "\"space directions\" lists {} entries for dimension {dimension}",
+                dirs.len()
+            )));
+        }
+        let sd = h.space_dimension.unwrap_or(3);
+        for (d, &a) in axes.iter().enumerate() {
+            let Some(v) = &dirs[a] else {
+                return Err(bad(format!(
+                    "spatial axis {a} has space direction \"none\""
+                )));
+            };
+            if v.len() != sd {
+                return Err(bad(format!(
+                    "space direction of axis {a} has {} components, the space has {sd}",
+                    v.len()
+                )));
+            }
+            let mut v3 = [0.0; 3];
+            for (i, x) in v.iter().take(3).enumerate() {
+                v3[i] = *x;
+            }
+            let len = (v3[0] * v3[0] + v3[1] * v3[1] + v3[2] * v3[2]).sqrt();
+            if !(len > 0.0 && len.is_finite()) {
+                return Err(bad(format!("space direction of axis {a} has no length")));
+            }
+            g.spacing[d] = len;
+            g.axes[d] = v3.map(|x| x / len);
+        }
+    } else if let Some(sp) = &h.spacings {
+        if sp.len() != dimension {
+            return Err(bad(format!(
+                "\"spacings\" lists {} values for dimension {dimension}",
+                sp.len()
+            )));
+        }
+        for (d, &a) in axes.iter().enumerate() {
+            let s = sp[a];
+            if s.is_nan() {
+                continue; // unknown: 1
+            }
+            if !(s.is_finite() && s != 0.0) {
+                return Err(bad(format!("spacing {s} of axis {a} is not usable")));
+            }
+            // A negative spacing flips the axis.
+            g.spacing[d] = s.abs();
+            if s < 0.0 {
+                g.axes[d] = g.axes[d].map(|x| -x);
+            }
+        }
+    }
+    if let Some(o) = &h.space_origin {
+        for (i, x) in o.iter().take(3).enumerate() {
+            g.origin[i] = *x;
+        }
+    }
+    Ok(g)
+}
+
+fn skip_lines<'a>(path: &Path, data: &'a [u8], lines: usize) -> Result<&'a [u8]> {
+    let mut rest = data;
+    for i in 0..lines {
+        let nl = rest.iter().position(|&b| b == b'\n').ok_or_else(|| {
+            Error::format(
+                path,
+                format!("\"line skip: {lines}\" but the data ends after {i} lines"),
+            )
+        })?;
+        rest = &rest[nl + 1..];
+    }
+    Ok(rest)
+}
+
+fn take_raw<'a>(path: &Path, data: &'a [u8], byte_skip: i64, needed: usize) -> Result<&'a [u8]> {
+    let data = if byte_skip == -1 {
+        if data.len() < needed {
+            return Err(short(path, data.len(), needed));
+        }
+        &data[data.len() - needed..]
+    } else {
+        let skip = byte_skip as usize;
+        if data.len() < skip {
+            return Err(Error::format(
+                path,
+                format!("\"byte skip: {skip}\" passes the end of the data"),
+            ));
+        }
+        &data[skip..]
+    };
+    match data.len().cmp(&needed) {
+        std::cmp::Ordering::Equal => Ok(data),
+        std::cmp::Ordering::Less => Err(short(path, data.len(), needed)),
+        std::cmp::Ordering::Greater => Err(Error::format(
+            path,
+            format!(
+                "holds {} bytes of data, more than the {needed} that sizes and type declare",
+                data.len()
+            ),
+        )),
+    }
+}
+
+fn short(path: &Path, got: usize, needed: usize) -> Error {
+    Error::format(
+        path,
+        format!("truncated: {got} bytes of data, sizes and type declare {needed}"),
+    )
+}
+
+fn skip_bytes_then_inflate(
+    path: &Path,
+    data: &[u8],
+    byte_skip: i64,
+    needed: usize,
+) -> Result<Vec<u8>> {
+    if byte_skip == -1 {
+        return Err(Error::format(
+            path,
+            "\"byte skip: -1\" is only defined for raw encoding",
+        ));
+    }
+    let skip = byte_skip as usize;
+    let mut bytes = super::inflate_exact(path, data, needed + skip).map_err(|e| match e {
+        Error::Format { message, .. } if skip > 0 => {
+            Error::format(path, format!("{message} (including a byte skip of {skip})"))
+        }
+        other => other,
+    })?;
+    bytes.drain(..skip);
+    Ok(bytes)
+}
+
+fn decode(ty: NrrdType, bytes: &[u8], big_endian: bool, path: &Path) -> Result<Samples> {
+    match ty {
+        NrrdType::Scalar(t) => Ok(Samples::from_bytes(t, bytes, big_endian)),
+        NrrdType::I64 | NrrdType::U64 => bytes
+            .chunks_exact(8)
+            .map(|c| {
+                let a: [u8; 8] = c.try_into().expect("8-byte chunk");
+                let (as_f64, exact) = if ty == NrrdType::I64 {
+                    let v = if big_endian {
+                        i64::from_be_bytes(a)
+                    } else {
+                        i64::from_le_bytes(a)
+                    };
+                    (v as f64, v.unsigned_abs() <= 1 << 53)
+                } else {
+                    let v = if big_endian {
+                        u64::from_be_bytes(a)
+                    } else {
+                        u64::from_le_bytes(a)
+                    };
+                    (v as f64, v <= 1 << 53)
+                };
+                exact.then_some(as_f64)
+            })
+            .collect::<Option<Vec<f64>>>()
+            .map(Samples::F64)
+            .ok_or_else(|| {
+                Error::format(
+                    path,
+                    "64-bit integer values beyond ±2^53 cannot be represented exactly",
+                )
+            }),
+    }
+}
+
+fn parse_ascii(path: &Path, data: &[u8], ty: NrrdType, count: usize) -> Result<Samples> {
+    let text =
+        std::str::from_utf8(data).map_err(|_| Error::format(path, "ascii data is not text"))?;
+    let mut values = Vec::with_capacity(count.min(data.len() / 2 + 1));
+    for tok in text
+        .split(|c: char| c.is_whitespace() || c == ',')
+        .filter(|t| !t.is_empty())
+    {
+        if values.len() == count {
+            return Err(Error::format(
+                path,
+                format!("ascii data holds more than the {count} values declared"),
+            ));
+        }
+        let v = parse_f64(tok)
+            .ok_or_else(|| Error::format(path, format!("ascii value {tok:?} is not a number")))?;
+        values.push(v);
+    }
+    if values.len() < count {
+        return Err(Error::format(
+            path,
+            format!("truncated: {} ascii values, {count} declared", values.len()),
+        ));
+    }
+    let t = match ty {
+        NrrdType::Scalar(t) => t,
+        _ => ScalarType::F64,
+    };
+    macro_rules! ints {
+        ($t:ty, $v:ident) => {
+            values
+                .iter()
+                .map(|&x| {
+                    (x.fract() == 0.0 && x >= <$t>::MIN as f64 && x <= <$t>::MAX as f64)
+                        .then_some(x as $t)
+                })
+                .collect::<Option<Vec<$t>>>()
+                .map(Samples::$v)
+        };
+    }
+    let samples = match t {
+        ScalarType::U8 => ints!(u8, U8),
+        ScalarType::I8 => ints!(i8, I8),
+        ScalarType::U16 => ints!(u16, U16),
+        ScalarType::I16 => ints!(i16, I16),
+        ScalarType::U32 => ints!(u32, U32),
+        ScalarType::I32 => ints!(i32, I32),
+        ScalarType::F32 => Some(Samples::F32(values.iter().map(|&x| x as f32).collect())),
+        ScalarType::F64 => Some(Samples::F64(values)),
+    };
+    samples.ok_or_else(|| {
+        Error::format(
+            path,
+            format!("ascii value out of range for type {}", t.name()),
+        )
+    })
+}
+
+fn nrrd_type_name(t: ScalarType) -> &'static str {
+    match t {
+        ScalarType::U8 => "uint8",
+        ScalarType::I8 => "int8",
+        ScalarType::U16 => "uint16",
+        ScalarType::I16 => "int16",
+        ScalarType::U32 => "uint32",
+        ScalarType::I32 => "int32",
+        ScalarType::F32 => "float",
+        ScalarType::F64 => "double",
+    }
+}
+
+/// Writes a light volume as NRRD float32, carrying its geometry.
+pub fn write(path: &Path, light: &LightVolume, gzip: bool) -> Result<()> {
+    write_samples(
+        path,
+        light.dims,
+        &Samples::F32(light.values.clone()),
+        &light.geometry,
+        gzip,
+        false,
+    )
+}
+
+/// Writes any volume as NRRD0005 (used for round-trip tests and conversions).
+pub fn write_volume(path: &Path, volume: &Volume, gzip: bool, big_endian: bool) -> Result<()> {
+    write_samples(
+        path,
+        volume.dims(),
+        volume.samples(),
+        &volume.geometry,
+        gzip,
+        big_endian,
+    )
+}
+
+fn write_samples(
+    path: &Path,
+    dims: [usize; 3],
+    samples: &Samples,
+    g: &Geometry,
+    gzip: bool,
+    big_endian: bool,
+) -> Result<()> {
+    let mut header = String::from("NRRD0005\n# Complete NRRD file format specification at:\n# http://teem.sourceforge.net/nrrd/format.html\n");
+    header += &format!(
+        "type: {}\ndimension: 3\n",
+        nrrd_type_name(samples.scalar_type())
+    );
+    match &g.space {
+        Some(space) => header += &format!("space: {space}\n"),
+        None => header += "space dimension: 3\n",
+    }
+    header += &format!("sizes: {} {} {}\n", dims[0], dims[1], dims[2]);
+    let dirs: Vec<String> = (0..3)
+        .map(|a| {
+            let v = g.axes[a].map(|x| x * g.spacing[a]);
+            format!("({},{},{})", v[0], v[1], v[2])
+        })
+        .collect();
+    header += &format!("space directions: {}\n", dirs.join(" "));
+    header += "kinds: domain domain domain\n";
+    header += &format!("endian: {}\n", if big_endian { "big" } else { "little" });
+    header += &format!("encoding: {}\n", if gzip { "gzip" } else { "raw" });
+    header += &format!(
+        "space origin: ({},{},{})\n\n",
+        g.origin[0], g.origin[1], g.origin[2]
+    );
+    let data = samples.to_bytes(big_endian);
+    super::write_atomic(path, |out| {
+        out.write_all(header.as_bytes())?;
+        if gzip {
+            let mut enc = flate2::write::GzEncoder::new(out, flate2::Compression::new(6));
+            enc.write_all(&data)?;
+            enc.finish()?;
+        } else {
+            out.write_all(&data)?;
+        }
+        Ok(())
+    })
+}

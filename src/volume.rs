@@ -1,0 +1,318 @@
+//! Scalar volumes: sizes, sample type, and the geometry that places the grid in the world.
+//!
+//! All computation happens in the grid's own frame (SPEC "Grid"): voxel (i, j, k) sits at
+//! (i·sx, j·sy, k·sz). Origin and axis directions are only carried through to the output so that
+//! viewers open the light volume aligned with its input.
+
+use crate::error::{Error, Result};
+
+/// The largest volume accepted, in voxels (1024³). A header claiming more is refused before
+/// anything is allocated; the engine needs about 40 bytes of working memory per voxel.
+pub const MAX_VOXELS: usize = 1 << 30;
+
+/// The sample types a volume may hold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ScalarType {
+    U8,
+    I8,
+    U16,
+    I16,
+    U32,
+    I32,
+    F32,
+    F64,
+}
+
+impl ScalarType {
+    /// Bytes per sample.
+    pub fn size(self) -> usize {
+        match self {
+            ScalarType::U8 | ScalarType::I8 => 1,
+            ScalarType::U16 | ScalarType::I16 => 2,
+            ScalarType::U32 | ScalarType::I32 | ScalarType::F32 => 4,
+            ScalarType::F64 => 8,
+        }
+    }
+
+    /// The short name used on the command line (`u8`, `i16`, `f32`, …).
+    pub fn name(self) -> &'static str {
+        match self {
+            ScalarType::U8 => "u8",
+            ScalarType::I8 => "i8",
+            ScalarType::U16 => "u16",
+            ScalarType::I16 => "i16",
+            ScalarType::U32 => "u32",
+            ScalarType::I32 => "i32",
+            ScalarType::F32 => "f32",
+            ScalarType::F64 => "f64",
+        }
+    }
+
+    /// Parses a short name as written by [`ScalarType::name`].
+    pub fn from_name(name: &str) -> Option<Self> {
+        Some(match name {
+            "u8" => ScalarType::U8,
+            "i8" => ScalarType::I8,
+            "u16" => ScalarType::U16,
+            "i16" => ScalarType::I16,
+            "u32" => ScalarType::U32,
+            "i32" => ScalarType::I32,
+            "f32" => ScalarType::F32,
+            "f64" => ScalarType::F64,
+            _ => return None,
+        })
+    }
+}
+
+/// Sample storage, x fastest, then y, then z.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Samples {
+    U8(Vec<u8>),
+    I8(Vec<i8>),
+    U16(Vec<u16>),
+    I16(Vec<i16>),
+    U32(Vec<u32>),
+    I32(Vec<i32>),
+    F32(Vec<f32>),
+    F64(Vec<f64>),
+}
+
+/// Runs `$body` with `$v` bound to the typed sample vector. The body is expanded once per type,
+/// so casts like `x as f64` are no-ops for f64: callers allow `clippy::unnecessary_cast`.
+macro_rules! each_samples {
+    ($samples:expr, $v:ident => $body:expr) => {
+        match $samples {
+            Samples::U8($v) => $body,
+            Samples::I8($v) => $body,
+            Samples::U16($v) => $body,
+            Samples::I16($v) => $body,
+            Samples::U32($v) => $body,
+            Samples::I32($v) => $body,
+            Samples::F32($v) => $body,
+            Samples::F64($v) => $body,
+        }
+    };
+}
+pub(crate) use each_samples;
+
+impl Samples {
+    pub fn len(&self) -> usize {
+        each_samples!(self, v => v.len())
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    pub fn scalar_type(&self) -> ScalarType {
+        match self {
+            Samples::U8(_) => ScalarType::U8,
+            Samples::I8(_) => ScalarType::I8,
+            Samples::U16(_) => ScalarType::U16,
+            Samples::I16(_) => ScalarType::I16,
+            Samples::U32(_) => ScalarType::U32,
+            Samples::I32(_) => ScalarType::I32,
+            Samples::F32(_) => ScalarType::F32,
+            Samples::F64(_) => ScalarType::F64,
+        }
+    }
+
+    /// Sample `index` as f64: exact for every supported type.
+    #[allow(clippy::unnecessary_cast)]
+    pub fn get_f64(&self, index: usize) -> f64 {
+        each_samples!(self, v => v[index] as f64)
+    }
+
+    /// All samples as f64 (exact for every supported type).
+    #[allow(clippy::unnecessary_cast)]
+    pub fn to_f64(&self) -> Vec<f64> {
+        each_samples!(self, v => v.iter().map(|&x| x as f64).collect())
+    }
+
+    /// Decodes `count` samples of type `ty` from raw bytes in the given byte order.
+    pub fn from_bytes(ty: ScalarType, bytes: &[u8], big_endian: bool) -> Samples {
+        macro_rules! decode {
+            ($t:ty, $variant:ident) => {{
+                const N: usize = std::mem::size_of::<$t>();
+                Samples::$variant(
+                    bytes
+                        .chunks_exact(N)
+                        .map(|c| {
+                            let a: [u8; N] = c.try_into().expect("chunks_exact yields N bytes");
+                            if big_endian {
+                                <$t>::from_be_bytes(a)
+                            } else {
+                                <$t>::from_le_bytes(a)
+                            }
+                        })
+                        .collect(),
+                )
+            }};
+        }
+        match ty {
+            ScalarType::U8 => Samples::U8(bytes.to_vec()),
+            ScalarType::I8 => Samples::I8(bytes.iter().map(|&b| b as i8).collect()),
+            ScalarType::U16 => decode!(u16, U16),
+            ScalarType::I16 => decode!(i16, I16),
+            ScalarType::U32 => decode!(u32, U32),
+            ScalarType::I32 => decode!(i32, I32),
+            ScalarType::F32 => decode!(f32, F32),
+            ScalarType::F64 => decode!(f64, F64),
+        }
+    }
+
+    /// Encodes the samples as bytes in the given byte order.
+    pub fn to_bytes(&self, big_endian: bool) -> Vec<u8> {
+        each_samples!(self, v => v
+            .iter()
+            .flat_map(|x| if big_endian { x.to_be_bytes().to_vec() } else { x.to_le_bytes().to_vec() })
+            .collect())
+    }
+
+    /// The smallest and largest sample (None for an empty or all-NaN set).
+    #[allow(clippy::unnecessary_cast)]
+    pub fn range(&self) -> Option<(f64, f64)> {
+        each_samples!(self, v => v.iter().map(|&x| x as f64).filter(|x| !x.is_nan()).fold(None, |acc, x| match acc {
+            None => Some((x, x)),
+            Some((lo, hi)) => Some((f64::min(lo, x), f64::max(hi, x))),
+        }))
+    }
+}
+
+/// Where the grid sits in the world: only carried to the output, never used in computation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Geometry {
+    /// Distance between voxel centres along each index axis, in physical units (mm), all > 0.
+    pub spacing: [f64; 3],
+    /// World position of voxel (0, 0, 0).
+    pub origin: [f64; 3],
+    /// Unit world direction of each index axis (`axes[0]` is the direction of increasing i).
+    pub axes: [[f64; 3]; 3],
+    /// The NRRD `space` name of the world frame (e.g. `left-posterior-superior`), if known.
+    pub space: Option<String>,
+}
+
+impl Default for Geometry {
+    fn default() -> Self {
+        Geometry {
+            spacing: [1.0; 3],
+            origin: [0.0; 3],
+            axes: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            space: None,
+        }
+    }
+}
+
+/// A scalar volume ρ: sizes, samples (x fastest) and geometry.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Volume {
+    dims: [usize; 3],
+    samples: Samples,
+    pub geometry: Geometry,
+}
+
+impl Volume {
+    /// Builds a volume, checking that the sizes are non-zero and sane, the samples match them and
+    /// the spacing is positive and finite.
+    pub fn new(dims: [usize; 3], samples: Samples, geometry: Geometry) -> Result<Volume> {
+        let count = checked_voxel_count(dims)?;
+        if samples.len() != count {
+            return Err(Error::InvalidVolume(format!(
+                "{}×{}×{} needs {count} samples, got {}",
+                dims[0],
+                dims[1],
+                dims[2],
+                samples.len()
+            )));
+        }
+        check_spacing(geometry.spacing)?;
+        Ok(Volume {
+            dims,
+            samples,
+            geometry,
+        })
+    }
+
+    /// A volume with unit spacing at the origin.
+    pub fn from_samples(dims: [usize; 3], samples: Samples) -> Result<Volume> {
+        Volume::new(dims, samples, Geometry::default())
+    }
+
+    pub fn dims(&self) -> [usize; 3] {
+        self.dims
+    }
+
+    pub fn len(&self) -> usize {
+        self.samples.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.samples.is_empty()
+    }
+
+    pub fn samples(&self) -> &Samples {
+        &self.samples
+    }
+
+    pub fn spacing(&self) -> [f64; 3] {
+        self.geometry.spacing
+    }
+
+    /// Linear index of voxel (i, j, k).
+    pub fn index(&self, i: usize, j: usize, k: usize) -> usize {
+        i + self.dims[0] * (j + self.dims[1] * k)
+    }
+
+    /// Voxel coordinates of a linear index.
+    pub fn coords(&self, index: usize) -> [usize; 3] {
+        let [nx, ny, _] = self.dims;
+        [index % nx, (index / nx) % ny, index / (nx * ny)]
+    }
+
+    /// Refuses NaN and ±∞, naming the first such voxel (SPEC "Input values").
+    #[allow(clippy::unnecessary_cast)]
+    pub fn check_finite(&self) -> Result<()> {
+        let first = each_samples!(&self.samples, v => v
+            .iter()
+            .position(|&x| !(x as f64).is_finite()));
+        match first {
+            None => Ok(()),
+            Some(index) => Err(Error::NonFinite {
+                origin: None,
+                voxel: self.coords(index),
+                value: self.samples.get_f64(index),
+            }),
+        }
+    }
+}
+
+/// The number of voxels of `dims`, refusing zero sizes, overflow and volumes over [`MAX_VOXELS`].
+pub fn checked_voxel_count(dims: [usize; 3]) -> Result<usize> {
+    if dims.contains(&0) {
+        return Err(Error::InvalidVolume(format!(
+            "sizes {}×{}×{} include a zero",
+            dims[0], dims[1], dims[2]
+        )));
+    }
+    let count = dims
+        .iter()
+        .try_fold(1usize, |acc, &d| acc.checked_mul(d))
+        .filter(|&n| n <= MAX_VOXELS)
+        .ok_or_else(|| {
+            Error::InvalidVolume(format!(
+                "sizes {}×{}×{} exceed the limit of {MAX_VOXELS} voxels",
+                dims[0], dims[1], dims[2]
+            ))
+        })?;
+    Ok(count)
+}
+
+fn check_spacing(spacing: [f64; 3]) -> Result<()> {
+    if spacing.iter().all(|s| s.is_finite() && *s > 0.0) {
+        Ok(())
+    } else {
+        Err(Error::InvalidVolume(format!(
+            "spacing {spacing:?} must be finite and positive"
+        )))
+    }
+}
