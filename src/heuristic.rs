@@ -81,9 +81,14 @@ impl StepTest {
 }
 
 /// Fixed-point normal: round_ties_even(N·2¹⁴), exact from the stored f32 normal.
+///
+/// Adding and subtracting 1.5·2²³ rounds an f32 of magnitude below 2²² to the nearest integer,
+/// ties to even, in the default rounding mode: the same result as `round_ties_even` (and WGSL's
+/// `round`), without the libm call that x86-64 makes for it when SSE4.1 is not assumed.
 #[inline]
 pub fn quantize_normal(n: [f32; 3]) -> [i32; 3] {
-    n.map(|x| (x * ONE as f32).round_ties_even() as i32)
+    const MAGIC: f32 = 12_582_912.0; // 1.5 · 2²³
+    n.map(|x| ((x * ONE as f32 + MAGIC) - MAGIC) as i32)
 }
 
 #[cfg(test)]
@@ -114,6 +119,17 @@ mod tests {
         ]);
         assert!(t.excused(diag, [1, 0, 1]));
         assert!(!t.excused(diag, [2, 0, 1]));
+    }
+
+    #[test]
+    fn quantisation_rounds_ties_to_even_like_the_gpu() {
+        for i in -40_000..=40_000 {
+            let x = i as f32 / 2.0 / ONE as f32; // every half-unit, ties included
+            let n = quantize_normal([x, -x, 0.3 * x]);
+            assert_eq!(n[0], (x * ONE as f32).round_ties_even() as i32);
+            assert_eq!(n[1], (-x * ONE as f32).round_ties_even() as i32);
+            assert_eq!(n[2], (0.3 * x * ONE as f32).round_ties_even() as i32);
+        }
     }
 
     #[test]

@@ -100,10 +100,11 @@ unsafe impl Sync for SharedAccum {}
 #[derive(Default)]
 struct Scratch<R> {
     index: Vec<usize>,
-    t: Vec<u32>,
     rank: Vec<R>,
-    cos: Vec<f64>,
-    normal: Vec<[f32; 3]>,
+    /// Weight of each voxel in the two senses: (c, 0) or (0, −c) for c = N·ω, (1, 1) when flat.
+    weight: Vec<[f64; 2]>,
+    /// Fixed-point normal for the step heuristic; None for a flat voxel.
+    normal: Vec<Option<[i32; 3]>>,
     sum: Vec<Accum>,
     chain: Vec<(u32, R)>,
 }
@@ -119,92 +120,105 @@ fn sweep_line<R: Rank>(
     let lines = consts.lines;
     let Some(l) = lines.line(line) else { return };
     let omega = lines.omega;
+    let m = l.len();
     s.index.clear();
-    s.t.clear();
     s.rank.clear();
-    s.cos.clear();
+    s.weight.clear();
     s.normal.clear();
-    for t in l.start..l.end {
-        let idx = (lines.base_index[t] + l.shift) as usize;
+    let heuristic = consts.step_test.is_some();
+    for &base in &lines.base_index[l.start..l.end] {
+        let idx = (base + l.shift) as usize;
         let n = normals[idx];
         s.index.push(idx);
-        s.t.push(t as u32);
         s.rank.push(ranks[idx]);
-        s.normal.push(n);
-        s.cos
-            .push(n[0] as f64 * omega.x + n[1] as f64 * omega.y + n[2] as f64 * omega.z);
+        let c = n[0] as f64 * omega.x + n[1] as f64 * omega.y + n[2] as f64 * omega.z;
+        let flat = n == [0.0; 3];
+        s.weight.push(if flat {
+            [1.0, 1.0]
+        } else {
+            [c.max(0.0), (-c).max(0.0)]
+        });
+        if heuristic {
+            s.normal.push((!flat).then(|| quantize_normal(n)));
+        }
     }
-    let m = l.len();
     s.sum.clear();
     s.sum.resize(m, [0.0; 2]);
-    // Sense ω: voxel p of the walk is voxel p of the line.
-    walk(consts, m, |p| p, 1.0, s);
-    // Sense −ω: the same line backwards.
-    walk(consts, m, |p| m - 1 - p, -1.0, s);
-    for (j, &idx) in s.index.iter().enumerate() {
+    walk::<R, false>(consts, l.start, m, s);
+    walk::<R, true>(consts, l.start, m, s);
+    for (&idx, sum) in s.index.iter().zip(&s.sum) {
         // SAFETY: `idx` lies on this line only (see `SharedAccum`).
         unsafe {
             let a = &mut *target.0.add(idx);
-            a[0] += s.sum[j][0];
-            a[1] += s.sum[j][1];
+            a[0] += sum[0];
+            a[1] += sum[1];
         }
     }
 }
 
-/// Resolves every voxel of one sense of a line; `at(p)` is the line index of walk position p and
-/// `sense` is +1 for ω, −1 for −ω.
+/// Resolves every voxel of one sense of a line: ω when `REVERSE` is false (walk position p is
+/// line voxel p), −ω when it is true (walk position p is line voxel m − 1 − p). `t0` is the
+/// dominant-axis index of line voxel 0.
 #[inline(always)]
-fn walk<R: Rank>(
+fn walk<R: Rank, const REVERSE: bool>(
     consts: &SweepConsts,
+    t0: usize,
     m: usize,
-    at: impl Fn(usize) -> usize,
-    sense: f64,
     s: &mut Scratch<R>,
 ) {
+    let at = |p: usize| if REVERSE { m - 1 - p } else { p };
+    let sense = REVERSE as usize;
     let lines = consts.lines;
     let step = lines.step;
     let reach = consts.reach;
     let lag = consts.step_test.map_or(0, |h| h.window[lines.axis]);
     let window = lag.min(reach);
-    s.chain.clear();
+    let Scratch {
+        rank,
+        weight,
+        normal,
+        sum,
+        chain,
+        ..
+    } = s;
+    chain.clear();
     let mut bottom = 0usize;
     for p in (0..m).rev() {
         // The chain covers the suffix starting `lag + 1` voxels ahead of p.
         let q = p + lag + 1;
         if q < m {
-            let rq = s.rank[at(q)];
-            while s.chain.len() > bottom && s.chain.last().unwrap().1 <= rq {
-                s.chain.pop();
+            let rq = rank[at(q)];
+            while chain.len() > bottom && chain[chain.len() - 1].1 <= rq {
+                chain.pop();
             }
-            s.chain.push((q as u32, rq));
+            chain.push((q as u32, rq));
         }
-        while bottom < s.chain.len() && s.chain[bottom].0 as usize > p + reach {
+        while bottom < chain.len() && chain[bottom].0 as usize > p + reach {
             bottom += 1;
         }
-        if bottom == s.chain.len() {
-            s.chain.clear();
+        if bottom == chain.len() {
+            chain.clear();
             bottom = 0;
         }
 
         let j = at(p);
-        let n = s.normal[j];
-        let flat = n == [0.0; 3];
-        let weight = if flat { 1.0 } else { sense * s.cos[j] };
-        if weight <= 0.0 {
+        let wgt = weight[j][sense];
+        if wgt <= 0.0 {
             continue;
         }
-        let ru = s.rank[j];
+        let ru = rank[j];
         let ahead = m - 1 - p;
         // 1. The heuristic window, voxel by voxel.
         let mut blocker = None;
-        let nq = quantize_normal(n);
         for k in 1..=window.min(ahead) {
             let v = at(p + k);
-            if s.rank[v] < ru {
+            if rank[v] < ru {
                 continue;
             }
-            let excused = match consts.step_test {
-                Some(test) if !flat => test.excused(nq, displacement(lines, s.t[j], s.t[v])),
+            let excused = match (consts.step_test, normal.get(j).copied().flatten()) {
+                (Some(test), Some(nq)) => {
+                    test.excused(nq, displacement(lines, (t0 + j) as u32, (t0 + v) as u32))
+                }
                 _ => false,
             };
             if !excused {
@@ -214,7 +228,7 @@ fn walk<R: Rank>(
         }
         // 2. Beyond the window: the first chain record at least as dense as u.
         if blocker.is_none() {
-            blocker = s.chain[bottom..]
+            blocker = chain[bottom..]
                 .iter()
                 .rev()
                 .find(|e| e.1 >= ru)
@@ -227,8 +241,8 @@ fn walk<R: Rank>(
                 (blocker.map_or(light_max, |k| k as f64 * step), light_max)
             }
         };
-        s.sum[j][0] += light * weight;
-        s.sum[j][1] += light_max * weight;
+        sum[j][0] += light * wgt;
+        sum[j][1] += light_max * wgt;
     }
 }
 

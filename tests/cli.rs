@@ -1,0 +1,211 @@
+//! The command line: outputs, JSON, and bad input giving one line, exit code 2 and no output file.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn vicinity(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_vicinity"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn data(name: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("data")
+        .join(name)
+        .display()
+        .to_string()
+}
+
+#[test]
+fn compute_writes_a_light_volume_aligned_with_its_input_and_reports_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("light.nrrd");
+    let o = vicinity(&[
+        "compute",
+        &data("headsq.nrrd"),
+        "-o",
+        out.to_str().unwrap(),
+        "--directions",
+        "12",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for key in [
+        "backend",
+        "adapter",
+        "dims",
+        "directions",
+        "sweeps",
+        "radius",
+        "seconds",
+        "voxel_directions_per_second",
+    ] {
+        assert!(json.get(key).is_some(), "{key} missing from {json}");
+    }
+    assert_eq!(json["backend"], "cpu");
+    assert_eq!(json["dims"], serde_json::json!([64, 64, 93]));
+    assert_eq!(json["directions"], 12);
+    assert_eq!(json["sweeps"], 6);
+    // 100 voxel widths of w = 1.5 mm.
+    assert_eq!(json["radius"], 150.0);
+    let light = vicinity::io::read(&out).unwrap();
+    let input = vicinity::io::read(Path::new(&data("headsq.nrrd"))).unwrap();
+    assert_eq!(light.dims(), input.dims());
+    assert_eq!(light.geometry, input.geometry);
+    let vicinity::Samples::F32(v) = light.samples() else {
+        panic!("float output")
+    };
+    assert!(v.iter().all(|x| (0.0..=1.0).contains(x)));
+    // The library gives the same values.
+    let params = vicinity::Params {
+        directions: 12,
+        ..Default::default()
+    };
+    assert_eq!(&vicinity::compute(&input, &params).unwrap().values, v);
+}
+
+#[test]
+fn built_in_default_and_raw_input_and_physical_radius() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("default.nrrd.gz");
+    let o = vicinity(&[
+        "compute",
+        "-o",
+        out.to_str().unwrap(),
+        "--directions",
+        "12",
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(vicinity::io::read(&out).unwrap().dims(), [64, 64, 93]);
+
+    let raw = dir.path().join("v.raw");
+    let values: Vec<u8> = (0..6 * 5 * 4).map(|i| (i * 37 % 7) as u8).collect();
+    std::fs::write(&raw, &values).unwrap();
+    let out = dir.path().join("raw.nrrd");
+    let o = vicinity(&[
+        "compute",
+        raw.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--raw-dims",
+        "6,5,4",
+        "--raw-type",
+        "u8",
+        "--raw-spacing",
+        "0.5,0.5,2",
+        "--radius",
+        "3mm",
+        "--occlusion",
+        "binary",
+        "--no-step-heuristic",
+        "--json",
+        "--directions",
+        "42",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(json["radius"], 3.0);
+    assert_eq!(json["radius_voxels"], 6.0);
+    assert_eq!(json["occlusion"], "binary");
+    assert_eq!(vicinity::io::read(&out).unwrap().spacing(), [0.5, 0.5, 2.0]);
+}
+
+/// Bad input: one line on stderr naming the problem (and the file, where there is one), exit
+/// code 2, and no output file, not even a partial one.
+#[test]
+fn bad_input_exits_2_with_one_line_and_no_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let truncated = dir.path().join("truncated.nrrd");
+    std::fs::write(
+        &truncated,
+        b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 4 4 4\nencoding: raw\n\n\x01\x02",
+    )
+    .unwrap();
+    let nan = dir.path().join("nan.nrrd");
+    let mut nan_bytes =
+        b"NRRD0004\ntype: float\ndimension: 3\nsizes: 2 1 1\nendian: little\nencoding: raw\n\n"
+            .to_vec();
+    nan_bytes.extend(1.0f32.to_le_bytes());
+    nan_bytes.extend(f32::NAN.to_le_bytes());
+    std::fs::write(&nan, nan_bytes).unwrap();
+    let raw = dir.path().join("short.raw");
+    std::fs::write(&raw, [0u8; 10]).unwrap();
+    let headsq = data("headsq.nrrd");
+    let t = truncated.to_str().unwrap();
+    let n = nan.to_str().unwrap();
+    let r = raw.to_str().unwrap();
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec![t], "truncated"),
+        (vec![n], "non-finite value NaN at voxel (1, 0, 0)"),
+        (vec!["/nonexistent/volume.nrrd"], "/nonexistent/volume.nrrd"),
+        (
+            vec![r, "--raw-dims", "4,4,4", "--raw-type", "u8"],
+            "short.raw",
+        ),
+        (
+            vec![r, "--raw-dims", "4,4", "--raw-type", "u8"],
+            "--raw-dims",
+        ),
+        (
+            vec![r, "--raw-dims", "2,5,1", "--raw-type", "u64"],
+            "--raw-type",
+        ),
+        (
+            vec![r, "--raw-dims", "2,5,1"],
+            "both --raw-dims and --raw-type",
+        ),
+        (vec![&headsq, "--directions", "100"], "--directions 100"),
+        (vec![&headsq, "--radius", "0"], "radius"),
+        (vec![&headsq, "--radius", "ten"], "--radius"),
+        (vec![&headsq, "--radius=-5mm"], "radius"),
+        (vec![&headsq, "--step-distance", "1000"], "step distance"),
+        (vec![&headsq, "--step-tangent", "NaN"], "tangent"),
+    ];
+    for (args, needle) in cases {
+        let out = dir.path().join("out.nrrd");
+        let mut full = vec!["compute"];
+        full.extend(&args);
+        full.extend(["-o", out.to_str().unwrap()]);
+        if !args.contains(&"--directions") {
+            full.extend(["--directions", "12"]);
+        }
+        let o = vicinity(&full);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {stderr}");
+        assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: {stderr}");
+        assert!(
+            stderr.contains(needle),
+            "{args:?}: {stderr:?} lacks {needle:?}"
+        );
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        assert!(!out.exists(), "{args:?} left an output file");
+        let leftovers: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+            .collect();
+        assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+    }
+}
+
+#[test]
+fn gpu_backend_fails_clearly_until_it_exists() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o.nrrd");
+    let o = vicinity(&[
+        "compute",
+        "-o",
+        out.to_str().unwrap(),
+        "--backend",
+        "gpu",
+        "--directions",
+        "12",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no GPU backend"));
+    assert!(!out.exists());
+}
