@@ -73,7 +73,7 @@ impl LineSet {
             let n_b = dims[b] as i32;
             // Keys k with 0 <= k + o(t) < n_b for some t.
             key_min[s] = -hi;
-            key_count[s] = (n_b - 1 - lo - (-hi) + 1) as usize;
+            key_count[s] = (n_b + hi - lo) as usize;
             let increasing = o[n_a - 1] >= o[0];
             key_ranges[s] = (0..key_count[s])
                 .map(|i| {

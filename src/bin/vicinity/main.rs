@@ -132,14 +132,15 @@ struct Failure {
 
 impl From<Error> for Failure {
     fn from(e: Error) -> Self {
-        let code = match e {
-            Error::Io { .. } | Error::BackendUnavailable(_) => 1,
-            _ => 2,
-        };
-        // An input file that cannot be opened is bad input too.
         let code = match &e {
-            Error::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => 2,
-            _ => code,
+            // An input that cannot be opened is bad input; other I/O failures (a full disk, an
+            // unwritable output folder) and a missing backend are not.
+            Error::Io { source, .. } => match source.kind() {
+                std::io::ErrorKind::NotFound => 2,
+                _ => 1,
+            },
+            Error::BackendUnavailable(_) => 1,
+            _ => 2,
         };
         Failure {
             code,
