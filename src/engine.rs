@@ -6,7 +6,7 @@ use glam::DVec3;
 
 use crate::cpu::sweep::{sweep, Accum, SweepConsts};
 use crate::directions::DirectionSet;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::field::{Field, Ranks};
 use crate::heuristic::StepTest;
 use crate::lines::LineSet;
@@ -36,6 +36,10 @@ pub struct RunStats {
     pub radius_voxels: f64,
     /// Wall time of the computation (normals, ranks, sweeps, ratio), excluding file I/O.
     pub seconds: f64,
+    /// GPU runs: line walks whose on-chip ring overflowed and were redone from global memory.
+    pub overflowed_lines: Option<u64>,
+    /// GPU runs: depth of the on-chip ring.
+    pub ring_depth: Option<u32>,
 }
 
 impl RunStats {
@@ -74,18 +78,9 @@ pub fn compute_with_directions(
         .copied()
         .fold(f64::INFINITY, f64::min);
     let radius = params.validate(w)?;
-    match params.backend {
-        Backend::Cpu | Backend::Auto => {}
-        Backend::Gpu => {
-            return Err(Error::BackendUnavailable(
-                "this build has no GPU backend yet; use --backend cpu or auto".into(),
-            ))
-        }
-    }
     let start = Instant::now();
     let field = Field::new(volume)?;
-    let values = accumulate(&field, directions, params, radius, progress);
-    let stats = RunStats {
+    let mut stats = RunStats {
         backend: "cpu",
         adapter: None,
         dims: volume.dims(),
@@ -93,8 +88,31 @@ pub fn compute_with_directions(
         sweeps: directions.pairs().len(),
         radius,
         radius_voxels: radius / w,
-        seconds: start.elapsed().as_secs_f64(),
+        seconds: 0.0,
+        overflowed_lines: None,
+        ring_depth: None,
     };
+    let values = match open_gpu(params.backend)? {
+        #[cfg(feature = "gpu")]
+        Some(gpu) => {
+            let (values, light) = crate::gpu::compute_values(
+                &gpu,
+                &field,
+                directions,
+                params,
+                radius,
+                crate::gpu::GpuOptions::default(),
+            )?;
+            progress(directions.pairs().len(), directions.pairs().len());
+            stats.backend = "gpu";
+            stats.adapter = Some(gpu.adapter_description());
+            stats.overflowed_lines = Some(light.overflowed_walks);
+            stats.ring_depth = Some(light.ring_depth);
+            values
+        }
+        _ => accumulate(&field, directions, params, radius, progress),
+    };
+    stats.seconds = start.elapsed().as_secs_f64();
     Ok((
         LightVolume {
             dims: volume.dims(),
@@ -103,6 +121,29 @@ pub fn compute_with_directions(
         },
         stats,
     ))
+}
+
+#[cfg(feature = "gpu")]
+type OpenGpu = Option<crate::gpu::Gpu>;
+#[cfg(not(feature = "gpu"))]
+type OpenGpu = Option<std::convert::Infallible>;
+
+/// The GPU for a backend choice: `Gpu` needs an adapter (lavapipe counts); `Auto` takes a
+/// hardware GPU when there is one (on a software rasteriser the CPU path is faster).
+fn open_gpu(backend: Backend) -> Result<OpenGpu> {
+    match backend {
+        Backend::Cpu => Ok(None),
+        #[cfg(feature = "gpu")]
+        Backend::Gpu => crate::gpu::Gpu::new(false).map(Some),
+        #[cfg(feature = "gpu")]
+        Backend::Auto => Ok(crate::gpu::Gpu::new(true).ok()),
+        #[cfg(not(feature = "gpu"))]
+        Backend::Gpu => Err(crate::error::Error::BackendUnavailable(
+            "this build has no GPU backend (built without the `gpu` feature)".into(),
+        )),
+        #[cfg(not(feature = "gpu"))]
+        Backend::Auto => Ok(None),
+    }
 }
 
 /// All sweeps on the CPU, then Ẽ = Σ L·c / Σ L_max·c (1 where the denominator is 0).

@@ -20,6 +20,8 @@ pub mod directions;
 pub mod engine;
 pub mod error;
 pub mod field;
+#[cfg(feature = "gpu")]
+pub mod gpu;
 pub mod heuristic;
 pub mod io;
 pub mod lines;

@@ -193,7 +193,7 @@ fn bad_input_exits_2_with_one_line_and_no_output() {
 }
 
 #[test]
-fn gpu_backend_fails_clearly_until_it_exists() {
+fn gpu_backend_runs_or_fails_clearly() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("o.nrrd");
     let o = vicinity(&[
@@ -204,8 +204,22 @@ fn gpu_backend_fails_clearly_until_it_exists() {
         "gpu",
         "--directions",
         "12",
+        "--json",
     ]);
-    assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("no GPU backend"));
-    assert!(!out.exists());
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    if o.status.success() {
+        let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(json["backend"], "gpu");
+        assert!(json["adapter"].as_str().is_some_and(|a| !a.is_empty()));
+        assert!(json["overflowed_lines"].is_u64());
+        assert!(out.exists());
+    } else {
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "CI needs an adapter: {stderr}"
+        );
+        assert_eq!(o.status.code(), Some(1));
+        assert!(stderr.contains("no GPU adapter"), "{stderr}");
+        assert!(!out.exists());
+    }
 }

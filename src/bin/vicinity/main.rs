@@ -311,6 +311,8 @@ fn compute(args: ComputeArgs) -> Result<(), Failure> {
             "threads": rayon::current_num_threads(),
             "seconds": stats.seconds,
             "voxel_directions_per_second": rate,
+            "overflowed_lines": stats.overflowed_lines,
+            "ring_depth": stats.ring_depth,
         });
         println!("{report}");
     } else if !args.quiet {

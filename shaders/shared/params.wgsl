@@ -1,0 +1,56 @@
+// Structs shared by the vicinity kernels.
+// Keep in sync with `Globals` and `SweepParams` in src/gpu/layout.rs (checked by
+// `tests/gpu_layout.rs` against naga's layout of these structs).
+
+// Per run.
+struct Globals {
+    voxel_count: u32,
+    // 1: all-or-nothing occlusion, 0: partial.
+    binary: u32,
+    // 1: step heuristic on.
+    heuristic: u32,
+    // Fixed-point tangent threshold (src/heuristic.rs).
+    tangent_q: i32,
+    // Largest |Δ| in the heuristic tables; each axis's table has 2·max_steps + 1 entries.
+    max_steps: u32,
+    // Invocations of the fallback kernel (grid-stride over the overflow list).
+    fallback_threads: u32,
+    // Entries of each fallback invocation's global-memory stack.
+    fallback_depth: u32,
+    _pad0: u32,
+}
+
+// Per sweep (one direction pair), at a 256-byte dynamic offset.
+struct SweepParams {
+    omega_x: f32,
+    omega_y: f32,
+    omega_z: f32,
+    // λ: physical length of one step.
+    step: f32,
+    radius: f32,
+    // R: the largest k with k·λ ≤ r.
+    reach: u32,
+    // K: heuristic window along this sweep's dominant axis (0 without the heuristic).
+    lag: u32,
+    axis: u32,
+    other0: u32,
+    other1: u32,
+    key_count0: u32,
+    key_count1: u32,
+    key_min0: i32,
+    key_min1: i32,
+    stride0: u32,
+    stride1: u32,
+    // Where this sweep's base_index, o_0 and o_1 tables start in `tables` (n_a entries each).
+    table_offset: u32,
+    n_a: u32,
+    // Where this sweep's key ranges (start, end pairs) start in `ranges`, per other axis.
+    range_offset0: u32,
+    range_offset1: u32,
+    line_count: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
+
+const FIXED_ONE: i32 = 16384;

@@ -1,0 +1,570 @@
+//! The wgpu backend: one compute invocation per discrete line (`shaders/sweep.wgsl`), a
+//! global-memory fallback for walks whose fixed-depth ring overflows, and a finalize pass
+//! (`shaders/finalize.wgsl`). The direction set, line tables and step-test tables come from the
+//! CPU (`lines.rs`, `heuristic.rs`), so the GPU walks exactly the lines the CPU walks and makes
+//! the same integer heuristic decisions.
+//!
+//! ## The ring's depth
+//! A stack entry is a position p' ≥ p + K + 1 ahead of the walk that is still within reach,
+//! p' ≤ p + R with R = ⌊r/λ⌋, so at most R − K entries are ever live (and never more than the
+//! line has distinct values). The ring is sized to the largest R − K over the run's sweeps,
+//! capped at [`MAX_RING_DEPTH`]; only lines with more live entries than that (long monotone ramps
+//! with a large r) overflow, and they are redone exactly by the fallback.
+
+pub mod layout;
+
+use std::num::NonZeroU64;
+
+use wgpu::util::DeviceExt;
+
+use crate::cpu::sweep::reach_steps;
+use crate::directions::DirectionSet;
+use crate::error::{Error, Result};
+use crate::field::{Field, Ranks};
+use crate::heuristic::StepTest;
+use crate::lines::LineSet;
+use crate::params::{Occlusion, Params};
+use layout::{Globals, SweepParams};
+
+/// Largest ring depth compiled into the kernel (entries of 8 bytes in private memory).
+pub const MAX_RING_DEPTH: u32 = 64;
+/// Invocations of the fallback kernel.
+const FALLBACK_THREADS: u32 = 1024;
+/// Sweeps recorded per submission: keeps each submission short enough for a desktop GPU's
+/// watchdog on large volumes.
+const SWEEPS_PER_SUBMIT: usize = 8;
+const WORKGROUP: u32 = 64;
+
+/// A wgpu device and queue, with what the adapter says about itself.
+pub struct Gpu {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub info: wgpu::AdapterInfo,
+}
+
+impl Gpu {
+    /// Opens an adapter: any (lavapipe counts) or, with `hardware_only`, only a real GPU.
+    pub fn new(hardware_only: bool) -> Result<Gpu> {
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
+        let adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
+        let rank = |a: &wgpu::Adapter| match a.get_info().device_type {
+            wgpu::DeviceType::DiscreteGpu => 0,
+            wgpu::DeviceType::IntegratedGpu => 1,
+            wgpu::DeviceType::VirtualGpu | wgpu::DeviceType::Other => 2,
+            wgpu::DeviceType::Cpu => 3,
+        };
+        let adapter = adapters
+            .into_iter()
+            .filter(|a| !hardware_only || rank(a) < 3)
+            .min_by_key(rank)
+            .ok_or_else(|| {
+                Error::BackendUnavailable(if hardware_only {
+                    "no hardware GPU adapter found".into()
+                } else {
+                    "no GPU adapter found (install a Vulkan driver, e.g. Mesa lavapipe: apt-get install mesa-vulkan-drivers libvulkan1)".into()
+                })
+            })?;
+        let info = adapter.get_info();
+        let limits = adapter.limits();
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("vicinity"),
+            required_features: wgpu::Features::empty(),
+            required_limits: wgpu::Limits {
+                max_storage_buffer_binding_size: limits.max_storage_buffer_binding_size,
+                max_buffer_size: limits.max_buffer_size,
+                max_storage_buffers_per_shader_stage: 8,
+                ..wgpu::Limits::downlevel_defaults()
+            },
+            ..Default::default()
+        }))
+        .map_err(|e| Error::BackendUnavailable(format!("{}: {e}", info.name)))?;
+        Ok(Gpu {
+            device,
+            queue,
+            info,
+        })
+    }
+
+    /// Wraps a device and queue the caller already owns (a renderer's).
+    pub fn from_device(device: wgpu::Device, queue: wgpu::Queue, info: wgpu::AdapterInfo) -> Gpu {
+        Gpu {
+            device,
+            queue,
+            info,
+        }
+    }
+
+    /// "name (driver driver_info)".
+    pub fn adapter_description(&self) -> String {
+        format!(
+            "{} ({:?}, {} {})",
+            self.info.name, self.info.device_type, self.info.driver, self.info.driver_info
+        )
+    }
+}
+
+/// Knobs of the GPU run.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct GpuOptions {
+    /// Force the ring depth (tests use tiny rings to exercise the fallback); None sizes it from r.
+    pub ring_depth: Option<u32>,
+}
+
+/// A light volume that stays on the device.
+pub struct GpuLight {
+    /// Ẽ per voxel as f32, x fastest (usage STORAGE | COPY_SRC).
+    pub buffer: wgpu::Buffer,
+    pub dims: [usize; 3],
+    /// Line walks (one sense of one line) that overflowed the ring and were redone exactly.
+    pub overflowed_walks: u64,
+    pub ring_depth: u32,
+}
+
+fn gpu_error(what: &str, e: impl std::fmt::Display) -> Error {
+    Error::BackendUnavailable(format!("GPU {what}: {e}"))
+}
+
+/// Runs every sweep on the GPU; the result stays in a device buffer.
+pub fn compute_light(
+    gpu: &Gpu,
+    field: &Field,
+    directions: &DirectionSet,
+    params: &Params,
+    radius: f64,
+    options: GpuOptions,
+) -> Result<GpuLight> {
+    let device = &gpu.device;
+    let n = field.len();
+    let limits = device.limits();
+    let step_test = params
+        .step_heuristic
+        .map(|h| StepTest::new(h, field.spacing, field.voxel_width));
+
+    // Line tables of every sweep, concatenated.
+    let sets: Vec<LineSet> = directions
+        .pairs()
+        .iter()
+        .map(|&w| LineSet::new(w, field.dims, field.spacing))
+        .collect();
+    let mut tables: Vec<i32> = Vec::new();
+    let mut ranges: Vec<u32> = Vec::new();
+    let mut sweeps: Vec<SweepParams> = Vec::new();
+    let mut needed_depth = 1u32;
+    let mut max_lines = 0usize;
+    for set in &sets {
+        let reach = reach_steps(radius, set.step);
+        let lag = step_test.as_ref().map_or(0, |t| t.window[set.axis]);
+        needed_depth = needed_depth.max(reach.saturating_sub(lag).min(u32::MAX as usize) as u32);
+        let table_offset = tables.len() as u32;
+        tables.extend(set.base_index.iter().map(|&b| b as i32));
+        tables.extend(&set.offsets[0]);
+        tables.extend(&set.offsets[1]);
+        let range_offset0 = ranges.len() as u32;
+        ranges.extend(set.key_ranges[0].iter().flatten());
+        let range_offset1 = ranges.len() as u32;
+        ranges.extend(set.key_ranges[1].iter().flatten());
+        max_lines = max_lines.max(set.line_count());
+        sweeps.push(SweepParams {
+            omega_x: set.omega.x as f32,
+            omega_y: set.omega.y as f32,
+            omega_z: set.omega.z as f32,
+            step: set.step as f32,
+            radius: radius as f32,
+            reach: reach.min(u32::MAX as usize / 2) as u32,
+            lag: lag as u32,
+            axis: set.axis as u32,
+            other0: set.others[0] as u32,
+            other1: set.others[1] as u32,
+            key_count0: set.key_count[0] as u32,
+            key_count1: set.key_count[1] as u32,
+            key_min0: set.key_min[0],
+            key_min1: set.key_min[1],
+            stride0: set.strides[0] as u32,
+            stride1: set.strides[1] as u32,
+            table_offset,
+            n_a: set.base_index.len() as u32,
+            range_offset0,
+            range_offset1,
+            line_count: set.line_count() as u32,
+            ..SweepParams::default()
+        });
+    }
+    let ring_depth = options
+        .ring_depth
+        .unwrap_or(needed_depth.min(MAX_RING_DEPTH))
+        .max(1);
+    let max_len = field.dims.iter().copied().max().unwrap_or(1) as u32;
+
+    let (rank_words, packed): (Vec<u32>, bool) = match &field.ranks {
+        Ranks::U8(r) => (pack16(r.iter().map(|&x| x as u32)), true),
+        Ranks::U16(r) => (pack16(r.iter().map(|&x| x as u32)), true),
+        Ranks::U32(r) => (r.clone(), false),
+    };
+    let normals: Vec<f32> = field.normals.iter().flatten().copied().collect();
+    let lut: Vec<i32> = match &step_test {
+        Some(t) => t.table.iter().flatten().copied().collect(),
+        None => vec![0; 3],
+    };
+    let globals = Globals {
+        voxel_count: n as u32,
+        binary: (params.occlusion == Occlusion::Binary) as u32,
+        heuristic: step_test.is_some() as u32,
+        tangent_q: step_test.as_ref().map_or(0, |t| t.tangent),
+        max_steps: step_test.as_ref().map_or(0, |t| t.max_steps as u32),
+        fallback_threads: FALLBACK_THREADS,
+        fallback_depth: max_len,
+        _pad0: 0,
+    };
+
+    // Every binding must fit one storage binding (splitting larger volumes is not built yet).
+    let accum_bytes = 8 * n as u64;
+    let largest = [
+        accum_bytes,
+        12 * n as u64,
+        4 * rank_words.len() as u64,
+        4 * tables.len() as u64,
+    ];
+    let largest = largest.into_iter().max().unwrap();
+    if largest > limits.max_storage_buffer_binding_size {
+        return Err(Error::BackendUnavailable(format!(
+            "volume needs a {largest}-byte storage binding, the adapter allows {}; use --backend cpu",
+            limits.max_storage_buffer_binding_size
+        )));
+    }
+
+    let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+    let oom = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+    let storage = |label: &str, contents: &[u8], extra: wgpu::BufferUsages| {
+        device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents,
+            usage: wgpu::BufferUsages::STORAGE | extra,
+        })
+    };
+    let align = limits.min_uniform_buffer_offset_alignment.max(256) as usize;
+    let mut sweep_bytes = vec![0u8; align * sweeps.len()];
+    for (i, sp) in sweeps.iter().enumerate() {
+        sweep_bytes[i * align..i * align + std::mem::size_of::<SweepParams>()]
+            .copy_from_slice(bytemuck::bytes_of(sp));
+    }
+    let globals_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("vicinity.globals"),
+        contents: bytemuck::bytes_of(&globals),
+        usage: wgpu::BufferUsages::UNIFORM,
+    });
+    let sweep_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("vicinity.sweep_params"),
+        contents: &sweep_bytes,
+        usage: wgpu::BufferUsages::UNIFORM,
+    });
+    let none = wgpu::BufferUsages::empty();
+    let ranks_buf = storage("vicinity.ranks", bytemuck::cast_slice(&rank_words), none);
+    let normals_buf = storage("vicinity.normals", bytemuck::cast_slice(&normals), none);
+    let tables_buf = storage("vicinity.tables", bytemuck::cast_slice(&tables), none);
+    let ranges_buf = storage("vicinity.ranges", bytemuck::cast_slice(&ranges), none);
+    let lut_buf = storage("vicinity.lut", bytemuck::cast_slice(&lut), none);
+    let accum_buf = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("vicinity.accum"),
+        size: accum_bytes,
+        usage: wgpu::BufferUsages::STORAGE,
+        mapped_at_creation: false,
+    });
+    // Every walk of the widest sweep could overflow: the list never runs out.
+    let capacity = 2 * max_lines as u32;
+    let mut overflow_init = vec![0u32; 4 + 2 * capacity as usize];
+    overflow_init[2] = capacity;
+    let overflow_buf = storage(
+        "vicinity.overflow",
+        bytemuck::cast_slice(&overflow_init),
+        wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+    );
+    let spill_buf = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("vicinity.spill"),
+        size: (FALLBACK_THREADS as u64) * 2 * max_len as u64 * 4,
+        usage: wgpu::BufferUsages::STORAGE,
+        mapped_at_creation: false,
+    });
+    let light_buf = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("vicinity.light"),
+        size: 4 * n as u64,
+        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+        mapped_at_creation: false,
+    });
+
+    let sweep_module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some("vicinity.sweep"),
+        source: wgpu::ShaderSource::Wgsl(layout::shader_source("sweep", ring_depth).into()),
+    });
+    let finalize_module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some("vicinity.finalize"),
+        source: wgpu::ShaderSource::Wgsl(layout::shader_source("finalize", 1).into()),
+    });
+    let entry =
+        |binding: u32, ty: wgpu::BufferBindingType, dynamic: bool| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty,
+                has_dynamic_offset: dynamic,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+    let read = wgpu::BufferBindingType::Storage { read_only: true };
+    let write = wgpu::BufferBindingType::Storage { read_only: false };
+    let uniform = wgpu::BufferBindingType::Uniform;
+    let sweep_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("vicinity.sweep"),
+        entries: &[
+            entry(0, uniform, false),
+            entry(1, uniform, true),
+            entry(2, read, false),
+            entry(3, read, false),
+            entry(4, read, false),
+            entry(5, read, false),
+            entry(6, read, false),
+            entry(7, write, false),
+            entry(8, write, false),
+            entry(9, write, false),
+        ],
+    });
+    let finalize_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("vicinity.finalize"),
+        entries: &[
+            entry(0, uniform, false),
+            entry(1, read, false),
+            entry(2, write, false),
+        ],
+    });
+    let pipeline = |label: &str,
+                    layout: &wgpu::BindGroupLayout,
+                    module: &wgpu::ShaderModule,
+                    entry_point: &str,
+                    constants: &[(&str, f64)]| {
+        let pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some(label),
+            bind_group_layouts: &[Some(layout)],
+            immediate_size: 0,
+        });
+        device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(label),
+            layout: Some(&pl),
+            module,
+            entry_point: Some(entry_point),
+            compilation_options: wgpu::PipelineCompilationOptions {
+                constants,
+                ..Default::default()
+            },
+            cache: None,
+        })
+    };
+    let packed_c = if packed { 1.0 } else { 0.0 };
+    let sweep_pipeline = pipeline(
+        "vicinity.sweep",
+        &sweep_layout,
+        &sweep_module,
+        "sweep",
+        &[("FALLBACK", 0.0), ("PACKED", packed_c)],
+    );
+    let fallback_pipeline = pipeline(
+        "vicinity.sweep_fallback",
+        &sweep_layout,
+        &sweep_module,
+        "sweep",
+        &[("FALLBACK", 1.0), ("PACKED", packed_c)],
+    );
+    let finalize_pipeline = pipeline(
+        "vicinity.finalize",
+        &finalize_layout,
+        &finalize_module,
+        "finalize",
+        &[],
+    );
+
+    let sweep_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("vicinity.sweep"),
+        layout: &sweep_layout,
+        entries: &[
+            wgpu::BindGroupEntry {
+                binding: 0,
+                resource: wgpu::Buffer::as_entire_binding(&globals_buf),
+            },
+            wgpu::BindGroupEntry {
+                binding: 1,
+                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                    buffer: &sweep_buf,
+                    offset: 0,
+                    size: NonZeroU64::new(std::mem::size_of::<SweepParams>() as u64),
+                }),
+            },
+            wgpu::BindGroupEntry {
+                binding: 2,
+                resource: wgpu::Buffer::as_entire_binding(&ranks_buf),
+            },
+            wgpu::BindGroupEntry {
+                binding: 3,
+                resource: wgpu::Buffer::as_entire_binding(&normals_buf),
+            },
+            wgpu::BindGroupEntry {
+                binding: 4,
+                resource: wgpu::Buffer::as_entire_binding(&tables_buf),
+            },
+            wgpu::BindGroupEntry {
+                binding: 5,
+                resource: wgpu::Buffer::as_entire_binding(&ranges_buf),
+            },
+            wgpu::BindGroupEntry {
+                binding: 6,
+                resource: wgpu::Buffer::as_entire_binding(&lut_buf),
+            },
+            wgpu::BindGroupEntry {
+                binding: 7,
+                resource: wgpu::Buffer::as_entire_binding(&accum_buf),
+            },
+            wgpu::BindGroupEntry {
+                binding: 8,
+                resource: wgpu::Buffer::as_entire_binding(&overflow_buf),
+            },
+            wgpu::BindGroupEntry {
+                binding: 9,
+                resource: wgpu::Buffer::as_entire_binding(&spill_buf),
+            },
+        ],
+    });
+    let finalize_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("vicinity.finalize"),
+        layout: &finalize_layout,
+        entries: &[
+            wgpu::BindGroupEntry {
+                binding: 0,
+                resource: wgpu::Buffer::as_entire_binding(&globals_buf),
+            },
+            wgpu::BindGroupEntry {
+                binding: 1,
+                resource: wgpu::Buffer::as_entire_binding(&accum_buf),
+            },
+            wgpu::BindGroupEntry {
+                binding: 2,
+                resource: wgpu::Buffer::as_entire_binding(&light_buf),
+            },
+        ],
+    });
+
+    let max_groups = limits.max_compute_workgroups_per_dimension;
+    let grid = |threads: u32| {
+        let groups = threads.div_ceil(WORKGROUP).max(1);
+        let x = groups.min(max_groups);
+        (x, groups.div_ceil(x))
+    };
+    for chunk in (0..sweeps.len())
+        .collect::<Vec<_>>()
+        .chunks(SWEEPS_PER_SUBMIT)
+    {
+        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("vicinity.sweeps"),
+        });
+        for &i in chunk {
+            {
+                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("vicinity.sweep"),
+                    timestamp_writes: None,
+                });
+                let offset = (i * align) as u32;
+                pass.set_bind_group(0, &sweep_group, &[offset]);
+                pass.set_pipeline(&sweep_pipeline);
+                let (x, y) = grid(sweeps[i].line_count);
+                pass.dispatch_workgroups(x, y, 1);
+                pass.set_pipeline(&fallback_pipeline);
+                pass.dispatch_workgroups(FALLBACK_THREADS / WORKGROUP, 1, 1);
+            }
+            // The overflow list starts empty for the next sweep (the running total stays).
+            encoder.clear_buffer(&overflow_buf, 0, Some(4));
+        }
+        gpu.queue.submit([encoder.finish()]);
+        device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| gpu_error("device lost or timed out", e))?;
+    }
+    let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+        label: Some("vicinity.finalize"),
+    });
+    {
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("vicinity.finalize"),
+            timestamp_writes: None,
+        });
+        pass.set_bind_group(0, &finalize_group, &[]);
+        pass.set_pipeline(&finalize_pipeline);
+        let (x, y) = grid(n as u32);
+        pass.dispatch_workgroups(x, y, 1);
+    }
+    gpu.queue.submit([encoder.finish()]);
+    if let Some(e) = pollster::block_on(oom.pop()) {
+        return Err(gpu_error("out of memory", e));
+    }
+    if let Some(e) = pollster::block_on(scope.pop()) {
+        return Err(gpu_error("validation", e));
+    }
+    let counters = read_buffer(gpu, &overflow_buf, 0, 8)?;
+    let total = u32::from_le_bytes(counters[4..8].try_into().unwrap()) as u64;
+    Ok(GpuLight {
+        buffer: light_buf,
+        dims: field.dims,
+        overflowed_walks: total,
+        ring_depth,
+    })
+}
+
+/// Two 16-bit ranks per word, the first in the low half.
+fn pack16(values: impl Iterator<Item = u32>) -> Vec<u32> {
+    let v: Vec<u32> = values.collect();
+    v.chunks(2)
+        .map(|c| c[0] | (c.get(1).copied().unwrap_or(0) << 16))
+        .collect()
+}
+
+/// Copies `size` bytes at `offset` of a COPY_SRC buffer back to the host.
+pub fn read_buffer(gpu: &Gpu, buffer: &wgpu::Buffer, offset: u64, size: u64) -> Result<Vec<u8>> {
+    let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("vicinity.readback"),
+        size,
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let mut encoder = gpu
+        .device
+        .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("vicinity.readback"),
+        });
+    encoder.copy_buffer_to_buffer(buffer, offset, &staging, 0, size);
+    gpu.queue.submit([encoder.finish()]);
+    let (tx, rx) = std::sync::mpsc::channel();
+    staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
+        let _ = tx.send(r);
+    });
+    gpu.device
+        .poll(wgpu::PollType::wait_indefinitely())
+        .map_err(|e| gpu_error("device lost or timed out", e))?;
+    rx.recv()
+        .map_err(|e| gpu_error("readback", e))?
+        .map_err(|e| gpu_error("readback", e))?;
+    let bytes = staging
+        .get_mapped_range(..)
+        .map_err(|e| gpu_error("readback", e))?
+        .to_vec();
+    Ok(bytes)
+}
+
+/// Runs on the GPU and reads Ẽ back.
+pub fn compute_values(
+    gpu: &Gpu,
+    field: &Field,
+    directions: &DirectionSet,
+    params: &Params,
+    radius: f64,
+    options: GpuOptions,
+) -> Result<(Vec<f32>, GpuLight)> {
+    let light = compute_light(gpu, field, directions, params, radius, options)?;
+    let bytes = read_buffer(gpu, &light.buffer, 0, 4 * field.len() as u64)?;
+    Ok((bytemuck::cast_slice(&bytes).to_vec(), light))
+}

@@ -1,0 +1,202 @@
+//! GPU (wgpu, here Mesa lavapipe) against the CPU sweep: random volumes, stiff stack cases, forced
+//! ring overflow, real scans. With CI=true a missing adapter is a failure, never a silent skip.
+//!
+//! Tolerance 1e-5 on Ẽ: the GPU forms cosines, L and the two sums in f32 and the CPU in f64. Each
+//! f32 term carries a relative error of a few 2⁻²⁴ and a sequential f32 sum of k terms at most
+//! k·2⁻²⁴ (k ≤ 81 for the 162 directions used here: 4.8e-6), for numerator and denominator alike.
+//! Blocking decisions are exact on both (same lines, ranks and integer step test), so nothing
+//! larger than rounding can differ.
+#![cfg(feature = "gpu")]
+
+mod common;
+
+use common::{random_volume, Rng};
+use vicinity::field::Field;
+use vicinity::gpu::{compute_values, Gpu, GpuOptions};
+use vicinity::{DirectionSet, Occlusion, Params, Radius, Samples, StepHeuristic, Volume};
+
+fn gpu() -> Option<Gpu> {
+    match Gpu::new(false) {
+        Ok(g) => Some(g),
+        Err(e) if std::env::var("CI").as_deref() == Ok("true") => {
+            panic!("CI=true but no GPU adapter: {e}")
+        }
+        Err(e) => {
+            eprintln!("SKIPPED: {e}");
+            None
+        }
+    }
+}
+
+/// Runs both backends; returns the number of overflowed walks. Writes both volumes under
+/// target/test-artifacts/ on a mismatch.
+fn check(
+    gpu: &Gpu,
+    name: &str,
+    volume: &Volume,
+    dirs: &DirectionSet,
+    params: &Params,
+    options: GpuOptions,
+) -> u64 {
+    let (cpu, _) = vicinity::compute_with_directions(
+        volume,
+        dirs,
+        &Params {
+            backend: vicinity::Backend::Cpu,
+            ..params.clone()
+        },
+        &mut |_, _| {},
+    )
+    .unwrap();
+    let field = Field::new(volume).unwrap();
+    let radius = params.validate(field.voxel_width).unwrap();
+    let (values, light) = compute_values(gpu, &field, dirs, params, radius, options).unwrap();
+    let worst = cpu
+        .values
+        .iter()
+        .zip(&values)
+        .enumerate()
+        .map(|(i, (a, b))| (i, (a - b).abs()))
+        .fold((0, 0f32), |m, x| if x.1 > m.1 { x } else { m });
+    if worst.1 > 1e-5 || values.iter().any(|v| !(0.0..=1.0).contains(v)) {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/test-artifacts");
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut gpu_light = cpu.clone();
+        gpu_light.values = values.clone();
+        let (pc, pg) = (
+            dir.join(format!("{name}-cpu.nrrd")),
+            dir.join(format!("{name}-gpu.nrrd")),
+        );
+        vicinity::io::nrrd::write(&pc, &cpu, false).unwrap();
+        vicinity::io::nrrd::write(&pg, &gpu_light, false).unwrap();
+        panic!(
+            "{name}: voxel {:?}: cpu {} gpu {} (|Δ| = {}); wrote {} and {}",
+            volume.coords(worst.0),
+            cpu.values[worst.0],
+            values[worst.0],
+            worst.1,
+            pc.display(),
+            pg.display()
+        );
+    }
+    light.overflowed_walks
+}
+
+#[test]
+fn random_volumes_match_the_cpu() {
+    let Some(gpu) = gpu() else { return };
+    for seed in 0..40u64 {
+        let mut rng = Rng(seed * 0x9E37_79B9 + 17);
+        let volume = random_volume(&mut rng, 32, 8_000);
+        let pairs: Vec<_> = (0..rng.int(1, 4)).map(|_| rng.direction()).collect();
+        let dirs = DirectionSet::from_pairs(&pairs).unwrap();
+        let extent = volume.dims().iter().copied().max().unwrap() as f64;
+        let params = Params {
+            radius: Radius::Voxels(rng.range(0.5, 2.0 * extent)),
+            occlusion: if rng.chance(0.5) {
+                Occlusion::Partial
+            } else {
+                Occlusion::Binary
+            },
+            step_heuristic: match rng.int(0, 2) {
+                0 => None,
+                1 => Some(StepHeuristic {
+                    distance: rng.range(0.5, 6.0),
+                    tangent: rng.range(0.0, 3.0),
+                }),
+                _ => Some(StepHeuristic::default()),
+            },
+            ..Params::default()
+        };
+        let ring = if rng.chance(0.3) {
+            Some(rng.int(1, 4) as u32)
+        } else {
+            None
+        };
+        check(
+            &gpu,
+            &format!("random-{seed}"),
+            &volume,
+            &dirs,
+            &params,
+            GpuOptions { ring_depth: ring },
+        );
+    }
+}
+
+fn ramp(dims: [usize; 3], slope: [f64; 3], levels: Option<f64>) -> Volume {
+    let mut v = Vec::new();
+    for k in 0..dims[2] {
+        for j in 0..dims[1] {
+            for i in 0..dims[0] {
+                let x = slope[0] * i as f64 + slope[1] * j as f64 + slope[2] * k as f64;
+                v.push(match levels {
+                    Some(q) => (x / q).floor() as f32, // plateaus of equal values
+                    None => x as f32,
+                });
+            }
+        }
+    }
+    Volume::from_samples(dims, Samples::F32(v)).unwrap()
+}
+
+/// Monotone ramps are the deepest stacks: walking down a ramp every voxel is a record. Along
+/// axes and diagonals, with plateaus, r from 1 voxel to beyond the volume, and rings far smaller
+/// than the stack needs so the global-memory fallback must take over; all exact.
+#[test]
+fn stiff_stacks_and_overflow_are_exact() {
+    let Some(gpu) = gpu() else { return };
+    let dirs = DirectionSet::icosphere(42).unwrap();
+    let mut overflowed = 0;
+    let cases: &[([usize; 3], [f64; 3], Option<f64>)] = &[
+        ([48, 6, 6], [1.0, 0.0, 0.0], None),
+        ([6, 6, 48], [0.0, 0.0, -1.0], None),
+        ([20, 20, 20], [1.0, 1.0, 1.0], None),
+        ([24, 24, 8], [1.0, -1.0, 0.0], Some(3.0)),
+        ([16, 16, 16], [0.0, 0.0, 0.0], None),
+    ];
+    for (c, (dims, slope, levels)) in cases.iter().enumerate() {
+        let volume = ramp(*dims, *slope, *levels);
+        for r in [1.0, 4.0, 200.0] {
+            for heuristic in [None, Some(StepHeuristic::default())] {
+                let params = Params {
+                    radius: Radius::Voxels(r),
+                    step_heuristic: heuristic,
+                    ..Params::default()
+                };
+                for ring in [None, Some(1), Some(3)] {
+                    overflowed += check(
+                        &gpu,
+                        &format!("ramp-{c}-r{r}"),
+                        &volume,
+                        &dirs,
+                        &params,
+                        GpuOptions { ring_depth: ring },
+                    );
+                }
+            }
+        }
+    }
+    assert!(
+        overflowed > 0,
+        "the small rings must have overflowed somewhere"
+    );
+}
+
+#[test]
+fn real_scans_match_the_cpu() {
+    let Some(gpu) = gpu() else { return };
+    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("data");
+    let dirs = DirectionSet::icosphere(162).unwrap();
+    for name in ["headsq.nrrd", "tooth/tooth.nhdr"] {
+        let volume = vicinity::io::read(&data.join(name)).unwrap();
+        check(
+            &gpu,
+            name.split('/').next_back().unwrap(),
+            &volume,
+            &dirs,
+            &Params::default(),
+            GpuOptions::default(),
+        );
+    }
+}
