@@ -40,6 +40,8 @@ pub struct RunStats {
     pub overflowed_lines: Option<u64>,
     /// GPU runs: depth of the on-chip ring.
     pub ring_depth: Option<u32>,
+    /// What a user should hear about (e.g. `auto` falling back to the CPU after a GPU failure).
+    pub warnings: Vec<String>,
 }
 
 impl RunStats {
@@ -91,24 +93,36 @@ pub fn compute_with_directions(
         seconds: 0.0,
         overflowed_lines: None,
         ring_depth: None,
+        warnings: Vec::new(),
     };
     let values = match open_gpu(params.backend)? {
         #[cfg(feature = "gpu")]
         Some(gpu) => {
-            let (values, light) = crate::gpu::compute_values(
+            let run = crate::gpu::compute_values(
                 &gpu,
                 &field,
                 directions,
                 params,
                 radius,
                 crate::gpu::GpuOptions::default(),
-            )?;
-            progress(directions.pairs().len(), directions.pairs().len());
-            stats.backend = "gpu";
-            stats.adapter = Some(gpu.adapter_description());
-            stats.overflowed_lines = Some(light.overflowed_walks);
-            stats.ring_depth = Some(light.ring_depth);
-            values
+            );
+            match run {
+                Ok((values, light)) => {
+                    progress(directions.pairs().len(), directions.pairs().len());
+                    stats.backend = "gpu";
+                    stats.adapter = Some(gpu.adapter_description());
+                    stats.overflowed_lines = Some(light.overflowed_walks);
+                    stats.ring_depth = Some(light.ring_depth);
+                    values
+                }
+                Err(e) if params.backend == Backend::Auto => {
+                    stats
+                        .warnings
+                        .push(format!("{e}; computing on the CPU instead"));
+                    accumulate(&field, directions, params, radius, progress)
+                }
+                Err(e) => return Err(e),
+            }
         }
         _ => accumulate(&field, directions, params, radius, progress),
     };

@@ -200,3 +200,89 @@ fn real_scans_match_the_cpu() {
         );
     }
 }
+
+/// The renderer hand-off: the 3D texture holds the same Ẽ as the buffer (exactly in R32Float,
+/// to half-precision rounding, ≤ 2⁻¹¹ relative, in R16Float), read back here only to check it.
+#[test]
+fn texture_hand_off_holds_the_light_volume() {
+    use vicinity::gpu::{compute_on_device, read_buffer, LightFormat};
+    let Some(gpu) = gpu() else { return };
+    let volume = vicinity::synthetic::phantom(21);
+    let params = Params {
+        directions: 42,
+        backend: vicinity::Backend::Gpu,
+        ..Params::default()
+    };
+    let cpu = vicinity::compute(
+        &volume,
+        &Params {
+            backend: vicinity::Backend::Cpu,
+            ..params.clone()
+        },
+    )
+    .unwrap();
+    for format in [LightFormat::R32Float, LightFormat::R16Float] {
+        let out = compute_on_device(&gpu, &volume, &params, format).unwrap();
+        let [nx, ny, nz] = volume.dims().map(|d| d as u32);
+        let texel = if format == LightFormat::R16Float {
+            2
+        } else {
+            4
+        };
+        let pitch = (nx * texel).div_ceil(256) * 256;
+        let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: None,
+            size: (pitch * ny * nz) as u64,
+            usage: wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        enc.copy_texture_to_buffer(
+            out.texture.as_image_copy(),
+            wgpu::TexelCopyBufferInfo {
+                buffer: &staging,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(pitch),
+                    rows_per_image: Some(ny),
+                },
+            },
+            out.texture.size(),
+        );
+        gpu.queue.submit([enc.finish()]);
+        let bytes = read_buffer(&gpu, &staging, 0, (pitch * ny * nz) as u64).unwrap();
+        let buffer: Vec<f32> = bytemuck::cast_slice(
+            &read_buffer(&gpu, &out.light.buffer, 0, 4 * volume.len() as u64).unwrap(),
+        )
+        .to_vec();
+        for (i, (&want, &cpu_value)) in buffer.iter().zip(&cpu.values).enumerate() {
+            let [x, y, z] = volume.coords(i).map(|c| c as u32);
+            let at = ((z * ny + y) * pitch + x * texel) as usize;
+            let v = if texel == 2 {
+                f16_to_f32(u16::from_le_bytes([bytes[at], bytes[at + 1]]))
+            } else {
+                f32::from_le_bytes(bytes[at..at + 4].try_into().unwrap())
+            };
+            let tol = if texel == 2 {
+                want * 2f32.powi(-11) + 2f32.powi(-25)
+            } else {
+                0.0
+            };
+            assert!(
+                (v - want).abs() <= tol,
+                "{format:?} voxel {i}: texture {v}, buffer {want}"
+            );
+            assert!((want - cpu_value).abs() <= 1e-5);
+        }
+    }
+}
+
+fn f16_to_f32(h: u16) -> f32 {
+    let e = ((h >> 10) & 0x1F) as i32;
+    let m = (h & 0x3FF) as f32;
+    let s = if h & 0x8000 != 0 { -1.0 } else { 1.0 };
+    s * match e {
+        0 => m * 2f32.powi(-24),
+        _ => (1.0 + m / 1024.0) * 2f32.powi(e - 15),
+    }
+}

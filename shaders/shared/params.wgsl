@@ -54,3 +54,17 @@ struct SweepParams {
 }
 
 const FIXED_ONE: i32 = 16384;
+
+// Texel packing for the 3D texture hand-off (vicinity.texels).
+struct TexelParams {
+    nx: u32,
+    ny: u32,
+    nz: u32,
+    // Row pitch of the staging buffer in u32 words (a multiple of 64: 256 bytes).
+    pitch_words: u32,
+    // 1: R16Float (two texels per word), 0: R32Float.
+    half: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}

@@ -47,12 +47,27 @@ pub struct SweepParams {
     pub _pad2: u32,
 }
 
+/// Texel packing constants (WGSL `TexelParams`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, Pod, Zeroable)]
+pub struct TexelParams {
+    pub nx: u32,
+    pub ny: u32,
+    pub nz: u32,
+    pub pitch_words: u32,
+    pub half: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+    pub _pad2: u32,
+}
+
 /// The WGSL sources, with the shared structs prepended (one include step, no copies).
 pub fn shader_source(kernel: &str, depth: u32) -> String {
     let shared = include_str!("../../shaders/shared/params.wgsl");
     let body = match kernel {
         "sweep" => include_str!("../../shaders/sweep.wgsl"),
         "finalize" => include_str!("../../shaders/finalize.wgsl"),
+        "texels" => include_str!("../../shaders/texels.wgsl"),
         other => panic!("no kernel {other}"),
     };
     format!(

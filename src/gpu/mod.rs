@@ -568,3 +568,158 @@ pub fn compute_values(
     let bytes = read_buffer(gpu, &light.buffer, 0, 4 * field.len() as u64)?;
     Ok((bytemuck::cast_slice(&bytes).to_vec(), light))
 }
+
+/// Texel format of the light texture handed to a renderer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LightFormat {
+    /// Half the memory; Ẽ rounded to 11 significant bits (relative error ≤ 2⁻¹¹).
+    R16Float,
+    R32Float,
+}
+
+/// A light volume on the renderer's device: the f32 buffer and a 3D texture of it.
+pub struct DeviceLight {
+    pub light: GpuLight,
+    /// 3D texture, `dims` texels, usage TEXTURE_BINDING | COPY_SRC | COPY_DST.
+    pub texture: wgpu::Texture,
+}
+
+/// The library call for renderers: computes the light volume of `volume` on `gpu` (which may
+/// wrap the renderer's own device, see [`Gpu::from_device`]) and leaves it there as a buffer and
+/// a 3D texture, with no round trip through host memory.
+pub fn compute_on_device(
+    gpu: &Gpu,
+    volume: &crate::volume::Volume,
+    params: &Params,
+    format: LightFormat,
+) -> Result<DeviceLight> {
+    let field = Field::new(volume)?;
+    let radius = params.validate(field.voxel_width)?;
+    let directions = DirectionSet::icosphere(params.directions)?;
+    let light = compute_light(
+        gpu,
+        &field,
+        &directions,
+        params,
+        radius,
+        GpuOptions::default(),
+    )?;
+    let texture = light_texture(gpu, &light, format)?;
+    Ok(DeviceLight { light, texture })
+}
+
+/// Copies a light buffer into a new 3D texture of `format`, on the device.
+pub fn light_texture(gpu: &Gpu, light: &GpuLight, format: LightFormat) -> Result<wgpu::Texture> {
+    let device = &gpu.device;
+    let [nx, ny, nz] = light.dims.map(|d| d as u32);
+    let half = format == LightFormat::R16Float;
+    let texel_bytes = if half { 2 } else { 4 };
+    let pitch_bytes = (nx * texel_bytes).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT)
+        * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+    let params = layout::TexelParams {
+        nx,
+        ny,
+        nz,
+        pitch_words: pitch_bytes / 4,
+        half: half as u32,
+        ..Default::default()
+    };
+    let words = params.pitch_words as u64 * ny as u64 * nz as u64;
+    let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+    let params_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("vicinity.texel_params"),
+        contents: bytemuck::bytes_of(&params),
+        usage: wgpu::BufferUsages::UNIFORM,
+    });
+    let staging = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("vicinity.texels"),
+        size: 4 * words,
+        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+        mapped_at_creation: false,
+    });
+    let texture = device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("vicinity.light_texture"),
+        size: wgpu::Extent3d {
+            width: nx,
+            height: ny,
+            depth_or_array_layers: nz,
+        },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D3,
+        format: if half {
+            wgpu::TextureFormat::R16Float
+        } else {
+            wgpu::TextureFormat::R32Float
+        },
+        usage: wgpu::TextureUsages::TEXTURE_BINDING
+            | wgpu::TextureUsages::COPY_SRC
+            | wgpu::TextureUsages::COPY_DST,
+        view_formats: &[],
+    });
+    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some("vicinity.texels"),
+        source: wgpu::ShaderSource::Wgsl(layout::shader_source("texels", 1).into()),
+    });
+    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some("vicinity.texels"),
+        layout: None,
+        module: &module,
+        entry_point: Some("texels_main"),
+        compilation_options: Default::default(),
+        cache: None,
+    });
+    let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("vicinity.texels"),
+        layout: &pipeline.get_bind_group_layout(0),
+        entries: &[
+            wgpu::BindGroupEntry {
+                binding: 0,
+                resource: params_buf.as_entire_binding(),
+            },
+            wgpu::BindGroupEntry {
+                binding: 1,
+                resource: light.buffer.as_entire_binding(),
+            },
+            wgpu::BindGroupEntry {
+                binding: 2,
+                resource: staging.as_entire_binding(),
+            },
+        ],
+    });
+    let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+        label: Some("vicinity.texels"),
+    });
+    {
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("vicinity.texels"),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(&pipeline);
+        pass.set_bind_group(0, &group, &[]);
+        let groups = (words as u32).div_ceil(WORKGROUP).max(1);
+        let x = groups.min(device.limits().max_compute_workgroups_per_dimension);
+        pass.dispatch_workgroups(x, groups.div_ceil(x), 1);
+    }
+    encoder.copy_buffer_to_texture(
+        wgpu::TexelCopyBufferInfo {
+            buffer: &staging,
+            layout: wgpu::TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(pitch_bytes),
+                rows_per_image: Some(ny),
+            },
+        },
+        texture.as_image_copy(),
+        wgpu::Extent3d {
+            width: nx,
+            height: ny,
+            depth_or_array_layers: nz,
+        },
+    );
+    gpu.queue.submit([encoder.finish()]);
+    if let Some(e) = pollster::block_on(scope.pop()) {
+        return Err(gpu_error("validation", e));
+    }
+    Ok(texture)
+}

@@ -291,6 +291,9 @@ fn compute(args: ComputeArgs) -> Result<(), Failure> {
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
+    for w in &stats.warnings {
+        eprintln!("vicinity: warning: {w}");
+    }
     let gzip = args.gzip || args.output.to_string_lossy().ends_with(".gz");
     vicinity::io::nrrd::write(&args.output, &light, gzip)?;
     let rate = stats.voxel_directions_per_second();
@@ -313,6 +316,7 @@ fn compute(args: ComputeArgs) -> Result<(), Failure> {
             "voxel_directions_per_second": rate,
             "overflowed_lines": stats.overflowed_lines,
             "ring_depth": stats.ring_depth,
+            "warnings": stats.warnings,
         });
         println!("{report}");
     } else if !args.quiet {

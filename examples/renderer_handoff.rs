@@ -1,0 +1,44 @@
+//! A renderer that owns its wgpu device hands it to vicinity and gets the light volume back as a
+//! GPU buffer and a 3D texture, ready to bind, with no copy through host memory.
+//!
+//! `cargo run --release --example renderer_handoff [VOLUME.nrrd]`
+
+use vicinity::gpu::{compute_on_device, Gpu, LightFormat};
+use vicinity::{Backend, Params};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let path = std::env::args()
+        .nth(1)
+        .unwrap_or_else(|| concat!(env!("CARGO_MANIFEST_DIR"), "/data/headsq.nrrd").into());
+    let volume = vicinity::io::read(std::path::Path::new(&path))?;
+
+    // Stand-in for the renderer's own device and queue (any adapter, lavapipe included).
+    let renderer = Gpu::new(false)?;
+    let (device, queue, info) = (renderer.device, renderer.queue, renderer.info);
+
+    // Hand them over; vicinity records its passes on them.
+    let gpu = Gpu::from_device(device, queue, info);
+    let params = Params {
+        directions: 162,
+        backend: Backend::Gpu,
+        ..Params::default()
+    };
+    let out = compute_on_device(&gpu, &volume, &params, LightFormat::R16Float)?;
+
+    // A renderer would now create a view and bind it next to its density texture:
+    let _view = out
+        .texture
+        .create_view(&wgpu::TextureViewDescriptor::default());
+    let size = out.texture.size();
+    println!(
+        "{path}: light volume on {} as a {}×{}×{} {:?} texture and a {}-byte f32 buffer ({} walks redone from global memory)",
+        gpu.adapter_description(),
+        size.width,
+        size.height,
+        size.depth_or_array_layers,
+        out.texture.format(),
+        out.light.buffer.size(),
+        out.light.overflowed_walks
+    );
+    Ok(())
+}

@@ -1,0 +1,75 @@
+//! Every WGSL kernel parses and validates with naga, and the Rust mirrors of the shared structs
+//! have exactly naga's sizes and member offsets. No GPU needed: this runs everywhere.
+#![cfg(feature = "gpu")]
+
+use std::mem::{offset_of, size_of};
+
+use naga::valid::{Capabilities, ValidationFlags, Validator};
+use vicinity::gpu::layout::{shader_source, Globals, SweepParams, TexelParams};
+
+fn module(kernel: &str, depth: u32) -> naga::Module {
+    let source = shader_source(kernel, depth);
+    let module = naga::front::wgsl::parse_str(&source)
+        .unwrap_or_else(|e| panic!("{kernel}: {}", e.emit_to_string(&source)));
+    Validator::new(ValidationFlags::all(), Capabilities::default())
+        .validate(&module)
+        .unwrap_or_else(|e| panic!("{kernel}: {}", e.emit_to_string(&source)));
+    module
+}
+
+#[test]
+fn every_kernel_validates() {
+    for depth in [1, 7, 64] {
+        module("sweep", depth);
+    }
+    module("finalize", 1);
+    module("texels", 1);
+}
+
+/// (name, offset) of each Rust field, in declaration order.
+macro_rules! fields {
+    ($t:ty: $($f:ident),*) => { vec![$((stringify!($f), offset_of!($t, $f))),*] };
+}
+
+fn check_struct(module: &naga::Module, name: &str, size: usize, fields: Vec<(&str, usize)>) {
+    let mut layouter = naga::proc::Layouter::default();
+    layouter.update(module.to_ctx()).unwrap();
+    let (handle, ty) = module
+        .types
+        .iter()
+        .find(|(_, t)| t.name.as_deref() == Some(name))
+        .unwrap_or_else(|| panic!("no WGSL struct {name}"));
+    let naga::TypeInner::Struct { members, .. } = &ty.inner else {
+        panic!("{name} is not a struct")
+    };
+    assert_eq!(layouter[handle].size as usize, size, "size of {name}");
+    let wgsl: Vec<(&str, usize)> = members
+        .iter()
+        .map(|m| (m.name.as_deref().unwrap(), m.offset as usize))
+        .collect();
+    assert_eq!(wgsl, fields, "members of {name}");
+}
+
+#[test]
+fn rust_structs_match_the_wgsl_layout() {
+    let m = module("sweep", 4);
+    check_struct(
+        &m,
+        "Globals",
+        size_of::<Globals>(),
+        fields!(Globals: voxel_count, binary, heuristic, tangent_q, max_steps, fallback_threads, fallback_depth, _pad0),
+    );
+    check_struct(
+        &m,
+        "SweepParams",
+        size_of::<SweepParams>(),
+        fields!(SweepParams: omega_x, omega_y, omega_z, step, radius, reach, lag, axis, other0, other1, key_count0, key_count1, key_min0, key_min1, stride0, stride1, table_offset, n_a, range_offset0, range_offset1, line_count, _pad0, _pad1, _pad2),
+    );
+    let m = module("texels", 1);
+    check_struct(
+        &m,
+        "TexelParams",
+        size_of::<TexelParams>(),
+        fields!(TexelParams: nx, ny, nz, pitch_words, half, _pad0, _pad1, _pad2),
+    );
+}
