@@ -31,13 +31,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .create_view(&wgpu::TextureViewDescriptor::default());
     let size = out.texture.size();
     println!(
-        "{path}: light volume on {} as a {}×{}×{} {:?} texture and a {}-byte f32 buffer ({} walks redone from global memory)",
+        "{path}: light volume on {} as a {}×{}×{} {:?} texture and {} bytes of f32 buffers ({} walks redone from global memory)",
         gpu.adapter_description(),
         size.width,
         size.height,
         size.depth_or_array_layers,
         out.texture.format(),
-        out.light.buffer.size(),
+        out.light.buffers.iter().map(|b| b.size()).sum::<u64>(),
         out.light.overflowed_walks
     );
     Ok(())

@@ -7,8 +7,8 @@ use std::mem::{offset_of, size_of};
 use naga::valid::{Capabilities, ValidationFlags, Validator};
 use vicinity::gpu::layout::{shader_source, Globals, SweepParams, TexelParams};
 
-fn module(kernel: &str, depth: u32) -> naga::Module {
-    let source = shader_source(kernel, depth);
+fn module(kernel: &str, depth: u32, chunks: u32) -> naga::Module {
+    let source = shader_source(kernel, depth, chunks);
     let module = naga::front::wgsl::parse_str(&source)
         .unwrap_or_else(|e| panic!("{kernel}: {}", e.emit_to_string(&source)));
     Validator::new(ValidationFlags::all(), Capabilities::default())
@@ -19,11 +19,11 @@ fn module(kernel: &str, depth: u32) -> naga::Module {
 
 #[test]
 fn every_kernel_validates() {
-    for depth in [1, 7, 64] {
-        module("sweep", depth);
+    for (depth, chunks) in [(1, 1), (7, 3), (64, 9)] {
+        module("sweep", depth, chunks);
     }
-    module("finalize", 1);
-    module("texels", 1);
+    module("finalize", 1, 0);
+    module("texels", 1, 0);
 }
 
 /// (name, offset) of each Rust field, in declaration order.
@@ -52,12 +52,12 @@ fn check_struct(module: &naga::Module, name: &str, size: usize, fields: Vec<(&st
 
 #[test]
 fn rust_structs_match_the_wgsl_layout() {
-    let m = module("sweep", 4);
+    let m = module("sweep", 4, 2);
     check_struct(
         &m,
         "Globals",
         size_of::<Globals>(),
-        fields!(Globals: voxel_count, binary, heuristic, tangent_q, max_steps, fallback_threads, fallback_depth, _pad0),
+        fields!(Globals: voxel_count, binary, heuristic, tangent_q, max_steps, fallback_threads, fallback_depth, chunk_voxels, lut_offset, _pad0, _pad1),
     );
     check_struct(
         &m,
@@ -65,7 +65,7 @@ fn rust_structs_match_the_wgsl_layout() {
         size_of::<SweepParams>(),
         fields!(SweepParams: omega_x, omega_y, omega_z, step, radius, reach, lag, axis, other0, other1, key_count0, key_count1, key_min0, key_min1, stride0, stride1, table_offset, n_a, range_offset0, range_offset1, line_count, _pad0, _pad1, _pad2),
     );
-    let m = module("texels", 1);
+    let m = module("texels", 1, 0);
     check_struct(
         &m,
         "TexelParams",

@@ -119,7 +119,10 @@ fn random_volumes_match_the_cpu() {
             &volume,
             &dirs,
             &params,
-            GpuOptions { ring_depth: ring },
+            GpuOptions {
+                ring_depth: ring,
+                ..GpuOptions::default()
+            },
         );
     }
 }
@@ -171,7 +174,10 @@ fn stiff_stacks_and_overflow_are_exact() {
                         &volume,
                         &dirs,
                         &params,
-                        GpuOptions { ring_depth: ring },
+                        GpuOptions {
+                            ring_depth: ring,
+                            ..GpuOptions::default()
+                        },
                     );
                 }
             }
@@ -252,7 +258,7 @@ fn texture_hand_off_holds_the_light_volume() {
         gpu.queue.submit([enc.finish()]);
         let bytes = read_buffer(&gpu, &staging, 0, (pitch * ny * nz) as u64).unwrap();
         let buffer: Vec<f32> = bytemuck::cast_slice(
-            &read_buffer(&gpu, &out.light.buffer, 0, 4 * volume.len() as u64).unwrap(),
+            &read_buffer(&gpu, &out.light.buffers[0], 0, 4 * volume.len() as u64).unwrap(),
         )
         .to_vec();
         for (i, (&want, &cpu_value)) in buffer.iter().zip(&cpu.values).enumerate() {
@@ -284,5 +290,48 @@ fn f16_to_f32(h: u16) -> f32 {
     s * match e {
         0 => m * 2f32.powi(-24),
         _ => (1.0 + m / 1024.0) * 2f32.powi(e - 15),
+    }
+}
+
+/// Volumes larger than one storage binding are split into chunks of whole z-slices: with the
+/// limit lowered to force 3 chunks (odd slice sizes included), the result is bit-for-bit the
+/// unsplit one, and the texture assembled from the chunks holds the same values.
+#[test]
+fn split_bindings_give_the_unsplit_result() {
+    let Some(gpu) = gpu() else { return };
+    let dirs = DirectionSet::icosphere(42).unwrap();
+    let params = Params::default();
+    let u8_volume = {
+        let mut rng = Rng(99);
+        let v: Vec<u8> = (0..5 * 7 * 9).map(|_| rng.int(0, 5) as u8).collect();
+        Volume::from_samples([5, 7, 9], Samples::U8(v)).unwrap()
+    };
+    for (volume, slices) in [(vicinity::synthetic::phantom(24), 10usize), (u8_volume, 5)] {
+        let field = Field::new(&volume).unwrap();
+        let radius = params.validate(field.voxel_width).unwrap();
+        let slice = volume.dims()[0] * volume.dims()[1];
+        let (whole, one) =
+            compute_values(&gpu, &field, &dirs, &params, radius, GpuOptions::default()).unwrap();
+        let options = GpuOptions {
+            max_binding_bytes: Some(12 * (slice * slices) as u64),
+            ..GpuOptions::default()
+        };
+        let (split, many) = compute_values(&gpu, &field, &dirs, &params, radius, options).unwrap();
+        assert_eq!(one.buffers.len(), 1);
+        assert_eq!(
+            many.buffers.len(),
+            3,
+            "chunks of {} voxels",
+            many.chunk_voxels
+        );
+        assert_eq!(whole, split);
+        check(&gpu, "split", &volume, &dirs, &params, options);
+        let texture =
+            vicinity::gpu::light_texture(&gpu, &many, vicinity::gpu::LightFormat::R32Float)
+                .unwrap();
+        assert_eq!(
+            texture.size().depth_or_array_layers,
+            volume.dims()[2] as u32
+        );
     }
 }

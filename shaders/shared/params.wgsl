@@ -17,7 +17,12 @@ struct Globals {
     fallback_threads: u32,
     // Entries of each fallback invocation's global-memory stack.
     fallback_depth: u32,
+    // Voxels per chunk of the per-voxel arrays (all but the last chunk are full).
+    chunk_voxels: u32,
+    // Where the step-test tables start in `tables`.
+    lut_offset: u32,
     _pad0: u32,
+    _pad1: u32,
 }
 
 // Per sweep (one direction pair), at a 256-byte dynamic offset.

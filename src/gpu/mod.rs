@@ -72,7 +72,7 @@ impl Gpu {
             required_limits: wgpu::Limits {
                 max_storage_buffer_binding_size: limits.max_storage_buffer_binding_size,
                 max_buffer_size: limits.max_buffer_size,
-                max_storage_buffers_per_shader_stage: 8,
+                max_storage_buffers_per_shader_stage: limits.max_storage_buffers_per_shader_stage,
                 ..wgpu::Limits::downlevel_defaults()
             },
             ..Default::default()
@@ -108,12 +108,17 @@ impl Gpu {
 pub struct GpuOptions {
     /// Force the ring depth (tests use tiny rings to exercise the fallback); None sizes it from r.
     pub ring_depth: Option<u32>,
+    /// Lower the largest storage binding used (tests split small volumes); None: the adapter's.
+    pub max_binding_bytes: Option<u64>,
 }
 
 /// A light volume that stays on the device.
 pub struct GpuLight {
-    /// Ẽ per voxel as f32, x fastest (usage STORAGE | COPY_SRC).
-    pub buffer: wgpu::Buffer,
+    /// Ẽ per voxel as f32, x fastest (usage STORAGE | COPY_SRC), in chunks of `chunk_voxels`
+    /// voxels (one buffer unless the volume exceeds one storage binding). Chunks hold whole
+    /// z-slices when there are several.
+    pub buffers: Vec<wgpu::Buffer>,
+    pub chunk_voxels: usize,
     pub dims: [usize; 3],
     /// Line walks (one sense of one line) that overflowed the ring and were redone exactly.
     pub overflowed_walks: u64,
@@ -147,7 +152,7 @@ pub fn compute_light(
         .map(|&w| LineSet::new(w, field.dims, field.spacing))
         .collect();
     let mut tables: Vec<i32> = Vec::new();
-    let mut ranges: Vec<u32> = Vec::new();
+    let mut ranges: Vec<i32> = Vec::new();
     let mut sweeps: Vec<SweepParams> = Vec::new();
     let mut needed_depth = 1u32;
     let mut max_lines = 0usize;
@@ -160,9 +165,9 @@ pub fn compute_light(
         tables.extend(&set.offsets[0]);
         tables.extend(&set.offsets[1]);
         let range_offset0 = ranges.len() as u32;
-        ranges.extend(set.key_ranges[0].iter().flatten());
+        ranges.extend(set.key_ranges[0].iter().flatten().map(|&x| x as i32));
         let range_offset1 = ranges.len() as u32;
-        ranges.extend(set.key_ranges[1].iter().flatten());
+        ranges.extend(set.key_ranges[1].iter().flatten().map(|&x| x as i32));
         max_lines = max_lines.max(set.line_count());
         sweeps.push(SweepParams {
             omega_x: set.omega.x as f32,
@@ -195,16 +200,36 @@ pub fn compute_light(
         .max(1);
     let max_len = field.dims.iter().copied().max().unwrap_or(1) as u32;
 
-    let (rank_words, packed): (Vec<u32>, bool) = match &field.ranks {
-        Ranks::U8(r) => (pack16(r.iter().map(|&x| x as u32)), true),
-        Ranks::U16(r) => (pack16(r.iter().map(|&x| x as u32)), true),
-        Ranks::U32(r) => (r.clone(), false),
-    };
-    let normals: Vec<f32> = field.normals.iter().flatten().copied().collect();
-    let lut: Vec<i32> = match &step_test {
-        Some(t) => t.table.iter().flatten().copied().collect(),
-        None => vec![0; 3],
-    };
+    // One buffer: line tables, then key ranges, then step-test tables.
+    let table_len = tables.len() as u32;
+    for sp in &mut sweeps {
+        sp.range_offset0 += table_len;
+        sp.range_offset1 += table_len;
+    }
+    tables.extend(&ranges);
+    let lut_offset = tables.len() as u32;
+    match &step_test {
+        Some(t) => tables.extend(t.table.iter().flatten()),
+        None => tables.extend([0, 0, 0]),
+    }
+
+    let binding_limit = options
+        .max_binding_bytes
+        .unwrap_or(u64::MAX)
+        .min(limits.max_storage_buffer_binding_size);
+    let chunks = Chunks::plan(
+        field.dims,
+        binding_limit,
+        limits.max_storage_buffers_per_shader_stage,
+    )?;
+    if 4 * tables.len() as u64 > limits.max_storage_buffer_binding_size {
+        return Err(Error::BackendUnavailable(format!(
+            "line tables need {} bytes, more than one storage binding ({})",
+            4 * tables.len(),
+            limits.max_storage_buffer_binding_size
+        )));
+    }
+    let packed = !matches!(field.ranks, Ranks::U32(_));
     let globals = Globals {
         voxel_count: n as u32,
         binary: (params.occlusion == Occlusion::Binary) as u32,
@@ -213,24 +238,10 @@ pub fn compute_light(
         max_steps: step_test.as_ref().map_or(0, |t| t.max_steps as u32),
         fallback_threads: FALLBACK_THREADS,
         fallback_depth: max_len,
-        _pad0: 0,
+        chunk_voxels: chunks.voxels as u32,
+        lut_offset,
+        ..Globals::default()
     };
-
-    // Every binding must fit one storage binding (splitting larger volumes is not built yet).
-    let accum_bytes = 8 * n as u64;
-    let largest = [
-        accum_bytes,
-        12 * n as u64,
-        4 * rank_words.len() as u64,
-        4 * tables.len() as u64,
-    ];
-    let largest = largest.into_iter().max().unwrap();
-    if largest > limits.max_storage_buffer_binding_size {
-        return Err(Error::BackendUnavailable(format!(
-            "volume needs a {largest}-byte storage binding, the adapter allows {}; use --backend cpu",
-            limits.max_storage_buffer_binding_size
-        )));
-    }
 
     let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
     let oom = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
@@ -239,6 +250,14 @@ pub fn compute_light(
             label: Some(label),
             contents,
             usage: wgpu::BufferUsages::STORAGE | extra,
+        })
+    };
+    let empty = |label: &str, size: u64, usage: wgpu::BufferUsages| {
+        device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size,
+            usage,
+            mapped_at_creation: false,
         })
     };
     let align = limits.min_uniform_buffer_offset_alignment.max(256) as usize;
@@ -258,17 +277,7 @@ pub fn compute_light(
         usage: wgpu::BufferUsages::UNIFORM,
     });
     let none = wgpu::BufferUsages::empty();
-    let ranks_buf = storage("vicinity.ranks", bytemuck::cast_slice(&rank_words), none);
-    let normals_buf = storage("vicinity.normals", bytemuck::cast_slice(&normals), none);
     let tables_buf = storage("vicinity.tables", bytemuck::cast_slice(&tables), none);
-    let ranges_buf = storage("vicinity.ranges", bytemuck::cast_slice(&ranges), none);
-    let lut_buf = storage("vicinity.lut", bytemuck::cast_slice(&lut), none);
-    let accum_buf = device.create_buffer(&wgpu::BufferDescriptor {
-        label: Some("vicinity.accum"),
-        size: accum_bytes,
-        usage: wgpu::BufferUsages::STORAGE,
-        mapped_at_creation: false,
-    });
     // Every walk of the widest sweep could overflow: the list never runs out.
     let capacity = 2 * max_lines as u32;
     let mut overflow_init = vec![0u32; 4 + 2 * capacity as usize];
@@ -278,26 +287,47 @@ pub fn compute_light(
         bytemuck::cast_slice(&overflow_init),
         wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
     );
-    let spill_buf = device.create_buffer(&wgpu::BufferDescriptor {
-        label: Some("vicinity.spill"),
-        size: (FALLBACK_THREADS as u64) * 2 * max_len as u64 * 4,
-        usage: wgpu::BufferUsages::STORAGE,
-        mapped_at_creation: false,
-    });
-    let light_buf = device.create_buffer(&wgpu::BufferDescriptor {
-        label: Some("vicinity.light"),
-        size: 4 * n as u64,
-        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-        mapped_at_creation: false,
-    });
+    let spill_buf = empty(
+        "vicinity.spill",
+        (FALLBACK_THREADS as u64) * 2 * max_len as u64 * 4,
+        wgpu::BufferUsages::STORAGE,
+    );
+    // Per-voxel arrays, chunk by chunk.
+    let mut chunk_bufs = Vec::new();
+    let mut light_bufs = Vec::new();
+    for range in chunks.ranges(n) {
+        let words: Vec<u32> = match &field.ranks {
+            Ranks::U8(r) => pack16(r[range.clone()].iter().map(|&x| x as u32)),
+            Ranks::U16(r) => pack16(r[range.clone()].iter().map(|&x| x as u32)),
+            Ranks::U32(r) => r[range.clone()].to_vec(),
+        };
+        let normals: Vec<f32> = field.normals[range.clone()]
+            .iter()
+            .flatten()
+            .copied()
+            .collect();
+        let len = range.len() as u64;
+        chunk_bufs.push([
+            storage("vicinity.ranks", bytemuck::cast_slice(&words), none),
+            storage("vicinity.normals", bytemuck::cast_slice(&normals), none),
+            empty("vicinity.accum", 8 * len, wgpu::BufferUsages::STORAGE),
+        ]);
+        light_bufs.push(empty(
+            "vicinity.light",
+            4 * len,
+            wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+        ));
+    }
 
     let sweep_module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
         label: Some("vicinity.sweep"),
-        source: wgpu::ShaderSource::Wgsl(layout::shader_source("sweep", ring_depth).into()),
+        source: wgpu::ShaderSource::Wgsl(
+            layout::shader_source("sweep", ring_depth, chunks.count as u32).into(),
+        ),
     });
     let finalize_module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
         label: Some("vicinity.finalize"),
-        source: wgpu::ShaderSource::Wgsl(layout::shader_source("finalize", 1).into()),
+        source: wgpu::ShaderSource::Wgsl(layout::shader_source("finalize", 1, 0).into()),
     });
     let entry =
         |binding: u32, ty: wgpu::BufferBindingType, dynamic: bool| wgpu::BindGroupLayoutEntry {
@@ -313,20 +343,24 @@ pub fn compute_light(
     let read = wgpu::BufferBindingType::Storage { read_only: true };
     let write = wgpu::BufferBindingType::Storage { read_only: false };
     let uniform = wgpu::BufferBindingType::Uniform;
+    let mut sweep_entries = vec![
+        entry(0, uniform, false),
+        entry(1, uniform, true),
+        entry(2, read, false),
+        entry(3, write, false),
+        entry(4, write, false),
+    ];
+    for c in 0..chunks.count as u32 {
+        let b = layout::CHUNK_BINDING + 3 * c;
+        sweep_entries.extend([
+            entry(b, read, false),
+            entry(b + 1, read, false),
+            entry(b + 2, write, false),
+        ]);
+    }
     let sweep_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
         label: Some("vicinity.sweep"),
-        entries: &[
-            entry(0, uniform, false),
-            entry(1, uniform, true),
-            entry(2, read, false),
-            entry(3, read, false),
-            entry(4, read, false),
-            entry(5, read, false),
-            entry(6, read, false),
-            entry(7, write, false),
-            entry(8, write, false),
-            entry(9, write, false),
-        ],
+        entries: &sweep_entries,
     });
     let finalize_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
         label: Some("vicinity.finalize"),
@@ -381,74 +415,44 @@ pub fn compute_light(
         &[],
     );
 
+    let mut group_entries = vec![
+        bind(0, &globals_buf),
+        wgpu::BindGroupEntry {
+            binding: 1,
+            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                buffer: &sweep_buf,
+                offset: 0,
+                size: NonZeroU64::new(std::mem::size_of::<SweepParams>() as u64),
+            }),
+        },
+        bind(2, &tables_buf),
+        bind(3, &overflow_buf),
+        bind(4, &spill_buf),
+    ];
+    for (c, bufs) in chunk_bufs.iter().enumerate() {
+        let b = layout::CHUNK_BINDING + 3 * c as u32;
+        group_entries.extend([
+            bind(b, &bufs[0]),
+            bind(b + 1, &bufs[1]),
+            bind(b + 2, &bufs[2]),
+        ]);
+    }
     let sweep_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
         label: Some("vicinity.sweep"),
         layout: &sweep_layout,
-        entries: &[
-            wgpu::BindGroupEntry {
-                binding: 0,
-                resource: wgpu::Buffer::as_entire_binding(&globals_buf),
-            },
-            wgpu::BindGroupEntry {
-                binding: 1,
-                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                    buffer: &sweep_buf,
-                    offset: 0,
-                    size: NonZeroU64::new(std::mem::size_of::<SweepParams>() as u64),
-                }),
-            },
-            wgpu::BindGroupEntry {
-                binding: 2,
-                resource: wgpu::Buffer::as_entire_binding(&ranks_buf),
-            },
-            wgpu::BindGroupEntry {
-                binding: 3,
-                resource: wgpu::Buffer::as_entire_binding(&normals_buf),
-            },
-            wgpu::BindGroupEntry {
-                binding: 4,
-                resource: wgpu::Buffer::as_entire_binding(&tables_buf),
-            },
-            wgpu::BindGroupEntry {
-                binding: 5,
-                resource: wgpu::Buffer::as_entire_binding(&ranges_buf),
-            },
-            wgpu::BindGroupEntry {
-                binding: 6,
-                resource: wgpu::Buffer::as_entire_binding(&lut_buf),
-            },
-            wgpu::BindGroupEntry {
-                binding: 7,
-                resource: wgpu::Buffer::as_entire_binding(&accum_buf),
-            },
-            wgpu::BindGroupEntry {
-                binding: 8,
-                resource: wgpu::Buffer::as_entire_binding(&overflow_buf),
-            },
-            wgpu::BindGroupEntry {
-                binding: 9,
-                resource: wgpu::Buffer::as_entire_binding(&spill_buf),
-            },
-        ],
+        entries: &group_entries,
     });
-    let finalize_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-        label: Some("vicinity.finalize"),
-        layout: &finalize_layout,
-        entries: &[
-            wgpu::BindGroupEntry {
-                binding: 0,
-                resource: wgpu::Buffer::as_entire_binding(&globals_buf),
-            },
-            wgpu::BindGroupEntry {
-                binding: 1,
-                resource: wgpu::Buffer::as_entire_binding(&accum_buf),
-            },
-            wgpu::BindGroupEntry {
-                binding: 2,
-                resource: wgpu::Buffer::as_entire_binding(&light_buf),
-            },
-        ],
-    });
+    let finalize_groups: Vec<wgpu::BindGroup> = chunk_bufs
+        .iter()
+        .zip(&light_bufs)
+        .map(|(bufs, light)| {
+            device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("vicinity.finalize"),
+                layout: &finalize_layout,
+                entries: &[bind(0, &globals_buf), bind(1, &bufs[2]), bind(2, light)],
+            })
+        })
+        .collect();
 
     let max_groups = limits.max_compute_workgroups_per_dimension;
     let grid = |threads: u32| {
@@ -493,10 +497,12 @@ pub fn compute_light(
             label: Some("vicinity.finalize"),
             timestamp_writes: None,
         });
-        pass.set_bind_group(0, &finalize_group, &[]);
         pass.set_pipeline(&finalize_pipeline);
-        let (x, y) = grid(n as u32);
-        pass.dispatch_workgroups(x, y, 1);
+        for (group, range) in finalize_groups.iter().zip(chunks.ranges(n)) {
+            pass.set_bind_group(0, group, &[]);
+            let (x, y) = grid(range.len() as u32);
+            pass.dispatch_workgroups(x, y, 1);
+        }
     }
     gpu.queue.submit([encoder.finish()]);
     if let Some(e) = pollster::block_on(oom.pop()) {
@@ -508,11 +514,69 @@ pub fn compute_light(
     let counters = read_buffer(gpu, &overflow_buf, 0, 8)?;
     let total = u32::from_le_bytes(counters[4..8].try_into().unwrap()) as u64;
     Ok(GpuLight {
-        buffer: light_buf,
+        buffers: light_bufs,
+        chunk_voxels: chunks.voxels,
         dims: field.dims,
         overflowed_walks: total,
         ring_depth,
     })
+}
+
+fn bind(binding: u32, buffer: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
+    wgpu::BindGroupEntry {
+        binding,
+        resource: buffer.as_entire_binding(),
+    }
+}
+
+/// How the per-voxel arrays are split so that none exceeds one storage binding.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Chunks {
+    /// Voxels per chunk (the last may hold fewer).
+    pub voxels: usize,
+    pub count: usize,
+}
+
+impl Chunks {
+    /// The largest per-voxel array is the normals, 12 bytes a voxel. One chunk when everything
+    /// fits; else chunks of whole z-slices (an even number of voxels, so 16-bit ranks pack two to
+    /// a word inside each chunk).
+    pub fn plan(dims: [usize; 3], binding_limit: u64, storage_buffers: u32) -> Result<Chunks> {
+        let n = dims.iter().product::<usize>();
+        let per_chunk = (binding_limit / 12) as usize;
+        if n <= per_chunk {
+            return Ok(Chunks {
+                voxels: n.max(1),
+                count: 1,
+            });
+        }
+        let slice = dims[0] * dims[1];
+        let mut slices = per_chunk / slice;
+        if slice % 2 == 1 && slices % 2 == 1 {
+            slices -= 1;
+        }
+        if slices == 0 {
+            return Err(Error::BackendUnavailable(format!(
+                "one {}×{} slice of normals ({} bytes) exceeds the storage-binding limit of {binding_limit} bytes",
+                dims[0], dims[1], 12 * slice
+            )));
+        }
+        let voxels = slices * slice;
+        let count = n.div_ceil(voxels);
+        // Tables, overflow and spill, then three arrays per chunk.
+        let needed = layout::CHUNK_BINDING as usize + 3 * count;
+        if needed > storage_buffers as usize {
+            return Err(Error::BackendUnavailable(format!(
+                "the volume needs {count} chunks ({needed} storage bindings); the adapter allows {storage_buffers}"
+            )));
+        }
+        Ok(Chunks { voxels, count })
+    }
+
+    /// The voxel range of each chunk.
+    pub fn ranges(&self, n: usize) -> impl Iterator<Item = std::ops::Range<usize>> + '_ {
+        (0..self.count).map(move |c| c * self.voxels..((c + 1) * self.voxels).min(n))
+    }
 }
 
 /// Two 16-bit ranks per word, the first in the low half.
@@ -565,8 +629,12 @@ pub fn compute_values(
     options: GpuOptions,
 ) -> Result<(Vec<f32>, GpuLight)> {
     let light = compute_light(gpu, field, directions, params, radius, options)?;
-    let bytes = read_buffer(gpu, &light.buffer, 0, 4 * field.len() as u64)?;
-    Ok((bytemuck::cast_slice(&bytes).to_vec(), light))
+    let mut values = Vec::with_capacity(field.len());
+    for buffer in &light.buffers {
+        let bytes = read_buffer(gpu, buffer, 0, buffer.size())?;
+        values.extend_from_slice(bytemuck::cast_slice(&bytes));
+    }
+    Ok((values, light))
 }
 
 /// Texel format of the light texture handed to a renderer.
@@ -608,7 +676,8 @@ pub fn compute_on_device(
     Ok(DeviceLight { light, texture })
 }
 
-/// Copies a light buffer into a new 3D texture of `format`, on the device.
+/// Copies a light volume into a new 3D texture of `format`, on the device, chunk by chunk (each
+/// chunk is a run of whole z-slices).
 pub fn light_texture(gpu: &Gpu, light: &GpuLight, format: LightFormat) -> Result<wgpu::Texture> {
     let device = &gpu.device;
     let [nx, ny, nz] = light.dims.map(|d| d as u32);
@@ -616,27 +685,7 @@ pub fn light_texture(gpu: &Gpu, light: &GpuLight, format: LightFormat) -> Result
     let texel_bytes = if half { 2 } else { 4 };
     let pitch_bytes = (nx * texel_bytes).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT)
         * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
-    let params = layout::TexelParams {
-        nx,
-        ny,
-        nz,
-        pitch_words: pitch_bytes / 4,
-        half: half as u32,
-        ..Default::default()
-    };
-    let words = params.pitch_words as u64 * ny as u64 * nz as u64;
     let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
-    let params_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-        label: Some("vicinity.texel_params"),
-        contents: bytemuck::bytes_of(&params),
-        usage: wgpu::BufferUsages::UNIFORM,
-    });
-    let staging = device.create_buffer(&wgpu::BufferDescriptor {
-        label: Some("vicinity.texels"),
-        size: 4 * words,
-        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-        mapped_at_creation: false,
-    });
     let texture = device.create_texture(&wgpu::TextureDescriptor {
         label: Some("vicinity.light_texture"),
         size: wgpu::Extent3d {
@@ -659,7 +708,7 @@ pub fn light_texture(gpu: &Gpu, light: &GpuLight, format: LightFormat) -> Result
     });
     let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
         label: Some("vicinity.texels"),
-        source: wgpu::ShaderSource::Wgsl(layout::shader_source("texels", 1).into()),
+        source: wgpu::ShaderSource::Wgsl(layout::shader_source("texels", 1, 0).into()),
     });
     let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
         label: Some("vicinity.texels"),
@@ -669,57 +718,105 @@ pub fn light_texture(gpu: &Gpu, light: &GpuLight, format: LightFormat) -> Result
         compilation_options: Default::default(),
         cache: None,
     });
-    let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-        label: Some("vicinity.texels"),
-        layout: &pipeline.get_bind_group_layout(0),
-        entries: &[
-            wgpu::BindGroupEntry {
-                binding: 0,
-                resource: params_buf.as_entire_binding(),
-            },
-            wgpu::BindGroupEntry {
-                binding: 1,
-                resource: light.buffer.as_entire_binding(),
-            },
-            wgpu::BindGroupEntry {
-                binding: 2,
-                resource: staging.as_entire_binding(),
-            },
-        ],
-    });
-    let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-        label: Some("vicinity.texels"),
-    });
-    {
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some("vicinity.texels"),
-            timestamp_writes: None,
+    let slice = (nx * ny) as usize;
+    let mut z0 = 0u32;
+    for buffer in &light.buffers {
+        let slices = (buffer.size() as usize / 4 / slice) as u32;
+        let params = layout::TexelParams {
+            nx,
+            ny,
+            nz: slices,
+            pitch_words: pitch_bytes / 4,
+            half: half as u32,
+            ..Default::default()
+        };
+        let words = params.pitch_words as u64 * ny as u64 * slices as u64;
+        let params_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("vicinity.texel_params"),
+            contents: bytemuck::bytes_of(&params),
+            usage: wgpu::BufferUsages::UNIFORM,
         });
-        pass.set_pipeline(&pipeline);
-        pass.set_bind_group(0, &group, &[]);
-        let groups = (words as u32).div_ceil(WORKGROUP).max(1);
-        let x = groups.min(device.limits().max_compute_workgroups_per_dimension);
-        pass.dispatch_workgroups(x, groups.div_ceil(x), 1);
-    }
-    encoder.copy_buffer_to_texture(
-        wgpu::TexelCopyBufferInfo {
-            buffer: &staging,
-            layout: wgpu::TexelCopyBufferLayout {
-                offset: 0,
-                bytes_per_row: Some(pitch_bytes),
-                rows_per_image: Some(ny),
+        let staging = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("vicinity.texels"),
+            size: 4 * words,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("vicinity.texels"),
+            layout: &pipeline.get_bind_group_layout(0),
+            entries: &[bind(0, &params_buf), bind(1, buffer), bind(2, &staging)],
+        });
+        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("vicinity.texels"),
+        });
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("vicinity.texels"),
+                timestamp_writes: None,
+            });
+            pass.set_pipeline(&pipeline);
+            pass.set_bind_group(0, &group, &[]);
+            let groups = (words as u32).div_ceil(WORKGROUP).max(1);
+            let x = groups.min(device.limits().max_compute_workgroups_per_dimension);
+            pass.dispatch_workgroups(x, groups.div_ceil(x), 1);
+        }
+        encoder.copy_buffer_to_texture(
+            wgpu::TexelCopyBufferInfo {
+                buffer: &staging,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(pitch_bytes),
+                    rows_per_image: Some(ny),
+                },
             },
-        },
-        texture.as_image_copy(),
-        wgpu::Extent3d {
-            width: nx,
-            height: ny,
-            depth_or_array_layers: nz,
-        },
-    );
-    gpu.queue.submit([encoder.finish()]);
+            wgpu::TexelCopyTextureInfo {
+                texture: &texture,
+                mip_level: 0,
+                origin: wgpu::Origin3d { x: 0, y: 0, z: z0 },
+                aspect: wgpu::TextureAspect::All,
+            },
+            wgpu::Extent3d {
+                width: nx,
+                height: ny,
+                depth_or_array_layers: slices,
+            },
+        );
+        gpu.queue.submit([encoder.finish()]);
+        z0 += slices;
+    }
     if let Some(e) = pollster::block_on(scope.pop()) {
         return Err(gpu_error("validation", e));
     }
     Ok(texture)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chunks_hold_whole_even_slices_and_respect_the_binding_count() {
+        let mib128 = 128 << 20;
+        // Fits: one chunk of everything.
+        assert_eq!(
+            Chunks::plan([256, 256, 256], mib128, 16).unwrap(),
+            Chunks {
+                voxels: 1 << 24,
+                count: 1
+            }
+        );
+        // 512³ on a 128 MiB binding: 42 slices of 512² per chunk, 13 chunks, 44 bindings.
+        let c = Chunks::plan([512, 512, 512], mib128, 64).unwrap();
+        assert_eq!((c.voxels, c.count), (42 * 512 * 512, 13));
+        assert!(Chunks::plan([512, 512, 512], mib128, 32)
+            .unwrap_err()
+            .to_string()
+            .contains("13 chunks"));
+        // Odd slices: an even number of them per chunk.
+        let c = Chunks::plan([5, 7, 9], 12 * 35 * 5, 16).unwrap();
+        assert_eq!((c.voxels, c.count), (4 * 35, 3));
+        let ranges: Vec<_> = c.ranges(315).collect();
+        assert_eq!(ranges, vec![0..140, 140..280, 280..315]);
+    }
 }
