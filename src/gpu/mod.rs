@@ -798,14 +798,12 @@ mod tests {
     #[test]
     fn chunks_hold_whole_even_slices_and_respect_the_binding_count() {
         let mib128 = 128 << 20;
-        // Fits: one chunk of everything.
-        assert_eq!(
-            Chunks::plan([256, 256, 256], mib128, 16).unwrap(),
-            Chunks {
-                voxels: 1 << 24,
-                count: 1
-            }
-        );
+        // Fits: one chunk of everything (200³ normals are 96 MB).
+        let c = Chunks::plan([200, 200, 200], mib128, 16).unwrap();
+        assert_eq!((c.voxels, c.count), (8_000_000, 1));
+        // 256³ normals are 201 MB: two chunks of 170 slices on lavapipe's 128 MiB.
+        let c = Chunks::plan([256, 256, 256], mib128, 16).unwrap();
+        assert_eq!((c.voxels, c.count), (170 * 65536, 2));
         // 512³ on a 128 MiB binding: 42 slices of 512² per chunk, 13 chunks, 44 bindings.
         let c = Chunks::plan([512, 512, 512], mib128, 64).unwrap();
         assert_eq!((c.voxels, c.count), (42 * 512 * 512, 13));
