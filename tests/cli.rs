@@ -1,4 +1,5 @@
 //! The command line: outputs, JSON, and bad input giving one line, exit code 2 and no output file.
+#![cfg(feature = "cli")]
 
 use std::path::Path;
 use std::process::{Command, Output};

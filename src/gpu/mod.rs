@@ -40,6 +40,9 @@ pub struct Gpu {
     pub device: wgpu::Device,
     pub queue: wgpu::Queue,
     pub info: wgpu::AdapterInfo,
+    /// Errors outside any error scope (wgpu's default handler panics on them): recorded here
+    /// and turned into an `Error` by the next call that checks.
+    uncaptured: std::sync::Arc<std::sync::Mutex<Option<String>>>,
 }
 
 impl Gpu {
@@ -78,20 +81,31 @@ impl Gpu {
             ..Default::default()
         }))
         .map_err(|e| Error::BackendUnavailable(format!("{}: {e}", info.name)))?;
-        Ok(Gpu {
-            device,
-            queue,
-            info,
-        })
+        let gpu = Gpu::from_device(device, queue, info);
+        let sink = gpu.uncaptured.clone();
+        gpu.device
+            .on_uncaptured_error(std::sync::Arc::new(move |e: wgpu::Error| {
+                if let Ok(mut slot) = sink.lock() {
+                    slot.get_or_insert_with(|| e.to_string());
+                }
+            }));
+        Ok(gpu)
     }
 
-    /// Wraps a device and queue the caller already owns (a renderer's).
+    /// Wraps a device and queue the caller already owns (a renderer's). Its uncaptured-error
+    /// handler stays the caller's; vicinity's own work runs inside error scopes.
     pub fn from_device(device: wgpu::Device, queue: wgpu::Queue, info: wgpu::AdapterInfo) -> Gpu {
         Gpu {
             device,
             queue,
             info,
+            uncaptured: Default::default(),
         }
+    }
+
+    /// The first error raised outside an error scope since the last check, if any.
+    pub fn take_uncaptured_error(&self) -> Option<String> {
+        self.uncaptured.lock().ok().and_then(|mut e| e.take())
     }
 
     /// "name (driver driver_info)".
@@ -510,6 +524,9 @@ pub fn compute_light(
     }
     if let Some(e) = pollster::block_on(scope.pop()) {
         return Err(gpu_error("validation", e));
+    }
+    if let Some(e) = gpu.take_uncaptured_error() {
+        return Err(gpu_error("error", e));
     }
     let counters = read_buffer(gpu, &overflow_buf, 0, 8)?;
     let total = u32::from_le_bytes(counters[4..8].try_into().unwrap()) as u64;

@@ -29,6 +29,24 @@ enum Command {
     Compute(ComputeArgs),
     /// Time the CPU sweep (per sweep, r-independence, speed-up over the brute-force oracle).
     Bench(BenchArgs),
+    /// Time the GPU backend against the CPU and a device-to-device copy (see scripts/gpu-bench.sh).
+    GpuBench(GpuBenchArgs),
+}
+
+#[derive(Args)]
+struct GpuBenchArgs {
+    /// Edge of the synthetic CT phantom (256 gives 256³).
+    #[arg(long, default_value_t = 256)]
+    size: usize,
+    /// Direction counts to time.
+    #[arg(long, value_delimiter = ',', default_value = "642,2562")]
+    directions: Vec<usize>,
+    /// Also time the CPU path on the same volume (slow for large volumes on few cores).
+    #[arg(long)]
+    with_cpu: bool,
+    /// Use any adapter (lavapipe included), not only a hardware GPU.
+    #[arg(long)]
+    any_adapter: bool,
 }
 
 #[derive(Args)]
@@ -161,6 +179,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Compute(args) => compute(args),
         Command::Bench(args) => bench(args),
+        Command::GpuBench(args) => gpu_bench(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -423,4 +442,107 @@ fn bench(args: BenchArgs) -> Result<(), Failure> {
         );
     }
     Ok(())
+}
+
+#[cfg(feature = "gpu")]
+fn gpu_bench(args: GpuBenchArgs) -> Result<(), Failure> {
+    use std::time::Instant;
+    use vicinity::field::Field;
+    use vicinity::gpu::{compute_light, Gpu, GpuOptions};
+    let gpu = Gpu::new(!args.any_adapter)?;
+    let volume = vicinity::synthetic::phantom(args.size);
+    let field = Field::new(&volume)?;
+    let n = volume.len() as f64;
+    let params = Params::default();
+    let radius = params.validate(field.voxel_width)?;
+    let copy = gpu_copy_bandwidth(&gpu, 1 << 30);
+    let size = args.size;
+    println!("adapter: {}", gpu.adapter_description());
+    println!(
+        "device-to-device copy: {:.1} GB/s (1 GiB buffer, read + write)",
+        copy / 1e9
+    );
+    println!("| volume | directions | backend | seconds | voxel-directions/s | sweep bytes/s | of copy |");
+    println!("|---|---|---|---|---|---|---|");
+    for &count in &args.directions {
+        let dirs = vicinity::DirectionSet::icosphere(count)?;
+        // Warm-up: pipeline compilation and first-touch allocation are not part of the figure.
+        compute_light(
+            &gpu,
+            &field,
+            &vicinity::DirectionSet::icosphere(12)?,
+            &params,
+            radius,
+            GpuOptions::default(),
+        )?;
+        let start = Instant::now();
+        let light = compute_light(&gpu, &field, &dirs, &params, radius, GpuOptions::default())?;
+        gpu.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| usage(format!("GPU: {e}")))?;
+        let t = start.elapsed().as_secs_f64();
+        // Bytes the sweep kernel must move per voxel and sweep at the least: rank (2 or 4),
+        // normal (12), the two f32 sums read and written (16).
+        let bytes = 30.0 * n * dirs.pairs().len() as f64;
+        println!(
+            "| phantom {size}³ | {count} | gpu | {t:.3} | {:.3e} | {:.1} GB/s | {:.0}% |",
+            n * count as f64 / t,
+            bytes / t / 1e9,
+            100.0 * bytes / t / copy
+        );
+        drop(light);
+        if args.with_cpu {
+            let cpu = Params {
+                backend: vicinity::Backend::Cpu,
+                directions: count,
+                ..params.clone()
+            };
+            let start = Instant::now();
+            vicinity::compute(&volume, &cpu)?;
+            let t = start.elapsed().as_secs_f64();
+            println!(
+                "| phantom {size}³ | {count} | cpu ({} threads) | {t:.3} | {:.3e} | | |",
+                rayon::current_num_threads(),
+                n * count as f64 / t
+            );
+        }
+    }
+    Ok(())
+}
+
+#[cfg(feature = "gpu")]
+fn gpu_copy_bandwidth(gpu: &vicinity::gpu::Gpu, size: u64) -> f64 {
+    let size =
+        size.min(gpu.device.limits().max_buffer_size / 2) & !(wgpu::COPY_BUFFER_ALIGNMENT - 1);
+    let make = |usage| {
+        gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("vicinity.copy_bench"),
+            size,
+            usage,
+            mapped_at_creation: false,
+        })
+    };
+    let src = make(wgpu::BufferUsages::COPY_SRC);
+    let dst = make(wgpu::BufferUsages::COPY_DST);
+    let run = |reps: u32| {
+        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        for _ in 0..reps {
+            enc.copy_buffer_to_buffer(&src, 0, &dst, 0, size);
+        }
+        let start = std::time::Instant::now();
+        gpu.queue.submit([enc.finish()]);
+        let _ = gpu.device.poll(wgpu::PollType::wait_indefinitely());
+        start.elapsed().as_secs_f64()
+    };
+    run(1);
+    let reps = 8;
+    2.0 * size as f64 * reps as f64 / run(reps)
+}
+
+#[cfg(not(feature = "gpu"))]
+fn gpu_bench(_: GpuBenchArgs) -> Result<(), Failure> {
+    Err(Failure {
+        code: 1,
+        message: "built without the `gpu` feature".into(),
+    })
 }
