@@ -99,7 +99,7 @@ pub fn compute_with_directions(
         #[cfg(feature = "gpu")]
         Some(gpu) => {
             let run = crate::gpu::compute_values(
-                &gpu,
+                gpu,
                 &field,
                 directions,
                 params,
@@ -138,25 +138,37 @@ pub fn compute_with_directions(
 }
 
 #[cfg(feature = "gpu")]
-type OpenGpu = Option<crate::gpu::Gpu>;
+type OpenGpu = Option<&'static crate::gpu::Gpu>;
 #[cfg(not(feature = "gpu"))]
 type OpenGpu = Option<std::convert::Infallible>;
 
 /// The GPU for a backend choice: `Gpu` needs an adapter (lavapipe counts); `Auto` takes a
-/// hardware GPU when there is one (on a software rasteriser the CPU path is faster).
+/// hardware GPU when there is one (on a software rasteriser the CPU path is faster). Opening an
+/// adapter costs tens of milliseconds, so each kind is opened once per process and shared.
 fn open_gpu(backend: Backend) -> Result<OpenGpu> {
+    #[cfg(feature = "gpu")]
+    {
+        use std::sync::OnceLock;
+        static ANY: OnceLock<std::result::Result<crate::gpu::Gpu, String>> = OnceLock::new();
+        static HARDWARE: OnceLock<Option<crate::gpu::Gpu>> = OnceLock::new();
+        match backend {
+            Backend::Cpu => Ok(None),
+            Backend::Gpu => ANY
+                .get_or_init(|| crate::gpu::Gpu::new(false).map_err(|e| e.to_string()))
+                .as_ref()
+                .map(Some)
+                .map_err(|e| crate::error::Error::BackendUnavailable(e.clone())),
+            Backend::Auto => Ok(HARDWARE
+                .get_or_init(|| crate::gpu::Gpu::new(true).ok())
+                .as_ref()),
+        }
+    }
+    #[cfg(not(feature = "gpu"))]
     match backend {
-        Backend::Cpu => Ok(None),
-        #[cfg(feature = "gpu")]
-        Backend::Gpu => crate::gpu::Gpu::new(false).map(Some),
-        #[cfg(feature = "gpu")]
-        Backend::Auto => Ok(crate::gpu::Gpu::new(true).ok()),
-        #[cfg(not(feature = "gpu"))]
+        Backend::Cpu | Backend::Auto => Ok(None),
         Backend::Gpu => Err(crate::error::Error::BackendUnavailable(
             "this build has no GPU backend (built without the `gpu` feature)".into(),
         )),
-        #[cfg(not(feature = "gpu"))]
-        Backend::Auto => Ok(None),
     }
 }
 

@@ -65,18 +65,27 @@ impl StepTest {
     /// Whether v, displaced by `delta` voxels from u with fixed-point normal `n`, is excused.
     #[inline]
     pub fn excused(&self, n: [i32; 3], delta: [i32; 3]) -> bool {
+        self.near(delta)
+            .is_some_and(|d| self.in_tangent_plane(n, d))
+    }
+
+    /// The fixed-point displacement of `delta` voxels when it passes the distance test.
+    #[inline]
+    pub fn near(&self, delta: [i32; 3]) -> Option<[i32; 3]> {
         let m = self.max_steps as i32;
         // Beyond the tables a component alone exceeds the distance D.
         if delta.iter().any(|d| d.abs() > m) {
-            return false;
+            return None;
         }
         let d = [0, 1, 2].map(|b| self.table[b][(delta[b] + m) as usize]);
         let dist2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-        if dist2 > ONE * ONE {
-            return false;
-        }
-        let dot = n[0] * d[0] + n[1] * d[1] + n[2] * d[2];
-        dot.abs() <= self.tangent
+        (dist2 <= ONE * ONE).then_some(d)
+    }
+
+    /// The tangent test for a fixed-point displacement `d` that passed [`StepTest::near`].
+    #[inline]
+    pub fn in_tangent_plane(&self, n: [i32; 3], d: [i32; 3]) -> bool {
+        (n[0] * d[0] + n[1] * d[1] + n[2] * d[2]).abs() <= self.tangent
     }
 }
 

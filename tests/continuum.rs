@@ -56,7 +56,7 @@ fn cylindrical_well_bottom_tends_to_sin2_alpha() {
         radius: Radius::Voxels(200.0),
         occlusion: Occlusion::Binary,
         step_heuristic: None,
-        ..Params::default()
+        backend: vicinity::Backend::Cpu,
     };
     let e = light_at(&volume, &params, [c as usize, c as usize, floor - 1]);
     let dirs = DirectionSet::icosphere(2562).unwrap();
@@ -94,7 +94,7 @@ fn closed_spherical_shell_gives_4r_over_3r() {
         radius: Radius::Voxels(r),
         occlusion: Occlusion::Partial,
         step_heuristic: None,
-        ..Params::default()
+        backend: vicinity::Backend::Cpu,
     };
     // The innermost shell voxel below the centre: its centre lies on the inner sphere.
     let probe = [c as usize, c as usize, (c - radius) as usize];
@@ -135,6 +135,7 @@ fn tilted_half_space_is_lit_with_the_heuristic_and_banded_without() {
             directions: 642,
             radius: Radius::Voxels(16.0),
             step_heuristic: heuristic,
+            backend: vicinity::Backend::Cpu,
             ..Params::default()
         };
         let light = vicinity::compute(&volume, &params).unwrap();

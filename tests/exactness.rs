@@ -48,6 +48,7 @@ fn check_seed(seed: u64) -> Result<(), String> {
             }),
             _ => Some(StepHeuristic::default()),
         },
+        backend: vicinity::Backend::Cpu,
         ..Params::default()
     };
     let (light, _) =

@@ -30,7 +30,7 @@ use crate::lines::LineSet;
 use crate::params::Occlusion;
 
 /// Per-sweep constants.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct SweepConsts<'a> {
     pub lines: &'a LineSet,
     pub occlusion: Occlusion,
@@ -39,6 +39,11 @@ pub struct SweepConsts<'a> {
     /// R = the largest k with k·λ ≤ r.
     pub reach: usize,
     pub step_test: Option<&'a StepTest>,
+    /// K, the heuristic window along this sweep's dominant axis (0 without the heuristic).
+    pub lag: usize,
+    /// For each t and k in 1..=K: the fixed-point displacement from line voxel t to t + k when
+    /// it passes the distance test (the same for every line of the sweep), at t·K + k − 1.
+    near: Vec<Option<[i32; 3]>>,
 }
 
 impl<'a> SweepConsts<'a> {
@@ -48,12 +53,27 @@ impl<'a> SweepConsts<'a> {
         radius: f64,
         step_test: Option<&'a StepTest>,
     ) -> Self {
+        let lag = step_test.map_or(0, |h| h.window[lines.axis]);
+        let n_a = lines.base_index.len();
+        let near = match step_test {
+            Some(test) => (0..n_a)
+                .flat_map(|t| (1..=lag).map(move |k| (t, k)))
+                .map(|(t, k)| {
+                    (t + k < n_a)
+                        .then(|| test.near(displacement(lines, t as u32, (t + k) as u32)))
+                        .flatten()
+                })
+                .collect(),
+            None => Vec::new(),
+        };
         SweepConsts {
             lines,
             occlusion,
             radius,
             reach: reach_steps(radius, lines.step),
             step_test,
+            lag,
+            near,
         }
     }
 }
@@ -171,7 +191,7 @@ fn walk<R: Rank, const REVERSE: bool>(
     let lines = consts.lines;
     let step = lines.step;
     let reach = consts.reach;
-    let lag = consts.step_test.map_or(0, |h| h.window[lines.axis]);
+    let lag = consts.lag;
     let window = lag.min(reach);
     let Scratch {
         rank,
@@ -217,7 +237,9 @@ fn walk<R: Rank, const REVERSE: bool>(
             }
             let excused = match (consts.step_test, normal.get(j).copied().flatten()) {
                 (Some(test), Some(nq)) => {
-                    test.excused(nq, displacement(lines, (t0 + j) as u32, (t0 + v) as u32))
+                    // Displacements between u and v are symmetric: look up the pair by the lower t.
+                    let t = t0 + j.min(v);
+                    consts.near[t * lag + k - 1].is_some_and(|d| test.in_tangent_plane(nq, d))
                 }
                 _ => false,
             };
