@@ -19,7 +19,8 @@ struct Overflow {
     count: atomic<u32>,
     total: atomic<u32>,
     capacity: u32,
-    _pad: u32,
+    // Walks that ran out of g.loop_budget (the host then reports an error).
+    exhausted: atomic<u32>,
     // (line, sense | first unwritten position << 1)
     entries: array<vec2<u32>>,
 }
@@ -40,6 +41,24 @@ var<private> ring_pos: array<u32, DEPTH>;
 var<private> ring_rank: array<u32, DEPTH>;
 // Base of this invocation's global stack in `spill` (fallback only).
 var<private> spill_base: u32;
+// Loop iterations left to this invocation (see Globals.loop_budget).
+var<private> budget: u32;
+
+const EXHAUSTED: i32 = -2;
+
+// Counts `n` loop iterations against the budget; false once it is spent.
+fn spend(n: u32) -> bool {
+    if budget < n {
+        budget = 0u;
+        return false;
+    }
+    budget -= n;
+    return true;
+}
+
+// lavapipe's limiter counts a loop that is entered and left at once as one iteration: each step
+// of the walk enters its own loop and the four inside it (trim, pop, window, stack scan).
+const LOOPS_PER_STEP: u32 = 5u;
 
 fn stack_pos(i: u32) -> u32 {
     if FALLBACK {
@@ -129,7 +148,7 @@ fn excused(nq: vec3<i32>, d: vec3<i32>) -> bool {
 }
 
 // Walks one sense of a line (reverse: −ω), writing positions p ≤ limit. Returns the position at
-// which the ring overflowed (nothing at or below it written), or −1.
+// which the ring overflowed (nothing at or below it written), −1 when done, or EXHAUSTED.
 fn walk(l: Line, reverse: bool, limit: i32) -> i32 {
     let m = l.len;
     let omega = vec3<f32>(s.omega_x, s.omega_y, s.omega_z);
@@ -138,9 +157,15 @@ fn walk(l: Line, reverse: bool, limit: i32) -> i32 {
     var bottom = 0u;
     var top = 0u;
     for (var pi = i32(m) - 1; pi >= 0; pi--) {
+        if !spend(LOOPS_PER_STEP) {
+            return EXHAUSTED;
+        }
         let p = u32(pi);
         // Drop entries beyond r: they can only answer "unblocked within r".
         while bottom < top && stack_pos(bottom) > p + s.reach {
+            if !spend(1u) {
+                return EXHAUSTED;
+            }
             bottom++;
         }
         // The stack covers the suffix starting lag + 1 voxels ahead of p.
@@ -148,6 +173,9 @@ fn walk(l: Line, reverse: bool, limit: i32) -> i32 {
         if q < m {
             let rq = rank_of(voxel(l, select(q, m - 1u - q, reverse)));
             while top > bottom && stack_rank(top - 1u) <= rq {
+                if !spend(1u) {
+                    return EXHAUSTED;
+                }
                 top--;
             }
             if q > p + s.reach {
@@ -176,6 +204,9 @@ fn walk(l: Line, reverse: bool, limit: i32) -> i32 {
         let nq = vec3<i32>(round(n * f32(FIXED_ONE)));
         var blocker = 0u;
         for (var k = 1u; k <= min(window, ahead); k++) {
+            if !spend(1u) {
+                return EXHAUSTED;
+            }
             let jv = select(p + k, m - 1u - (p + k), reverse);
             if rank_of(voxel(l, jv)) < ru {
                 continue;
@@ -188,6 +219,9 @@ fn walk(l: Line, reverse: bool, limit: i32) -> i32 {
         }
         if blocker == 0u {
             for (var i = top; i > bottom; i--) {
+                if !spend(1u) {
+                    return EXHAUSTED;
+                }
                 if stack_rank(i - 1u) >= ru {
                     blocker = stack_pos(i - 1u) - p;
                     break;
@@ -221,14 +255,22 @@ fn record_overflow(line: u32, sense: u32, at: i32) {
 fn sweep(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let threads = groups.x * 64u;
     let id = gid.y * threads + gid.x;
+    budget = g.loop_budget;
     if FALLBACK {
         // Grid-stride over the walks that overflowed their ring.
         spill_base = id * 2u * g.fallback_depth;
         let count = min(atomicLoad(&overflow.count), overflow.capacity);
         for (var e = id; e < count; e += g.fallback_threads) {
+            if !spend(1u) {
+                atomicAdd(&overflow.exhausted, 1u);
+                return;
+            }
             let entry = overflow.entries[e];
             let l = line_of(entry.x);
-            walk(l, (entry.y & 1u) == 1u, i32(entry.y >> 1u));
+            if walk(l, (entry.y & 1u) == 1u, i32(entry.y >> 1u)) == EXHAUSTED {
+                atomicAdd(&overflow.exhausted, 1u);
+                return;
+            }
         }
         return;
     }
@@ -239,12 +281,10 @@ fn sweep(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
     if l.len == 0u {
         return;
     }
-    let forward = walk(l, false, i32(l.len) - 1);
-    if forward >= 0 {
-        record_overflow(id, 0u, forward);
-    }
-    let backward = walk(l, true, i32(l.len) - 1);
-    if backward >= 0 {
-        record_overflow(id, 1u, backward);
+    let at = walk(l, s.sense == 1u, i32(l.len) - 1);
+    if at >= 0 {
+        record_overflow(id, s.sense, at);
+    } else if at == EXHAUSTED {
+        atomicAdd(&overflow.exhausted, 1u);
     }
 }

@@ -335,3 +335,101 @@ fn split_bindings_give_the_unsplit_result() {
         );
     }
 }
+
+/// Extreme shapes, spacings and values on the GPU as on the CPU.
+#[test]
+fn extreme_shapes_spacings_and_values_match_the_cpu() {
+    let Some(gpu) = gpu() else { return };
+    let dirs = DirectionSet::icosphere(42).unwrap();
+    let mut rng = Rng(5);
+    let mut noise = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.int(0, 4) as f32).collect() };
+    let mut cases: Vec<(String, Volume)> = Vec::new();
+    for dims in [[1, 1, 1], [2, 2, 2], [1, 1, 40], [4096, 2, 2], [1, 40, 1]] {
+        let n = dims.iter().product();
+        cases.push((
+            format!("{dims:?}"),
+            Volume::from_samples(dims, Samples::F32(noise(n))).unwrap(),
+        ));
+    }
+    for spacing in [[1e-3; 3], [1e3; 3], [0.3, 0.3, 5.0]] {
+        let geometry = vicinity::Geometry {
+            spacing,
+            ..vicinity::Geometry::default()
+        };
+        cases.push((
+            format!("{spacing:?}"),
+            Volume::new([10, 9, 8], Samples::F32(noise(720)), geometry).unwrap(),
+        ));
+    }
+    let big: Vec<f64> = (0..720)
+        .map(|k| if k % 3 == 0 { -f64::MAX } else { f64::MAX })
+        .collect();
+    cases.push((
+        "f64 max".into(),
+        Volume::from_samples([10, 9, 8], Samples::F64(big)).unwrap(),
+    ));
+    let distinct: Vec<u32> = (0..720u32).map(|k| k.wrapping_mul(2_654_435_761)).collect();
+    cases.push((
+        "u32 ranks".into(),
+        Volume::from_samples([10, 9, 8], Samples::U32(distinct)).unwrap(),
+    ));
+    for (name, volume) in cases {
+        for r in [0.5, 10.0, 1e4] {
+            let params = Params {
+                radius: Radius::Voxels(r),
+                ..Params::default()
+            };
+            check(
+                &gpu,
+                &name.replace(['[', ']', ' ', ','], "_"),
+                &volume,
+                &dirs,
+                &params,
+                GpuOptions::default(),
+            );
+        }
+    }
+}
+
+/// A line so long that lavapipe's loop limiter (65 535 iterations per invocation, all loops
+/// together, then every loop silently ends) would cut its walk short: the kernel counts its own
+/// iterations and the run fails with a clear error instead of returning wrong values. On a
+/// hardware GPU there is no such limit and the result must match the CPU.
+#[test]
+fn overlong_lines_fail_clearly_on_lavapipe_and_match_elsewhere() {
+    let Some(gpu) = gpu() else { return };
+    let n = 20_000;
+    let v: Vec<f32> = (0..n).map(|i| ((i * 7919) % 5) as f32).collect();
+    let volume = Volume::from_samples([n, 1, 1], Samples::F32(v)).unwrap();
+    let dirs = DirectionSet::from_pairs(&[glam::DVec3::X]).unwrap();
+    let params = Params {
+        radius: Radius::Voxels(10.0),
+        ..Params::default()
+    };
+    let field = Field::new(&volume).unwrap();
+    match compute_values(&gpu, &field, &dirs, &params, 10.0, GpuOptions::default()) {
+        Err(e) => {
+            assert_eq!(gpu.info.device_type, wgpu::DeviceType::Cpu, "{e}");
+            assert!(
+                e.to_string().contains("loop iterations")
+                    && e.to_string().contains("--backend cpu"),
+                "{e}"
+            );
+        }
+        Ok(_) => {
+            assert_ne!(
+                gpu.info.device_type,
+                wgpu::DeviceType::Cpu,
+                "lavapipe cannot walk {n} voxels in one invocation"
+            );
+            check(
+                &gpu,
+                "overlong",
+                &volume,
+                &dirs,
+                &params,
+                GpuOptions::default(),
+            );
+        }
+    }
+}

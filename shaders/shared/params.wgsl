@@ -21,7 +21,9 @@ struct Globals {
     chunk_voxels: u32,
     // Where the step-test tables start in `tables`.
     lut_offset: u32,
-    _pad0: u32,
+    // Loop iterations one invocation may run before the walk gives up and reports it: lavapipe
+    // ends every loop of an invocation after 65 535 iterations in all, silently; u32::MAX elsewhere.
+    loop_budget: u32,
     _pad1: u32,
 }
 
@@ -53,7 +55,9 @@ struct SweepParams {
     range_offset0: u32,
     range_offset1: u32,
     line_count: u32,
-    _pad0: u32,
+    // 0: walk the lines in the sense of ω, 1: of −ω (one dispatch each, so no two invocations
+    // ever add into the same voxel at once: flat voxels are served by both senses).
+    sense: u32,
     _pad1: u32,
     _pad2: u32,
 }

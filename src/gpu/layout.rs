@@ -16,7 +16,7 @@ pub struct Globals {
     pub fallback_depth: u32,
     pub chunk_voxels: u32,
     pub lut_offset: u32,
-    pub _pad0: u32,
+    pub loop_budget: u32,
     pub _pad1: u32,
 }
 
@@ -45,7 +45,7 @@ pub struct SweepParams {
     pub range_offset0: u32,
     pub range_offset1: u32,
     pub line_count: u32,
-    pub _pad0: u32,
+    pub sense: u32,
     pub _pad1: u32,
     pub _pad2: u32,
 }

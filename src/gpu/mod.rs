@@ -28,8 +28,13 @@ use layout::{Globals, SweepParams};
 
 /// Largest ring depth compiled into the kernel (entries of 8 bytes in private memory).
 pub const MAX_RING_DEPTH: u32 = 64;
-/// Invocations of the fallback kernel.
-const FALLBACK_THREADS: u32 = 1024;
+/// Most invocations of the fallback kernel (fewer when their stacks would exceed one binding).
+const MAX_FALLBACK_THREADS: u32 = 4096;
+/// lavapipe (llvmpipe's gallivm) ends every loop of an invocation once all its loops together
+/// have run 65 535 iterations (`LP_MAX_TGSI_LOOP_ITERATIONS`, "shared between every loop"),
+/// without any error. On such software adapters the kernel counts its own iterations and stops
+/// short of that, reporting the walk instead of silently computing a wrong value.
+const SOFTWARE_LOOP_BUDGET: u32 = 60_000;
 /// Sweeps recorded per submission: keeps each submission short enough for a desktop GPU's
 /// watchdog on large volumes.
 const SWEEPS_PER_SUBMIT: usize = 8;
@@ -244,14 +249,25 @@ pub fn compute_light(
         )));
     }
     let packed = !matches!(field.ranks, Ranks::U32(_));
+    // Each fallback invocation's stack holds a whole line: (position, rank) pairs.
+    let fallback_threads = ((limits.max_storage_buffer_binding_size / (8 * max_len as u64))
+        .min(MAX_FALLBACK_THREADS as u64) as u32
+        / WORKGROUP
+        * WORKGROUP)
+        .max(WORKGROUP);
     let globals = Globals {
         voxel_count: n as u32,
         binary: (params.occlusion == Occlusion::Binary) as u32,
         heuristic: step_test.is_some() as u32,
         tangent_q: step_test.as_ref().map_or(0, |t| t.tangent),
         max_steps: step_test.as_ref().map_or(0, |t| t.max_steps as u32),
-        fallback_threads: FALLBACK_THREADS,
+        fallback_threads,
         fallback_depth: max_len,
+        loop_budget: if gpu.info.device_type == wgpu::DeviceType::Cpu {
+            SOFTWARE_LOOP_BUDGET
+        } else {
+            u32::MAX
+        },
         chunk_voxels: chunks.voxels as u32,
         lut_offset,
         ..Globals::default()
@@ -275,10 +291,18 @@ pub fn compute_light(
         })
     };
     let align = limits.min_uniform_buffer_offset_alignment.max(256) as usize;
-    let mut sweep_bytes = vec![0u8; align * sweeps.len()];
+    // Two slots per sweep: its lines walked in the sense of ω, then of −ω.
+    let mut sweep_bytes = vec![0u8; 2 * align * sweeps.len()];
     for (i, sp) in sweeps.iter().enumerate() {
-        sweep_bytes[i * align..i * align + std::mem::size_of::<SweepParams>()]
-            .copy_from_slice(bytemuck::bytes_of(sp));
+        for sense in 0..2 {
+            let at = (2 * i + sense) * align;
+            let slot = SweepParams {
+                sense: sense as u32,
+                ..*sp
+            };
+            sweep_bytes[at..at + std::mem::size_of::<SweepParams>()]
+                .copy_from_slice(bytemuck::bytes_of(&slot));
+        }
     }
     let globals_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
         label: Some("vicinity.globals"),
@@ -303,7 +327,7 @@ pub fn compute_light(
     );
     let spill_buf = empty(
         "vicinity.spill",
-        (FALLBACK_THREADS as u64) * 2 * max_len as u64 * 4,
+        (fallback_threads as u64) * 2 * max_len as u64 * 4,
         wgpu::BufferUsages::STORAGE,
     );
     // Per-voxel arrays, chunk by chunk.
@@ -482,21 +506,23 @@ pub fn compute_light(
             label: Some("vicinity.sweeps"),
         });
         for &i in chunk {
-            {
-                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some("vicinity.sweep"),
-                    timestamp_writes: None,
-                });
-                let offset = (i * align) as u32;
-                pass.set_bind_group(0, &sweep_group, &[offset]);
-                pass.set_pipeline(&sweep_pipeline);
-                let (x, y) = grid(sweeps[i].line_count);
-                pass.dispatch_workgroups(x, y, 1);
-                pass.set_pipeline(&fallback_pipeline);
-                pass.dispatch_workgroups(FALLBACK_THREADS / WORKGROUP, 1, 1);
+            for sense in 0..2 {
+                {
+                    let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                        label: Some("vicinity.sweep"),
+                        timestamp_writes: None,
+                    });
+                    let offset = ((2 * i + sense) * align) as u32;
+                    pass.set_bind_group(0, &sweep_group, &[offset]);
+                    pass.set_pipeline(&sweep_pipeline);
+                    let (x, y) = grid(sweeps[i].line_count);
+                    pass.dispatch_workgroups(x, y, 1);
+                    pass.set_pipeline(&fallback_pipeline);
+                    pass.dispatch_workgroups(fallback_threads / WORKGROUP, 1, 1);
+                }
+                // The overflow list starts empty for the next walk (the running total stays).
+                encoder.clear_buffer(&overflow_buf, 0, Some(4));
             }
-            // The overflow list starts empty for the next sweep (the running total stays).
-            encoder.clear_buffer(&overflow_buf, 0, Some(4));
         }
         gpu.queue.submit([encoder.finish()]);
         device
@@ -528,8 +554,16 @@ pub fn compute_light(
     if let Some(e) = gpu.take_uncaptured_error() {
         return Err(gpu_error("error", e));
     }
-    let counters = read_buffer(gpu, &overflow_buf, 0, 8)?;
-    let total = u32::from_le_bytes(counters[4..8].try_into().unwrap()) as u64;
+    let counters = read_buffer(gpu, &overflow_buf, 0, 16)?;
+    let word = |i: usize| u32::from_le_bytes(counters[4 * i..4 * i + 4].try_into().unwrap());
+    let total = word(1) as u64;
+    if word(3) > 0 {
+        return Err(Error::BackendUnavailable(format!(
+            "{} line walks of up to {max_len} voxels need more loop iterations than {} runs in one invocation (lavapipe stops every loop after 65 535 in all); use --backend cpu",
+            word(3),
+            gpu.info.name
+        )));
+    }
     Ok(GpuLight {
         buffers: light_bufs,
         chunk_voxels: chunks.voxels,
