@@ -6,6 +6,10 @@
 //! least as dense (§3.3). One light volume serves every isosurface at once. The semantics are
 //! pinned down in the project's SPEC and summarised in the README.
 //!
+//! Backends: the exact CPU sweep (`cpu::sweep`, checked against the brute-force `cpu::oracle`)
+//! and, with the default `gpu` feature, wgpu compute kernels (`gpu`, checked against the CPU
+//! sweep), which can also hand a renderer its light volume as a 3D texture on its own device.
+//!
 //! ```no_run
 //! use vicinity::{io, Params};
 //! let volume = io::read(std::path::Path::new("data/headsq.nrrd"))?;

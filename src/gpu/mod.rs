@@ -164,73 +164,18 @@ pub fn compute_light(
         .step_heuristic
         .map(|h| StepTest::new(h, field.spacing, field.voxel_width));
 
-    // Line tables of every sweep, concatenated.
-    let sets: Vec<LineSet> = directions
-        .pairs()
-        .iter()
-        .map(|&w| LineSet::new(w, field.dims, field.spacing))
-        .collect();
-    let mut tables: Vec<i32> = Vec::new();
-    let mut ranges: Vec<i32> = Vec::new();
-    let mut sweeps: Vec<SweepParams> = Vec::new();
-    let mut needed_depth = 1u32;
-    let mut max_lines = 0usize;
-    for set in &sets {
-        let reach = reach_steps(radius, set.step);
-        let lag = step_test.as_ref().map_or(0, |t| t.window[set.axis]);
-        needed_depth = needed_depth.max(reach.saturating_sub(lag).min(u32::MAX as usize) as u32);
-        let table_offset = tables.len() as u32;
-        tables.extend(set.base_index.iter().map(|&b| b as i32));
-        tables.extend(&set.offsets[0]);
-        tables.extend(&set.offsets[1]);
-        let range_offset0 = ranges.len() as u32;
-        ranges.extend(set.key_ranges[0].iter().flatten().map(|&x| x as i32));
-        let range_offset1 = ranges.len() as u32;
-        ranges.extend(set.key_ranges[1].iter().flatten().map(|&x| x as i32));
-        max_lines = max_lines.max(set.line_count());
-        sweeps.push(SweepParams {
-            omega_x: set.omega.x as f32,
-            omega_y: set.omega.y as f32,
-            omega_z: set.omega.z as f32,
-            step: set.step as f32,
-            radius: radius as f32,
-            reach: reach.min(u32::MAX as usize / 2) as u32,
-            lag: lag as u32,
-            axis: set.axis as u32,
-            other0: set.others[0] as u32,
-            other1: set.others[1] as u32,
-            key_count0: set.key_count[0] as u32,
-            key_count1: set.key_count[1] as u32,
-            key_min0: set.key_min[0],
-            key_min1: set.key_min[1],
-            stride0: set.strides[0] as u32,
-            stride1: set.strides[1] as u32,
-            table_offset,
-            n_a: set.base_index.len() as u32,
-            range_offset0,
-            range_offset1,
-            line_count: set.line_count() as u32,
-            ..SweepParams::default()
-        });
-    }
+    let SweepTables {
+        tables,
+        sweeps,
+        needed_depth,
+        max_lines,
+        lut_offset,
+    } = SweepTables::build(field, directions, step_test.as_ref(), radius);
     let ring_depth = options
         .ring_depth
         .unwrap_or(needed_depth.min(MAX_RING_DEPTH))
         .max(1);
     let max_len = field.dims.iter().copied().max().unwrap_or(1) as u32;
-
-    // One buffer: line tables, then key ranges, then step-test tables.
-    let table_len = tables.len() as u32;
-    for sp in &mut sweeps {
-        sp.range_offset0 += table_len;
-        sp.range_offset1 += table_len;
-    }
-    tables.extend(&ranges);
-    let lut_offset = tables.len() as u32;
-    match &step_test {
-        Some(t) => tables.extend(t.table.iter().flatten()),
-        None => tables.extend([0, 0, 0]),
-    }
 
     let binding_limit = options
         .max_binding_bytes
@@ -571,6 +516,94 @@ pub fn compute_light(
         overflowed_walks: total,
         ring_depth,
     })
+}
+
+/// Everything the sweep kernel reads per sweep, built once on the CPU.
+struct SweepTables {
+    /// One i32 buffer: every sweep's base_index, o_0 and o_1 tables, then every sweep's key
+    /// ranges, then the step-test tables (from `lut_offset`).
+    tables: Vec<i32>,
+    /// Per-sweep constants (one sense; the host writes a slot per sense).
+    sweeps: Vec<SweepParams>,
+    /// The largest R − K over the sweeps: a ring this deep never overflows.
+    needed_depth: u32,
+    /// The most line keys of any sweep.
+    max_lines: usize,
+    lut_offset: u32,
+}
+
+impl SweepTables {
+    fn build(
+        field: &Field,
+        directions: &DirectionSet,
+        step_test: Option<&StepTest>,
+        radius: f64,
+    ) -> SweepTables {
+        let mut tables: Vec<i32> = Vec::new();
+        let mut ranges: Vec<i32> = Vec::new();
+        let mut sweeps: Vec<SweepParams> = Vec::new();
+        let mut needed_depth = 1u32;
+        let mut max_lines = 0usize;
+        for &w in directions.pairs() {
+            let set = LineSet::new(w, field.dims, field.spacing);
+            let reach = reach_steps(radius, set.step);
+            let lag = step_test.map_or(0, |t| t.window[set.axis]);
+            needed_depth =
+                needed_depth.max(reach.saturating_sub(lag).min(u32::MAX as usize) as u32);
+            let table_offset = tables.len() as u32;
+            tables.extend(set.base_index.iter().map(|&b| b as i32));
+            tables.extend(&set.offsets[0]);
+            tables.extend(&set.offsets[1]);
+            let range_offset0 = ranges.len() as u32;
+            ranges.extend(set.key_ranges[0].iter().flatten().map(|&x| x as i32));
+            let range_offset1 = ranges.len() as u32;
+            ranges.extend(set.key_ranges[1].iter().flatten().map(|&x| x as i32));
+            max_lines = max_lines.max(set.line_count());
+            sweeps.push(SweepParams {
+                omega_x: set.omega.x as f32,
+                omega_y: set.omega.y as f32,
+                omega_z: set.omega.z as f32,
+                step: set.step as f32,
+                radius: radius as f32,
+                reach: reach.min(u32::MAX as usize / 2) as u32,
+                lag: lag as u32,
+                axis: set.axis as u32,
+                other0: set.others[0] as u32,
+                other1: set.others[1] as u32,
+                key_count0: set.key_count[0] as u32,
+                key_count1: set.key_count[1] as u32,
+                key_min0: set.key_min[0],
+                key_min1: set.key_min[1],
+                stride0: set.strides[0] as u32,
+                stride1: set.strides[1] as u32,
+                table_offset,
+                n_a: set.base_index.len() as u32,
+                range_offset0,
+                range_offset1,
+                line_count: set.line_count() as u32,
+                ..SweepParams::default()
+            });
+        }
+        // Key ranges follow the line tables in the same buffer, then the step-test tables.
+        let table_len = tables.len() as u32;
+        for sp in &mut sweeps {
+            sp.range_offset0 += table_len;
+            sp.range_offset1 += table_len;
+        }
+        tables.extend(&ranges);
+        let lut_offset = tables.len() as u32;
+        match step_test {
+            Some(t) => tables.extend(t.table.iter().flatten()),
+            None => tables.extend([0, 0, 0]),
+        }
+        SweepTables {
+            tables,
+            sweeps,
+            needed_depth,
+            max_lines,
+            lut_offset,
+        }
+    }
 }
 
 fn bind(binding: u32, buffer: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
