@@ -1,6 +1,7 @@
 //! Reading volumes and writing light volumes. Every reader checks declared sizes against the
 //! data actually present before allocating, and names the file in every error.
 
+pub mod nifti;
 pub mod nrrd;
 pub mod raw;
 
@@ -19,12 +20,16 @@ pub fn read(path: &Path) -> Result<Volume> {
     if &magic[..got] == b"NRRD" {
         return nrrd::read(path);
     }
+    let name = path.to_string_lossy().to_ascii_lowercase();
+    if name.ends_with(".nii") || name.ends_with(".nii.gz") || name.ends_with(".hdr") {
+        return nifti::read(path);
+    }
     if path.is_dir() {
         return Err(Error::format(path, "is a directory, not a volume file"));
     }
     Err(Error::format(
         path,
-        "unrecognised format: expected a NRRD file (magic \"NRRD000x\"); for headerless data give --raw-dims and --raw-type",
+        "unrecognised format: expected NRRD (magic \"NRRD000x\") or NIfTI (.nii, .nii.gz, .hdr); for headerless data give --raw-dims and --raw-type",
     ))
 }
 
@@ -61,6 +66,30 @@ pub(crate) fn inflate_exact(path: &Path, compressed: &[u8], expected: usize) -> 
             format!("gzip data inflates past the {expected} bytes the header declares"),
         )),
     }
+}
+
+/// Inflates a gzip stream holding at least `needed` bytes (NIfTI allows trailing extensions),
+/// reading no more than that.
+pub(crate) fn inflate_exact_or_more(
+    path: &Path,
+    compressed: &[u8],
+    needed: usize,
+) -> Result<Vec<u8>> {
+    let mut out = Vec::with_capacity(needed.min(compressed.len().saturating_mul(64)));
+    flate2::read::MultiGzDecoder::new(compressed)
+        .take(needed as u64)
+        .read_to_end(&mut out)
+        .map_err(|e| Error::format(path, format!("corrupt gzip data: {e}")))?;
+    if out.len() < needed {
+        return Err(Error::format(
+            path,
+            format!(
+                "truncated: gzip data inflates to {} bytes, the header declares {needed}",
+                out.len()
+            ),
+        ));
+    }
+    Ok(out)
 }
 
 /// Writes a file atomically: the bytes go to a temporary file beside `path`, renamed into place

@@ -1,0 +1,326 @@
+//! NIfTI-1 and NIfTI-2 (`.nii`, `.nii.gz`, `.hdr`/`.img` pairs): sizes, datatype, pixdim
+//! spacing, `scl_slope`/`scl_inter`, and the sform (else qform) orientation, carried to the
+//! output as a right-anterior-superior frame.
+
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::volume::{checked_voxel_count, Geometry, Samples, ScalarType, Volume};
+
+/// The header fields this reader uses, from either version.
+struct Header {
+    big_endian: bool,
+    dims: Vec<i64>,
+    datatype: i16,
+    pixdim: [f64; 8],
+    vox_offset: f64,
+    scl_slope: f64,
+    scl_inter: f64,
+    qform_code: i32,
+    sform_code: i32,
+    quatern: [f64; 3],
+    qoffset: [f64; 3],
+    srow: [[f64; 4]; 3],
+    single_file: bool,
+}
+
+fn scalar_type(datatype: i16) -> Option<(ScalarType, usize)> {
+    Some(match datatype {
+        2 => (ScalarType::U8, 1),
+        4 => (ScalarType::I16, 2),
+        8 => (ScalarType::I32, 4),
+        16 => (ScalarType::F32, 4),
+        64 => (ScalarType::F64, 8),
+        256 => (ScalarType::I8, 1),
+        512 => (ScalarType::U16, 2),
+        768 => (ScalarType::U32, 4),
+        _ => return None,
+    })
+}
+
+/// Reads a NIfTI file; a `.hdr` reads its data from the `.img` beside it.
+pub fn read(path: &Path) -> Result<Volume> {
+    let bad = |m: String| Error::format(path, m);
+    let raw = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let gz = raw.starts_with(&[0x1f, 0x8b]);
+    // Enough of the stream for either header; the data is inflated below once sizes are known.
+    let head = if gz {
+        inflate_prefix(path, &raw, 540)?
+    } else {
+        raw.clone()
+    };
+    let h = parse_header(path, &head)?;
+    let (ty, size) = scalar_type(h.datatype).ok_or_else(|| {
+        bad(format!(
+            "NIfTI datatype {} is not supported (use 8-, 16- or 32-bit integers, float32 or float64)",
+            h.datatype
+        ))
+    })?;
+    let ndim = h.dims[0];
+    if !(1..=7).contains(&ndim) {
+        return Err(bad(format!("dim[0] = {ndim} is not 1 to 7")));
+    }
+    let mut dims = [1usize; 3];
+    for i in 0..ndim as usize {
+        let d = h.dims[i + 1];
+        if d < 1 {
+            return Err(bad(format!("dim[{}] = {d} is not positive", i + 1)));
+        }
+        if i < 3 {
+            dims[i] = d as usize;
+        } else if d > 1 {
+            return Err(bad(format!(
+                "a {ndim}-D series with {d} entries along dimension {}; only 3-D volumes (or 4-D with one frame) are read",
+                i + 1
+            )));
+        }
+    }
+    let count = checked_voxel_count(dims).map_err(|e| bad(e.to_string()))?;
+    let needed = count * size;
+    let (data_path, offset): (PathBuf, usize) = if h.single_file {
+        if !(h.vox_offset >= 0.0 && h.vox_offset.fract() == 0.0) {
+            return Err(bad(format!(
+                "vox_offset {} is not a byte offset",
+                h.vox_offset
+            )));
+        }
+        (path.to_path_buf(), h.vox_offset as usize)
+    } else {
+        (image_path(path)?, h.vox_offset.max(0.0) as usize)
+    };
+    let bytes: Vec<u8> = if h.single_file && gz {
+        let all = super::inflate_exact_or_more(path, &raw, offset + needed)?;
+        all[offset..].to_vec()
+    } else {
+        let file = if h.single_file {
+            raw
+        } else {
+            std::fs::read(&data_path).map_err(|e| Error::io(&data_path, e))?
+        };
+        let file = if file.starts_with(&[0x1f, 0x8b]) {
+            super::inflate_exact_or_more(&data_path, &file, offset + needed)?
+        } else {
+            file
+        };
+        if file.len() < offset + needed {
+            return Err(Error::format(
+                &data_path,
+                format!(
+                    "truncated: {} bytes of image data, {}×{}×{} {} samples need {needed}",
+                    file.len().saturating_sub(offset),
+                    dims[0],
+                    dims[1],
+                    dims[2],
+                    ty.name()
+                ),
+            ));
+        }
+        file[offset..offset + needed].to_vec()
+    };
+    let mut samples = Samples::from_bytes(ty, &bytes, h.big_endian);
+    // scl_slope = 0 means "no scaling" (NIfTI-1 §scl_slope).
+    if h.scl_slope != 0.0 && !(h.scl_slope == 1.0 && h.scl_inter == 0.0) {
+        if !(h.scl_slope.is_finite() && h.scl_inter.is_finite()) {
+            return Err(bad(format!(
+                "scl_slope {} / scl_inter {} are not finite",
+                h.scl_slope, h.scl_inter
+            )));
+        }
+        samples = Samples::F64(
+            samples
+                .to_f64()
+                .iter()
+                .map(|v| v * h.scl_slope + h.scl_inter)
+                .collect(),
+        );
+    }
+    let geometry = geometry(path, &h)?;
+    Volume::new(dims, samples, geometry).map_err(|e| bad(e.to_string()))
+}
+
+fn image_path(hdr: &Path) -> Result<PathBuf> {
+    for ext in ["img", "img.gz"] {
+        let p = hdr.with_extension(ext);
+        if p.exists() {
+            return Ok(p);
+        }
+    }
+    Err(Error::format(
+        hdr,
+        format!(
+            "image file {} is missing",
+            hdr.with_extension("img").display()
+        ),
+    ))
+}
+
+fn inflate_prefix(path: &Path, raw: &[u8], n: usize) -> Result<Vec<u8>> {
+    use std::io::Read;
+    let mut out = Vec::with_capacity(n);
+    flate2::read::MultiGzDecoder::new(raw)
+        .take(n as u64)
+        .read_to_end(&mut out)
+        .map_err(|e| Error::format(path, format!("corrupt gzip data: {e}")))?;
+    Ok(out)
+}
+
+fn parse_header(path: &Path, b: &[u8]) -> Result<Header> {
+    let bad = |m: &str| Error::format(path, m.to_string());
+    if b.len() < 348 {
+        return Err(bad("too short for a NIfTI header (348 bytes)"));
+    }
+    let sizeof = |big: bool| {
+        let a: [u8; 4] = b[0..4].try_into().unwrap();
+        if big {
+            i32::from_be_bytes(a)
+        } else {
+            i32::from_le_bytes(a)
+        }
+    };
+    let (version, big_endian) = match (sizeof(false), sizeof(true)) {
+        (348, _) => (1, false),
+        (_, 348) => (1, true),
+        (540, _) => (2, false),
+        (_, 540) => (2, true),
+        (n, _) => {
+            return Err(Error::format(
+                path,
+                format!("sizeof_hdr {n} is neither 348 (NIfTI-1) nor 540 (NIfTI-2)"),
+            ))
+        }
+    };
+    let r = Reader { b, big: big_endian };
+    if version == 1 {
+        let magic = &b[344..348];
+        let single_file = match magic {
+            b"n+1\0" => true,
+            b"ni1\0" => false,
+            _ => return Err(bad("NIfTI-1 magic is neither \"n+1\" nor \"ni1\"")),
+        };
+        Ok(Header {
+            big_endian,
+            dims: (0..8).map(|i| r.i16(40 + 2 * i) as i64).collect(),
+            datatype: r.i16(70),
+            pixdim: std::array::from_fn(|i| r.f32(76 + 4 * i) as f64),
+            vox_offset: r.f32(108) as f64,
+            scl_slope: r.f32(112) as f64,
+            scl_inter: r.f32(116) as f64,
+            qform_code: r.i16(252) as i32,
+            sform_code: r.i16(254) as i32,
+            quatern: std::array::from_fn(|i| r.f32(256 + 4 * i) as f64),
+            qoffset: std::array::from_fn(|i| r.f32(268 + 4 * i) as f64),
+            srow: std::array::from_fn(|row| {
+                std::array::from_fn(|c| r.f32(280 + 16 * row + 4 * c) as f64)
+            }),
+            single_file,
+        })
+    } else {
+        if b.len() < 540 {
+            return Err(bad("too short for a NIfTI-2 header (540 bytes)"));
+        }
+        let single_file = match &b[4..8] {
+            b"n+2\0" => true,
+            b"ni2\0" => false,
+            _ => return Err(bad("NIfTI-2 magic is neither \"n+2\" nor \"ni2\"")),
+        };
+        Ok(Header {
+            big_endian,
+            dims: (0..8).map(|i| r.i64(16 + 8 * i)).collect(),
+            datatype: r.i16(12),
+            pixdim: std::array::from_fn(|i| r.f64(104 + 8 * i)),
+            vox_offset: r.i64(168) as f64,
+            scl_slope: r.f64(176),
+            scl_inter: r.f64(184),
+            qform_code: r.i32(344),
+            sform_code: r.i32(348),
+            quatern: std::array::from_fn(|i| r.f64(352 + 8 * i)),
+            qoffset: std::array::from_fn(|i| r.f64(376 + 8 * i)),
+            srow: std::array::from_fn(|row| std::array::from_fn(|c| r.f64(400 + 32 * row + 8 * c))),
+            single_file,
+        })
+    }
+}
+
+struct Reader<'a> {
+    b: &'a [u8],
+    big: bool,
+}
+
+macro_rules! getter {
+    ($name:ident, $t:ty) => {
+        fn $name(&self, at: usize) -> $t {
+            const N: usize = std::mem::size_of::<$t>();
+            let a: [u8; N] = self.b[at..at + N].try_into().unwrap();
+            if self.big {
+                <$t>::from_be_bytes(a)
+            } else {
+                <$t>::from_le_bytes(a)
+            }
+        }
+    };
+}
+
+impl Reader<'_> {
+    getter!(i16, i16);
+    getter!(i32, i32);
+    getter!(i64, i64);
+    getter!(f32, f32);
+    getter!(f64, f64);
+}
+
+/// Spacing from pixdim; orientation from the sform when its code is set, else the qform.
+fn geometry(path: &Path, h: &Header) -> Result<Geometry> {
+    let mut g = Geometry::default();
+    for i in 0..3 {
+        let s = h.pixdim[i + 1].abs();
+        g.spacing[i] = if s.is_finite() && s > 0.0 { s } else { 1.0 };
+    }
+    if h.sform_code > 0 {
+        for axis in 0..3 {
+            let col = [h.srow[0][axis], h.srow[1][axis], h.srow[2][axis]];
+            let len = (col[0] * col[0] + col[1] * col[1] + col[2] * col[2]).sqrt();
+            if !(len.is_finite() && len > 0.0) {
+                return Err(Error::format(
+                    path,
+                    format!("sform column {axis} has no length"),
+                ));
+            }
+            g.spacing[axis] = len;
+            g.axes[axis] = col.map(|x| x / len);
+        }
+        g.origin = [h.srow[0][3], h.srow[1][3], h.srow[2][3]];
+        g.space = Some("right-anterior-superior".into());
+    } else if h.qform_code > 0 {
+        let [b, c, d] = h.quatern;
+        let a = (1.0 - (b * b + c * c + d * d)).max(0.0).sqrt();
+        let rot = [
+            [
+                a * a + b * b - c * c - d * d,
+                2.0 * (b * c - a * d),
+                2.0 * (b * d + a * c),
+            ],
+            [
+                2.0 * (b * c + a * d),
+                a * a + c * c - b * b - d * d,
+                2.0 * (c * d - a * b),
+            ],
+            [
+                2.0 * (b * d - a * c),
+                2.0 * (c * d + a * b),
+                a * a + d * d - c * c - b * b,
+            ],
+        ];
+        let qfac = if h.pixdim[0] < 0.0 { -1.0 } else { 1.0 };
+        for axis in 0..3 {
+            let sign = if axis == 2 { qfac } else { 1.0 };
+            g.axes[axis] = [
+                rot[0][axis] * sign,
+                rot[1][axis] * sign,
+                rot[2][axis] * sign,
+            ];
+        }
+        g.origin = h.qoffset;
+        g.space = Some("right-anterior-superior".into());
+    }
+    Ok(g)
+}
