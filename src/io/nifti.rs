@@ -61,8 +61,7 @@ pub fn read(path: &Path) -> Result<Volume> {
         return Err(bad(format!("dim[0] = {ndim} is not 1 to 7")));
     }
     let mut dims = [1usize; 3];
-    for i in 0..ndim as usize {
-        let d = h.dims[i + 1];
+    for (i, &d) in h.dims[1..=ndim as usize].iter().enumerate() {
         if d < 1 {
             return Err(bad(format!("dim[{}] = {d} is not positive", i + 1)));
         }
@@ -311,14 +310,11 @@ fn geometry(path: &Path, h: &Header) -> Result<Geometry> {
             ],
         ];
         let qfac = if h.pixdim[0] < 0.0 { -1.0 } else { 1.0 };
-        for axis in 0..3 {
+        // Axis i is column i of the rotation; the third is flipped when qfac = −1.
+        g.axes = std::array::from_fn(|axis| {
             let sign = if axis == 2 { qfac } else { 1.0 };
-            g.axes[axis] = [
-                rot[0][axis] * sign,
-                rot[1][axis] * sign,
-                rot[2][axis] * sign,
-            ];
-        }
+            rot.map(|row| row[axis] * sign)
+        });
         g.origin = h.qoffset;
         g.space = Some("right-anterior-superior".into());
     }
