@@ -1,6 +1,9 @@
 //! NIfTI-1 and NIfTI-2: the real volumes in data/, headers built here byte by byte (both byte
 //! orders, single file and .hdr/.img pairs, gzip, scaling, qform and sform), malformed files.
 
+mod common;
+
+use common::gz;
 use std::path::{Path, PathBuf};
 
 use vicinity::{Samples, ScalarType};
@@ -96,13 +99,6 @@ fn nifti1(big: bool, single: bool, dims: [i16; 4], slope: f32, inter: f32, sform
     }
     put(&mut h, 344, if single { b"n+1\0" } else { b"ni1\0" });
     h
-}
-
-fn gz(bytes: &[u8]) -> Vec<u8> {
-    use std::io::Write;
-    let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
-    e.write_all(bytes).unwrap();
-    e.finish().unwrap()
 }
 
 #[test]

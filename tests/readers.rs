@@ -1,6 +1,9 @@
 //! Readers and the writer: round trips for every type, byte order and encoding; the real volumes;
 //! malformed files refused with errors that name the file.
 
+mod common;
+
+use common::gz;
 use std::path::{Path, PathBuf};
 
 use vicinity::io::nrrd;
@@ -265,13 +268,6 @@ fn cthead_from_shared_data_when_present() {
         reaches: 2000.0,
         at_most: 4095.0,
     });
-}
-
-fn gz(bytes: &[u8]) -> Vec<u8> {
-    use std::io::Write;
-    let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
-    e.write_all(bytes).unwrap();
-    e.finish().unwrap()
 }
 
 /// Each malformed file gives an error naming the file, never a panic.

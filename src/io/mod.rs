@@ -44,14 +44,21 @@ fn read_up_to(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
     Ok(n)
 }
 
+/// Inflates at most `limit` bytes of a gzip stream: a stream that lies about its size is never
+/// inflated further than the caller can use.
+pub(crate) fn inflate_at_most(path: &Path, compressed: &[u8], limit: usize) -> Result<Vec<u8>> {
+    let mut out = Vec::with_capacity(limit.min(compressed.len().saturating_mul(64)));
+    flate2::read::MultiGzDecoder::new(compressed)
+        .take(limit as u64)
+        .read_to_end(&mut out)
+        .map_err(|e| Error::format(path, format!("corrupt gzip data: {e}")))?;
+    Ok(out)
+}
+
 /// Inflates a gzip stream that must hold exactly `expected` bytes, refusing more without
 /// inflating past `expected + 1`.
 pub(crate) fn inflate_exact(path: &Path, compressed: &[u8], expected: usize) -> Result<Vec<u8>> {
-    let mut out = Vec::with_capacity(expected.min(compressed.len().saturating_mul(64)));
-    let mut decoder = flate2::read::MultiGzDecoder::new(compressed).take(expected as u64 + 1);
-    decoder
-        .read_to_end(&mut out)
-        .map_err(|e| Error::format(path, format!("corrupt gzip data: {e}")))?;
+    let out = inflate_at_most(path, compressed, expected + 1)?;
     match out.len().cmp(&expected) {
         std::cmp::Ordering::Equal => Ok(out),
         std::cmp::Ordering::Less => Err(Error::format(
@@ -68,18 +75,14 @@ pub(crate) fn inflate_exact(path: &Path, compressed: &[u8], expected: usize) -> 
     }
 }
 
-/// Inflates a gzip stream holding at least `needed` bytes (NIfTI allows trailing extensions),
-/// reading no more than that.
+/// Inflates the first `needed` bytes of a gzip stream that must hold at least that many (NIfTI
+/// allows trailing extensions).
 pub(crate) fn inflate_exact_or_more(
     path: &Path,
     compressed: &[u8],
     needed: usize,
 ) -> Result<Vec<u8>> {
-    let mut out = Vec::with_capacity(needed.min(compressed.len().saturating_mul(64)));
-    flate2::read::MultiGzDecoder::new(compressed)
-        .take(needed as u64)
-        .read_to_end(&mut out)
-        .map_err(|e| Error::format(path, format!("corrupt gzip data: {e}")))?;
+    let out = inflate_at_most(path, compressed, needed)?;
     if out.len() < needed {
         return Err(Error::format(
             path,

@@ -45,7 +45,7 @@ pub fn read(path: &Path) -> Result<Volume> {
     let gz = raw.starts_with(&[0x1f, 0x8b]);
     // Enough of the stream for either header; the data is inflated below once sizes are known.
     let head = if gz {
-        inflate_prefix(path, &raw, 540)?
+        super::inflate_at_most(path, &raw, 540)?
     } else {
         raw.clone()
     };
@@ -151,16 +151,6 @@ fn image_path(hdr: &Path) -> Result<PathBuf> {
             hdr.with_extension("img").display()
         ),
     ))
-}
-
-fn inflate_prefix(path: &Path, raw: &[u8], n: usize) -> Result<Vec<u8>> {
-    use std::io::Read;
-    let mut out = Vec::with_capacity(n);
-    flate2::read::MultiGzDecoder::new(raw)
-        .take(n as u64)
-        .read_to_end(&mut out)
-        .map_err(|e| Error::format(path, format!("corrupt gzip data: {e}")))?;
-    Ok(out)
 }
 
 fn parse_header(path: &Path, b: &[u8]) -> Result<Header> {

@@ -4,6 +4,14 @@
 use glam::DVec3;
 use vicinity::{Geometry, Samples, Volume};
 
+/// Gzip-compresses bytes (for building test files).
+pub fn gz(bytes: &[u8]) -> Vec<u8> {
+    use std::io::Write;
+    let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+    e.write_all(bytes).unwrap();
+    e.finish().unwrap()
+}
+
 /// SplitMix64: small, seedable, and the same on every machine.
 pub struct Rng(pub u64);
 
