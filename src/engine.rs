@@ -11,7 +11,7 @@ use crate::field::{Field, Ranks};
 use crate::heuristic::StepTest;
 use crate::lines::LineSet;
 use crate::params::{Backend, Occlusion, Params};
-use crate::volume::{Geometry, Volume};
+use crate::volume::{Geometry, Samples, Volume};
 
 /// Ẽ per voxel, in [0, 1], on the input's grid.
 #[derive(Debug, Clone, PartialEq)]
@@ -19,6 +19,14 @@ pub struct LightVolume {
     pub dims: [usize; 3],
     pub geometry: Geometry,
     pub values: Vec<f32>,
+}
+
+impl LightVolume {
+    /// The light volume as a float32 [`Volume`] with its input's geometry, ready for
+    /// [`crate::io::write`].
+    pub fn into_volume(self) -> Result<Volume> {
+        Volume::new(self.dims, Samples::F32(self.values), self.geometry)
+    }
 }
 
 /// What a run did and how long it took.

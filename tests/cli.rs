@@ -136,6 +136,48 @@ fn bad_input_exits_2_with_one_line_and_no_output() {
     let raw = dir.path().join("short.raw");
     std::fs::write(&raw, [0u8; 10]).unwrap();
     let headsq = data("headsq.nrrd");
+    // A DICOM series with one slice cut short, and one whose slices belong to two series.
+    let cut = dir.path().join("cut-series");
+    let mixed = dir.path().join("mixed-series");
+    for d in [&cut, &mixed] {
+        std::fs::create_dir(d).unwrap();
+        for f in ["I470", "I480", "I490", "I500"] {
+            std::fs::copy(Path::new(&data("dicom-head-phantom")).join(f), d.join(f)).unwrap();
+        }
+    }
+    let slice = std::fs::read(cut.join("I490")).unwrap();
+    std::fs::write(cut.join("I490"), &slice[..slice.len() / 2]).unwrap();
+    let mut other = std::fs::read(mixed.join("I500")).unwrap();
+    let at = other
+        .windows(20)
+        .position(|w| w == b"23067202722091553970")
+        .unwrap();
+    other[at + 19] = b'1';
+    std::fs::write(mixed.join("I500"), other).unwrap();
+    let mha = dir.path().join("short.mha");
+    std::fs::write(
+        &mha,
+        b"NDims = 3\nDimSize = 2 2 2\nElementType = MET_FLOAT\nElementDataFile = LOCAL\n\x01",
+    )
+    .unwrap();
+    // A 4-D NIfTI of two frames.
+    let series = dir.path().join("series.nii");
+    let mut nii = vec![0u8; 352];
+    nii[0..4].copy_from_slice(&348i32.to_le_bytes());
+    for (i, d) in [4i16, 2, 2, 2, 2, 1, 1, 1].iter().enumerate() {
+        nii[40 + 2 * i..42 + 2 * i].copy_from_slice(&d.to_le_bytes());
+    }
+    nii[70..72].copy_from_slice(&2i16.to_le_bytes());
+    nii[108..112].copy_from_slice(&352f32.to_le_bytes());
+    nii[344..348].copy_from_slice(b"n+1\0");
+    nii.extend([5u8; 16]);
+    std::fs::write(&series, nii).unwrap();
+    let (cut, mixed, mha, series) = (
+        cut.to_str().unwrap(),
+        mixed.to_str().unwrap(),
+        mha.to_str().unwrap(),
+        series.to_str().unwrap(),
+    );
     let t = truncated.to_str().unwrap();
     let n = nan.to_str().unwrap();
     let r = raw.to_str().unwrap();
@@ -165,6 +207,14 @@ fn bad_input_exits_2_with_one_line_and_no_output() {
         (vec![&headsq, "--radius=-5mm"], "radius"),
         (vec![&headsq, "--step-distance", "1000"], "step distance"),
         (vec![&headsq, "--step-tangent", "NaN"], "tangent"),
+        (vec![cut], "I490: truncated or corrupt: element (7FE0,0010)"),
+        (vec![mixed], "choose one with --series"),
+        (vec![mixed, "--series", "1.2.3"], "no series 1.2.3"),
+        (vec![mha], "short.mha: truncated"),
+        (vec![series], "2 frames: choose one with --frame"),
+        (vec![series, "--frame", "2"], "--frame 2"),
+        (vec![&headsq, "--frame", "0"], "--frame applies only"),
+        (vec![&headsq, "--series", "1.2"], "--series applies only"),
     ];
     for (args, needle) in cases {
         let out = dir.path().join("out.nrrd");
@@ -223,4 +273,63 @@ fn gpu_backend_runs_or_fails_clearly() {
         assert!(stderr.contains("no GPU adapter"), "{stderr}");
         assert!(!out.exists());
     }
+}
+
+#[test]
+fn output_format_follows_the_name_and_info_describes_inputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let phantom = data("dicom-head-phantom");
+    // An unknown output name is refused before any work, with nothing written.
+    let bad = dir.path().join("light.vtk");
+    let o = vicinity(&["compute", &phantom, "-o", bad.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown output format"));
+    assert!(!bad.exists());
+    // DICOM in, MetaImage and NIfTI out: each carries the series' place (LPS, as DICOM).
+    for name in ["light.mha", "light.nii.gz"] {
+        let out = dir.path().join(name);
+        let o = vicinity(&[
+            "compute",
+            &phantom,
+            "-o",
+            out.to_str().unwrap(),
+            "--directions",
+            "12",
+            "--radius",
+            "4",
+            "--backend",
+            "cpu",
+            "--quiet",
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let o = vicinity(&["info", out.to_str().unwrap(), "--json"]);
+        assert!(o.status.success());
+        let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(j["dims"], serde_json::json!([512, 512, 4]), "{name}");
+        assert_eq!(j["type"], "f32");
+        assert_eq!(j["orientation"], "LPS", "{name}: {j}");
+        assert_eq!(
+            j["spacing"],
+            serde_json::json!([0.451171875, 0.451171875, 1.0])
+        );
+        let range = j["range"].as_array().unwrap();
+        assert!(range[0].as_f64().unwrap() >= 0.0 && range[1].as_f64().unwrap() <= 1.0);
+    }
+    let o = vicinity(&["info", &phantom]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success());
+    for needle in [
+        "DICOM directory, 1 series",
+        "4 slices of 512×512, CT",
+        "sizes: 512×512×4",
+        "type: i16",
+        "spacing: 0.451171875 × 0.451171875 × 1",
+        "origin: (-115.5, -1.85, 740.21)",
+        "left-posterior-superior (index axes point LPS)",
+        "range: -1024 .. ",
+    ] {
+        assert!(text.contains(needle), "{needle:?} not in {text}");
+    }
+    let o = vicinity(&["info", &data("nope.nii")]);
+    assert_eq!(o.status.code(), Some(2));
 }

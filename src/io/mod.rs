@@ -1,6 +1,10 @@
-//! Reading volumes and writing light volumes. Every reader checks declared sizes against the
+//! Reading volumes (NRRD, NIfTI, MetaImage, DICOM series) and writing them (NRRD, NIfTI,
+//! MetaImage). Every reader checks declared sizes against the
 //! data actually present before allocating, and names the file in every error.
 
+#[cfg(feature = "dicom")]
+pub mod dicom;
+pub mod metaimage;
 pub mod nifti;
 pub mod nrrd;
 pub mod raw;
@@ -10,30 +14,219 @@ use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
-use crate::volume::Volume;
+use crate::volume::{Geometry, Volume};
 
-/// Reads a volume, choosing the format by content (NRRD magic) or extension.
+/// Choices a reader cannot make from the file alone.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ReadOptions {
+    /// Which frame of a 4-D series (NIfTI, MetaImage) to read, from 0. Without it a series of
+    /// more than one frame is refused.
+    pub frame: Option<usize>,
+    /// Which DICOM series of a directory to read, by SeriesInstanceUID. Without it a directory
+    /// holding more than one series is refused.
+    pub series: Option<String>,
+}
+
+/// The formats volumes are read from and written to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    Nrrd,
+    Nifti,
+    MetaImage,
+    Dicom,
+}
+
+impl Format {
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Nrrd => "NRRD",
+            Format::Nifti => "NIfTI",
+            Format::MetaImage => "MetaImage",
+            Format::Dicom => "DICOM series",
+        }
+    }
+
+    /// The format a file or directory is read as: a directory is a DICOM series, a file starting
+    /// with the NRRD magic is NRRD, otherwise the extension decides.
+    pub fn detect(path: &Path) -> Result<Format> {
+        if path.is_dir() {
+            return Ok(Format::Dicom);
+        }
+        let mut head = [0u8; 132];
+        let mut file = File::open(path).map_err(|e| Error::io(path, e))?;
+        let got = read_up_to(&mut file, &mut head).map_err(|e| Error::io(path, e))?;
+        if head[..got].starts_with(b"NRRD") {
+            return Ok(Format::Nrrd);
+        }
+        let name = path.to_string_lossy().to_ascii_lowercase();
+        if [".nii", ".nii.gz", ".hdr"]
+            .iter()
+            .any(|e| name.ends_with(e))
+        {
+            return Ok(Format::Nifti);
+        }
+        if name.ends_with(".mha") || name.ends_with(".mhd") {
+            return Ok(Format::MetaImage);
+        }
+        if got == 132 && &head[128..132] == b"DICM" {
+            return Err(Error::format(
+                path,
+                "is one DICOM slice: give the directory holding its series",
+            ));
+        }
+        Err(Error::format(
+            path,
+            "unrecognised format: expected NRRD (magic \"NRRD000x\"), NIfTI (.nii, .nii.gz, .hdr), MetaImage (.mha, .mhd) or a directory of DICOM slices; for headerless data give --raw-dims and --raw-type",
+        ))
+    }
+
+    /// The format an output path asks for, by its extension.
+    pub fn for_output(path: &Path) -> Result<Format> {
+        let name = path.to_string_lossy().to_ascii_lowercase();
+        if name.ends_with(".nrrd") || name.ends_with(".nrrd.gz") {
+            Ok(Format::Nrrd)
+        } else if name.ends_with(".nii") || name.ends_with(".nii.gz") {
+            Ok(Format::Nifti)
+        } else if name.ends_with(".mha") || name.ends_with(".mhd") {
+            Ok(Format::MetaImage)
+        } else {
+            Err(Error::format(
+                path,
+                "unknown output format: name it .nrrd, .nrrd.gz, .nii, .nii.gz, .mha or .mhd",
+            ))
+        }
+    }
+}
+
+/// Reads a volume, choosing the format by content or extension (see [`Format::detect`]).
 pub fn read(path: &Path) -> Result<Volume> {
-    let mut magic = [0u8; 4];
-    let mut file = File::open(path).map_err(|e| Error::io(path, e))?;
-    let got = read_up_to(&mut file, &mut magic).map_err(|e| Error::io(path, e))?;
-    if &magic[..got] == b"NRRD" {
-        return nrrd::read(path);
+    read_with(path, &ReadOptions::default())
+}
+
+/// Reads a volume with the choices in `options`.
+pub fn read_with(path: &Path, options: &ReadOptions) -> Result<Volume> {
+    let format = Format::detect(path)?;
+    if options.series.is_some() && format != Format::Dicom {
+        return Err(Error::format(
+            path,
+            "--series applies only to a DICOM directory",
+        ));
     }
-    let name = path.to_string_lossy().to_ascii_lowercase();
-    if name.ends_with(".nii") || name.ends_with(".nii.gz") || name.ends_with(".hdr") {
-        return nifti::read(path);
+    match format {
+        Format::Nrrd => {
+            if options.frame.is_some() {
+                return Err(Error::format(
+                    path,
+                    "--frame applies only to 4-D NIfTI and MetaImage files",
+                ));
+            }
+            nrrd::read(path)
+        }
+        Format::Nifti => nifti::read(path, options),
+        Format::MetaImage => metaimage::read(path, options),
+        Format::Dicom => read_dicom(path, options),
     }
-    if path.is_dir() {
-        return Err(Error::format(path, "is a directory, not a volume file"));
+}
+
+#[cfg(feature = "dicom")]
+fn read_dicom(path: &Path, options: &ReadOptions) -> Result<Volume> {
+    if options.frame.is_some() {
+        return Err(Error::format(
+            path,
+            "--frame does not apply to a DICOM series",
+        ));
     }
+    dicom::read_series(path, options.series.as_deref()).map(|(volume, _)| volume)
+}
+
+#[cfg(not(feature = "dicom"))]
+fn read_dicom(path: &Path, _: &ReadOptions) -> Result<Volume> {
     Err(Error::format(
         path,
-        "unrecognised format: expected NRRD (magic \"NRRD000x\") or NIfTI (.nii, .nii.gz, .hdr); for headerless data give --raw-dims and --raw-type",
+        "is a directory; reading DICOM series needs the `dicom` feature",
     ))
 }
 
-fn read_up_to(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
+/// Writes a volume in the format its extension names (see [`Format::for_output`]), with its
+/// geometry; `.gz` names (and `gzip`) compress NRRD and NIfTI, `gzip` compresses MetaImage.
+pub fn write(path: &Path, volume: &Volume, gzip: bool) -> Result<()> {
+    let gz = gzip || path.to_string_lossy().to_ascii_lowercase().ends_with(".gz");
+    match Format::for_output(path)? {
+        Format::Nrrd => nrrd::write_volume(path, volume, gz, false),
+        Format::Nifti => nifti::write(path, volume, gz),
+        Format::MetaImage => metaimage::write(path, volume, gz),
+        Format::Dicom => unreachable!("for_output never names DICOM"),
+    }
+}
+
+/// The frame to read of a series of `frames`, refusing a series without a choice and a choice
+/// beyond it.
+pub(crate) fn choose_frame(path: &Path, frames: usize, chosen: Option<usize>) -> Result<usize> {
+    match chosen {
+        None if frames > 1 => Err(Error::format(
+            path,
+            format!(
+                "a 4-D series of {frames} frames: choose one with --frame K (0 to {})",
+                frames - 1
+            ),
+        )),
+        None => Ok(0),
+        Some(k) if k < frames => Ok(k),
+        Some(k) => Err(Error::format(
+            path,
+            format!(
+                "--frame {k}: the file holds {frames} frame{} (0 to {})",
+                if frames == 1 { "" } else { "s" },
+                frames - 1
+            ),
+        )),
+    }
+}
+
+/// Where each index axis points, as three letters of R/L, A/P, S/I (the axis' largest
+/// component, after nibabel's `aff2axcodes`), for geometry in a known anatomical frame.
+pub fn orientation_code(g: &Geometry) -> Option<String> {
+    frame_signs(g.space.as_deref()?)?;
+    let ras = geometry_in(g, nifti::SPACE);
+    let letters = [['R', 'L'], ['A', 'P'], ['S', 'I']];
+    Some(
+        ras.axes
+            .iter()
+            .map(|a| {
+                let c = (0..3)
+                    .max_by(|&x, &y| a[x].abs().total_cmp(&a[y].abs()))
+                    .expect("three components");
+                letters[c][usize::from(a[c] < 0.0)]
+            })
+            .collect(),
+    )
+}
+
+/// Per-axis signs of a named anatomical frame relative to right-anterior-superior.
+fn frame_signs(space: &str) -> Option<[f64; 3]> {
+    Some(match space.to_ascii_lowercase().as_str() {
+        "right-anterior-superior" | "ras" => [1.0, 1.0, 1.0],
+        "left-anterior-superior" | "las" => [-1.0, 1.0, 1.0],
+        "left-posterior-superior" | "lps" => [-1.0, -1.0, 1.0],
+        _ => return None,
+    })
+}
+
+/// The same placement expressed in the world frame `space` (RAS, LAS or LPS). Geometry in
+/// another named frame, or in none, is taken as already being in `space`.
+pub fn geometry_in(g: &Geometry, space: &str) -> Geometry {
+    let mut out = g.clone();
+    let to = frame_signs(space).expect("a known target frame");
+    if let Some(from) = g.space.as_deref().and_then(frame_signs) {
+        let f: [f64; 3] = std::array::from_fn(|c| from[c] * to[c]);
+        out.origin = std::array::from_fn(|c| g.origin[c] * f[c]);
+        out.axes = g.axes.map(|v| std::array::from_fn(|c| v[c] * f[c]));
+    }
+    out.space = Some(space.to_string());
+    out
+}
+
+pub(crate) fn read_up_to(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
     let mut n = 0;
     while n < buf.len() {
         match r.read(&mut buf[n..])? {
@@ -44,50 +237,78 @@ fn read_up_to(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
     Ok(n)
 }
 
-/// Inflates at most `limit` bytes of a gzip stream: a stream that lies about its size is never
-/// inflated further than the caller can use.
-pub(crate) fn inflate_at_most(path: &Path, compressed: &[u8], limit: usize) -> Result<Vec<u8>> {
+/// A compressed stream's container.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Codec {
+    /// gzip members (NRRD, `.nii.gz`).
+    Gzip,
+    /// A zlib stream (MetaImage `CompressedData`).
+    Zlib,
+}
+
+/// Inflates at most `limit` bytes of a compressed stream: a stream that lies about its size is
+/// never inflated further than the caller can use.
+pub(crate) fn inflate_at_most(
+    path: &Path,
+    compressed: &[u8],
+    limit: usize,
+    codec: Codec,
+) -> Result<Vec<u8>> {
     let mut out = Vec::with_capacity(limit.min(compressed.len().saturating_mul(64)));
-    flate2::read::MultiGzDecoder::new(compressed)
+    let reader: Box<dyn Read> = match codec {
+        Codec::Gzip => Box::new(flate2::read::MultiGzDecoder::new(compressed)),
+        Codec::Zlib => Box::new(flate2::read::ZlibDecoder::new(compressed)),
+    };
+    let name = match codec {
+        Codec::Gzip => "gzip",
+        Codec::Zlib => "zlib",
+    };
+    reader
         .take(limit as u64)
         .read_to_end(&mut out)
-        .map_err(|e| Error::format(path, format!("corrupt gzip data: {e}")))?;
+        .map_err(|e| Error::format(path, format!("corrupt {name} data: {e}")))?;
     Ok(out)
 }
 
-/// Inflates a gzip stream that must hold exactly `expected` bytes, refusing more without
-/// inflating past `expected + 1`.
-pub(crate) fn inflate_exact(path: &Path, compressed: &[u8], expected: usize) -> Result<Vec<u8>> {
-    let out = inflate_at_most(path, compressed, expected + 1)?;
+/// Inflates a stream that must hold exactly `expected` bytes, refusing more without inflating
+/// past `expected + 1`.
+pub(crate) fn inflate_exact(
+    path: &Path,
+    compressed: &[u8],
+    expected: usize,
+    codec: Codec,
+) -> Result<Vec<u8>> {
+    let out = inflate_at_most(path, compressed, expected.saturating_add(1), codec)?;
     match out.len().cmp(&expected) {
         std::cmp::Ordering::Equal => Ok(out),
         std::cmp::Ordering::Less => Err(Error::format(
             path,
             format!(
-                "gzip data inflates to {} bytes, the header declares {expected}",
+                "truncated: compressed data inflates to {} bytes, the header declares {expected}",
                 out.len()
             ),
         )),
         std::cmp::Ordering::Greater => Err(Error::format(
             path,
-            format!("gzip data inflates past the {expected} bytes the header declares"),
+            format!("compressed data inflates past the {expected} bytes the header declares"),
         )),
     }
 }
 
-/// Inflates the first `needed` bytes of a gzip stream that must hold at least that many (NIfTI
-/// allows trailing extensions).
+/// Inflates the first `needed` bytes of a stream that must hold at least that many (NIfTI
+/// allows trailing extensions; a chosen frame need not be the last).
 pub(crate) fn inflate_exact_or_more(
     path: &Path,
     compressed: &[u8],
     needed: usize,
+    codec: Codec,
 ) -> Result<Vec<u8>> {
-    let out = inflate_at_most(path, compressed, needed)?;
+    let out = inflate_at_most(path, compressed, needed, codec)?;
     if out.len() < needed {
         return Err(Error::format(
             path,
             format!(
-                "truncated: gzip data inflates to {} bytes, the header declares {needed}",
+                "truncated: compressed data inflates to {} bytes, the header declares {needed}",
                 out.len()
             ),
         ));

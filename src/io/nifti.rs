@@ -2,8 +2,10 @@
 //! spacing, `scl_slope`/`scl_inter`, and the sform (else qform) orientation, carried to the
 //! output as a right-anterior-superior frame.
 
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use super::{Codec, ReadOptions};
 use crate::error::{Error, Result};
 use crate::volume::{checked_voxel_count, Geometry, Samples, ScalarType, Volume};
 
@@ -39,13 +41,19 @@ fn scalar_type(datatype: i16) -> Option<(ScalarType, usize)> {
 }
 
 /// Reads a NIfTI file; a `.hdr` reads its data from the `.img` beside it.
-pub fn read(path: &Path) -> Result<Volume> {
-    let bad = |m: String| Error::format(path, m);
+pub fn read(path: &Path, options: &ReadOptions) -> Result<Volume> {
     let raw = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    read_bytes(path, raw, options)
+}
+
+/// Reads a NIfTI file held in memory; `path` names it in errors and locates a `.img` beside a
+/// `.hdr`.
+pub fn read_bytes(path: &Path, raw: Vec<u8>, options: &ReadOptions) -> Result<Volume> {
+    let bad = |m: String| Error::format(path, m);
     let gz = raw.starts_with(&[0x1f, 0x8b]);
     // Enough of the stream for either header; the data is inflated below once sizes are known.
     let head = if gz {
-        super::inflate_at_most(path, &raw, 540)?
+        super::inflate_at_most(path, &raw, 540, Codec::Gzip)?
     } else {
         raw.clone()
     };
@@ -61,21 +69,29 @@ pub fn read(path: &Path) -> Result<Volume> {
         return Err(bad(format!("dim[0] = {ndim} is not 1 to 7")));
     }
     let mut dims = [1usize; 3];
+    let mut frames = 1;
     for (i, &d) in h.dims[1..=ndim as usize].iter().enumerate() {
         if d < 1 {
             return Err(bad(format!("dim[{}] = {d} is not positive", i + 1)));
         }
         if i < 3 {
             dims[i] = d as usize;
+        } else if i == 3 {
+            frames = usize::try_from(d).unwrap_or(usize::MAX);
         } else if d > 1 {
             return Err(bad(format!(
-                "a {ndim}-D series with {d} entries along dimension {}; only 3-D volumes (or 4-D with one frame) are read",
+                "a {ndim}-D image with {d} entries along dimension {}; only 3-D volumes and 4-D series are read",
                 i + 1
             )));
         }
     }
+    let frame = super::choose_frame(path, frames, options.frame)?;
     let count = checked_voxel_count(dims).map_err(|e| bad(e.to_string()))?;
-    let needed = count * size;
+    let frame_bytes = count * size;
+    // Frames are stored one after another; the chosen one starts `frame` frames in.
+    let needed = frame_bytes
+        .checked_mul(frame + 1)
+        .ok_or_else(|| bad(format!("frame {frame} lies beyond any file")))?;
     let (data_path, offset): (PathBuf, usize) = if h.single_file {
         if !(h.vox_offset >= 0.0 && h.vox_offset.fract() == 0.0) {
             return Err(bad(format!(
@@ -87,9 +103,13 @@ pub fn read(path: &Path) -> Result<Volume> {
     } else {
         (image_path(path)?, h.vox_offset.max(0.0) as usize)
     };
+    let end = offset
+        .checked_add(needed)
+        .ok_or_else(|| bad(format!("vox_offset {} lies beyond any file", h.vox_offset)))?;
+    let start = end - frame_bytes;
     let bytes: Vec<u8> = if h.single_file && gz {
-        let all = super::inflate_exact_or_more(path, &raw, offset + needed)?;
-        all[offset..].to_vec()
+        let all = super::inflate_exact_or_more(path, &raw, end, Codec::Gzip)?;
+        all[start..end].to_vec()
     } else {
         let file = if h.single_file {
             raw
@@ -97,24 +117,29 @@ pub fn read(path: &Path) -> Result<Volume> {
             std::fs::read(&data_path).map_err(|e| Error::io(&data_path, e))?
         };
         let file = if file.starts_with(&[0x1f, 0x8b]) {
-            super::inflate_exact_or_more(&data_path, &file, offset + needed)?
+            super::inflate_exact_or_more(&data_path, &file, end, Codec::Gzip)?
         } else {
             file
         };
-        if file.len() < offset + needed {
+        if file.len() < end {
             return Err(Error::format(
                 &data_path,
                 format!(
-                    "truncated: {} bytes of image data, {}×{}×{} {} samples need {needed}",
+                    "truncated: {} bytes of image data, {}×{}×{} {} samples{} need {needed}",
                     file.len().saturating_sub(offset),
                     dims[0],
                     dims[1],
                     dims[2],
-                    ty.name()
+                    ty.name(),
+                    if frame > 0 {
+                        " up to the chosen frame"
+                    } else {
+                        ""
+                    }
                 ),
             ));
         }
-        file[offset..offset + needed].to_vec()
+        file[start..end].to_vec()
     };
     let mut samples = Samples::from_bytes(ty, &bytes, h.big_endian);
     // scl_slope = 0 means "no scaling" (NIfTI-1 §scl_slope).
@@ -274,7 +299,14 @@ fn geometry(path: &Path, h: &Header) -> Result<Geometry> {
                     format!("sform column {axis} has no length"),
                 ));
             }
-            g.spacing[axis] = len;
+            // pixdim holds the same spacing without the rounding of a square root of float32
+            // products: prefer it where the two agree to float32 precision.
+            let pixdim = h.pixdim[axis + 1].abs();
+            g.spacing[axis] = if (pixdim - len).abs() <= 1e-6 * len {
+                pixdim
+            } else {
+                len
+            };
             g.axes[axis] = col.map(|x| x / len);
         }
         g.origin = [h.srow[0][3], h.srow[1][3], h.srow[2][3]];
@@ -309,4 +341,162 @@ fn geometry(path: &Path, h: &Header) -> Result<Geometry> {
         g.space = Some("right-anterior-superior".into());
     }
     Ok(g)
+}
+
+fn datatype_code(t: ScalarType) -> i16 {
+    match t {
+        ScalarType::U8 => 2,
+        ScalarType::I16 => 4,
+        ScalarType::I32 => 8,
+        ScalarType::F32 => 16,
+        ScalarType::F64 => 64,
+        ScalarType::I8 => 256,
+        ScalarType::U16 => 512,
+        ScalarType::U32 => 768,
+    }
+}
+
+/// The NIfTI world frame.
+pub const SPACE: &str = "right-anterior-superior";
+
+/// Writes a volume as a single-file NIfTI-1 (`.nii`, gzip-compressed for `.nii.gz`), its geometry
+/// in the RAS frame as both an sform (code 1, scanner) and, when the axes are orthonormal, a
+/// qform. NIfTI-1 stores geometry as float32: spacing, origin and axes round to 24 bits.
+pub fn write(path: &Path, volume: &Volume, gzip: bool) -> Result<()> {
+    let g = super::geometry_in(&volume.geometry, SPACE);
+    let dims = volume.dims();
+    let ty = volume.samples().scalar_type();
+    let mut h = vec![0u8; 352];
+    let mut put = |at: usize, bytes: &[u8]| h[at..at + bytes.len()].copy_from_slice(bytes);
+    put(0, &348i32.to_le_bytes());
+    put(38, b"r");
+    let dim: [i16; 8] = [3, 0, 0, 0, 1, 1, 1, 1];
+    for (i, d) in dim.iter().enumerate() {
+        put(40 + 2 * i, &d.to_le_bytes());
+    }
+    for (i, &d) in dims.iter().enumerate() {
+        let d = i16::try_from(d).map_err(|_| {
+            Error::format(
+                path,
+                format!("NIfTI-1 sizes are at most 32767; this volume has {d}"),
+            )
+        })?;
+        put(42 + 2 * i, &d.to_le_bytes());
+    }
+    put(70, &datatype_code(ty).to_le_bytes());
+    put(72, &((ty.size() * 8) as i16).to_le_bytes());
+    let (quatern, qfac) = quaternion(&g.axes).unzip();
+    let pixdim = [
+        qfac.unwrap_or(1.0),
+        g.spacing[0],
+        g.spacing[1],
+        g.spacing[2],
+        1.0,
+        0.0,
+        0.0,
+        0.0,
+    ];
+    for (i, p) in pixdim.iter().enumerate() {
+        put(76 + 4 * i, &(*p as f32).to_le_bytes());
+    }
+    put(108, &352f32.to_le_bytes());
+    put(112, &1f32.to_le_bytes());
+    put(123, &[2]); // xyzt_units: millimetres
+    let descrip = b"vicinity";
+    put(148, descrip);
+    if let Some(q) = quatern {
+        put(252, &1i16.to_le_bytes());
+        for (i, v) in q.iter().enumerate() {
+            put(256 + 4 * i, &(*v as f32).to_le_bytes());
+        }
+        for (i, v) in g.origin.iter().enumerate() {
+            put(268 + 4 * i, &(*v as f32).to_le_bytes());
+        }
+    }
+    put(254, &1i16.to_le_bytes());
+    for row in 0..3 {
+        let srow = [
+            g.axes[0][row] * g.spacing[0],
+            g.axes[1][row] * g.spacing[1],
+            g.axes[2][row] * g.spacing[2],
+            g.origin[row],
+        ];
+        for (c, v) in srow.iter().enumerate() {
+            put(280 + 16 * row + 4 * c, &(*v as f32).to_le_bytes());
+        }
+    }
+    put(344, b"n+1\0");
+    let data = volume.samples().to_bytes(false);
+    super::write_atomic(path, |out| {
+        if gzip {
+            let mut enc = flate2::write::GzEncoder::new(out, flate2::Compression::new(6));
+            enc.write_all(&h)?;
+            enc.write_all(&data)?;
+            enc.finish()?;
+        } else {
+            out.write_all(&h)?;
+            out.write_all(&data)?;
+        }
+        Ok(())
+    })
+}
+
+/// The qform quaternion (b, c, d) and qfac of the axes, when they are orthonormal
+/// (after nifti1_io's `nifti_mat44_to_quatern`).
+fn quaternion(axes: &[[f64; 3]; 3]) -> Option<([f64; 3], f64)> {
+    let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    for i in 0..3 {
+        for j in 0..3 {
+            let want = if i == j { 1.0 } else { 0.0 };
+            if (dot(axes[i], axes[j]) - want).abs() > 1e-6 {
+                return None;
+            }
+        }
+    }
+    // r[row][col], column = axis.
+    let mut r: [[f64; 3]; 3] = std::array::from_fn(|row| std::array::from_fn(|col| axes[col][row]));
+    let det = r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1])
+        - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
+        + r[0][2] * (r[1][0] * r[2][1] - r[1][1] * r[2][0]);
+    let qfac = if det < 0.0 {
+        for row in &mut r {
+            row[2] = -row[2];
+        }
+        -1.0
+    } else {
+        1.0
+    };
+    let trace = r[0][0] + r[1][1] + r[2][2] + 1.0;
+    let (mut a, mut b, mut c, mut d);
+    if trace > 0.5 {
+        a = 0.5 * trace.sqrt();
+        b = 0.25 * (r[2][1] - r[1][2]) / a;
+        c = 0.25 * (r[0][2] - r[2][0]) / a;
+        d = 0.25 * (r[1][0] - r[0][1]) / a;
+    } else {
+        let xd = 1.0 + r[0][0] - r[1][1] - r[2][2];
+        let yd = 1.0 + r[1][1] - r[0][0] - r[2][2];
+        let zd = 1.0 + r[2][2] - r[0][0] - r[1][1];
+        if xd > 1.0 {
+            b = 0.5 * xd.sqrt();
+            c = 0.25 * (r[0][1] + r[1][0]) / b;
+            d = 0.25 * (r[0][2] + r[2][0]) / b;
+            a = 0.25 * (r[2][1] - r[1][2]) / b;
+        } else if yd > 1.0 {
+            c = 0.5 * yd.sqrt();
+            b = 0.25 * (r[0][1] + r[1][0]) / c;
+            d = 0.25 * (r[1][2] + r[2][1]) / c;
+            a = 0.25 * (r[0][2] - r[2][0]) / c;
+        } else {
+            d = 0.5 * zd.sqrt();
+            b = 0.25 * (r[0][2] + r[2][0]) / d;
+            c = 0.25 * (r[1][2] + r[2][1]) / d;
+            a = 0.25 * (r[1][0] - r[0][1]) / d;
+        }
+        if a < 0.0 {
+            (a, b, c, d) = (-a, -b, -c, -d);
+        }
+    }
+    let _ = a;
+    Some(([b, c, d], qfac))
 }

@@ -538,12 +538,14 @@ fn skip_bytes_then_inflate(
         ));
     }
     let skip = byte_skip as usize;
-    let mut bytes = super::inflate_exact(path, data, needed + skip).map_err(|e| match e {
-        Error::Format { message, .. } if skip > 0 => {
-            Error::format(path, format!("{message} (including a byte skip of {skip})"))
-        }
-        other => other,
-    })?;
+    let mut bytes = super::inflate_exact(path, data, needed + skip, super::Codec::Gzip).map_err(
+        |e| match e {
+            Error::Format { message, .. } if skip > 0 => {
+                Error::format(path, format!("{message} (including a byte skip of {skip})"))
+            }
+            other => other,
+        },
+    )?;
     bytes.drain(..skip);
     Ok(bytes)
 }

@@ -27,6 +27,9 @@ struct Cli {
 enum Command {
     /// Compute the light volume Ẽ of INPUT (the built-in CT head when INPUT is left out).
     Compute(ComputeArgs),
+    /// Describe a volume file or DICOM directory: format, sizes, type, spacing, orientation,
+    /// value range (and for DICOM, the series found).
+    Info(InfoArgs),
     /// Time the CPU sweep (per sweep, r-independence, speed-up over the brute-force oracle).
     Bench(BenchArgs),
     /// Time the GPU backend against the CPU and a device-to-device copy (see scripts/gpu-bench.sh).
@@ -50,12 +53,47 @@ struct GpuBenchArgs {
 }
 
 #[derive(Args)]
+struct InfoArgs {
+    /// A volume file (NRRD, NIfTI, MetaImage) or a directory of DICOM slices.
+    input: PathBuf,
+    #[command(flatten)]
+    select: SelectArgs,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Choices a file cannot make itself.
+#[derive(Args)]
+struct SelectArgs {
+    /// Frame of a 4-D NIfTI or MetaImage series to read (from 0).
+    #[arg(long, value_name = "K")]
+    frame: Option<usize>,
+    /// SeriesInstanceUID of the DICOM series to read from a directory holding several.
+    #[arg(long, value_name = "UID")]
+    series: Option<String>,
+}
+
+impl SelectArgs {
+    fn options(&self) -> vicinity::io::ReadOptions {
+        vicinity::io::ReadOptions {
+            frame: self.frame,
+            series: self.series.clone(),
+        }
+    }
+}
+
+#[derive(Args)]
 struct ComputeArgs {
-    /// NRRD file (.nrrd or .nhdr), or a headerless file with --raw-dims and --raw-type.
+    /// Volume file (NRRD .nrrd/.nhdr, NIfTI .nii/.nii.gz/.hdr, MetaImage .mha/.mhd), a directory
+    /// of DICOM slices, or a headerless file with --raw-dims and --raw-type.
     input: Option<PathBuf>,
-    /// Output light volume (NRRD, float32; gzip-compressed when it ends in .nrrd.gz or with --gzip).
+    /// Output light volume, float32 with the input's geometry, in the format its name gives:
+    /// .nrrd, .nrrd.gz, .nii, .nii.gz, .mha or .mhd.
     #[arg(short, long)]
     output: PathBuf,
+    #[command(flatten)]
+    select: SelectArgs,
     /// Number of icosphere directions: 12, 42, 162, 642, 2562 or 10242.
     #[arg(long, default_value_t = 642)]
     directions: usize,
@@ -178,6 +216,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Compute(args) => compute(args),
+        Command::Info(args) => info(args),
         Command::Bench(args) => bench(args),
         Command::GpuBench(args) => gpu_bench(args),
     };
@@ -231,11 +270,14 @@ fn read_input(args: &ComputeArgs) -> Result<(Volume, String), Failure> {
         if args.raw.raw_dims.is_some() || args.raw.raw_type.is_some() {
             return Err(usage("--raw-dims and --raw-type need an INPUT file"));
         }
+        if args.select.frame.is_some() || args.select.series.is_some() {
+            return Err(usage("--frame and --series need an INPUT"));
+        }
         let volume = vicinity::io::nrrd::read_bytes(Path::new("<built-in headsq>"), HEADSQ)?;
         return Ok((volume, "built-in headsq (VTK CT head, 64×64×93)".into()));
     };
     let volume = match (&args.raw.raw_dims, &args.raw.raw_type) {
-        (None, None) => vicinity::io::read(path)?,
+        (None, None) => vicinity::io::read_with(path, &args.select.options())?,
         (Some(dims), Some(ty)) => {
             let dims: [usize; 3] = parse_list("--raw-dims", dims)?;
             let scalar_type = ScalarType::from_name(ty).ok_or_else(|| {
@@ -265,6 +307,8 @@ fn read_input(args: &ComputeArgs) -> Result<(Volume, String), Failure> {
 }
 
 fn compute(args: ComputeArgs) -> Result<(), Failure> {
+    // Refuse an unknown output name before spending the run.
+    vicinity::io::Format::for_output(&args.output)?;
     let (volume, input_name) = read_input(&args)?;
     let params = Params {
         directions: args.directions,
@@ -313,8 +357,7 @@ fn compute(args: ComputeArgs) -> Result<(), Failure> {
     for w in &stats.warnings {
         eprintln!("vicinity: warning: {w}");
     }
-    let gzip = args.gzip || args.output.to_string_lossy().ends_with(".gz");
-    vicinity::io::nrrd::write(&args.output, &light, gzip)?;
+    vicinity::io::write(&args.output, &light.into_volume()?, args.gzip)?;
     let rate = stats.voxel_directions_per_second();
     if args.json {
         let report = json!({
@@ -356,6 +399,127 @@ fn compute(args: ComputeArgs) -> Result<(), Failure> {
         );
     }
     Ok(())
+}
+
+fn info(args: InfoArgs) -> Result<(), Failure> {
+    use vicinity::io::Format;
+    let path = &args.input;
+    let format = Format::detect(path)?;
+    let mut series_json = serde_json::Value::Null;
+    let mut lines: Vec<String> = vec![format!("file: {}", path.display())];
+    let volume = if format == Format::Dicom {
+        dicom_listing(path, &args, &mut lines, &mut series_json)?
+    } else {
+        lines.push(format!("format: {}", format.name()));
+        Some(vicinity::io::read_with(path, &args.select.options())?)
+    };
+    let mut report = json!({
+        "file": path.display().to_string(),
+        "format": format.name(),
+        "series": series_json,
+    });
+    if let Some(volume) = volume {
+        let g = &volume.geometry;
+        let d = volume.dims();
+        let range = volume.samples().range();
+        let code = vicinity::io::orientation_code(g);
+        lines.push(format!(
+            "sizes: {}×{}×{} ({} voxels)",
+            d[0],
+            d[1],
+            d[2],
+            volume.len()
+        ));
+        lines.push(format!("type: {}", volume.samples().scalar_type().name()));
+        lines.push(format!(
+            "spacing: {} × {} × {}",
+            g.spacing[0], g.spacing[1], g.spacing[2]
+        ));
+        lines.push(format!(
+            "origin: ({}, {}, {})",
+            g.origin[0], g.origin[1], g.origin[2]
+        ));
+        for (name, a) in ["i", "j", "k"].iter().zip(&g.axes) {
+            // + 0.0 turns −0 into 0 for display.
+            let a = a.map(|x| x + 0.0);
+            lines.push(format!(
+                "axis {name}: ({:.6}, {:.6}, {:.6})",
+                a[0], a[1], a[2]
+            ));
+        }
+        lines.push(format!(
+            "space: {}{}",
+            g.space.as_deref().unwrap_or("none declared"),
+            code.as_deref()
+                .map(|c| format!(" (index axes point {c})"))
+                .unwrap_or_default()
+        ));
+        if let Some((lo, hi)) = range {
+            lines.push(format!("range: {lo} .. {hi}"));
+        }
+        let obj = report.as_object_mut().expect("an object");
+        obj.insert("dims".into(), json!(d));
+        obj.insert("type".into(), json!(volume.samples().scalar_type().name()));
+        obj.insert("spacing".into(), json!(g.spacing));
+        obj.insert("origin".into(), json!(g.origin));
+        obj.insert("axes".into(), json!(g.axes));
+        obj.insert("space".into(), json!(g.space));
+        obj.insert("orientation".into(), json!(code));
+        obj.insert("range".into(), json!(range.map(|(a, b)| [a, b])));
+    }
+    if args.json {
+        println!("{report}");
+    } else {
+        println!("{}", lines.join("\n"));
+    }
+    Ok(())
+}
+
+/// Lists a DICOM directory's series; reads the one chosen (or the only one).
+#[cfg(feature = "dicom")]
+fn dicom_listing(
+    path: &Path,
+    args: &InfoArgs,
+    lines: &mut Vec<String>,
+    series_json: &mut serde_json::Value,
+) -> Result<Option<Volume>, Failure> {
+    let (series, skipped) = vicinity::io::dicom::list_series(path)?;
+    lines.push(format!(
+        "format: DICOM directory, {} series{}",
+        series.len(),
+        if skipped > 0 {
+            format!(" ({skipped} other files skipped)")
+        } else {
+            String::new()
+        }
+    ));
+    for s in &series {
+        lines.push(format!(
+            "series {}: {} slices of {}×{}, {} {:?}",
+            s.uid, s.slices, s.size[0], s.size[1], s.modality, s.description
+        ));
+    }
+    *series_json = json!(series
+        .iter()
+        .map(|s| json!({"uid": s.uid, "slices": s.slices, "size": s.size,
+            "modality": s.modality, "description": s.description}))
+        .collect::<Vec<_>>());
+    if series.len() > 1 && args.select.series.is_none() {
+        lines.push("choose one with --series UID to describe its volume".into());
+        return Ok(None);
+    }
+    let (volume, _) = vicinity::io::dicom::read_series(path, args.select.series.as_deref())?;
+    Ok(Some(volume))
+}
+
+#[cfg(not(feature = "dicom"))]
+fn dicom_listing(
+    path: &Path,
+    _: &InfoArgs,
+    _: &mut Vec<String>,
+    _: &mut serde_json::Value,
+) -> Result<Option<Volume>, Failure> {
+    Ok(Some(vicinity::io::read(path)?))
 }
 
 fn bench(args: BenchArgs) -> Result<(), Failure> {

@@ -1,0 +1,785 @@
+//! DICOM series: a directory of single-frame slices, parsed with dicom-rs (`dicom-object`).
+//!
+//! One series is read, chosen by SeriesInstanceUID; its slices are ordered by
+//! ImagePositionPatient along the slice normal (the cross product of the two
+//! ImageOrientationPatient directions), the slice spacing comes from those positions, and
+//! RescaleSlope/RescaleIntercept are applied (Hounsfield units for CT). Uneven spacing, gantry
+//! tilt (positions that do not advance along the normal), slices of different sizes or
+//! orientations and compressed pixel data are refused with the file named. The geometry is in
+//! DICOM's patient frame, left-posterior-superior.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use dicom_core::dictionary::{DataDictionary, DataDictionaryEntry};
+use dicom_core::{Tag, VR};
+use dicom_dictionary_std::{tags, StandardDataDictionary};
+use dicom_object::{DefaultDicomObject, OpenFileOptions};
+
+use crate::error::{Error, Result};
+use crate::volume::{checked_voxel_count, Geometry, Samples, Volume};
+
+/// DICOM's patient frame.
+pub const SPACE: &str = "left-posterior-superior";
+
+/// Native (uncompressed) transfer syntaxes; the little-endian ones and the retired big-endian.
+const NATIVE_SYNTAXES: [&str; 3] = [
+    "1.2.840.10008.1.2",
+    "1.2.840.10008.1.2.1",
+    "1.2.840.10008.1.2.2",
+];
+
+/// One series found in a directory.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SeriesSummary {
+    pub uid: String,
+    pub description: String,
+    pub modality: String,
+    /// Slices (files) in the series.
+    pub slices: usize,
+    /// Columns × rows of its first slice.
+    pub size: [usize; 2],
+}
+
+/// What one slice's header says; the pixel data is read once the series is chosen.
+struct Slice {
+    path: PathBuf,
+    series: String,
+    description: String,
+    modality: String,
+    position: [f64; 3],
+    orientation: [f64; 6],
+    pixel_spacing: [f64; 2],
+    size: [usize; 2],
+    bits_allocated: u16,
+    bits_stored: u16,
+    signed: bool,
+    slope: f64,
+    intercept: f64,
+    thickness: Option<f64>,
+}
+
+/// The series in `dir`, in UID order, with the number of files that were not DICOM.
+pub fn list_series(dir: &Path) -> Result<(Vec<SeriesSummary>, usize)> {
+    let (slices, skipped) = scan(dir)?;
+    let mut by_uid: BTreeMap<&str, Vec<&Slice>> = BTreeMap::new();
+    for s in &slices {
+        by_uid.entry(&s.series).or_default().push(s);
+    }
+    let list = by_uid
+        .into_iter()
+        .map(|(uid, slices)| SeriesSummary {
+            uid: uid.to_string(),
+            description: slices[0].description.clone(),
+            modality: slices[0].modality.clone(),
+            slices: slices.len(),
+            size: slices[0].size,
+        })
+        .collect();
+    Ok((list, skipped))
+}
+
+/// Reads one series of the directory `dir`: the only one, or the one whose SeriesInstanceUID is
+/// `series`.
+pub fn read_series(dir: &Path, series: Option<&str>) -> Result<(Volume, SeriesSummary)> {
+    let bad = |m: String| Error::format(dir, m);
+    let (all, _) = scan(dir)?;
+    let mut uids: BTreeMap<&str, usize> = BTreeMap::new();
+    for s in &all {
+        *uids.entry(&s.series).or_default() += 1;
+    }
+    let listing = || {
+        uids.iter()
+            .map(|(u, n)| format!("{u} ({n} slices)"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let uid = match series {
+        Some(want) if uids.contains_key(want) => want.to_string(),
+        Some(want) => return Err(bad(format!("no series {want}; found {}", listing()))),
+        None if uids.len() > 1 => {
+            return Err(bad(format!(
+                "holds {} series: choose one with --series UID: {}",
+                uids.len(),
+                listing()
+            )))
+        }
+        None => uids.keys().next().expect("scan finds a slice").to_string(),
+    };
+    let mut slices: Vec<Slice> = all.into_iter().filter(|s| s.series == uid).collect();
+
+    // Every slice must share the first one's grid.
+    let first = &slices[0];
+    for s in &slices[1..] {
+        let what = if s.size != first.size {
+            Some(format!(
+                "is {}×{}, {} is {}×{}",
+                s.size[0],
+                s.size[1],
+                name(&first.path),
+                first.size[0],
+                first.size[1]
+            ))
+        } else if !close(&s.orientation, &first.orientation, 1e-4) {
+            Some("has another ImageOrientationPatient than the series' first slice".into())
+        } else if !close(&s.pixel_spacing, &first.pixel_spacing, 1e-6) {
+            Some("has another PixelSpacing than the series' first slice".into())
+        } else if (s.bits_allocated, s.bits_stored, s.signed)
+            != (first.bits_allocated, first.bits_stored, first.signed)
+        {
+            Some("stores pixels with other bits or sign than the series' first slice".into())
+        } else {
+            None
+        };
+        if let Some(what) = what {
+            return Err(Error::format(&s.path, what));
+        }
+    }
+    let o = first.orientation;
+    let row = [o[0], o[1], o[2]];
+    let col = [o[3], o[4], o[5]];
+    let normal = unit(cross(row, col));
+    let (row, col) = (unit(row), unit(col));
+    let along = |p: &[f64; 3]| dot(*p, normal);
+    slices.sort_by(|a, b| along(&a.position).total_cmp(&along(&b.position)));
+    let first = &slices[0];
+
+    let spacing_z = if slices.len() == 1 {
+        slices[0].thickness.filter(|t| *t > 0.0).unwrap_or(1.0)
+    } else {
+        let steps: Vec<f64> = slices
+            .windows(2)
+            .map(|w| along(&w[1].position) - along(&w[0].position))
+            .collect();
+        let mean = steps.iter().sum::<f64>() / steps.len() as f64;
+        for (w, step) in slices.windows(2).zip(&steps) {
+            if *step <= 1e-6 {
+                return Err(Error::format(
+                    &w[1].path,
+                    format!(
+                        "has the same ImagePositionPatient along the slice normal as {}: duplicate slice",
+                        name(&w[0].path)
+                    ),
+                ));
+            }
+            // Positions are decimal strings of a few digits: allow 1% or 0.01 mm.
+            if (step - mean).abs() > (0.01 * mean).max(0.01) {
+                return Err(Error::format(
+                    &w[1].path,
+                    format!(
+                        "uneven slice spacing: {step:.4} mm after {}, the series averages {mean:.4} mm",
+                        name(&w[0].path)
+                    ),
+                ));
+            }
+            let delta: [f64; 3] = std::array::from_fn(|c| w[1].position[c] - w[0].position[c]);
+            let sideways: [f64; 3] = std::array::from_fn(|c| delta[c] - step * normal[c]);
+            if dot(sideways, sideways).sqrt() > (0.01 * step).max(0.01) {
+                return Err(Error::format(
+                    &w[1].path,
+                    "slice positions move sideways to the slice normal (gantry tilt or a sheared series): not a regular grid",
+                ));
+            }
+        }
+        mean
+    };
+
+    let [columns, rows] = first.size;
+    let dims = [columns, rows, slices.len()];
+    let count = checked_voxel_count(dims).map_err(|e| bad(e.to_string()))?;
+    let per_slice = columns * rows;
+    let mut raw: Vec<i64> = Vec::with_capacity(count);
+    for s in &slices {
+        read_pixels(s, per_slice, &mut raw)?;
+    }
+    let samples = rescale(&slices, per_slice, raw);
+    let geometry = Geometry {
+        // PixelSpacing is (between rows, between columns): x steps along a row.
+        spacing: [first.pixel_spacing[1], first.pixel_spacing[0], spacing_z],
+        origin: slices[0].position,
+        axes: [row, col, normal],
+        space: Some(SPACE.into()),
+    };
+    let summary = SeriesSummary {
+        uid,
+        description: slices[0].description.clone(),
+        modality: slices[0].modality.clone(),
+        slices: slices.len(),
+        size: first.size,
+    };
+    let volume = Volume::new(dims, samples, geometry).map_err(|e| bad(e.to_string()))?;
+    Ok((volume, summary))
+}
+
+/// The stored values with each slice's rescale applied, in the narrowest exact type: i16 or i32
+/// when slope and intercept are integers and the results fit, float64 otherwise.
+fn rescale(slices: &[Slice], per_slice: usize, raw: Vec<i64>) -> Samples {
+    let integral = slices
+        .iter()
+        .all(|s| s.slope.fract() == 0.0 && s.intercept.fract() == 0.0);
+    if integral {
+        let mut lo = i64::MAX;
+        let mut hi = i64::MIN;
+        let values: Vec<i64> = raw
+            .chunks(per_slice)
+            .zip(slices)
+            .flat_map(|(chunk, s)| {
+                let (m, b) = (s.slope as i64, s.intercept as i64);
+                chunk.iter().map(move |&v| v * m + b)
+            })
+            .inspect(|&v| {
+                lo = lo.min(v);
+                hi = hi.max(v);
+            })
+            .collect();
+        if lo >= i16::MIN as i64 && hi <= i16::MAX as i64 {
+            return Samples::I16(values.into_iter().map(|v| v as i16).collect());
+        }
+        if lo >= i32::MIN as i64 && hi <= i32::MAX as i64 {
+            return Samples::I32(values.into_iter().map(|v| v as i32).collect());
+        }
+    }
+    Samples::F64(
+        raw.chunks(per_slice)
+            .zip(slices)
+            .flat_map(|(chunk, s)| chunk.iter().map(move |&v| v as f64 * s.slope + s.intercept))
+            .collect(),
+    )
+}
+
+/// Appends one slice's stored values (masked to BitsStored, sign-extended when signed).
+fn read_pixels(s: &Slice, per_slice: usize, out: &mut Vec<i64>) -> Result<()> {
+    let obj = open(&s.path, false)?;
+    let element = obj
+        .element(tags::PIXEL_DATA)
+        .map_err(|_| Error::format(&s.path, "has no PixelData"))?;
+    let value = element.value().primitive().ok_or_else(|| {
+        Error::format(
+            &s.path,
+            "PixelData is encapsulated (compressed): not supported",
+        )
+    })?;
+    let bits = u32::from(s.bits_stored);
+    let mask: i64 = (1i64 << bits) - 1;
+    let extend = |v: i64| {
+        let v = v & mask;
+        if s.signed && v >> (bits - 1) & 1 == 1 {
+            v - (1i64 << bits)
+        } else {
+            v
+        }
+    };
+    use dicom_core::PrimitiveValue as P;
+    let before = out.len();
+    match (s.bits_allocated, value) {
+        (8, P::U8(v)) => out.extend(v.iter().take(per_slice).map(|&x| extend(x as i64))),
+        (16, P::U16(v)) => out.extend(v.iter().take(per_slice).map(|&x| extend(x as i64))),
+        (16, P::I16(v)) => out.extend(v.iter().take(per_slice).map(|&x| extend(x as u16 as i64))),
+        (16, P::U8(v)) => out.extend(
+            v.chunks_exact(2)
+                .take(per_slice)
+                .map(|b| extend(u16::from_le_bytes([b[0], b[1]]) as i64)),
+        ),
+        (32, P::U32(v)) => out.extend(v.iter().take(per_slice).map(|&x| extend(x as i64))),
+        (32, P::I32(v)) => out.extend(v.iter().take(per_slice).map(|&x| extend(x as u32 as i64))),
+        (32, P::U8(v)) => out.extend(
+            v.chunks_exact(4)
+                .take(per_slice)
+                .map(|b| extend(u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as i64)),
+        ),
+        (b, _) => {
+            return Err(Error::format(
+                &s.path,
+                format!("PixelData of {b}-bit samples in an unexpected encoding"),
+            ))
+        }
+    }
+    let got = out.len() - before;
+    if got < per_slice {
+        return Err(Error::format(
+            &s.path,
+            format!(
+                "truncated: PixelData holds {got} of the {per_slice} samples a {}×{} slice needs",
+                s.size[0], s.size[1]
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The DICOM slices of `dir` (files with the DICM magic; others are counted and skipped).
+fn scan(dir: &Path) -> Result<(Vec<Slice>, usize)> {
+    let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    let mut paths: Vec<PathBuf> = Vec::new();
+    for entry in entries {
+        let entry = entry.map_err(|e| Error::io(dir, e))?;
+        let path = entry.path();
+        if path.is_file() {
+            paths.push(path);
+        }
+    }
+    paths.sort();
+    let mut slices = Vec::new();
+    let mut skipped = 0;
+    for path in paths {
+        if !has_dicm_magic(&path)? || path.file_name().is_some_and(|n| n == "DICOMDIR") {
+            skipped += 1;
+            continue;
+        }
+        slices.push(slice_header(&path)?);
+    }
+    if slices.is_empty() {
+        return Err(Error::format(
+            dir,
+            format!("holds no DICOM files (no \"DICM\" at byte 128 in any of its {skipped} files)"),
+        ));
+    }
+    Ok((slices, skipped))
+}
+
+fn has_dicm_magic(path: &Path) -> Result<bool> {
+    let mut head = [0u8; 132];
+    let mut file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let got = super::read_up_to(&mut file, &mut head).map_err(|e| Error::io(path, e))?;
+    Ok(got == 132 && &head[128..] == b"DICM")
+}
+
+fn open(path: &Path, header_only: bool) -> Result<DefaultDicomObject> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    check_lengths(path, &bytes)?;
+    let options = OpenFileOptions::new();
+    let options = if header_only {
+        options.read_until(tags::PIXEL_DATA)
+    } else {
+        options
+    };
+    options
+        .from_reader(&bytes[..])
+        .map_err(|e| Error::format(path, format!("not a readable DICOM file: {}", chain(&e))))
+}
+
+/// Refuses an element whose declared length runs past the end of the file, before dicom-rs
+/// sees it: dicom-parser allocates a value's declared length (up to 4 GiB) before reading it,
+/// so a 1 KiB file could otherwise ask for gigabytes (found by `scripts/fuzz.sh`).
+///
+/// A flat walk over element headers (explicit or implicit VR, little or big endian): sequences
+/// and items are entered rather than skipped, so nested lengths are checked too. Where the walk
+/// cannot follow the encoding (an undefined-length UN, an unknown transfer syntax), it stops and
+/// leaves the rest to dicom-rs; it refuses only a length it has read for certain. Transfer
+/// syntaxes other than the native ones are refused here, before any decoding.
+fn check_lengths(path: &Path, bytes: &[u8]) -> Result<()> {
+    if !(bytes.len() >= 132 && &bytes[128..132] == b"DICM") {
+        return Ok(());
+    }
+    let lie = |at: usize, len: u64, tag: (u16, u16)| {
+        Error::format(
+            path,
+            format!(
+                "truncated or corrupt: element ({:04X},{:04X}) at byte {at} declares {len} bytes, {} remain",
+                tag.0,
+                tag.1,
+                bytes.len().saturating_sub(at)
+            ),
+        )
+    };
+    // The file meta group, explicit VR little endian, read as dicom-rs reads it: the group length
+    // first, then whole elements until that many bytes are consumed.
+    let Some(first) = element_header(bytes, 132, true, false) else {
+        return Ok(());
+    };
+    if first.tag != (0x0002, 0x0000) || first.len != 4 || first.body + 4 > bytes.len() {
+        return Ok(()); // dicom-rs refuses this itself, allocating nothing
+    }
+    let group_length = u32::from_le_bytes(bytes[first.body..first.body + 4].try_into().unwrap());
+    let mut at = first.body + 4;
+    let mut consumed: u64 = 0;
+    let mut syntax = String::new();
+    while consumed < u64::from(group_length) {
+        let Some(h) = element_header(bytes, at, true, false) else {
+            return Ok(());
+        };
+        if h.len == u32::MAX {
+            return Ok(());
+        }
+        if h.len as usize > bytes.len() - h.body {
+            return Err(lie(at, h.len.into(), h.tag));
+        }
+        if h.tag == (0x0002, 0x0010) {
+            let text = String::from_utf8_lossy(&bytes[h.body..h.body + h.len as usize]);
+            syntax = text.trim_end_matches(['\0', ' ']).to_string();
+        }
+        consumed += (h.body - at) as u64 + u64::from(h.len);
+        at = h.body + h.len as usize;
+    }
+    let (mut explicit, mut big) = match syntax.as_str() {
+        "1.2.840.10008.1.2" => (false, false),
+        "1.2.840.10008.1.2.1" => (true, false),
+        "1.2.840.10008.1.2.2" => (true, true),
+        "" => {
+            return Err(Error::format(
+                path,
+                "has no TransferSyntaxUID in its file meta group",
+            ))
+        }
+        // Refused here, before dicom-rs would decode (and allocate for) a data set we cannot use.
+        _ => return Err(compressed_syntax(path, &syntax)),
+    };
+    // Entered regions of implicit VR little endian: an explicit-VR UN of undefined length holds
+    // its content so, up to its sequence delimiter. Each entry counts the undefined-length
+    // sequences open inside it, and keeps the encoding to return to.
+    let mut regions: Vec<(usize, bool, bool)> = Vec::new();
+    while let Some(h) = element_header(bytes, at, explicit, big) {
+        if h.tag == (0xFFFE, 0xE0DD) {
+            if let Some(region) = regions.last_mut() {
+                if region.0 == 0 {
+                    (explicit, big) = (region.1, region.2);
+                    regions.pop();
+                } else {
+                    region.0 -= 1;
+                }
+            }
+        }
+        if h.len == u32::MAX {
+            if h.tag.0 != 0xFFFE {
+                if explicit && h.vr == Some(*b"UN") {
+                    regions.push((0, explicit, big));
+                    (explicit, big) = (false, false);
+                } else if let Some(region) = regions.last_mut() {
+                    region.0 += 1;
+                }
+            }
+            // Undefined length: a sequence or item; walk into it.
+            at = h.body;
+            continue;
+        }
+        if h.len as usize > bytes.len() - h.body {
+            return Err(lie(at, h.len.into(), h.tag));
+        }
+        let starts_item = |i: usize| {
+            i + 4 <= bytes.len()
+                && read_u16(bytes, i, big) == 0xFFFE
+                && read_u16(bytes, i + 2, big) == 0xE000
+        };
+        let enters = h.vr == Some(*b"SQ")
+            || h.tag == (0xFFFE, 0xE000)
+            // An unknown VR holding an item tag: dicom-rs may read it as a sequence.
+            || (h.vr == Some(*b"UN") && h.len >= 8 && starts_item(h.body));
+        // dicom-rs reads whole numbers of a numeric VR's values and moves on from there.
+        let unit = h.vr.map_or(1, value_unit);
+        at = if enters {
+            h.body
+        } else {
+            h.body + (h.len as usize - h.len as usize % unit)
+        };
+    }
+    Ok(())
+}
+
+/// An element header as dicom-rs decodes it.
+struct ElementHeader {
+    tag: (u16, u16),
+    vr: Option<[u8; 2]>,
+    len: u32,
+    /// Where the value starts.
+    body: usize,
+}
+
+fn read_u16(b: &[u8], i: usize, big: bool) -> u16 {
+    let a = [b[i], b[i + 1]];
+    if big {
+        u16::from_be_bytes(a)
+    } else {
+        u16::from_le_bytes(a)
+    }
+}
+
+fn read_u32(b: &[u8], i: usize, big: bool) -> u32 {
+    let a = [b[i], b[i + 1], b[i + 2], b[i + 3]];
+    if big {
+        u32::from_be_bytes(a)
+    } else {
+        u32::from_le_bytes(a)
+    }
+}
+
+fn vr_bytes(vr: VR) -> [u8; 2] {
+    let s = vr.to_string().as_bytes();
+    [s[0], s[1]]
+}
+
+/// Bytes per value of the numeric VRs, as dicom-rs decodes them; 1 for the rest.
+fn value_unit(vr: [u8; 2]) -> usize {
+    match &vr {
+        b"US" | b"OW" | b"SS" => 2,
+        b"AT" | b"FL" | b"OF" | b"SL" | b"OL" | b"UL" => 4,
+        b"FD" | b"OD" | b"SV" | b"OV" | b"UV" => 8,
+        _ => 1,
+    }
+}
+
+/// The header at `at`, or None where the bytes end first.
+fn element_header(b: &[u8], at: usize, explicit: bool, big: bool) -> Option<ElementHeader> {
+    if at + 8 > b.len() {
+        return None;
+    }
+    let tag = (read_u16(b, at, big), read_u16(b, at + 2, big));
+    // Items and delimiters have no VR.
+    if tag.0 == 0xFFFE {
+        return Some(ElementHeader {
+            tag,
+            vr: None,
+            len: read_u32(b, at + 4, big),
+            body: at + 8,
+        });
+    }
+    // Implicit VR: the dictionary's, as dicom-rs resolves it.
+    if !explicit {
+        let vr = if tag == (0x7FE0, 0x0010) || (tag.0 >> 8 == 0x60 && tag.1 == 0x3000) {
+            *b"OW"
+        } else {
+            StandardDataDictionary
+                .by_tag(Tag(tag.0, tag.1))
+                .map_or(*b"UN", |e| vr_bytes(e.vr().relaxed()))
+        };
+        return Some(ElementHeader {
+            tag,
+            vr: Some(vr),
+            len: read_u32(b, at + 4, big),
+            body: at + 8,
+        });
+    }
+    let mut vr = [b[at + 4], b[at + 5]];
+    if VR::from_binary(vr).is_none() {
+        vr = *b"UN";
+    }
+    // These VRs have a 16-bit length; every other, an unknown VR included (read as UN), has
+    // two reserved bytes and a 32-bit length.
+    let short = matches!(
+        &vr,
+        b"AE"
+            | b"AS"
+            | b"AT"
+            | b"CS"
+            | b"DA"
+            | b"DS"
+            | b"DT"
+            | b"FL"
+            | b"FD"
+            | b"IS"
+            | b"LO"
+            | b"LT"
+            | b"PN"
+            | b"SH"
+            | b"SL"
+            | b"SS"
+            | b"ST"
+            | b"TM"
+            | b"UI"
+            | b"UL"
+            | b"US"
+    );
+    if short {
+        return Some(ElementHeader {
+            tag,
+            vr: Some(vr),
+            len: read_u16(b, at + 6, big).into(),
+            body: at + 8,
+        });
+    }
+    if at + 12 > b.len() {
+        return None;
+    }
+    Some(ElementHeader {
+        tag,
+        vr: Some(vr),
+        len: read_u32(b, at + 8, big),
+        body: at + 12,
+    })
+}
+
+fn compressed_syntax(path: &Path, syntax: &str) -> Error {
+    Error::format(
+        path,
+        format!(
+            "compressed transfer syntax {syntax} is not supported; decompress first (e.g. gdcmconv --raw or dcmdjpeg)"
+        ),
+    )
+}
+
+/// An error and its causes, joined: dicom-rs puts the useful part in the sources.
+fn chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        s += &format!(": {c}");
+        cause = c.source();
+    }
+    s
+}
+
+fn slice_header(path: &Path) -> Result<Slice> {
+    let obj = open(path, true)?;
+    let syntax = obj
+        .meta()
+        .transfer_syntax()
+        .trim_end_matches(['\0', ' '])
+        .to_string();
+    if !NATIVE_SYNTAXES.contains(&syntax.as_str()) {
+        return Err(compressed_syntax(path, &syntax));
+    }
+    let missing = |tag: &str| Error::format(path, format!("has no {tag}"));
+    let bad = |tag: &str, why: String| Error::format(path, format!("{tag}: {why}"));
+    let text = |tag, name: &str| -> Result<Option<String>> {
+        match obj.element_opt(tag) {
+            Ok(Some(e)) => e
+                .to_str()
+                .map(|s| Some(s.trim_end_matches(['\0', ' ']).trim().to_string()))
+                .map_err(|e| bad(name, e.to_string())),
+            Ok(None) => Ok(None),
+            Err(e) => Err(bad(name, e.to_string())),
+        }
+    };
+    let floats = |tag, name: &str, n: usize| -> Result<Option<Vec<f64>>> {
+        match obj.element_opt(tag) {
+            Ok(Some(e)) => {
+                let v = e.to_multi_float64().map_err(|e| bad(name, e.to_string()))?;
+                if v.len() != n || v.iter().any(|x| !x.is_finite()) {
+                    return Err(bad(name, format!("expected {n} finite numbers, got {v:?}")));
+                }
+                Ok(Some(v))
+            }
+            Ok(None) => Ok(None),
+            Err(e) => Err(bad(name, e.to_string())),
+        }
+    };
+    let uint = |tag, name: &str| -> Result<Option<u32>> {
+        match obj.element_opt(tag) {
+            Ok(Some(e)) => e
+                .to_int::<u32>()
+                .map(Some)
+                .map_err(|e| bad(name, e.to_string())),
+            Ok(None) => Ok(None),
+            Err(e) => Err(bad(name, e.to_string())),
+        }
+    };
+
+    let series = text(tags::SERIES_INSTANCE_UID, "SeriesInstanceUID")?
+        .ok_or_else(|| missing("SeriesInstanceUID"))?;
+    let frames = uint(tags::NUMBER_OF_FRAMES, "NumberOfFrames")?.unwrap_or(1);
+    if frames != 1 {
+        return Err(bad(
+            "NumberOfFrames",
+            format!("{frames}: multi-frame DICOM is not supported"),
+        ));
+    }
+    let samples = uint(tags::SAMPLES_PER_PIXEL, "SamplesPerPixel")?.unwrap_or(1);
+    if samples != 1 {
+        return Err(bad(
+            "SamplesPerPixel",
+            format!("{samples}: only greyscale images are read"),
+        ));
+    }
+    let rows = uint(tags::ROWS, "Rows")?.ok_or_else(|| missing("Rows"))?;
+    let columns = uint(tags::COLUMNS, "Columns")?.ok_or_else(|| missing("Columns"))?;
+    if rows == 0 || columns == 0 {
+        return Err(Error::format(
+            path,
+            format!("is {columns}×{rows}: empty slice"),
+        ));
+    }
+    let bits_allocated =
+        uint(tags::BITS_ALLOCATED, "BitsAllocated")?.ok_or_else(|| missing("BitsAllocated"))?;
+    if ![8, 16, 32].contains(&bits_allocated) {
+        return Err(bad(
+            "BitsAllocated",
+            format!("{bits_allocated}: only 8, 16 and 32 are read"),
+        ));
+    }
+    let bits_stored = uint(tags::BITS_STORED, "BitsStored")?.unwrap_or(bits_allocated);
+    if !(1..=bits_allocated).contains(&bits_stored) {
+        return Err(bad(
+            "BitsStored",
+            format!("{bits_stored} with BitsAllocated {bits_allocated}"),
+        ));
+    }
+    let signed = uint(tags::PIXEL_REPRESENTATION, "PixelRepresentation")?.unwrap_or(0) == 1;
+    let position = floats(tags::IMAGE_POSITION_PATIENT, "ImagePositionPatient", 3)?
+        .ok_or_else(|| missing("ImagePositionPatient"))?;
+    let orientation = floats(
+        tags::IMAGE_ORIENTATION_PATIENT,
+        "ImageOrientationPatient",
+        6,
+    )?
+    .ok_or_else(|| missing("ImageOrientationPatient"))?;
+    let (row, col) = (
+        [orientation[0], orientation[1], orientation[2]],
+        [orientation[3], orientation[4], orientation[5]],
+    );
+    if (dot(row, row) - 1.0).abs() > 1e-3
+        || (dot(col, col) - 1.0).abs() > 1e-3
+        || dot(row, col).abs() > 1e-3
+    {
+        return Err(bad(
+            "ImageOrientationPatient",
+            "the row and column directions are not orthonormal".into(),
+        ));
+    }
+    let pixel_spacing =
+        floats(tags::PIXEL_SPACING, "PixelSpacing", 2)?.ok_or_else(|| missing("PixelSpacing"))?;
+    if pixel_spacing.iter().any(|&s| s <= 0.0) {
+        return Err(bad(
+            "PixelSpacing",
+            format!("{pixel_spacing:?} is not positive"),
+        ));
+    }
+    let slope = floats(tags::RESCALE_SLOPE, "RescaleSlope", 1)?.map_or(1.0, |v| v[0]);
+    let intercept = floats(tags::RESCALE_INTERCEPT, "RescaleIntercept", 1)?.map_or(0.0, |v| v[0]);
+    let thickness = floats(tags::SLICE_THICKNESS, "SliceThickness", 1)
+        .ok()
+        .flatten()
+        .map(|v| v[0]);
+    Ok(Slice {
+        path: path.to_path_buf(),
+        series,
+        description: text(tags::SERIES_DESCRIPTION, "SeriesDescription")?.unwrap_or_default(),
+        modality: text(tags::MODALITY, "Modality")?.unwrap_or_default(),
+        position: [position[0], position[1], position[2]],
+        orientation: std::array::from_fn(|i| orientation[i]),
+        pixel_spacing: [pixel_spacing[0], pixel_spacing[1]],
+        size: [columns as usize, rows as usize],
+        bits_allocated: bits_allocated as u16,
+        bits_stored: bits_stored as u16,
+        signed,
+        slope,
+        intercept,
+        thickness,
+    })
+}
+
+fn name(p: &Path) -> String {
+    p.file_name().map_or_else(
+        || p.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    )
+}
+
+fn close(a: &[f64], b: &[f64], tol: f64) -> bool {
+    a.iter().zip(b).all(|(x, y)| (x - y).abs() <= tol)
+}
+
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+fn unit(a: [f64; 3]) -> [f64; 3] {
+    let len = dot(a, a).sqrt();
+    a.map(|x| x / len)
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}

@@ -1,0 +1,333 @@
+//! MetaImage (`.mha` with the data inside, `.mhd` with a detached data file), the format of ITK
+//! and 3D Slicer: `ElementType`, `DimSize`, `ElementSpacing`, `Offset`, `TransformMatrix`,
+//! `ElementDataFile` (`LOCAL` or a file beside the header), `CompressedData` (zlib),
+//! `BinaryDataByteOrderMSB`, `HeaderSize`. ITK's world frame is left-posterior-superior.
+//!
+//! `TransformMatrix` lists the world direction of each index axis in turn (the first three
+//! numbers are the direction of increasing i), as ITK's MetaImageIO reads and writes it.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use super::{Codec, ReadOptions};
+use crate::error::{Error, Result};
+use crate::volume::{checked_voxel_count, Geometry, Samples, ScalarType, Volume};
+
+/// ITK's world frame, the one MetaImage geometry is written in.
+pub const SPACE: &str = "left-posterior-superior";
+
+/// A header is text; one larger than this without `ElementDataFile` is not a MetaImage.
+const MAX_HEADER: usize = 1 << 16;
+
+fn element_type(name: &str) -> Option<ScalarType> {
+    Some(match name {
+        "MET_UCHAR" => ScalarType::U8,
+        "MET_CHAR" => ScalarType::I8,
+        "MET_USHORT" => ScalarType::U16,
+        "MET_SHORT" => ScalarType::I16,
+        "MET_UINT" | "MET_ULONG" => ScalarType::U32,
+        "MET_INT" | "MET_LONG" => ScalarType::I32,
+        "MET_FLOAT" => ScalarType::F32,
+        "MET_DOUBLE" => ScalarType::F64,
+        _ => return None,
+    })
+}
+
+fn element_type_name(t: ScalarType) -> &'static str {
+    match t {
+        ScalarType::U8 => "MET_UCHAR",
+        ScalarType::I8 => "MET_CHAR",
+        ScalarType::U16 => "MET_USHORT",
+        ScalarType::I16 => "MET_SHORT",
+        ScalarType::U32 => "MET_UINT",
+        ScalarType::I32 => "MET_INT",
+        ScalarType::F32 => "MET_FLOAT",
+        ScalarType::F64 => "MET_DOUBLE",
+    }
+}
+
+/// Reads a MetaImage file.
+pub fn read(path: &Path, options: &ReadOptions) -> Result<Volume> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    read_bytes(path, &bytes, options)
+}
+
+/// Reads a MetaImage held in memory; `path` names it in errors and locates a detached data file.
+pub fn read_bytes(path: &Path, bytes: &[u8], options: &ReadOptions) -> Result<Volume> {
+    let bad = |m: String| Error::format(path, m);
+    let (fields, data_start) = parse_header(path, bytes)?;
+    let get = |key: &str| {
+        fields
+            .iter()
+            .find(|(k, _)| k.eq_ignore_ascii_case(key))
+            .map(|(_, v)| v.as_str())
+    };
+    let numbers = |key: &str, n: usize| -> Result<Option<Vec<f64>>> {
+        let Some(v) = get(key) else { return Ok(None) };
+        let parsed: Option<Vec<f64>> = v.split_whitespace().map(|t| t.parse().ok()).collect();
+        match parsed {
+            Some(p) if p.len() == n && p.iter().all(|x| x.is_finite()) => Ok(Some(p)),
+            _ => Err(bad(format!("{key} = {v:?}: expected {n} finite numbers"))),
+        }
+    };
+    let flag = |key: &str| -> Result<bool> {
+        match get(key) {
+            None => Ok(false),
+            Some(v) if v.eq_ignore_ascii_case("true") => Ok(true),
+            Some(v) if v.eq_ignore_ascii_case("false") => Ok(false),
+            Some(v) => Err(bad(format!("{key} = {v:?}: expected True or False"))),
+        }
+    };
+
+    if let Some(t) = get("ObjectType") {
+        if !t.eq_ignore_ascii_case("Image") {
+            return Err(bad(format!("ObjectType = {t}: only Image is read")));
+        }
+    }
+    let ndims: usize = match get("NDims").map(str::parse) {
+        Some(Ok(n)) if (1..=4).contains(&n) => n,
+        Some(_) => return Err(bad("NDims must be 1, 2, 3 or 4".into())),
+        None => return Err(bad("NDims is missing".into())),
+    };
+    let sizes: Vec<usize> = match get("DimSize") {
+        Some(v) => v
+            .split_whitespace()
+            .map(|t| t.parse::<usize>().ok().filter(|&n| n > 0))
+            .collect::<Option<Vec<_>>>()
+            .filter(|s| s.len() == ndims)
+            .ok_or_else(|| {
+                bad(format!(
+                    "DimSize = {v:?}: expected {ndims} positive integers"
+                ))
+            })?,
+        None => return Err(bad("DimSize is missing".into())),
+    };
+    let channels = get("ElementNumberOfChannels").unwrap_or("1");
+    if channels.trim() != "1" {
+        return Err(bad(format!(
+            "ElementNumberOfChannels = {channels}: only scalar images are read"
+        )));
+    }
+    let ty_name = get("ElementType").ok_or_else(|| bad("ElementType is missing".into()))?;
+    let ty = element_type(ty_name).ok_or_else(|| {
+        bad(format!(
+            "ElementType {ty_name} is not supported (use MET_UCHAR … MET_INT, MET_FLOAT or MET_DOUBLE)"
+        ))
+    })?;
+    let big_endian = flag("BinaryDataByteOrderMSB")? || flag("ElementByteOrderMSB")?;
+    if get("BinaryData").is_some() && !flag("BinaryData")? {
+        return Err(bad(
+            "BinaryData = False (ASCII data) is not supported".into()
+        ));
+    }
+    let compressed = flag("CompressedData")?;
+
+    let mut dims = [1usize; 3];
+    dims[..ndims.min(3)].copy_from_slice(&sizes[..ndims.min(3)]);
+    let frames = if ndims == 4 { sizes[3] } else { 1 };
+    let frame = super::choose_frame(path, frames, options.frame)?;
+    let count = checked_voxel_count(dims).map_err(|e| bad(e.to_string()))?;
+    let frame_bytes = count * ty.size();
+    let needed = frame_bytes * (frame + 1);
+
+    let mut geometry = Geometry::default();
+    let spacing = match numbers("ElementSpacing", ndims)? {
+        Some(s) => Some(s),
+        None => numbers("ElementSize", ndims)?,
+    };
+    if let Some(s) = spacing {
+        for (axis, &v) in s.iter().take(3).enumerate() {
+            if v <= 0.0 {
+                return Err(bad(format!("ElementSpacing {v} is not positive")));
+            }
+            geometry.spacing[axis] = v;
+        }
+    }
+    let offset = ["Offset", "Position", "Origin"]
+        .into_iter()
+        .find(|k| get(k).is_some())
+        .map(|k| numbers(k, ndims))
+        .transpose()?
+        .flatten();
+    let matrix = ["TransformMatrix", "Rotation", "Orientation"]
+        .into_iter()
+        .find(|k| get(k).is_some())
+        .map(|k| numbers(k, ndims * ndims))
+        .transpose()?
+        .flatten();
+    if ndims >= 3 {
+        if let Some(o) = offset {
+            geometry.origin = [o[0], o[1], o[2]];
+        }
+        if let Some(m) = matrix {
+            for axis in 0..3 {
+                let col = [m[axis * ndims], m[axis * ndims + 1], m[axis * ndims + 2]];
+                let len = (col[0] * col[0] + col[1] * col[1] + col[2] * col[2]).sqrt();
+                if len.is_nan() || len <= 0.0 {
+                    return Err(bad(format!("TransformMatrix axis {axis} has no length")));
+                }
+                geometry.axes[axis] = col.map(|x| x / len);
+            }
+        }
+        geometry.space = Some(SPACE.into());
+    }
+
+    let data_file =
+        get("ElementDataFile").ok_or_else(|| bad("ElementDataFile is missing".into()))?;
+    let (data_path, data): (PathBuf, std::borrow::Cow<[u8]>) = if data_file == "LOCAL" {
+        (path.to_path_buf(), bytes[data_start..].into())
+    } else if data_file.eq_ignore_ascii_case("LIST") || data_file.contains('%') {
+        return Err(bad(format!(
+            "ElementDataFile = {data_file}: slice lists and file patterns are not supported"
+        )));
+    } else {
+        let p = path.parent().unwrap_or(Path::new(".")).join(data_file);
+        let d = std::fs::read(&p).map_err(|e| Error::io(&p, e))?;
+        (p, d.into())
+    };
+    let data: std::borrow::Cow<[u8]> = if compressed {
+        if let Some(Ok(n)) = get("CompressedDataSize").map(str::parse::<usize>) {
+            if n > data.len() {
+                return Err(Error::format(
+                    &data_path,
+                    format!(
+                        "truncated: CompressedDataSize is {n} bytes, {} are present",
+                        data.len()
+                    ),
+                ));
+            }
+        }
+        if frame + 1 == frames {
+            super::inflate_exact(&data_path, &data, needed, Codec::Zlib)?.into()
+        } else {
+            super::inflate_exact_or_more(&data_path, &data, needed, Codec::Zlib)?.into()
+        }
+    } else {
+        let skip = match get("HeaderSize").map(str::parse::<i64>) {
+            None => 0,
+            Some(Ok(-1)) => data.len().saturating_sub(needed),
+            Some(Ok(n)) if n >= 0 => n as usize,
+            Some(_) => return Err(bad("HeaderSize must be -1 or a byte count".into())),
+        };
+        if data.len() < skip.saturating_add(needed) {
+            return Err(Error::format(
+                &data_path,
+                format!(
+                    "truncated: {} bytes of data, {}×{}×{} {} samples{} need {needed}",
+                    data.len().saturating_sub(skip),
+                    dims[0],
+                    dims[1],
+                    dims[2],
+                    ty.name(),
+                    if frame > 0 {
+                        " up to the chosen frame"
+                    } else {
+                        ""
+                    }
+                ),
+            ));
+        }
+        data[skip..].to_vec().into()
+    };
+    let frame_data = &data[frame * frame_bytes..(frame + 1) * frame_bytes];
+    let samples = Samples::from_bytes(ty, frame_data, big_endian);
+    Volume::new(dims, samples, geometry).map_err(|e| bad(e.to_string()))
+}
+
+/// Splits the header into `key = value` fields up to `ElementDataFile`, returning them and where
+/// the data begins.
+fn parse_header(path: &Path, bytes: &[u8]) -> Result<(Vec<(String, String)>, usize)> {
+    let bad = |m: &str| Error::format(path, m.to_string());
+    let mut fields = Vec::new();
+    let mut at = 0;
+    while at < bytes.len() {
+        if at > MAX_HEADER {
+            return Err(bad(
+                "no ElementDataFile in the first 64 KiB: not a MetaImage",
+            ));
+        }
+        let end = bytes[at..]
+            .iter()
+            .position(|&b| b == b'\n')
+            .map_or(bytes.len(), |p| at + p);
+        let line = std::str::from_utf8(&bytes[at..end])
+            .map_err(|_| bad("header is not text: not a MetaImage"))?
+            .trim_end_matches('\r');
+        at = (end + 1).min(bytes.len());
+        if line.trim().is_empty() {
+            continue;
+        }
+        let (key, value) = line.split_once('=').ok_or_else(|| {
+            Error::format(path, format!("header line {line:?} is not KEY = VALUE"))
+        })?;
+        let (key, value) = (key.trim().to_string(), value.trim().to_string());
+        let last = key.eq_ignore_ascii_case("ElementDataFile");
+        fields.push((key, value));
+        if last {
+            return Ok((fields, at));
+        }
+    }
+    Err(bad("ElementDataFile is missing: not a MetaImage header"))
+}
+
+/// Writes a volume as MetaImage in ITK's frame: `.mha` with the data inside, `.mhd` with the data
+/// in a `.raw` (or, compressed, `.zraw`) file beside it. Both files are written atomically.
+pub fn write(path: &Path, volume: &Volume, compress: bool) -> Result<()> {
+    let g = super::geometry_in(&volume.geometry, SPACE);
+    let dims = volume.dims();
+    let list = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    let matrix: Vec<f64> = g.axes.iter().flatten().copied().collect();
+    let mut data = volume.samples().to_bytes(false);
+    if compress {
+        let mut enc = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::new(6));
+        enc.write_all(&data).map_err(|e| Error::io(path, e))?;
+        data = enc.finish().map_err(|e| Error::io(path, e))?;
+    }
+    let detached = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mhd"));
+    let data_name = detached.then(|| {
+        let stem = path.file_stem().unwrap_or_default().to_string_lossy();
+        format!("{stem}.{}", if compress { "zraw" } else { "raw" })
+    });
+    let mut header = String::new();
+    header += "ObjectType = Image\nNDims = 3\nBinaryData = True\nBinaryDataByteOrderMSB = False\n";
+    header += &format!(
+        "CompressedData = {}\n",
+        if compress { "True" } else { "False" }
+    );
+    if compress {
+        header += &format!("CompressedDataSize = {}\n", data.len());
+    }
+    header += &format!("TransformMatrix = {}\n", list(&matrix));
+    header += &format!("Offset = {}\n", list(&g.origin));
+    header += "CenterOfRotation = 0 0 0\n";
+    header += &format!("ElementSpacing = {}\n", list(&g.spacing));
+    header += &format!("DimSize = {} {} {}\n", dims[0], dims[1], dims[2]);
+    header += &format!(
+        "ElementType = {}\n",
+        element_type_name(volume.samples().scalar_type())
+    );
+    header += &format!(
+        "ElementDataFile = {}\n",
+        data_name.as_deref().unwrap_or("LOCAL")
+    );
+    match data_name {
+        Some(name) => {
+            let data_path = path.parent().unwrap_or(Path::new("")).join(name);
+            super::write_atomic(&data_path, |out| out.write_all(&data))?;
+            super::write_atomic(path, |out| out.write_all(header.as_bytes())).inspect_err(|_| {
+                let _ = std::fs::remove_file(&data_path);
+            })
+        }
+        None => super::write_atomic(path, |out| {
+            out.write_all(header.as_bytes())?;
+            out.write_all(&data)
+        }),
+    }
+}

@@ -1,0 +1,219 @@
+//! DICOM series through dicom-rs: the slices in data/ and the full phantom in ../shared/data as
+//! Hounsfield volumes checked against an independent decoder; malformed series (uneven spacing,
+//! gantry tilt, duplicates, compression, truncation, other sizes, mixed series) refused naming
+//! the slice; mutated slices never panic.
+#![cfg(feature = "dicom")]
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use common::Rng;
+use vicinity::io;
+use vicinity::{Error, Samples, ScalarType};
+
+fn data(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("data")
+        .join(name)
+}
+
+fn phantom_dir() -> PathBuf {
+    data("dicom-head-phantom")
+}
+
+/// An independent decoder for these files (explicit VR little endian, PixelData last, OW):
+/// the samples after the final (7FE0,0010) element header, masked to 12 bits, minus 1024.
+fn decode_hu(bytes: &[u8]) -> Vec<i16> {
+    let tag = [0xE0, 0x7F, 0x10, 0x00, b'O', b'W', 0, 0];
+    let at = bytes
+        .windows(8)
+        .rposition(|w| w == tag)
+        .expect("PixelData header");
+    let len = u32::from_le_bytes(bytes[at + 8..at + 12].try_into().unwrap()) as usize;
+    bytes[at + 12..at + 12 + len]
+        .chunks_exact(2)
+        .map(|b| (u16::from_le_bytes([b[0], b[1]]) & 0x0fff) as i16 - 1024)
+        .collect()
+}
+
+#[test]
+fn dicom_slices_in_the_repository_read_as_a_hounsfield_volume() {
+    let (v, summary) = io::dicom::read_series(&phantom_dir(), None).unwrap();
+    assert_eq!(v.dims(), [512, 512, 4]);
+    assert_eq!(summary.slices, 4);
+    assert_eq!(summary.modality, "CT");
+    assert_eq!(v.samples().scalar_type(), ScalarType::I16);
+    assert_eq!(v.geometry.spacing, [0.451171875, 0.451171875, 1.0]);
+    assert_eq!(v.geometry.origin, [-115.5, -1.85, 740.21]);
+    assert_eq!(
+        v.geometry.axes,
+        [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    );
+    assert_eq!(v.geometry.space.as_deref(), Some("left-posterior-superior"));
+    // I470 … I500 lie at z = 740.21 … 743.21: slice k is file k.
+    let Samples::I16(values) = v.samples() else {
+        unreachable!()
+    };
+    for (k, file) in ["I470", "I480", "I490", "I500"].iter().enumerate() {
+        let expect = decode_hu(&std::fs::read(phantom_dir().join(file)).unwrap());
+        assert_eq!(
+            &values[k * 512 * 512..(k + 1) * 512 * 512],
+            &expect[..],
+            "{file}"
+        );
+    }
+    // The directory read through the generic entry point is the same volume.
+    assert_eq!(io::read(&phantom_dir()).unwrap(), v);
+}
+
+#[test]
+fn full_dicom_phantom_from_shared_data_when_present() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/dicom-head-phantom");
+    if !dir.exists() {
+        eprintln!("skipping: {} is absent", dir.display());
+        return;
+    }
+    let v = io::read(&dir).unwrap();
+    assert_eq!(v.dims(), [512, 512, 48]);
+    assert_eq!(v.geometry.spacing, [0.451171875, 0.451171875, 1.0]);
+    assert_eq!(v.geometry.origin, [-115.5, -1.85, 740.21]);
+    // Stored values are 12-bit, 0 … 2048 in this series (pydicom agrees): HU −1024 … 1024.
+    assert_eq!(v.samples().range(), Some((-1024.0, 1024.0)));
+}
+
+/// Replaces the one occurrence of `from` with `to` (same length).
+fn patch(bytes: &mut [u8], from: &[u8], to: &[u8]) {
+    assert_eq!(from.len(), to.len());
+    let hits: Vec<usize> = (0..=bytes.len() - from.len())
+        .filter(|&i| &bytes[i..i + from.len()] == from)
+        .collect();
+    assert_eq!(hits.len(), 1, "{:?}", String::from_utf8_lossy(from));
+    bytes[hits[0]..hits[0] + to.len()].copy_from_slice(to);
+}
+
+/// The four slices copied into a temporary directory, `edit` applied to the bytes of one file.
+fn edited_series(file: &str, edit: impl FnOnce(&mut Vec<u8>)) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    for f in ["I470", "I480", "I490", "I500"] {
+        std::fs::copy(phantom_dir().join(f), dir.path().join(f)).unwrap();
+    }
+    let mut b = std::fs::read(dir.path().join(file)).unwrap();
+    edit(&mut b);
+    std::fs::write(dir.path().join(file), b).unwrap();
+    dir
+}
+
+/// A change to one file's bytes.
+type Edit = Box<dyn FnOnce(&mut Vec<u8>)>;
+
+#[test]
+fn malformed_dicom_series_are_refused_naming_the_slice() {
+    let uid_tail = b"23067202722091553970";
+    let cases: Vec<(&str, &str, Edit, &str)> = vec![
+        (
+            "uneven spacing",
+            "I500",
+            Box::new(|b| patch(b, b"-115.5\\-1.85\\743.21", b"-115.5\\-1.85\\745.21")),
+            "uneven slice spacing",
+        ),
+        (
+            "gantry tilt",
+            "I490",
+            Box::new(|b| patch(b, b"-115.5\\-1.85\\742.21", b"-113.5\\-1.85\\742.21")),
+            "sideways",
+        ),
+        (
+            "duplicate",
+            "I480",
+            Box::new(|b| patch(b, b"-115.5\\-1.85\\741.21", b"-115.5\\-1.85\\740.21")),
+            "duplicate",
+        ),
+        (
+            "compressed",
+            "I480",
+            Box::new(|b| patch(b, b"1.2.840.10008.1.2.1\0", b"1.2.840.10008.1.2.5\0")),
+            "compressed transfer syntax",
+        ),
+        (
+            "truncated",
+            "I490",
+            Box::new(|b| b.truncate(b.len() - 1000)),
+            "I490",
+        ),
+        (
+            "cut in the header",
+            "I490",
+            Box::new(|b| b.truncate(1500)),
+            "I490",
+        ),
+        (
+            "other size",
+            "I480",
+            Box::new(|b| {
+                patch(
+                    b,
+                    &[0x28, 0, 0x10, 0, b'U', b'S', 2, 0, 0, 2],
+                    &[0x28, 0, 0x10, 0, b'U', b'S', 2, 0, 0, 1],
+                )
+            }),
+            "is 512×256",
+        ),
+        (
+            "two series",
+            "I500",
+            Box::new(move |b| patch(b, uid_tail, b"23067202722091553971")),
+            "--series",
+        ),
+    ];
+    for (what, file, edit, needle) in cases {
+        let dir = edited_series(file, edit);
+        let err = io::read(dir.path()).unwrap_err();
+        let msg = err.to_string();
+        assert!(msg.contains(needle), "{what}: {msg}");
+        assert!(matches!(err, Error::Format { .. }), "{what}: {err:?}");
+        assert!(!msg.contains('\n'), "{what}: {msg}");
+    }
+    // With two series, --series picks one; an unknown UID lists those found.
+    let dir = edited_series("I500", |b| patch(b, uid_tail, b"23067202722091553971"));
+    assert!(io::dicom::read_series(dir.path(), None).is_err());
+    let (list, _) = io::dicom::list_series(dir.path()).unwrap();
+    assert_eq!(list.iter().map(|s| s.slices).sum::<usize>(), 4);
+    let chosen = list.iter().find(|s| s.slices == 3).unwrap().uid.clone();
+    let (v, s) = io::dicom::read_series(dir.path(), Some(&chosen)).unwrap();
+    assert_eq!((v.dims(), s.slices), ([512, 512, 3], 3));
+    let err = io::dicom::read_series(dir.path(), Some("1.2.3")).unwrap_err();
+    assert!(err.to_string().contains("no series 1.2.3"), "{err}");
+    // A directory without DICOM files, and a single slice given as a file.
+    let empty = tempfile::tempdir().unwrap();
+    std::fs::write(empty.path().join("notes.txt"), "x").unwrap();
+    assert!(io::read(empty.path())
+        .unwrap_err()
+        .to_string()
+        .contains("no DICOM"));
+    let err = io::read(&phantom_dir().join("I470")).unwrap_err();
+    assert!(err.to_string().contains("directory"), "{err}");
+}
+
+#[test]
+fn mutated_dicom_slices_never_panic() {
+    // Mutations of the header part of a real slice, read as a one-file series.
+    let base = std::fs::read(phantom_dir().join("I470")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut rng = Rng(11);
+    for _ in 0..400 {
+        let mut b = base.clone();
+        for _ in 0..rng.int(1, 3) {
+            let at = rng.int(128, 2600);
+            match rng.int(0, 2) {
+                0 => b[at] = rng.next_u64() as u8,
+                1 => {
+                    b.remove(at);
+                }
+                _ => b.insert(at, rng.next_u64() as u8),
+            }
+        }
+        std::fs::write(dir.path().join("slice"), &b).unwrap();
+        let _ = io::read(dir.path());
+    }
+}
