@@ -12,6 +12,27 @@
 override FALLBACK: bool = false;
 // Ranks packed two per u32 (at most 65 536 distinct values).
 override PACKED: bool = false;
+// The run's choices, fixed per pipeline so a run does not pay for branches it never takes:
+// 0 or 1, or 2 to read them from the uniforms at run time (the generic kernel, kept to measure
+// what specialising saves: `vicinity gpu-bench --generic-kernel`).
+override BINARY: u32 = 2u;
+override HEURISTIC: u32 = 2u;
+// 1: a run limited to needed voxels (floor and SKIP_NORMAL tests); 0: every voxel.
+override SUBSET: u32 = 2u;
+
+fn binary() -> bool {
+    return select(BINARY == 1u, g.binary == 1u, BINARY == 2u);
+}
+
+fn heuristic() -> bool {
+    return select(HEURISTIC == 1u, g.heuristic == 1u, HEURISTIC == 2u);
+}
+
+// The generic kernel always tests (the tests are no-ops on a full run: floor 0, no SKIP_NORMAL).
+fn subset() -> bool {
+    return SUBSET != 0u;
+}
+
 // The ring's depth, substituted by the host (WGSL private arrays need a constant size).
 const DEPTH: u32 = {{DEPTH}}u;
 
@@ -103,6 +124,10 @@ struct Line {
     start: u32,
     len: u32,
     shift: i32,
+    // Steps from walk position 0 to where the line leaves the grid, per sense (len − 1 unless
+    // the walk is cropped to a box): L_max measures to there.
+    tail_forward: u32,
+    tail_reverse: u32,
 }
 
 fn line_of(id: u32) -> Line {
@@ -113,7 +138,12 @@ fn line_of(id: u32) -> Line {
     let start = max(r0.x, r1.x);
     let end = min(r0.y, r1.y);
     let shift = (s.key_min0 + i32(i0)) * i32(s.stride0) + (s.key_min1 + i32(i1)) * i32(s.stride1);
-    return Line(start, select(0u, end - start, end > start), shift);
+    let span_start = max(u32(tables[s.span_offset0 + 2u * i0]), u32(tables[s.span_offset1 + 2u * i1]));
+    let span_end = min(u32(tables[s.span_offset0 + 2u * i0 + 1u]), u32(tables[s.span_offset1 + 2u * i1 + 1u]));
+    if end <= start {
+        return Line(start, 0u, shift, 0u, 0u);
+    }
+    return Line(start, end - start, shift, span_end - 1u - start, end - 1u - span_start);
 }
 
 // Linear voxel index of line position j (t = start + j).
@@ -170,8 +200,12 @@ fn walk(l: Line, reverse: bool, limit: i32) -> i32 {
         }
         // The stack covers the suffix starting lag + 1 voxels ahead of p.
         let q = p + s.lag + 1u;
+        var rq = 0u;
         if q < m {
-            let rq = rank_of(voxel(l, select(q, m - 1u - q, reverse)));
+            rq = rank_of(voxel(l, select(q, m - 1u - q, reverse)));
+        }
+        // Voxels below the floor block no voxel that is computed: left off the stack.
+        if q < m && (!subset() || rq >= g.floor) {
             while top > bottom && stack_rank(top - 1u) <= rq {
                 if !spend(1u) {
                     return EXHAUSTED;
@@ -193,13 +227,21 @@ fn walk(l: Line, reverse: bool, limit: i32) -> i32 {
         }
         let j = select(p, m - 1u - p, reverse);
         let idx = voxel(l, j);
+        let ru = rank_of(idx);
+        if subset() && ru < g.floor {
+            continue;
+        }
         let n = normal_of(idx);
+        // SKIP_NORMAL (src/field.rs): a voxel whose light is not needed.
+        if subset() && n.x > 1.5 {
+            continue;
+        }
         let flat = all(n == vec3<f32>(0.0));
         let weight = select(sense * dot(n, omega), 1.0, flat);
         if weight <= 0.0 {
             continue;
         }
-        let ru = rank_of(idx);
+        // Voxels past a cropped walk's end are below every needed value: never blockers.
         let ahead = m - 1u - p;
         let nq = vec3<i32>(round(n * f32(FIXED_ONE)));
         var blocker = 0u;
@@ -211,7 +253,7 @@ fn walk(l: Line, reverse: bool, limit: i32) -> i32 {
             if rank_of(voxel(l, jv)) < ru {
                 continue;
             }
-            if g.heuristic == 1u && !flat && excused(nq, displacement(l, j, jv)) {
+            if heuristic() && !flat && excused(nq, displacement(l, j, jv)) {
                 continue;
             }
             blocker = k;
@@ -230,11 +272,11 @@ fn walk(l: Line, reverse: bool, limit: i32) -> i32 {
         }
         var light: f32;
         var light_max: f32;
-        if g.binary == 1u {
+        if binary() {
             light = select(1.0, 0.0, blocker != 0u);
             light_max = 1.0;
         } else {
-            light_max = min(s.radius, f32(ahead) * s.step);
+            light_max = min(s.radius, f32(select(l.tail_forward, l.tail_reverse, reverse) - p) * s.step);
             light = select(light_max, f32(blocker) * s.step, blocker != 0u);
         }
         let c = idx / g.chunk_voxels;

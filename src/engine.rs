@@ -11,6 +11,7 @@ use crate::field::{Field, Ranks};
 use crate::heuristic::StepTest;
 use crate::lines::LineSet;
 use crate::params::{Backend, Occlusion, Params};
+use crate::subset::{Needed, Subset};
 use crate::volume::{Geometry, Samples, Volume};
 
 /// Ẽ per voxel, in [0, 1], on the input's grid.
@@ -50,6 +51,22 @@ pub struct RunStats {
     pub ring_depth: Option<u32>,
     /// What a user should hear about (e.g. `auto` falling back to the CPU after a GPU failure).
     pub warnings: Vec<String>,
+    /// Runs limited to needed voxels ([`Needed::Values`]): what was computed.
+    pub subset: Option<SubsetStats>,
+}
+
+/// What a run limited to needed voxels left out.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SubsetStats {
+    /// Voxels whose Ẽ was computed (every other voxel holds 1).
+    pub computed: usize,
+    pub skipped: usize,
+    /// The box the sweeps walked (inclusive voxel ranges per axis; lo > hi when empty).
+    pub bounds: [[usize; 2]; 3],
+    /// Voxels in that box.
+    pub box_voxels: usize,
+    /// The lowest needed value: lower values were treated as empty.
+    pub lowest: Option<f64>,
 }
 
 impl RunStats {
@@ -89,7 +106,21 @@ pub fn compute_with_directions(
         .fold(f64::INFINITY, f64::min);
     let radius = params.validate(w)?;
     let start = Instant::now();
-    let field = Field::new(volume)?;
+    let mut field = Field::new(volume)?;
+    let subset = match &params.needed {
+        Needed::All => None,
+        Needed::Values(ranges) => {
+            let subset = Subset::new(volume, ranges);
+            field.restrict(&subset);
+            Some(SubsetStats {
+                computed: subset.computed,
+                skipped: volume.len() - subset.computed,
+                bounds: subset.bounds,
+                box_voxels: subset.box_voxels(),
+                lowest: subset.lowest,
+            })
+        }
+    };
     let mut stats = RunStats {
         backend: "cpu",
         adapter: None,
@@ -102,6 +133,7 @@ pub fn compute_with_directions(
         overflowed_lines: None,
         ring_depth: None,
         warnings: Vec::new(),
+        subset,
     };
     let values = match open_gpu(params.backend)? {
         #[cfg(feature = "gpu")]
@@ -222,7 +254,13 @@ impl<'a> Sweeper<'a> {
     pub fn sweep(&self, w: DVec3, accum: &mut [Accum]) {
         let field = self.field;
         let lines = LineSet::new(w, field.dims, field.spacing);
-        let consts = SweepConsts::new(&lines, self.occlusion, self.radius, self.step_test.as_ref());
+        let lines = match field.crop {
+            Some(bounds) => lines.crop(bounds),
+            None => lines,
+        };
+        let mut consts =
+            SweepConsts::new(&lines, self.occlusion, self.radius, self.step_test.as_ref());
+        consts.floor = field.floor;
         match &field.ranks {
             Ranks::U8(r) => sweep(&consts, r, field, accum),
             Ranks::U16(r) => sweep(&consts, r, field, accum),

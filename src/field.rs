@@ -14,6 +14,17 @@ pub enum Ranks {
     U32(Vec<u32>),
 }
 
+impl Ranks {
+    /// The rank of voxel `i`.
+    pub fn get(&self, i: usize) -> u32 {
+        match self {
+            Ranks::U8(r) => r[i].into(),
+            Ranks::U16(r) => r[i].into(),
+            Ranks::U32(r) => r[i],
+        }
+    }
+}
+
 /// The per-voxel inputs of a sweep.
 #[derive(Debug, Clone)]
 pub struct Field {
@@ -22,9 +33,22 @@ pub struct Field {
     /// Voxel width w = min(spacing).
     pub voxel_width: f64,
     pub ranks: Ranks,
-    /// Unit normals; (0, 0, 0) marks a flat voxel (zero gradient), which has none.
+    /// Unit normals; (0, 0, 0) marks a flat voxel (zero gradient), which has none, and
+    /// [`SKIP_NORMAL`] a voxel whose light is not needed (see [`Field::restrict`]).
     pub normals: Vec<[f32; 3]>,
+    /// The box (inclusive voxel ranges per axis) that sweeps walk; None walks the whole grid.
+    pub crop: Option<[[usize; 2]; 3]>,
+    /// Voxels ranked below this can neither be needed nor block a needed voxel: sweeps skip
+    /// them (0 outside [`Field::restrict`]).
+    pub floor: u32,
+    /// Per voxel, whether its light is computed (None: every voxel's); a byte per voxel is
+    /// cheaper for the CPU sweep to read than the normal it would otherwise test.
+    pub needed: Option<Vec<bool>>,
 }
+
+/// The normal that marks a voxel whose light is not needed: no sweep accumulates into it, so it
+/// keeps Ẽ = 1. Unit normals never have a component of 2.
+pub const SKIP_NORMAL: [f32; 3] = [2.0, 0.0, 0.0];
 
 impl Field {
     /// Ranks and normals of a volume; refuses non-finite samples.
@@ -37,6 +61,9 @@ impl Field {
             voxel_width: spacing.iter().copied().fold(f64::INFINITY, f64::min),
             ranks: ranks(volume.samples()),
             normals: normals(volume),
+            crop: None,
+            floor: 0,
+            needed: None,
         })
     }
 
@@ -127,6 +154,26 @@ fn unit_normal(g: [f64; 3]) -> [f32; 3] {
     let s = g.map(|x| x / m);
     let len = (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt();
     s.map(|x| (-x / len) as f32)
+}
+
+impl Field {
+    /// Limits the work to `subset`: voxels it does not need are marked with [`SKIP_NORMAL`],
+    /// and sweeps walk only its crop box. Ranks and the normals of needed voxels are untouched,
+    /// so every needed voxel gets exactly the value of the full run.
+    pub fn restrict(&mut self, subset: &crate::subset::Subset) {
+        for (n, &needed) in self.normals.iter_mut().zip(&subset.needed) {
+            if !needed {
+                *n = SKIP_NORMAL;
+            }
+        }
+        self.crop = Some(subset.bounds);
+        self.floor = (0..self.normals.len())
+            .filter(|&i| subset.needed[i])
+            .map(|i| self.ranks.get(i))
+            .min()
+            .unwrap_or(u32::MAX);
+        self.needed = Some(subset.needed.clone());
+    }
 }
 
 #[cfg(test)]

@@ -30,11 +30,14 @@ pub mod heuristic;
 pub mod io;
 pub mod lines;
 pub mod params;
+pub mod subset;
 pub mod synthetic;
+pub mod tf;
 pub mod volume;
 
 pub use directions::DirectionSet;
 pub use engine::{compute, compute_with_directions, compute_with_progress, LightVolume, RunStats};
 pub use error::{Error, Result};
 pub use params::{Backend, Occlusion, Params, Radius, StepHeuristic};
+pub use subset::Needed;
 pub use volume::{Geometry, Samples, ScalarType, Volume};

@@ -26,8 +26,12 @@ pub struct LineSet {
     pub key_min: [i32; 2],
     /// Number of keys along each other axis.
     pub key_count: [usize; 2],
-    /// For each key of each other axis, the range of t (start, end) where that axis stays inside.
+    /// For each key of each other axis, the range of t (start, end) to walk: where that axis
+    /// stays inside the grid, or inside the crop box of [`LineSet::crop`].
     pub key_ranges: [Vec<[u32; 2]>; 2],
+    /// For each key, the range of t where that axis stays inside the whole grid: where the line
+    /// really ends, which L_max measures to even when the walk is cropped.
+    pub spans: [Vec<[u32; 2]>; 2],
     /// Linear voxel index of the base line at t, before the key's translation is added.
     pub base_index: Vec<i64>,
     /// Linear-index stride of each other axis.
@@ -97,10 +101,54 @@ impl LineSet {
             offsets,
             key_min,
             key_count,
+            spans: key_ranges.clone(),
             key_ranges,
             base_index,
             strides: [stride[others[0]], stride[others[1]]],
         }
+    }
+
+    /// The same lines walked only inside `bounds` (inclusive voxel ranges per axis; a range with
+    /// lo > hi crops everything away). Each line keeps its key, voxels and [`LineSet::line_span`],
+    /// so a walk of the cropped part sees exactly the voxels of the full line that lie in the box.
+    pub fn crop(&self, bounds: [[usize; 2]; 3]) -> LineSet {
+        let mut out = self.clone();
+        let [lo_a, hi_a] = bounds[self.axis];
+        for (s, &b) in self.others.iter().enumerate() {
+            let o = &self.offsets[s];
+            let increasing = o.last() >= o.first();
+            let [lo_b, hi_b] = bounds[b].map(|x| x as i32);
+            let walk: Vec<[u32; 2]> = (0..self.key_count[s])
+                .map(|i| {
+                    let k = self.key_min[s] + i as i32;
+                    let [t0, t1] = t_range(o, increasing, lo_b - k, hi_b - k);
+                    let (t0, t1) = (t0.max(lo_a as u32), t1.min(hi_a as u32 + 1));
+                    [t0, t1.max(t0)]
+                })
+                .collect();
+            // Keys whose crop is empty lie at both ends (the ranges move monotonically with k).
+            let first = walk.iter().position(|r| r[0] < r[1]);
+            let last = walk.iter().rposition(|r| r[0] < r[1]);
+            let (first, last) = match (first, last) {
+                (Some(f), Some(l)) if lo_a <= hi_a => (f, l + 1),
+                _ => (0, 0),
+            };
+            out.key_min[s] = self.key_min[s] + first as i32;
+            out.key_count[s] = last - first;
+            out.key_ranges[s] = walk[first..last].to_vec();
+            out.spans[s] = self.spans[s][first..last].to_vec();
+        }
+        out
+    }
+
+    /// The t range of line `line` in the whole grid (its walk may be cropped to less).
+    #[inline]
+    pub fn line_span(&self, line: usize) -> [usize; 2] {
+        let i0 = line % self.key_count[0];
+        let i1 = line / self.key_count[0];
+        let [s0, e0] = self.spans[0][i0];
+        let [s1, e1] = self.spans[1][i1];
+        [s0.max(s1) as usize, e0.min(e1) as usize]
     }
 
     /// Number of line keys (some keys have empty lines).

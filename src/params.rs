@@ -76,6 +76,8 @@ pub struct Params {
     /// None switches the step heuristic off.
     pub step_heuristic: Option<StepHeuristic>,
     pub backend: Backend,
+    /// Which voxels to compute: all, or those a view of some values needs (the rest hold 1).
+    pub needed: crate::subset::Needed,
 }
 
 impl Default for Params {
@@ -86,6 +88,7 @@ impl Default for Params {
             occlusion: Occlusion::default(),
             step_heuristic: Some(StepHeuristic::default()),
             backend: Backend::default(),
+            needed: crate::subset::Needed::All,
         }
     }
 }
@@ -97,6 +100,7 @@ impl Params {
     /// Checks ranges that do not depend on the volume; returns r in physical units.
     pub fn validate(&self, voxel_width: f64) -> Result<f64> {
         let r = self.radius.physical(voxel_width);
+        self.needed.validate()?;
         if !(r.is_finite() && r > 0.0) {
             return Err(Error::InvalidParameter(format!(
                 "radius {:?} must be positive and finite (r = 0 would leave every voxel unlit by definition)",

@@ -178,6 +178,11 @@ fn bad_input_exits_2_with_one_line_and_no_output() {
         mha.to_str().unwrap(),
         series.to_str().unwrap(),
     );
+    let tf_bad = dir.path().join("bad.tf");
+    std::fs::write(&tf_bad, "0 0\n100 2\n").unwrap();
+    let tf_clear = dir.path().join("clear.tf");
+    std::fs::write(&tf_clear, "0 0\n100 0\n").unwrap();
+    let (tf_bad, tf_clear) = (tf_bad.to_str().unwrap(), tf_clear.to_str().unwrap());
     let t = truncated.to_str().unwrap();
     let n = nan.to_str().unwrap();
     let r = raw.to_str().unwrap();
@@ -215,6 +220,14 @@ fn bad_input_exits_2_with_one_line_and_no_output() {
         (vec![series, "--frame", "2"], "--frame 2"),
         (vec![&headsq, "--frame", "0"], "--frame applies only"),
         (vec![&headsq, "--series", "1.2"], "--series applies only"),
+        (vec![&headsq, "--range", "9..1"], "--range"),
+        (vec![&headsq, "--range", "one..2"], "--range"),
+        (
+            vec![&headsq, "--tf", "/nonexistent/bone.tf"],
+            "/nonexistent/bone.tf",
+        ),
+        (vec![&headsq, "--tf", tf_bad], "bad.tf: line 2"),
+        (vec![&headsq, "--tf", tf_clear], "transparent everywhere"),
     ];
     for (args, needle) in cases {
         let out = dir.path().join("out.nrrd");
@@ -332,4 +345,74 @@ fn output_format_follows_the_name_and_info_describes_inputs() {
     }
     let o = vicinity(&["info", &data("nope.nii")]);
     assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn needed_values_from_iso_range_and_tf_report_what_was_computed() {
+    let dir = tempfile::tempdir().unwrap();
+    let tf = dir.path().join("bone.tf");
+    std::fs::write(&tf, "# bone\n0 0\n1100 0\n1200 0.8\n4000 1\n").unwrap();
+    let tf = tf.to_str().unwrap().to_string();
+    let run = |extra: &[&str]| {
+        let out = dir.path().join("l.nrrd");
+        let mut args = vec![
+            "compute",
+            &data("headsq.nrrd"),
+            "-o",
+            out.to_str().unwrap(),
+            "--directions",
+            "12",
+            "--backend",
+            "cpu",
+            "--json",
+        ]
+        .into_iter()
+        .map(String::from)
+        .collect::<Vec<_>>();
+        args.extend(extra.iter().map(|s| s.to_string()));
+        let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = vicinity(&refs);
+        assert!(
+            o.status.success(),
+            "{extra:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let light = vicinity::io::read(&out).unwrap();
+        (j, light)
+    };
+    let (full, full_light) = run(&[]);
+    assert_eq!(full["voxels_computed"], 380928);
+    assert_eq!(full["voxels_skipped"], 0);
+    assert!(full["crop_box"].is_null());
+    let vicinity::Samples::F32(all) = full_light.samples() else {
+        unreachable!()
+    };
+    for extra in [
+        vec!["--iso", "1150"],
+        vec!["--iso", "500,1150"],
+        vec!["--range", "1100..4000"],
+        vec!["--range=-5..10"],
+        vec!["--tf", tf.as_str()],
+    ] {
+        let (j, light) = run(&extra);
+        let computed = j["voxels_computed"].as_u64().unwrap() as usize;
+        assert_eq!(
+            computed + j["voxels_skipped"].as_u64().unwrap() as usize,
+            380928
+        );
+        assert!(computed > 0 && computed < 380928, "{extra:?}: {j}");
+        assert!(j["crop_box"].is_array() && j["crop_box_voxels"].as_u64().unwrap() > 0);
+        let vicinity::Samples::F32(part) = light.samples() else {
+            unreachable!()
+        };
+        // Every voxel is either the full run's value or a skipped voxel's 1; at most `computed`
+        // voxels can differ from 1.
+        let differ = part.iter().zip(all).filter(|(p, f)| p != f).count();
+        assert!(
+            part.iter().zip(all).all(|(p, f)| p == f || *p == 1.0),
+            "{extra:?}"
+        );
+        assert!(differ <= 380928 - computed, "{extra:?}");
+    }
 }

@@ -57,6 +57,7 @@ fn cylindrical_well_bottom_tends_to_sin2_alpha() {
         occlusion: Occlusion::Binary,
         step_heuristic: None,
         backend: vicinity::Backend::Cpu,
+        ..Params::default()
     };
     let e = light_at(&volume, &params, [c as usize, c as usize, floor - 1]);
     let dirs = DirectionSet::icosphere(2562).unwrap();
@@ -95,6 +96,7 @@ fn closed_spherical_shell_gives_4r_over_3r() {
         occlusion: Occlusion::Partial,
         step_heuristic: None,
         backend: vicinity::Backend::Cpu,
+        ..Params::default()
     };
     // The innermost shell voxel below the centre: its centre lies on the inner sphere.
     let probe = [c as usize, c as usize, (c - radius) as usize];

@@ -57,13 +57,13 @@ fn rust_structs_match_the_wgsl_layout() {
         &m,
         "Globals",
         size_of::<Globals>(),
-        fields!(Globals: voxel_count, binary, heuristic, tangent_q, max_steps, fallback_threads, fallback_depth, chunk_voxels, lut_offset, loop_budget, _pad1),
+        fields!(Globals: voxel_count, binary, heuristic, tangent_q, max_steps, fallback_threads, fallback_depth, chunk_voxels, lut_offset, loop_budget, floor),
     );
     check_struct(
         &m,
         "SweepParams",
         size_of::<SweepParams>(),
-        fields!(SweepParams: omega_x, omega_y, omega_z, step, radius, reach, lag, axis, other0, other1, key_count0, key_count1, key_min0, key_min1, stride0, stride1, table_offset, n_a, range_offset0, range_offset1, line_count, sense, _pad1, _pad2),
+        fields!(SweepParams: omega_x, omega_y, omega_z, step, radius, reach, lag, axis, other0, other1, key_count0, key_count1, key_min0, key_min1, stride0, stride1, table_offset, n_a, range_offset0, range_offset1, line_count, sense, span_offset0, span_offset1),
     );
     let m = module("texels", 1, 0);
     check_struct(

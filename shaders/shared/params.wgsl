@@ -24,7 +24,8 @@ struct Globals {
     // Loop iterations one invocation may run before the walk gives up and reports it: lavapipe
     // ends every loop of an invocation after 65 535 iterations in all, silently; u32::MAX elsewhere.
     loop_budget: u32,
-    _pad1: u32,
+    // Ranks below this neither need light nor block a voxel that does (src/field.rs).
+    floor: u32,
 }
 
 // Per sweep (one direction pair), at a 256-byte dynamic offset.
@@ -58,8 +59,10 @@ struct SweepParams {
     // 0: walk the lines in the sense of ω, 1: of −ω (one dispatch each, so no two invocations
     // ever add into the same voxel at once: flat voxels are served by both senses).
     sense: u32,
-    _pad1: u32,
-    _pad2: u32,
+    // Where this sweep's key spans (the t range in the whole grid, which L_max measures to when
+    // the walk is cropped to a box) start in `tables`, per other axis.
+    span_offset0: u32,
+    span_offset1: u32,
 }
 
 const FIXED_ONE: i32 = 16384;

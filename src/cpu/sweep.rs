@@ -24,7 +24,7 @@
 
 use rayon::prelude::*;
 
-use crate::field::Field;
+use crate::field::{Field, SKIP_NORMAL};
 use crate::heuristic::{quantize_normal, StepTest};
 use crate::lines::LineSet;
 use crate::params::Occlusion;
@@ -41,6 +41,8 @@ pub struct SweepConsts<'a> {
     pub step_test: Option<&'a StepTest>,
     /// K, the heuristic window along this sweep's dominant axis (0 without the heuristic).
     pub lag: usize,
+    /// Ranks below this neither need light nor block (see [`Field::floor`]); 0 walks all.
+    pub floor: u32,
     /// For each t and k in 1..=K: the fixed-point displacement from line voxel t to t + k when
     /// it passes the distance test (the same for every line of the sweep), at t·K + k − 1.
     near: Vec<Option<[i32; 3]>>,
@@ -73,6 +75,7 @@ impl<'a> SweepConsts<'a> {
             reach: reach_steps(radius, lines.step),
             step_test,
             lag,
+            floor: 0,
             near,
         }
     }
@@ -91,7 +94,7 @@ pub fn reach_steps(radius: f64, step: f64) -> usize {
 }
 
 /// Rank types: u8, u16 or u32.
-pub trait Rank: Copy + Ord + Default + Send + Sync + 'static {}
+pub trait Rank: Copy + Ord + Default + Send + Sync + Into<u32> + 'static {}
 impl Rank for u8 {}
 impl Rank for u16 {}
 impl Rank for u32 {}
@@ -106,7 +109,7 @@ pub fn sweep<R: Rank>(consts: &SweepConsts, ranks: &[R], field: &Field, accum: &
         .into_par_iter()
         .with_min_len(32)
         .for_each_init(Scratch::default, |scratch, line| {
-            sweep_line(consts, line, ranks, &field.normals, scratch, &target)
+            sweep_line(consts, line, ranks, field, scratch, &target)
         });
 }
 
@@ -133,7 +136,7 @@ fn sweep_line<R: Rank>(
     consts: &SweepConsts,
     line: usize,
     ranks: &[R],
-    normals: &[[f32; 3]],
+    field: &Field,
     s: &mut Scratch<R>,
     target: &SharedAccum,
 ) {
@@ -146,26 +149,46 @@ fn sweep_line<R: Rank>(
     s.weight.clear();
     s.normal.clear();
     let heuristic = consts.step_test.is_some();
+    let (normals, needed) = (&field.normals, field.needed.as_deref());
     for &base in &lines.base_index[l.start..l.end] {
         let idx = (base + l.shift) as usize;
-        let n = normals[idx];
+        let r = ranks[idx];
+        // Light not needed: reading the normal would be wasted.
+        let skip = needed.is_some_and(|needed| !needed[idx]);
+        let n = if skip { SKIP_NORMAL } else { normals[idx] };
         s.index.push(idx);
-        s.rank.push(ranks[idx]);
+        s.rank.push(r);
         let c = n[0] as f64 * omega.x + n[1] as f64 * omega.y + n[2] as f64 * omega.z;
         let flat = n == [0.0; 3];
-        s.weight.push(if flat {
+        s.weight.push(if n == SKIP_NORMAL {
+            [0.0, 0.0]
+        } else if flat {
             [1.0, 1.0]
         } else {
             [c.max(0.0), (-c).max(0.0)]
         });
         if heuristic {
-            s.normal.push((!flat).then(|| quantize_normal(n)));
+            s.normal.push((!flat && !skip).then(|| quantize_normal(n)));
         }
     }
+    // Only voxels with light to compute are queried; the walk of each sense starts R steps
+    // past the last of them (nothing further can block one) and ends at the first.
+    let needed = |w: &[f64; 2]| w[0] > 0.0 || w[1] > 0.0 || *w == [1.0, 1.0];
+    let (Some(first), Some(last)) = (
+        s.weight.iter().position(needed),
+        s.weight.iter().rposition(needed),
+    ) else {
+        return;
+    };
     s.sum.clear();
     s.sum.resize(m, [0.0; 2]);
-    walk::<R, false>(consts, l.start, m, s);
-    walk::<R, true>(consts, l.start, m, s);
+    // L_max measures to where the line leaves the grid, past a cropped walk's end.
+    let [span_start, span_end] = lines.line_span(line);
+    let reach = consts.reach;
+    let forward = [first, (last + reach).min(m - 1)];
+    let reverse = [m - 1 - last, (m - 1 - first + reach).min(m - 1)];
+    walk::<R, false>(consts, l.start, m, span_end - 1 - l.start, forward, s);
+    walk::<R, true>(consts, l.start, m, l.end - 1 - span_start, reverse, s);
     for (&idx, sum) in s.index.iter().zip(&s.sum) {
         // SAFETY: `idx` lies on this line only (see `SharedAccum`).
         unsafe {
@@ -178,12 +201,16 @@ fn sweep_line<R: Rank>(
 
 /// Resolves every voxel of one sense of a line: ω when `REVERSE` is false (walk position p is
 /// line voxel p), −ω when it is true (walk position p is line voxel m − 1 − p). `t0` is the
-/// dominant-axis index of line voxel 0.
+/// dominant-axis index of line voxel 0; the line runs on for `tail` − p steps past position p
+/// (m − 1 − p unless the walk is cropped). Positions `range[0]..=range[1]` are walked, and
+/// queried where their weight is positive.
 #[inline(always)]
 fn walk<R: Rank, const REVERSE: bool>(
     consts: &SweepConsts,
     t0: usize,
     m: usize,
+    tail: usize,
+    range: [usize; 2],
     s: &mut Scratch<R>,
 ) {
     let at = |p: usize| if REVERSE { m - 1 - p } else { p };
@@ -203,10 +230,11 @@ fn walk<R: Rank, const REVERSE: bool>(
     } = s;
     chain.clear();
     let mut bottom = 0usize;
-    for p in (0..m).rev() {
+    for p in (range[0]..=range[1]).rev() {
         // The chain covers the suffix starting `lag + 1` voxels ahead of p.
         let q = p + lag + 1;
-        if q < m {
+        // Voxels below the floor block no voxel that is computed: left off the chain.
+        if q < m && rank[at(q)].into() >= consts.floor {
             let rq = rank[at(q)];
             while chain.len() > bottom && chain[chain.len() - 1].1 <= rq {
                 chain.pop();
@@ -227,6 +255,7 @@ fn walk<R: Rank, const REVERSE: bool>(
             continue;
         }
         let ru = rank[j];
+        // Voxels past a cropped walk's end are below every needed value: never blockers.
         let ahead = m - 1 - p;
         // 1. The heuristic window, voxel by voxel.
         let mut blocker = None;
@@ -259,7 +288,7 @@ fn walk<R: Rank, const REVERSE: bool>(
         let (light, light_max) = match consts.occlusion {
             Occlusion::Binary => (if blocker.is_some() { 0.0 } else { 1.0 }, 1.0),
             Occlusion::Partial => {
-                let light_max = consts.radius.min(ahead as f64 * step);
+                let light_max = consts.radius.min((tail - p) as f64 * step);
                 (blocker.map_or(light_max, |k| k as f64 * step), light_max)
             }
         };

@@ -17,7 +17,7 @@ pub struct Globals {
     pub chunk_voxels: u32,
     pub lut_offset: u32,
     pub loop_budget: u32,
-    pub _pad1: u32,
+    pub floor: u32,
 }
 
 /// Per-sweep constants (WGSL `SweepParams`), one per 256-byte dynamic-offset slot.
@@ -46,8 +46,8 @@ pub struct SweepParams {
     pub range_offset1: u32,
     pub line_count: u32,
     pub sense: u32,
-    pub _pad1: u32,
-    pub _pad2: u32,
+    pub span_offset0: u32,
+    pub span_offset1: u32,
 }
 
 /// Texel packing constants (WGSL `TexelParams`).

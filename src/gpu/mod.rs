@@ -129,6 +129,9 @@ pub struct GpuOptions {
     pub ring_depth: Option<u32>,
     /// Lower the largest storage binding used (tests split small volumes); None: the adapter's.
     pub max_binding_bytes: Option<u64>,
+    /// Read occlusion method, heuristic and subset from uniforms at run time instead of
+    /// specialising the pipeline for them (to measure what specialising saves).
+    pub generic: bool,
 }
 
 /// A light volume that stays on the device.
@@ -215,7 +218,7 @@ pub fn compute_light(
         },
         chunk_voxels: chunks.voxels as u32,
         lut_offset,
-        ..Globals::default()
+        floor: field.floor,
     };
 
     let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
@@ -375,20 +378,30 @@ pub fn compute_light(
             cache: None,
         })
     };
-    let packed_c = if packed { 1.0 } else { 0.0 };
+    let flag = |on: bool| if on { 1.0 } else { 0.0 };
+    let choice = |on: bool| if options.generic { 2.0 } else { flag(on) };
+    let specialised = |fallback: bool| {
+        [
+            ("FALLBACK", flag(fallback)),
+            ("PACKED", flag(packed)),
+            ("BINARY", choice(params.occlusion == Occlusion::Binary)),
+            ("HEURISTIC", choice(step_test.is_some())),
+            ("SUBSET", choice(field.needed.is_some())),
+        ]
+    };
     let sweep_pipeline = pipeline(
         "vicinity.sweep",
         &sweep_layout,
         &sweep_module,
         "sweep",
-        &[("FALLBACK", 0.0), ("PACKED", packed_c)],
+        &specialised(false),
     );
     let fallback_pipeline = pipeline(
         "vicinity.sweep_fallback",
         &sweep_layout,
         &sweep_module,
         "sweep",
-        &[("FALLBACK", 1.0), ("PACKED", packed_c)],
+        &specialised(true),
     );
     let finalize_pipeline = pipeline(
         "vicinity.finalize",
@@ -546,6 +559,10 @@ impl SweepTables {
         let mut max_lines = 0usize;
         for &w in directions.pairs() {
             let set = LineSet::new(w, field.dims, field.spacing);
+            let set = match field.crop {
+                Some(bounds) => set.crop(bounds),
+                None => set,
+            };
             let reach = reach_steps(radius, set.step);
             let lag = step_test.map_or(0, |t| t.window[set.axis]);
             needed_depth =
@@ -558,6 +575,10 @@ impl SweepTables {
             ranges.extend(set.key_ranges[0].iter().flatten().map(|&x| x as i32));
             let range_offset1 = ranges.len() as u32;
             ranges.extend(set.key_ranges[1].iter().flatten().map(|&x| x as i32));
+            let span_offset0 = ranges.len() as u32;
+            ranges.extend(set.spans[0].iter().flatten().map(|&x| x as i32));
+            let span_offset1 = ranges.len() as u32;
+            ranges.extend(set.spans[1].iter().flatten().map(|&x| x as i32));
             max_lines = max_lines.max(set.line_count());
             sweeps.push(SweepParams {
                 omega_x: set.omega.x as f32,
@@ -580,6 +601,8 @@ impl SweepTables {
                 n_a: set.base_index.len() as u32,
                 range_offset0,
                 range_offset1,
+                span_offset0,
+                span_offset1,
                 line_count: set.line_count() as u32,
                 ..SweepParams::default()
             });
@@ -589,6 +612,8 @@ impl SweepTables {
         for sp in &mut sweeps {
             sp.range_offset0 += table_len;
             sp.range_offset1 += table_len;
+            sp.span_offset0 += table_len;
+            sp.span_offset1 += table_len;
         }
         tables.extend(&ranges);
         let lut_offset = tables.len() as u32;

@@ -26,7 +26,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Compute the light volume Ẽ of INPUT (the built-in CT head when INPUT is left out).
-    Compute(ComputeArgs),
+    Compute(Box<ComputeArgs>),
     /// Describe a volume file or DICOM directory: format, sizes, type, spacing, orientation,
     /// value range (and for DICOM, the series found).
     Info(InfoArgs),
@@ -50,6 +50,10 @@ struct GpuBenchArgs {
     /// Use any adapter (lavapipe included), not only a hardware GPU.
     #[arg(long)]
     any_adapter: bool,
+    /// Also time the generic sweep kernel (occlusion method and heuristic read at run time), to
+    /// show what specialising the pipeline saves.
+    #[arg(long)]
+    compare_generic: bool,
 }
 
 #[derive(Args)]
@@ -61,6 +65,66 @@ struct InfoArgs {
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
+}
+
+/// Compute only what a view of some values needs (every other voxel holds Ẽ = 1).
+#[derive(Args)]
+struct NeededArgs {
+    /// Value ranges a view shows, LO..HI (comma-separated for several).
+    #[arg(
+        long,
+        value_name = "LO..HI",
+        value_delimiter = ',',
+        allow_hyphen_values = true
+    )]
+    range: Vec<String>,
+    /// Isovalues a view shows (comma-separated for several).
+    #[arg(
+        long,
+        value_name = "V",
+        value_delimiter = ',',
+        allow_hyphen_values = true
+    )]
+    iso: Vec<f64>,
+    /// A transfer function file (see `vicinity::tf`): the values where its opacity is positive.
+    #[arg(long, value_name = "FILE")]
+    tf: Option<PathBuf>,
+}
+
+impl NeededArgs {
+    fn needed(&self) -> Result<vicinity::Needed, Failure> {
+        let mut ranges: Vec<[f64; 2]> = Vec::new();
+        for r in &self.range {
+            let parsed = r
+                .split_once("..")
+                .and_then(|(lo, hi)| Some([lo.trim().parse().ok()?, hi.trim().parse().ok()?]));
+            match parsed {
+                Some([lo, hi]) if lo <= hi => ranges.push([lo, hi]),
+                _ => {
+                    return Err(usage(format!(
+                        "--range {r:?}: expected LO..HI with LO ≤ HI (e.g. 300..3000)"
+                    )))
+                }
+            }
+        }
+        ranges.extend(self.iso.iter().map(|&v| [v, v]));
+        if let Some(path) = &self.tf {
+            let tf = vicinity::tf::TransferFunction::read(path)?;
+            let visible = tf.visible_ranges();
+            if visible.is_empty() {
+                return Err(usage(format!(
+                    "{}: the transfer function is transparent everywhere",
+                    path.display()
+                )));
+            }
+            ranges.extend(visible);
+        }
+        Ok(if ranges.is_empty() {
+            vicinity::Needed::All
+        } else {
+            vicinity::Needed::Values(ranges)
+        })
+    }
 }
 
 /// Choices a file cannot make itself.
@@ -94,6 +158,8 @@ struct ComputeArgs {
     output: PathBuf,
     #[command(flatten)]
     select: SelectArgs,
+    #[command(flatten)]
+    needed: NeededArgs,
     /// Number of icosphere directions: 12, 42, 162, 642, 2562 or 10242.
     #[arg(long, default_value_t = 642)]
     directions: usize,
@@ -215,7 +281,7 @@ fn usage(message: impl Into<String>) -> Failure {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Compute(args) => compute(args),
+        Command::Compute(args) => compute(*args),
         Command::Info(args) => info(args),
         Command::Bench(args) => bench(args),
         Command::GpuBench(args) => gpu_bench(args),
@@ -326,6 +392,7 @@ fn compute(args: ComputeArgs) -> Result<(), Failure> {
             BackendArg::Cpu => Backend::Cpu,
             BackendArg::Gpu => Backend::Gpu,
         },
+        needed: args.needed.needed()?,
     };
     let show_progress = !args.quiet && std::io::stderr().is_terminal();
     let bar = show_progress.then(|| {
@@ -379,6 +446,12 @@ fn compute(args: ComputeArgs) -> Result<(), Failure> {
             "overflowed_lines": stats.overflowed_lines,
             "ring_depth": stats.ring_depth,
             "warnings": stats.warnings,
+            "voxels": volume.len(),
+            "voxels_computed": stats.subset.as_ref().map_or(volume.len(), |s| s.computed),
+            "voxels_skipped": stats.subset.as_ref().map_or(0, |s| s.skipped),
+            "crop_box": stats.subset.as_ref().map(|s| s.bounds),
+            "crop_box_voxels": stats.subset.as_ref().map(|s| s.box_voxels),
+            "lowest_needed_value": stats.subset.as_ref().and_then(|s| s.lowest),
         });
         println!("{report}");
     } else if !args.quiet {
@@ -397,6 +470,15 @@ fn compute(args: ComputeArgs) -> Result<(), Failure> {
             rate,
             args.output.display()
         );
+        if let Some(sub) = &stats.subset {
+            eprintln!(
+                "  computed {} of {} voxels ({:.1}%; the rest hold 1), sweeps cropped to {} voxels",
+                sub.computed,
+                volume.len(),
+                100.0 * sub.computed as f64 / volume.len() as f64,
+                sub.box_voxels
+            );
+        }
     }
     Ok(())
 }
@@ -639,22 +721,33 @@ fn gpu_bench(args: GpuBenchArgs) -> Result<(), Failure> {
             radius,
             GpuOptions::default(),
         )?;
-        let start = Instant::now();
-        let light = compute_light(&gpu, &field, &dirs, &params, radius, GpuOptions::default())?;
-        gpu.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| usage(format!("GPU: {e}")))?;
-        let t = start.elapsed().as_secs_f64();
-        // Bytes the sweep kernel must move per voxel and sweep at the least: rank (2 or 4),
-        // normal (12), the two f32 sums read and written (16).
-        let bytes = 30.0 * n * dirs.pairs().len() as f64;
-        println!(
-            "| phantom {size}³ | {count} | gpu | {t:.3} | {:.3e} | {:.1} GB/s | {:.0}% |",
-            n * count as f64 / t,
-            bytes / t / 1e9,
-            100.0 * bytes / t / copy
-        );
-        drop(light);
+        let kernels: &[(bool, &str)] = if args.compare_generic {
+            &[(false, "gpu"), (true, "gpu, generic kernel")]
+        } else {
+            &[(false, "gpu")]
+        };
+        for &(generic, label) in kernels {
+            let options = GpuOptions {
+                generic,
+                ..GpuOptions::default()
+            };
+            let start = Instant::now();
+            let light = compute_light(&gpu, &field, &dirs, &params, radius, options)?;
+            gpu.device
+                .poll(wgpu::PollType::wait_indefinitely())
+                .map_err(|e| usage(format!("GPU: {e}")))?;
+            let t = start.elapsed().as_secs_f64();
+            // Bytes the sweep kernel must move per voxel and sweep at the least: rank (2 or 4),
+            // normal (12), the two f32 sums read and written (16).
+            let bytes = 30.0 * n * dirs.pairs().len() as f64;
+            println!(
+                "| phantom {size}³ | {count} | {label} | {t:.3} | {:.3e} | {:.1} GB/s | {:.0}% |",
+                n * count as f64 / t,
+                bytes / t / 1e9,
+                100.0 * bytes / t / copy
+            );
+            drop(light);
+        }
         if args.with_cpu {
             let cpu = Params {
                 backend: vicinity::Backend::Cpu,
