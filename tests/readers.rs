@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::gz;
+use common::{all_types, gz};
 use std::path::{Path, PathBuf};
 
 use vicinity::io::nrrd;
@@ -14,24 +14,6 @@ fn data(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("data")
         .join(name)
-}
-
-fn all_types(n: usize) -> Vec<Samples> {
-    let i = |k: usize| k as i64 * 7919 % 1000 - 500;
-    vec![
-        Samples::U8((0..n).map(|k| (k * 37 % 256) as u8).collect()),
-        Samples::I8((0..n).map(|k| (i(k) % 128) as i8).collect()),
-        Samples::U16((0..n).map(|k| (k * 7919 % 65536) as u16).collect()),
-        Samples::I16((0..n).map(|k| (i(k) * 60) as i16).collect()),
-        Samples::U32(
-            (0..n)
-                .map(|k| (k as u32).wrapping_mul(2_654_435_761))
-                .collect(),
-        ),
-        Samples::I32((0..n).map(|k| (i(k) * 4_000_000) as i32).collect()),
-        Samples::F32((0..n).map(|k| (i(k) as f32) * 0.37e-3).collect()),
-        Samples::F64((0..n).map(|k| (i(k) as f64) * 1.1e100).collect()),
-    ]
 }
 
 fn geometry() -> Geometry {

@@ -210,21 +210,13 @@ pub fn read_bytes(path: &Path, bytes: &[u8], options: &ReadOptions) -> Result<Vo
             Some(_) => return Err(bad("HeaderSize must be -1 or a byte count".into())),
         };
         if data.len() < skip.saturating_add(needed) {
-            return Err(Error::format(
+            return Err(super::truncated(
                 &data_path,
-                format!(
-                    "truncated: {} bytes of data, {}×{}×{} {} samples{} need {needed}",
-                    data.len().saturating_sub(skip),
-                    dims[0],
-                    dims[1],
-                    dims[2],
-                    ty.name(),
-                    if frame > 0 {
-                        " up to the chosen frame"
-                    } else {
-                        ""
-                    }
-                ),
+                data.len().saturating_sub(skip),
+                dims,
+                ty,
+                frame,
+                needed,
             ));
         }
         data[skip..].to_vec().into()

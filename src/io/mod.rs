@@ -202,6 +202,32 @@ pub fn orientation_code(g: &Geometry) -> Option<String> {
     )
 }
 
+/// The error for sample data shorter than the header declares.
+pub(crate) fn truncated(
+    path: &Path,
+    have: usize,
+    dims: [usize; 3],
+    ty: crate::volume::ScalarType,
+    frame: usize,
+    needed: usize,
+) -> Error {
+    let upto = if frame > 0 {
+        " up to the chosen frame"
+    } else {
+        ""
+    };
+    Error::format(
+        path,
+        format!(
+            "truncated: {have} bytes of data, {}×{}×{} {} samples{upto} need {needed}",
+            dims[0],
+            dims[1],
+            dims[2],
+            ty.name()
+        ),
+    )
+}
+
 /// Per-axis signs of a named anatomical frame relative to right-anterior-superior.
 fn frame_signs(space: &str) -> Option<[f64; 3]> {
     Some(match space.to_ascii_lowercase().as_str() {

@@ -122,21 +122,13 @@ pub fn read_bytes(path: &Path, raw: Vec<u8>, options: &ReadOptions) -> Result<Vo
             file
         };
         if file.len() < end {
-            return Err(Error::format(
+            return Err(super::truncated(
                 &data_path,
-                format!(
-                    "truncated: {} bytes of image data, {}×{}×{} {} samples{} need {needed}",
-                    file.len().saturating_sub(offset),
-                    dims[0],
-                    dims[1],
-                    dims[2],
-                    ty.name(),
-                    if frame > 0 {
-                        " up to the chosen frame"
-                    } else {
-                        ""
-                    }
-                ),
+                file.len().saturating_sub(offset),
+                dims,
+                ty,
+                frame,
+                needed,
             ));
         }
         file[start..end].to_vec()

@@ -120,3 +120,22 @@ pub fn random_volume(rng: &mut Rng, max_edge: usize, max_voxels: usize) -> Volum
     };
     Volume::new(dims, samples, geometry).unwrap()
 }
+
+/// One sample array of every type, with values spread over each type's range.
+pub fn all_types(n: usize) -> Vec<Samples> {
+    let i = |k: usize| k as i64 * 7919 % 1000 - 500;
+    vec![
+        Samples::U8((0..n).map(|k| (k * 37 % 256) as u8).collect()),
+        Samples::I8((0..n).map(|k| (i(k) % 128) as i8).collect()),
+        Samples::U16((0..n).map(|k| (k * 7919 % 65536) as u16).collect()),
+        Samples::I16((0..n).map(|k| (i(k) * 60) as i16).collect()),
+        Samples::U32(
+            (0..n)
+                .map(|k| (k as u32).wrapping_mul(2_654_435_761))
+                .collect(),
+        ),
+        Samples::I32((0..n).map(|k| (i(k) * 4_000_000) as i32).collect()),
+        Samples::F32((0..n).map(|k| (i(k) as f32) * 0.37e-3).collect()),
+        Samples::F64((0..n).map(|k| (i(k) as f64) * 1.1e100).collect()),
+    ]
+}
