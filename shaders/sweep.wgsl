@@ -186,7 +186,33 @@ fn walk(l: Line, reverse: bool, limit: i32) -> i32 {
     let window = min(s.lag, s.reach);
     var bottom = 0u;
     var top = 0u;
-    for (var pi = i32(m) - 1; pi >= 0; pi--) {
+    // A run limited to needed voxels walks from R steps past the last needed voxel of the line
+    // (nothing further ahead can block one) down to the first, and skips a line without any.
+    var p_lo = 0u;
+    var p_hi = m - 1u;
+    if subset() {
+        var first = m;
+        var last = 0u;
+        for (var j = 0u; j < m; j++) {
+            if !spend(1u) {
+                return EXHAUSTED;
+            }
+            let idx = voxel(l, j);
+            let c = idx / g.chunk_voxels;
+            if chunk_normal(c, 3u * (idx - c * g.chunk_voxels)) <= 1.5 {
+                first = min(first, j);
+                last = j;
+            }
+        }
+        if first == m {
+            return -1;
+        }
+        let lo = select(first, m - 1u - last, reverse);
+        let hi = select(last, m - 1u - first, reverse);
+        p_lo = lo;
+        p_hi = min(m - 1u, hi + min(s.reach, m));
+    }
+    for (var pi = i32(p_hi); pi >= i32(p_lo); pi--) {
         if !spend(LOOPS_PER_STEP) {
             return EXHAUSTED;
         }
