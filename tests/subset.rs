@@ -254,10 +254,21 @@ fn values_beyond_the_volume_need_nothing_and_leave_every_voxel_at_one() {
         needed: Needed::Values(vec![[1e6, 2e6]]),
         ..Params::default()
     };
-    let (light, stats) = vicinity::compute_with_progress(&head, &params, &mut |_, _| {}).unwrap();
-    assert!(light.values.iter().all(|&v| v == 1.0));
-    let sub = stats.subset.unwrap();
-    assert_eq!((sub.computed, sub.box_voxels, sub.lowest), (0, 0, None));
+    let mut backends = vec![Backend::Cpu];
+    if gpu_available() {
+        backends.push(Backend::Gpu);
+    }
+    for backend in backends {
+        let params = Params {
+            backend,
+            ..params.clone()
+        };
+        let (light, stats) =
+            vicinity::compute_with_progress(&head, &params, &mut |_, _| {}).unwrap();
+        assert!(light.values.iter().all(|&v| v == 1.0), "{backend:?}");
+        let sub = stats.subset.unwrap();
+        assert_eq!((sub.computed, sub.box_voxels, sub.lowest), (0, 0, None));
+    }
     // Bad ranges are refused.
     for bad in [vec![], vec![[2.0, 1.0]], vec![[f64::NAN, 1.0]]] {
         let params = Params {
