@@ -150,7 +150,7 @@ fn the_real_ct_head_at_skin_and_bone_matches_the_full_run() {
 }
 
 #[test]
-fn cthead_bone_and_skin_from_shared_data_when_present() {
+fn cthead_bone_and_skin_from_shared_data_when_present_on_cpu_and_gpu() {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/cthead.nrrd");
     if !path.exists() {
         eprintln!("skipping: {} is absent", path.display());
@@ -158,18 +158,24 @@ fn cthead_bone_and_skin_from_shared_data_when_present() {
     }
     let head = vicinity::io::read(&path).unwrap();
     let dirs = DirectionSet::icosphere(12).unwrap();
-    let params = Params {
-        backend: Backend::Cpu,
-        ..Params::default()
-    };
-    for iso in [600.0, 1500.0] {
-        check(
-            &format!("cthead iso {iso}"),
-            &head,
-            &dirs,
-            &params,
-            &[[iso, iso]],
-        );
+    let mut backends = vec![Backend::Cpu];
+    if gpu_available() {
+        backends.push(Backend::Gpu);
+    }
+    for backend in backends {
+        let params = Params {
+            backend,
+            ..Params::default()
+        };
+        for iso in [600.0, 1500.0] {
+            check(
+                &format!("cthead iso {iso}"),
+                &head,
+                &dirs,
+                &params,
+                &[[iso, iso]],
+            );
+        }
     }
 }
 

@@ -712,15 +712,6 @@ fn gpu_bench(args: GpuBenchArgs) -> Result<(), Failure> {
     println!("|---|---|---|---|---|---|---|");
     for &count in &args.directions {
         let dirs = vicinity::DirectionSet::icosphere(count)?;
-        // Warm-up: pipeline compilation and first-touch allocation are not part of the figure.
-        compute_light(
-            &gpu,
-            &field,
-            &vicinity::DirectionSet::icosphere(12)?,
-            &params,
-            radius,
-            GpuOptions::default(),
-        )?;
         let kernels: &[(bool, &str)] = if args.compare_generic {
             &[(false, "gpu"), (true, "gpu, generic kernel")]
         } else {
@@ -731,6 +722,9 @@ fn gpu_bench(args: GpuBenchArgs) -> Result<(), Failure> {
                 generic,
                 ..GpuOptions::default()
             };
+            // Warm-up: pipeline compilation and first-touch allocation are not part of the figure.
+            let twelve = vicinity::DirectionSet::icosphere(12)?;
+            compute_light(&gpu, &field, &twelve, &params, radius, options)?;
             let start = Instant::now();
             let light = compute_light(&gpu, &field, &dirs, &params, radius, options)?;
             gpu.device
