@@ -1,4 +1,4 @@
-//! The CPU sweep (§3.3.2): one call of [`sweep_line`] per discrete line, in parallel over lines,
+//! The CPU sweep (§3.3.2): one call of `sweep_line` per discrete line, in parallel over lines,
 //! shaped like the GPU kernel `shaders/sweep.wgsl` will be (one invocation per line).
 //!
 //! ## The walk
