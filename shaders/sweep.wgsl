@@ -14,7 +14,7 @@ override FALLBACK: bool = false;
 override PACKED: bool = false;
 // The run's choices, fixed per pipeline so a run does not pay for branches it never takes:
 // 0 or 1, or 2 to read them from the uniforms at run time (the generic kernel, kept to measure
-// what specialising saves: `vicinity gpu-bench --generic-kernel`).
+// what specialising saves: `vicinity gpu-bench --compare-generic`).
 override BINARY: u32 = 2u;
 override HEURISTIC: u32 = 2u;
 // 1: a run limited to needed voxels (floor and SKIP_NORMAL tests); 0: every voxel.

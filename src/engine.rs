@@ -9,7 +9,6 @@ use crate::directions::DirectionSet;
 use crate::error::Result;
 use crate::field::{Field, Ranks};
 use crate::heuristic::StepTest;
-use crate::lines::LineSet;
 use crate::params::{Backend, Occlusion, Params};
 use crate::subset::{Needed, Subset};
 use crate::volume::{Geometry, Samples, Volume};
@@ -111,14 +110,15 @@ pub fn compute_with_directions(
         Needed::All => None,
         Needed::Values(ranges) => {
             let subset = Subset::new(volume, ranges);
-            field.restrict(&subset);
-            Some(SubsetStats {
+            let stats = SubsetStats {
                 computed: subset.computed,
                 skipped: volume.len() - subset.computed,
                 bounds: subset.bounds,
                 box_voxels: subset.box_voxels(),
                 lowest: subset.lowest,
-            })
+            };
+            field.restrict(subset);
+            Some(stats)
         }
     };
     let mut stats = RunStats {
@@ -253,11 +253,7 @@ impl<'a> Sweeper<'a> {
     /// Adds the sweep of the pair ±w into `accum` (Σ L·c, Σ L_max·c per voxel).
     pub fn sweep(&self, w: DVec3, accum: &mut [Accum]) {
         let field = self.field;
-        let lines = LineSet::new(w, field.dims, field.spacing);
-        let lines = match field.crop {
-            Some(bounds) => lines.crop(bounds),
-            None => lines,
-        };
+        let lines = field.lines(w);
         let mut consts =
             SweepConsts::new(&lines, self.occlusion, self.radius, self.step_test.as_ref());
         consts.floor = field.floor;

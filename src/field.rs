@@ -160,7 +160,7 @@ impl Field {
     /// Limits the work to `subset`: voxels it does not need are marked with [`SKIP_NORMAL`],
     /// and sweeps walk only its crop box. Ranks and the normals of needed voxels are untouched,
     /// so every needed voxel gets exactly the value of the full run.
-    pub fn restrict(&mut self, subset: &crate::subset::Subset) {
+    pub fn restrict(&mut self, subset: crate::subset::Subset) {
         for (n, &needed) in self.normals.iter_mut().zip(&subset.needed) {
             if !needed {
                 *n = SKIP_NORMAL;
@@ -172,7 +172,16 @@ impl Field {
             .map(|i| self.ranks.get(i))
             .min()
             .unwrap_or(u32::MAX);
-        self.needed = Some(subset.needed.clone());
+        self.needed = Some(subset.needed);
+    }
+
+    /// The lines a sweep of the pair ±`w` walks: the grid's, cut to the crop box if there is one.
+    pub fn lines(&self, w: glam::DVec3) -> crate::lines::LineSet {
+        let lines = crate::lines::LineSet::new(w, self.dims, self.spacing);
+        match self.crop {
+            Some(bounds) => lines.crop(bounds),
+            None => lines,
+        }
     }
 }
 

@@ -160,7 +160,7 @@ fn sweep_line<R: Rank>(
         s.rank.push(r);
         let c = n[0] as f64 * omega.x + n[1] as f64 * omega.y + n[2] as f64 * omega.z;
         let flat = n == [0.0; 3];
-        s.weight.push(if n == SKIP_NORMAL {
+        s.weight.push(if skip {
             [0.0, 0.0]
         } else if flat {
             [1.0, 1.0]
@@ -173,7 +173,7 @@ fn sweep_line<R: Rank>(
     }
     // Only voxels with light to compute are queried; the walk of each sense starts R steps
     // past the last of them (nothing further can block one) and ends at the first.
-    let needed = |w: &[f64; 2]| w[0] > 0.0 || w[1] > 0.0 || *w == [1.0, 1.0];
+    let needed = |w: &[f64; 2]| w[0] > 0.0 || w[1] > 0.0;
     let (Some(first), Some(last)) = (
         s.weight.iter().position(needed),
         s.weight.iter().rposition(needed),

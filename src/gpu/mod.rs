@@ -22,7 +22,6 @@ use crate::directions::DirectionSet;
 use crate::error::{Error, Result};
 use crate::field::{Field, Ranks};
 use crate::heuristic::StepTest;
-use crate::lines::LineSet;
 use crate::params::{Occlusion, Params};
 use layout::{Globals, SweepParams};
 
@@ -558,11 +557,7 @@ impl SweepTables {
         let mut needed_depth = 1u32;
         let mut max_lines = 0usize;
         for &w in directions.pairs() {
-            let set = LineSet::new(w, field.dims, field.spacing);
-            let set = match field.crop {
-                Some(bounds) => set.crop(bounds),
-                None => set,
-            };
+            let set = field.lines(w);
             let reach = reach_steps(radius, set.step);
             let lag = step_test.map_or(0, |t| t.window[set.axis]);
             needed_depth =

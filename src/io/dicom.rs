@@ -59,156 +59,186 @@ struct Slice {
     thickness: Option<f64>,
 }
 
+/// The DICOM slices of one directory, each header read once: list its series, then read one.
+pub struct Directory {
+    path: PathBuf,
+    slices: Vec<Slice>,
+    /// Files that were not DICOM (no "DICM" magic, or DICOMDIR).
+    pub skipped: usize,
+}
+
 /// The series in `dir`, in UID order, with the number of files that were not DICOM.
 pub fn list_series(dir: &Path) -> Result<(Vec<SeriesSummary>, usize)> {
-    let (slices, skipped) = scan(dir)?;
-    let mut by_uid: BTreeMap<&str, Vec<&Slice>> = BTreeMap::new();
-    for s in &slices {
-        by_uid.entry(&s.series).or_default().push(s);
-    }
-    let list = by_uid
-        .into_iter()
-        .map(|(uid, slices)| SeriesSummary {
-            uid: uid.to_string(),
-            description: slices[0].description.clone(),
-            modality: slices[0].modality.clone(),
-            slices: slices.len(),
-            size: slices[0].size,
-        })
-        .collect();
-    Ok((list, skipped))
+    let directory = Directory::scan(dir)?;
+    Ok((directory.series(), directory.skipped))
 }
 
 /// Reads one series of the directory `dir`: the only one, or the one whose SeriesInstanceUID is
 /// `series`.
 pub fn read_series(dir: &Path, series: Option<&str>) -> Result<(Volume, SeriesSummary)> {
-    let bad = |m: String| Error::format(dir, m);
-    let (all, _) = scan(dir)?;
-    let mut uids: BTreeMap<&str, usize> = BTreeMap::new();
-    for s in &all {
-        *uids.entry(&s.series).or_default() += 1;
-    }
-    let listing = || {
-        uids.iter()
-            .map(|(u, n)| format!("{u} ({n} slices)"))
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
-    let uid = match series {
-        Some(want) if uids.contains_key(want) => want.to_string(),
-        Some(want) => return Err(bad(format!("no series {want}; found {}", listing()))),
-        None if uids.len() > 1 => {
-            return Err(bad(format!(
-                "holds {} series: choose one with --series UID: {}",
-                uids.len(),
-                listing()
-            )))
-        }
-        None => uids.keys().next().expect("scan finds a slice").to_string(),
-    };
-    let mut slices: Vec<Slice> = all.into_iter().filter(|s| s.series == uid).collect();
+    Directory::scan(dir)?.read(series)
+}
 
-    // Every slice must share the first one's grid.
-    let first = &slices[0];
-    for s in &slices[1..] {
-        let what = if s.size != first.size {
-            Some(format!(
-                "is {}×{}, {} is {}×{}",
-                s.size[0],
-                s.size[1],
-                name(&first.path),
-                first.size[0],
-                first.size[1]
-            ))
-        } else if !close(&s.orientation, &first.orientation, 1e-4) {
-            Some("has another ImageOrientationPatient than the series' first slice".into())
-        } else if !close(&s.pixel_spacing, &first.pixel_spacing, 1e-6) {
-            Some("has another PixelSpacing than the series' first slice".into())
-        } else if (s.bits_allocated, s.bits_stored, s.signed)
-            != (first.bits_allocated, first.bits_stored, first.signed)
-        {
-            Some("stores pixels with other bits or sign than the series' first slice".into())
-        } else {
-            None
+impl Directory {
+    /// Reads the header of every DICOM file in `dir`.
+    pub fn scan(dir: &Path) -> Result<Directory> {
+        let (slices, skipped) = scan(dir)?;
+        Ok(Directory {
+            path: dir.to_path_buf(),
+            slices,
+            skipped,
+        })
+    }
+
+    /// The series found, in UID order.
+    pub fn series(&self) -> Vec<SeriesSummary> {
+        let mut by_uid: BTreeMap<&str, Vec<&Slice>> = BTreeMap::new();
+        for s in &self.slices {
+            by_uid.entry(&s.series).or_default().push(s);
+        }
+        by_uid
+            .into_iter()
+            .map(|(uid, slices)| SeriesSummary {
+                uid: uid.to_string(),
+                description: slices[0].description.clone(),
+                modality: slices[0].modality.clone(),
+                slices: slices.len(),
+                size: slices[0].size,
+            })
+            .collect()
+    }
+
+    /// Reads one series: the only one, or the one whose SeriesInstanceUID is `series`.
+    pub fn read(self, series: Option<&str>) -> Result<(Volume, SeriesSummary)> {
+        let dir = self.path.as_path();
+        let bad = |m: String| Error::format(dir, m);
+        let all = self.slices;
+        let mut uids: BTreeMap<&str, usize> = BTreeMap::new();
+        for s in &all {
+            *uids.entry(&s.series).or_default() += 1;
+        }
+        let listing = || {
+            uids.iter()
+                .map(|(u, n)| format!("{u} ({n} slices)"))
+                .collect::<Vec<_>>()
+                .join(", ")
         };
-        if let Some(what) = what {
-            return Err(Error::format(&s.path, what));
-        }
-    }
-    let o = first.orientation;
-    let row = [o[0], o[1], o[2]];
-    let col = [o[3], o[4], o[5]];
-    let normal = unit(cross(row, col));
-    let (row, col) = (unit(row), unit(col));
-    let along = |p: &[f64; 3]| dot(*p, normal);
-    slices.sort_by(|a, b| along(&a.position).total_cmp(&along(&b.position)));
-    let first = &slices[0];
+        let uid = match series {
+            Some(want) if uids.contains_key(want) => want.to_string(),
+            Some(want) => return Err(bad(format!("no series {want}; found {}", listing()))),
+            None if uids.len() > 1 => {
+                return Err(bad(format!(
+                    "holds {} series: choose one with --series UID: {}",
+                    uids.len(),
+                    listing()
+                )))
+            }
+            None => uids.keys().next().expect("scan finds a slice").to_string(),
+        };
+        let mut slices: Vec<Slice> = all.into_iter().filter(|s| s.series == uid).collect();
 
-    let spacing_z = if slices.len() == 1 {
-        slices[0].thickness.filter(|t| *t > 0.0).unwrap_or(1.0)
-    } else {
-        let steps: Vec<f64> = slices
-            .windows(2)
-            .map(|w| along(&w[1].position) - along(&w[0].position))
-            .collect();
-        let mean = steps.iter().sum::<f64>() / steps.len() as f64;
-        for (w, step) in slices.windows(2).zip(&steps) {
-            if *step <= 1e-6 {
-                return Err(Error::format(
-                    &w[1].path,
-                    format!(
-                        "has the same ImagePositionPatient along the slice normal as {}: duplicate slice",
-                        name(&w[0].path)
-                    ),
-                ));
-            }
-            // Positions are decimal strings of a few digits: allow 1% or 0.01 mm.
-            if (step - mean).abs() > (0.01 * mean).max(0.01) {
-                return Err(Error::format(
-                    &w[1].path,
-                    format!(
-                        "uneven slice spacing: {step:.4} mm after {}, the series averages {mean:.4} mm",
-                        name(&w[0].path)
-                    ),
-                ));
-            }
-            let delta: [f64; 3] = std::array::from_fn(|c| w[1].position[c] - w[0].position[c]);
-            let sideways: [f64; 3] = std::array::from_fn(|c| delta[c] - step * normal[c]);
-            if dot(sideways, sideways).sqrt() > (0.01 * step).max(0.01) {
-                return Err(Error::format(
-                    &w[1].path,
-                    "slice positions move sideways to the slice normal (gantry tilt or a sheared series): not a regular grid",
-                ));
+        // Every slice must share the first one's grid.
+        let first = &slices[0];
+        for s in &slices[1..] {
+            let what = if s.size != first.size {
+                Some(format!(
+                    "is {}×{}, {} is {}×{}",
+                    s.size[0],
+                    s.size[1],
+                    name(&first.path),
+                    first.size[0],
+                    first.size[1]
+                ))
+            } else if !close(&s.orientation, &first.orientation, 1e-4) {
+                Some("has another ImageOrientationPatient than the series' first slice".into())
+            } else if !close(&s.pixel_spacing, &first.pixel_spacing, 1e-6) {
+                Some("has another PixelSpacing than the series' first slice".into())
+            } else if (s.bits_allocated, s.bits_stored, s.signed)
+                != (first.bits_allocated, first.bits_stored, first.signed)
+            {
+                Some("stores pixels with other bits or sign than the series' first slice".into())
+            } else {
+                None
+            };
+            if let Some(what) = what {
+                return Err(Error::format(&s.path, what));
             }
         }
-        mean
-    };
+        let o = first.orientation;
+        let row = [o[0], o[1], o[2]];
+        let col = [o[3], o[4], o[5]];
+        let normal = unit(cross(row, col));
+        let (row, col) = (unit(row), unit(col));
+        let along = |p: &[f64; 3]| dot(*p, normal);
+        slices.sort_by(|a, b| along(&a.position).total_cmp(&along(&b.position)));
+        let first = &slices[0];
 
-    let [columns, rows] = first.size;
-    let dims = [columns, rows, slices.len()];
-    let count = checked_voxel_count(dims).map_err(|e| bad(e.to_string()))?;
-    let per_slice = columns * rows;
-    let mut raw: Vec<i64> = Vec::with_capacity(count);
-    for s in &slices {
-        read_pixels(s, per_slice, &mut raw)?;
+        let spacing_z = if slices.len() == 1 {
+            slices[0].thickness.filter(|t| *t > 0.0).unwrap_or(1.0)
+        } else {
+            let steps: Vec<f64> = slices
+                .windows(2)
+                .map(|w| along(&w[1].position) - along(&w[0].position))
+                .collect();
+            let mean = steps.iter().sum::<f64>() / steps.len() as f64;
+            for (w, step) in slices.windows(2).zip(&steps) {
+                if *step <= 1e-6 {
+                    return Err(Error::format(
+                        &w[1].path,
+                        format!(
+                            "has the same ImagePositionPatient along the slice normal as {}: duplicate slice",
+                            name(&w[0].path)
+                        ),
+                    ));
+                }
+                // Positions are decimal strings of a few digits: allow 1% or 0.01 mm.
+                if (step - mean).abs() > (0.01 * mean).max(0.01) {
+                    return Err(Error::format(
+                        &w[1].path,
+                        format!(
+                            "uneven slice spacing: {step:.4} mm after {}, the series averages {mean:.4} mm",
+                            name(&w[0].path)
+                        ),
+                    ));
+                }
+                let delta: [f64; 3] = std::array::from_fn(|c| w[1].position[c] - w[0].position[c]);
+                let sideways: [f64; 3] = std::array::from_fn(|c| delta[c] - step * normal[c]);
+                if dot(sideways, sideways).sqrt() > (0.01 * step).max(0.01) {
+                    return Err(Error::format(
+                        &w[1].path,
+                        "slice positions move sideways to the slice normal (gantry tilt or a sheared series): not a regular grid",
+                    ));
+                }
+            }
+            mean
+        };
+
+        let [columns, rows] = first.size;
+        let dims = [columns, rows, slices.len()];
+        let count = checked_voxel_count(dims).map_err(|e| bad(e.to_string()))?;
+        let per_slice = columns * rows;
+        let mut raw: Vec<i64> = Vec::with_capacity(count);
+        for s in &slices {
+            read_pixels(s, per_slice, &mut raw)?;
+        }
+        let samples = rescale(&slices, per_slice, raw);
+        let geometry = Geometry {
+            // PixelSpacing is (between rows, between columns): x steps along a row.
+            spacing: [first.pixel_spacing[1], first.pixel_spacing[0], spacing_z],
+            origin: slices[0].position,
+            axes: [row, col, normal],
+            space: Some(SPACE.into()),
+        };
+        let summary = SeriesSummary {
+            uid,
+            description: slices[0].description.clone(),
+            modality: slices[0].modality.clone(),
+            slices: slices.len(),
+            size: first.size,
+        };
+        let volume = Volume::new(dims, samples, geometry).map_err(|e| bad(e.to_string()))?;
+        Ok((volume, summary))
     }
-    let samples = rescale(&slices, per_slice, raw);
-    let geometry = Geometry {
-        // PixelSpacing is (between rows, between columns): x steps along a row.
-        spacing: [first.pixel_spacing[1], first.pixel_spacing[0], spacing_z],
-        origin: slices[0].position,
-        axes: [row, col, normal],
-        space: Some(SPACE.into()),
-    };
-    let summary = SeriesSummary {
-        uid,
-        description: slices[0].description.clone(),
-        modality: slices[0].modality.clone(),
-        slices: slices.len(),
-        size: first.size,
-    };
-    let volume = Volume::new(dims, samples, geometry).map_err(|e| bad(e.to_string()))?;
-    Ok((volume, summary))
 }
 
 /// The stored values with each slice's rescale applied, in the narrowest exact type: i16 or i32
@@ -218,25 +248,18 @@ fn rescale(slices: &[Slice], per_slice: usize, raw: Vec<i64>) -> Samples {
         .iter()
         .all(|s| s.slope.fract() == 0.0 && s.intercept.fract() == 0.0);
     if integral {
-        let mut lo = i64::MAX;
-        let mut hi = i64::MIN;
-        let values: Vec<i64> = raw
-            .chunks(per_slice)
-            .zip(slices)
-            .flat_map(|(chunk, s)| {
+        let rescaled = || {
+            raw.chunks(per_slice).zip(slices).flat_map(|(chunk, s)| {
                 let (m, b) = (s.slope as i64, s.intercept as i64);
                 chunk.iter().map(move |&v| v * m + b)
             })
-            .inspect(|&v| {
-                lo = lo.min(v);
-                hi = hi.max(v);
-            })
-            .collect();
+        };
+        let (lo, hi) = rescaled().fold((i64::MAX, i64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
         if lo >= i16::MIN as i64 && hi <= i16::MAX as i64 {
-            return Samples::I16(values.into_iter().map(|v| v as i16).collect());
+            return Samples::I16(rescaled().map(|v| v as i16).collect());
         }
         if lo >= i32::MIN as i64 && hi <= i32::MAX as i64 {
-            return Samples::I32(values.into_iter().map(|v| v as i32).collect());
+            return Samples::I32(rescaled().map(|v| v as i32).collect());
         }
     }
     Samples::F64(

@@ -185,7 +185,8 @@ pub fn read_bytes(path: &Path, bytes: &[u8], options: &ReadOptions) -> Result<Vo
         let d = std::fs::read(&p).map_err(|e| Error::io(&p, e))?;
         (p, d.into())
     };
-    let data: std::borrow::Cow<[u8]> = if compressed {
+    // The chosen frame starts `start` bytes into `data` (after HeaderSize, or inflated).
+    let (data, start): (std::borrow::Cow<[u8]>, usize) = if compressed {
         if let Some(Ok(n)) = get("CompressedDataSize").map(str::parse::<usize>) {
             if n > data.len() {
                 return Err(Error::format(
@@ -197,11 +198,12 @@ pub fn read_bytes(path: &Path, bytes: &[u8], options: &ReadOptions) -> Result<Vo
                 ));
             }
         }
-        if frame + 1 == frames {
-            super::inflate_exact(&data_path, &data, needed, Codec::Zlib)?.into()
+        let inflated = if frame + 1 == frames {
+            super::inflate_exact(&data_path, &data, needed, Codec::Zlib)?
         } else {
-            super::inflate_exact_or_more(&data_path, &data, needed, Codec::Zlib)?.into()
-        }
+            super::inflate_exact_or_more(&data_path, &data, needed, Codec::Zlib)?
+        };
+        (inflated.into(), 0)
     } else {
         let skip = match get("HeaderSize").map(str::parse::<i64>) {
             None => 0,
@@ -219,9 +221,9 @@ pub fn read_bytes(path: &Path, bytes: &[u8], options: &ReadOptions) -> Result<Vo
                 needed,
             ));
         }
-        data[skip..].to_vec().into()
+        (data, skip)
     };
-    let frame_data = &data[frame * frame_bytes..(frame + 1) * frame_bytes];
+    let frame_data = &data[start + needed - frame_bytes..start + needed];
     let samples = Samples::from_bytes(ty, frame_data, big_endian);
     Volume::new(dims, samples, geometry).map_err(|e| bad(e.to_string()))
 }

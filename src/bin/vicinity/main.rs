@@ -565,7 +565,8 @@ fn dicom_listing(
     lines: &mut Vec<String>,
     series_json: &mut serde_json::Value,
 ) -> Result<Option<Volume>, Failure> {
-    let (series, skipped) = vicinity::io::dicom::list_series(path)?;
+    let directory = vicinity::io::dicom::Directory::scan(path)?;
+    let (series, skipped) = (directory.series(), directory.skipped);
     lines.push(format!(
         "format: DICOM directory, {} series{}",
         series.len(),
@@ -590,7 +591,7 @@ fn dicom_listing(
         lines.push("choose one with --series UID to describe its volume".into());
         return Ok(None);
     }
-    let (volume, _) = vicinity::io::dicom::read_series(path, args.select.series.as_deref())?;
+    let (volume, _) = directory.read(args.select.series.as_deref())?;
     Ok(Some(volume))
 }
 
