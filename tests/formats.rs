@@ -492,3 +492,20 @@ fn mutated_metaimage_and_nifti_never_panic() {
     let z = std::fs::read(write_as(dir.path(), "q-z.mha", &v)).unwrap();
     mutate_and_read(&z, "q.mha", 1500, 8, z.len());
 }
+
+#[test]
+fn a_frame_beyond_any_file_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("huge.mha");
+    std::fs::write(
+        &p,
+        mha(4, "2 2 2 4611686018427387904", "MET_UCHAR", "", &[0; 8]),
+    )
+    .unwrap();
+    let opts = ReadOptions {
+        frame: Some(4611686018427387903),
+        ..ReadOptions::default()
+    };
+    let err = io::read_with(&p, &opts).unwrap_err().to_string();
+    assert!(err.contains("beyond any file"), "{err}");
+}

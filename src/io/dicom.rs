@@ -244,9 +244,10 @@ impl Directory {
 /// The stored values with each slice's rescale applied, in the narrowest exact type: i16 or i32
 /// when slope and intercept are integers and the results fit, float64 otherwise.
 fn rescale(slices: &[Slice], per_slice: usize, raw: Vec<i64>) -> Samples {
-    let integral = slices
-        .iter()
-        .all(|s| s.slope.fract() == 0.0 && s.intercept.fract() == 0.0);
+    // Stored values have at most 32 bits: with |slope|, |intercept| ≤ 2^30 the integer rescale
+    // cannot overflow i64.
+    let small = |x: f64| x.fract() == 0.0 && x.abs() <= (1u64 << 30) as f64;
+    let integral = slices.iter().all(|s| small(s.slope) && small(s.intercept));
     if integral {
         let rescaled = || {
             raw.chunks(per_slice).zip(slices).flat_map(|(chunk, s)| {

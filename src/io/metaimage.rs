@@ -127,8 +127,7 @@ pub fn read_bytes(path: &Path, bytes: &[u8], options: &ReadOptions) -> Result<Vo
     let frames = if ndims == 4 { sizes[3] } else { 1 };
     let frame = super::choose_frame(path, frames, options.frame)?;
     let count = checked_voxel_count(dims).map_err(|e| bad(e.to_string()))?;
-    let frame_bytes = count * ty.size();
-    let needed = frame_bytes * (frame + 1);
+    let (frame_bytes, needed) = super::frame_extent(path, count, ty.size(), frame)?;
 
     let mut geometry = Geometry::default();
     let spacing = match numbers("ElementSpacing", ndims)? {

@@ -202,6 +202,21 @@ pub fn orientation_code(g: &Geometry) -> Option<String> {
     )
 }
 
+/// Bytes of one frame of `count` samples of `size` bytes, and of the frames up to and including
+/// `frame` (frames are stored one after another), refusing a frame no file could reach.
+pub(crate) fn frame_extent(
+    path: &Path,
+    count: usize,
+    size: usize,
+    frame: usize,
+) -> Result<(usize, usize)> {
+    let frame_bytes = count * size;
+    frame_bytes
+        .checked_mul(frame + 1)
+        .map(|needed| (frame_bytes, needed))
+        .ok_or_else(|| Error::format(path, format!("frame {frame} lies beyond any file")))
+}
+
 /// The error for sample data shorter than the header declares.
 pub(crate) fn truncated(
     path: &Path,

@@ -87,11 +87,7 @@ pub fn read_bytes(path: &Path, raw: Vec<u8>, options: &ReadOptions) -> Result<Vo
     }
     let frame = super::choose_frame(path, frames, options.frame)?;
     let count = checked_voxel_count(dims).map_err(|e| bad(e.to_string()))?;
-    let frame_bytes = count * size;
-    // Frames are stored one after another; the chosen one starts `frame` frames in.
-    let needed = frame_bytes
-        .checked_mul(frame + 1)
-        .ok_or_else(|| bad(format!("frame {frame} lies beyond any file")))?;
+    let (frame_bytes, needed) = super::frame_extent(path, count, size, frame)?;
     let (data_path, offset): (PathBuf, usize) = if h.single_file {
         if !(h.vox_offset >= 0.0 && h.vox_offset.fract() == 0.0) {
             return Err(bad(format!(
