@@ -185,7 +185,7 @@ type OpenGpu = Option<std::convert::Infallible>;
 /// The GPU for a backend choice: `Gpu` needs an adapter (lavapipe counts); `Auto` takes a
 /// hardware GPU when there is one (on a software rasteriser the CPU path is faster). Opening an
 /// adapter costs tens of milliseconds, so each kind is opened once per process and shared.
-fn open_gpu(backend: Backend) -> Result<OpenGpu> {
+pub(crate) fn open_gpu(backend: Backend) -> Result<OpenGpu> {
     #[cfg(feature = "gpu")]
     {
         use std::sync::OnceLock;

@@ -30,6 +30,7 @@ pub mod heuristic;
 pub mod io;
 pub mod lines;
 pub mod params;
+pub mod render;
 pub mod subset;
 pub mod synthetic;
 pub mod tf;

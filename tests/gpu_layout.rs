@@ -6,6 +6,7 @@ use std::mem::{offset_of, size_of};
 
 use naga::valid::{Capabilities, ValidationFlags, Validator};
 use vicinity::gpu::layout::{shader_source, Globals, SweepParams, TexelParams};
+use vicinity::render::RenderParams;
 
 fn module(kernel: &str, depth: u32, chunks: u32) -> naga::Module {
     let source = shader_source(kernel, depth, chunks);
@@ -24,6 +25,7 @@ fn every_kernel_validates() {
     }
     module("finalize", 1, 0);
     module("texels", 1, 0);
+    module("render", 1, 0);
 }
 
 /// (name, offset) of each Rust field, in declaration order.
@@ -72,4 +74,17 @@ fn rust_structs_match_the_wgsl_layout() {
         size_of::<TexelParams>(),
         fields!(TexelParams: nx, ny, nz, pitch_words, half, _pad0, _pad1, _pad2),
     );
+    let m = module("render", 1, 0);
+    check_struct(
+        &m,
+        "RenderParams",
+        size_of::<RenderParams>(),
+        fields!(RenderParams: width, height, mode, shading, nx, ny, nz, max_steps, spacing, extent, plane, right, up, forward, light, coeffs, background, surface),
+    );
+    // The kernel's constant mirrors the host's.
+    let source = shader_source("render", 1, 0);
+    assert!(source.contains(&format!(
+        "const OPAQUE: f32 = {};",
+        vicinity::render::OPAQUE
+    )));
 }

@@ -80,3 +80,35 @@ struct TexelParams {
     _pad1: u32,
     _pad2: u32,
 }
+
+// Per image (render.wgsl). Keep in sync with `RenderParams` in src/render/mod.rs.
+struct RenderParams {
+    width: u32,
+    height: u32,
+    // 0: isosurface, 1: volume rendering.
+    mode: u32,
+    // 0 phong, 1 vicinity, 2 modulated, 3 separate.
+    shading: u32,
+    nx: u32,
+    ny: u32,
+    nz: u32,
+    max_steps: u32,
+    // sx, sy, sz, and the step along a ray.
+    spacing: vec4<f32>,
+    // (n − 1)·s per axis, and the voxel width w.
+    extent: vec4<f32>,
+    // Centre of the image plane, and the far end of every ray.
+    plane: vec4<f32>,
+    // Half the view's width along the image's x axis.
+    right: vec4<f32>,
+    // Half the view's height along the image's y axis.
+    up: vec4<f32>,
+    // Unit view direction, and the isovalue scaled to [0, 1].
+    forward: vec4<f32>,
+    // Unit direction towards the light, and the specular exponent.
+    light: vec4<f32>,
+    // k_e, k_d, k_s, and the bisection steps refining a crossing.
+    coeffs: vec4<f32>,
+    background: vec4<f32>,
+    surface: vec4<f32>,
+}

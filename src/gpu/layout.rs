@@ -76,6 +76,7 @@ pub fn shader_source(kernel: &str, depth: u32, chunks: u32) -> String {
         "sweep" => include_str!("../../shaders/sweep.wgsl"),
         "finalize" => include_str!("../../shaders/finalize.wgsl"),
         "texels" => include_str!("../../shaders/texels.wgsl"),
+        "render" => include_str!("../../shaders/render.wgsl"),
         other => panic!("no kernel {other}"),
     };
     format!(

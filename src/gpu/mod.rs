@@ -12,6 +12,7 @@
 //! with a large r) overflow, and they are redone exactly by the fallback.
 
 pub mod layout;
+pub mod render;
 
 use std::num::NonZeroU64;
 

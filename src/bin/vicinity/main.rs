@@ -4,6 +4,8 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod render;
+
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use serde_json::json;
 use vicinity::io::raw::RawSpec;
@@ -34,6 +36,13 @@ enum Command {
     Bench(BenchArgs),
     /// Time the GPU backend against the CPU and a device-to-device copy (see scripts/gpu-bench.sh).
     GpuBench(GpuBenchArgs),
+    /// Render an isosurface or a volume rendering shaded with the light volume to a PNG (by
+    /// default the three panels of the paper's Fig. 2).
+    Render(Box<render::RenderArgs>),
+    /// Axial, coronal and sagittal mid-slices of a light volume (and of its input) as a PNG.
+    Slices(render::SlicesArgs),
+    /// Compute and render the built-in CT head's skin and bone in the paper's three panels.
+    Demo(Box<render::DemoArgs>),
 }
 
 #[derive(Args)]
@@ -139,6 +148,13 @@ struct SelectArgs {
 }
 
 impl SelectArgs {
+    fn none() -> SelectArgs {
+        SelectArgs {
+            frame: None,
+            series: None,
+        }
+    }
+
     fn options(&self) -> vicinity::io::ReadOptions {
         vicinity::io::ReadOptions {
             frame: self.frame,
@@ -160,6 +176,24 @@ struct ComputeArgs {
     select: SelectArgs,
     #[command(flatten)]
     needed: NeededArgs,
+    #[command(flatten)]
+    engine: EngineArgs,
+    /// Compress the output with gzip.
+    #[arg(long)]
+    gzip: bool,
+    /// Print one JSON object describing the run on stdout.
+    #[arg(long)]
+    json: bool,
+    /// No progress bar and no summary line.
+    #[arg(long, short)]
+    quiet: bool,
+    #[command(flatten)]
+    raw: RawArgs,
+}
+
+/// How the light volume is computed.
+#[derive(Args)]
+struct EngineArgs {
     /// Number of icosphere directions: 12, 42, 162, 642, 2562 or 10242.
     #[arg(long, default_value_t = 642)]
     directions: usize,
@@ -179,17 +213,29 @@ struct ComputeArgs {
     step_tangent: f64,
     #[arg(long, value_enum, default_value_t = BackendArg::Auto)]
     backend: BackendArg,
-    /// Compress the output with gzip.
-    #[arg(long)]
-    gzip: bool,
-    /// Print one JSON object describing the run on stdout.
-    #[arg(long)]
-    json: bool,
-    /// No progress bar and no summary line.
-    #[arg(long, short)]
-    quiet: bool,
-    #[command(flatten)]
-    raw: RawArgs,
+}
+
+impl EngineArgs {
+    fn params(&self, needed: vicinity::Needed) -> Result<Params, Failure> {
+        Ok(Params {
+            directions: self.directions,
+            radius: parse_radius(&self.radius)?,
+            occlusion: match self.occlusion {
+                OcclusionArg::Partial => Occlusion::Partial,
+                OcclusionArg::Binary => Occlusion::Binary,
+            },
+            step_heuristic: (!self.no_step_heuristic).then_some(StepHeuristic {
+                distance: self.step_distance,
+                tangent: self.step_tangent,
+            }),
+            backend: match self.backend {
+                BackendArg::Auto => Backend::Auto,
+                BackendArg::Cpu => Backend::Cpu,
+                BackendArg::Gpu => Backend::Gpu,
+            },
+            needed,
+        })
+    }
 }
 
 #[derive(Args)]
@@ -206,6 +252,17 @@ struct RawArgs {
     /// Byte order of a headerless input.
     #[arg(long, value_enum, default_value_t = EndianArg::Little)]
     raw_endian: EndianArg,
+}
+
+impl RawArgs {
+    fn none() -> RawArgs {
+        RawArgs {
+            raw_dims: None,
+            raw_type: None,
+            raw_spacing: None,
+            raw_endian: EndianArg::Little,
+        }
+    }
 }
 
 #[derive(Args)]
@@ -285,6 +342,9 @@ fn main() -> ExitCode {
         Command::Info(args) => info(args),
         Command::Bench(args) => bench(args),
         Command::GpuBench(args) => gpu_bench(args),
+        Command::Render(args) => render::render(*args),
+        Command::Slices(args) => render::slices(args),
+        Command::Demo(args) => render::demo(*args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -331,19 +391,23 @@ fn parse_radius(s: &str) -> Result<Radius, Failure> {
     })
 }
 
-fn read_input(args: &ComputeArgs) -> Result<(Volume, String), Failure> {
-    let Some(path) = &args.input else {
-        if args.raw.raw_dims.is_some() || args.raw.raw_type.is_some() {
+fn read_input(
+    input: &Option<PathBuf>,
+    select: &SelectArgs,
+    raw: &RawArgs,
+) -> Result<(Volume, String), Failure> {
+    let Some(path) = input else {
+        if raw.raw_dims.is_some() || raw.raw_type.is_some() {
             return Err(usage("--raw-dims and --raw-type need an INPUT file"));
         }
-        if args.select.frame.is_some() || args.select.series.is_some() {
+        if select.frame.is_some() || select.series.is_some() {
             return Err(usage("--frame and --series need an INPUT"));
         }
         let volume = vicinity::io::nrrd::read_bytes(Path::new("<built-in headsq>"), HEADSQ)?;
         return Ok((volume, "built-in headsq (VTK CT head, 64×64×93)".into()));
     };
-    let volume = match (&args.raw.raw_dims, &args.raw.raw_type) {
-        (None, None) => vicinity::io::read_with(path, &args.select.options())?,
+    let volume = match (&raw.raw_dims, &raw.raw_type) {
+        (None, None) => vicinity::io::read_with(path, &select.options())?,
         (Some(dims), Some(ty)) => {
             let dims: [usize; 3] = parse_list("--raw-dims", dims)?;
             let scalar_type = ScalarType::from_name(ty).ok_or_else(|| {
@@ -351,7 +415,7 @@ fn read_input(args: &ComputeArgs) -> Result<(Volume, String), Failure> {
                     "--raw-type {ty:?}: expected u8, i8, u16, i16, u32, i32, f32 or f64"
                 ))
             })?;
-            let spacing = match &args.raw.raw_spacing {
+            let spacing = match &raw.raw_spacing {
                 Some(s) => parse_list("--raw-spacing", s)?,
                 None => [1.0; 3],
             };
@@ -359,7 +423,7 @@ fn read_input(args: &ComputeArgs) -> Result<(Volume, String), Failure> {
                 dims,
                 scalar_type,
                 spacing,
-                big_endian: matches!(args.raw.raw_endian, EndianArg::Big),
+                big_endian: matches!(raw.raw_endian, EndianArg::Big),
             };
             vicinity::io::raw::read(path, &spec)?
         }
@@ -375,25 +439,8 @@ fn read_input(args: &ComputeArgs) -> Result<(Volume, String), Failure> {
 fn compute(args: ComputeArgs) -> Result<(), Failure> {
     // Refuse an unknown output name before spending the run.
     vicinity::io::Format::for_output(&args.output)?;
-    let (volume, input_name) = read_input(&args)?;
-    let params = Params {
-        directions: args.directions,
-        radius: parse_radius(&args.radius)?,
-        occlusion: match args.occlusion {
-            OcclusionArg::Partial => Occlusion::Partial,
-            OcclusionArg::Binary => Occlusion::Binary,
-        },
-        step_heuristic: (!args.no_step_heuristic).then_some(StepHeuristic {
-            distance: args.step_distance,
-            tangent: args.step_tangent,
-        }),
-        backend: match args.backend {
-            BackendArg::Auto => Backend::Auto,
-            BackendArg::Cpu => Backend::Cpu,
-            BackendArg::Gpu => Backend::Gpu,
-        },
-        needed: args.needed.needed()?,
-    };
+    let (volume, input_name) = read_input(&args.input, &args.select, &args.raw)?;
+    let params = args.engine.params(args.needed.needed()?)?;
     let show_progress = !args.quiet && std::io::stderr().is_terminal();
     let bar = show_progress.then(|| {
         let bar = indicatif::ProgressBar::new(0);

@@ -1,0 +1,440 @@
+//! `vicinity render`, `vicinity slices` and `vicinity demo`: images of a volume and its light
+//! volume (`vicinity::render`).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use clap::{Args, ValueEnum};
+use vicinity::render::{
+    figure, presets, Image, Lighting, Mode, RenderBackend, RenderOptions, Scene, Shading, View,
+};
+use vicinity::tf::TransferFunction;
+use vicinity::{Needed, Params, Volume};
+
+use super::{read_input, usage, EngineArgs, Failure, RawArgs, SelectArgs};
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ShadingArg {
+    Phong,
+    Vicinity,
+    Modulated,
+    Separate,
+    /// The three panels of the paper's Fig. 2: vicinity values, diffuse + specular, and
+    /// vicinity shading (modulated).
+    Figure,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum RenderBackendArg {
+    Auto,
+    Cpu,
+    Gpu,
+}
+
+/// Camera, lighting and renderer choices shared by `render` and `demo`.
+#[derive(Args)]
+pub struct ViewArgs {
+    /// Camera azimuth about the volume's z axis from +x, and elevation from the xy-plane towards
+    /// +z, in degrees (`0,90` looks down −z from above).
+    #[arg(
+        long,
+        value_name = "AZ,EL",
+        default_value = "-90,10",
+        allow_hyphen_values = true
+    )]
+    view: String,
+    /// Degrees the image turns clockwise about the view direction (180 turns a volume whose z
+    /// axis points down upright) [default: 0; demo: 180].
+    #[arg(long, allow_hyphen_values = true)]
+    roll: Option<f64>,
+    /// 1 frames the whole volume; larger values magnify [default: 1; demo: 1.3].
+    #[arg(long)]
+    zoom: Option<f64>,
+    /// Size of each panel in pixels.
+    #[arg(long, value_name = "WxH", default_value = "400x400")]
+    size: String,
+    /// Light direction relative to the view, in degrees to the right of and above it
+    /// (`0,0`: a headlight from the camera).
+    #[arg(
+        long,
+        value_name = "AZ,EL",
+        default_value = "-25,25",
+        allow_hyphen_values = true
+    )]
+    light_dir: String,
+    /// Weight of Ẽ in the separate model.
+    #[arg(long, default_value_t = 0.5)]
+    ke: f64,
+    /// Diffuse coefficient.
+    #[arg(long, default_value_t = 0.8)]
+    kd: f64,
+    /// Specular coefficient.
+    #[arg(long, default_value_t = 0.3)]
+    ks: f64,
+    /// Specular exponent n.
+    #[arg(long, default_value_t = 24.0)]
+    shininess: f64,
+    /// Sample spacing along a ray, in voxel widths.
+    #[arg(long, default_value_t = 0.5)]
+    step: f64,
+    /// Which renderer draws the image (auto: a hardware GPU when there is one, else the CPU).
+    #[arg(long = "render-backend", value_enum, default_value_t = RenderBackendArg::Auto)]
+    render_backend: RenderBackendArg,
+}
+
+impl ViewArgs {
+    /// The options for `mode`, with `roll` and `zoom` where the command line leaves them out.
+    fn options(&self, mode: Mode, [roll, zoom]: [f64; 2]) -> Result<RenderOptions, Failure> {
+        let [azimuth, elevation] = pair("--view", &self.view, ',')?;
+        let [light_az, light_el] = pair("--light-dir", &self.light_dir, ',')?;
+        let [width, height] = pair::<u32>("--size", &self.size, 'x')?;
+        Ok(RenderOptions {
+            mode,
+            view: View {
+                azimuth,
+                elevation,
+                roll: self.roll.unwrap_or(roll),
+                zoom: self.zoom.unwrap_or(zoom),
+                width,
+                height,
+            },
+            lighting: Lighting {
+                azimuth: light_az,
+                elevation: light_el,
+                k_e: self.ke,
+                k_d: self.kd,
+                k_s: self.ks,
+                shininess: self.shininess,
+            },
+            step: self.step,
+            ..RenderOptions::default()
+        })
+    }
+
+    fn backend(&self) -> RenderBackend {
+        match self.render_backend {
+            RenderBackendArg::Auto => RenderBackend::Auto,
+            RenderBackendArg::Cpu => RenderBackend::Cpu,
+            RenderBackendArg::Gpu => RenderBackend::Gpu,
+        }
+    }
+}
+
+fn pair<T: std::str::FromStr>(flag: &str, s: &str, sep: char) -> Result<[T; 2], Failure> {
+    let bad = || {
+        usage(format!(
+            "{flag} {s:?}: expected two numbers separated by '{sep}'"
+        ))
+    };
+    let (a, b) = s.split_once(sep).ok_or_else(bad)?;
+    Ok([
+        a.trim().parse().map_err(|_| bad())?,
+        b.trim().parse().map_err(|_| bad())?,
+    ])
+}
+
+#[derive(Args)]
+pub struct RenderArgs {
+    /// The volume (any format `compute` reads; the built-in CT head when left out).
+    input: Option<PathBuf>,
+    /// Output PNG.
+    #[arg(short, long)]
+    output: PathBuf,
+    /// A light volume of INPUT (from `vicinity compute`); without it, what the view needs is
+    /// computed first.
+    #[arg(long, value_name = "LIGHT")]
+    light: Option<PathBuf>,
+    /// Render the isosurface at this value.
+    #[arg(
+        long,
+        value_name = "V",
+        allow_hyphen_values = true,
+        conflicts_with = "tf"
+    )]
+    iso: Option<f64>,
+    /// Volume-render through a transfer function: a file (`VALUE OPACITY [R G B]` per line) or a
+    /// preset: ct-bone, ct-skin, mri-brain.
+    #[arg(long, value_name = "FILE|PRESET")]
+    tf: Option<String>,
+    #[arg(long, value_enum, default_value_t = ShadingArg::Figure)]
+    shading: ShadingArg,
+    #[command(flatten)]
+    view: ViewArgs,
+    #[command(flatten)]
+    engine: EngineArgs,
+    #[command(flatten)]
+    select: SelectArgs,
+    #[command(flatten)]
+    raw: RawArgs,
+}
+
+/// `--tf`: a file if one exists by that name, else a preset resolved for `volume`.
+fn transfer_function(arg: &str, volume: &Volume) -> Result<TransferFunction, Failure> {
+    let path = Path::new(arg);
+    if path.exists() {
+        return Ok(TransferFunction::read(path)?);
+    }
+    if !presets::NAMES.contains(&arg) {
+        return Err(usage(format!(
+            "--tf {arg:?}: no such file, and not a preset ({})",
+            presets::NAMES.join(", ")
+        )));
+    }
+    let mut values = volume.samples().to_f64();
+    values.sort_by(f64::total_cmp);
+    let p995 = values[((values.len() - 1) as f64 * 0.995) as usize];
+    let tf = presets::resolve(arg, values[0], p995).expect("a known preset");
+    let points: Vec<String> = tf
+        .points
+        .iter()
+        .map(|p| format!("{} {}", p.value, p.opacity))
+        .collect();
+    eprintln!("vicinity: --tf {arg}: {}", points.join(", "));
+    Ok(tf)
+}
+
+/// The light volume for `volume`: read from `path` (checked against the volume), or computed
+/// for the values `mode` shows.
+fn light_for(
+    volume: &Volume,
+    path: Option<&Path>,
+    mode: &Mode,
+    params: Params,
+) -> Result<(Vec<f32>, String), Failure> {
+    if let Some(path) = path {
+        let light = vicinity::io::read(path)?;
+        if light.dims() != volume.dims() {
+            let [a, b, c] = light.dims();
+            let [x, y, z] = volume.dims();
+            return Err(usage(format!(
+                "{}: light volume is {a}×{b}×{c} but the volume is {x}×{y}×{z}",
+                path.display()
+            )));
+        }
+        let values = light.samples().to_f64();
+        if let Some(i) = values.iter().position(|v| !(0.0..=1.0).contains(v)) {
+            return Err(usage(format!(
+                "{}: value {} at voxel {i} is not a light value in [0, 1]",
+                path.display(),
+                values[i]
+            )));
+        }
+        return Ok((
+            values.iter().map(|&v| v as f32).collect(),
+            format!("read {}", path.display()),
+        ));
+    }
+    let (light, stats) = compute_with_stats(volume, &params_with(mode, &params))?;
+    Ok((
+        light.values,
+        format!(
+            "computed on {} in {:.2} s ({} directions)",
+            stats.backend, stats.seconds, stats.directions
+        ),
+    ))
+}
+
+fn params_with(mode: &Mode, params: &Params) -> Params {
+    let needed = match mode {
+        Mode::Iso(v) => Needed::Values(vec![[*v, *v]]),
+        Mode::Volume(tf) => Needed::Values(tf.visible_ranges()),
+    };
+    Params {
+        needed,
+        ..params.clone()
+    }
+}
+
+fn compute_with_stats(
+    volume: &Volume,
+    params: &Params,
+) -> Result<(vicinity::LightVolume, vicinity::RunStats), Failure> {
+    let (light, stats) = vicinity::compute_with_progress(volume, params, &mut |_, _| {})?;
+    for w in &stats.warnings {
+        eprintln!("vicinity: warning: {w}");
+    }
+    Ok((light, stats))
+}
+
+/// Captioned images.
+type Panels = Vec<(String, Image)>;
+
+/// The panels `shading` asks for, rendered; and the renderer that drew them.
+fn panels(
+    scene: &Scene,
+    options: &RenderOptions,
+    shading: ShadingArg,
+    backend: RenderBackend,
+) -> Result<(Panels, &'static str), Failure> {
+    let models: &[Shading] = match shading {
+        ShadingArg::Phong => &[Shading::Phong],
+        ShadingArg::Vicinity => &[Shading::Vicinity],
+        ShadingArg::Modulated => &[Shading::Modulated],
+        ShadingArg::Separate => &[Shading::Separate],
+        ShadingArg::Figure => &[Shading::Vicinity, Shading::Phong, Shading::Modulated],
+    };
+    let mut out = Vec::new();
+    let mut used = "cpu";
+    for &model in models {
+        let options = RenderOptions {
+            shading: model,
+            ..options.clone()
+        };
+        let (image, by) = vicinity::render::render(scene, &options, backend)?;
+        used = by;
+        out.push((model.label().to_string(), image));
+    }
+    Ok((out, used))
+}
+
+fn write_panels(path: &Path, panels: &[(String, Image)], captions: bool) -> Result<(), Failure> {
+    let image = if captions {
+        figure::compose(panels)
+    } else {
+        figure::to_rgb_image(&panels[0].1)
+    };
+    Ok(figure::write_png(path, &image)?)
+}
+
+pub fn render(args: RenderArgs) -> Result<(), Failure> {
+    check_png(&args.output)?;
+    let (volume, name) = read_input(&args.input, &args.select, &args.raw)?;
+    let mode = match (&args.iso, &args.tf) {
+        (Some(v), None) => Mode::Iso(*v),
+        (None, Some(tf)) => Mode::Volume(transfer_function(tf, &volume)?),
+        _ => return Err(usage("give --iso V or --tf FILE|PRESET")),
+    };
+    let options = args.view.options(mode.clone(), [0.0, 1.0])?;
+    let start = Instant::now();
+    let needs_light = args.shading != ShadingArg::Phong;
+    let (light, how) = if needs_light {
+        let params = args.engine.params(Needed::All)?;
+        let (light, how) = light_for(&volume, args.light.as_deref(), &mode, params)?;
+        (Some(light), how)
+    } else {
+        (None, "not needed".into())
+    };
+    let light_seconds = start.elapsed().as_secs_f64();
+    let scene = Scene::new(&volume, light.as_deref()).map_err(|e| match &args.input {
+        Some(p) => Failure::from(e.with_origin(p)),
+        None => e.into(),
+    })?;
+    let start = Instant::now();
+    let (panels, by) = panels(&scene, &options, args.shading, args.view.backend())?;
+    let render_seconds = start.elapsed().as_secs_f64();
+    write_panels(&args.output, &panels, args.shading == ShadingArg::Figure)?;
+    eprintln!(
+        "{name}: light volume {how} ({light_seconds:.2} s); {} panel(s) rendered on {by} in {render_seconds:.2} s -> {}",
+        panels.len(),
+        args.output.display()
+    );
+    Ok(())
+}
+
+fn check_png(path: &Path) -> Result<(), Failure> {
+    let png = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("png"));
+    if png {
+        Ok(())
+    } else {
+        Err(usage(format!(
+            "{}: the output must be a .png file",
+            path.display()
+        )))
+    }
+}
+
+#[derive(Args)]
+pub struct SlicesArgs {
+    /// A light volume (values in [0, 1]), or any volume.
+    light: PathBuf,
+    /// Output PNG.
+    #[arg(short, long)]
+    output: PathBuf,
+    /// The volume the light volume was computed from, shown in a second row (its full range).
+    #[arg(long, value_name = "VOLUME")]
+    input: Option<PathBuf>,
+    /// Height of each slice in pixels.
+    #[arg(long, default_value_t = 256)]
+    height: u32,
+}
+
+pub fn slices(args: SlicesArgs) -> Result<(), Failure> {
+    check_png(&args.output)?;
+    if !(16..=4096).contains(&args.height) {
+        return Err(usage(format!(
+            "--height {}: expected 16..4096 pixels",
+            args.height
+        )));
+    }
+    let light = vicinity::io::read(&args.light)?;
+    let mut rows = vec![figure::slices(&light, [0.0, 1.0], args.height)];
+    if let Some(path) = &args.input {
+        let volume = vicinity::io::read(path)?;
+        if volume.dims() != light.dims() {
+            return Err(usage(format!(
+                "{}: sizes {:?} differ from the light volume's {:?}",
+                path.display(),
+                volume.dims(),
+                light.dims()
+            )));
+        }
+        let (lo, hi) = volume.samples().range().unwrap_or((0.0, 1.0));
+        rows.push(figure::slices(&volume, [lo, hi], args.height));
+    }
+    figure::write_png(&args.output, &figure::stack(&rows))?;
+    eprintln!("{} -> {}", args.light.display(), args.output.display());
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct DemoArgs {
+    /// Folder for the figures (created when missing).
+    #[arg(short, long, default_value = "vicinity-demo")]
+    output: PathBuf,
+    #[command(flatten)]
+    view: ViewArgs,
+    #[command(flatten)]
+    engine: EngineArgs,
+}
+
+/// The demo's surfaces of the built-in CT head: (name, isovalue).
+const DEMO_SURFACES: [(&str, f64); 2] = [("skin", 500.0), ("bone", 1150.0)];
+
+pub fn demo(args: DemoArgs) -> Result<(), Failure> {
+    let total = Instant::now();
+    let (volume, name) = read_input(&None, &SelectArgs::none(), &RawArgs::none())?;
+    std::fs::create_dir_all(&args.output)
+        .map_err(|e| vicinity::Error::Io {
+            path: args.output.clone(),
+            source: e,
+        })
+        .map_err(|e| Failure {
+            code: 1,
+            message: e.to_string(),
+        })?;
+    let ranges = DEMO_SURFACES.iter().map(|&(_, v)| [v, v]).collect();
+    let params = args.engine.params(Needed::Values(ranges))?;
+    let (light, stats) = compute_with_stats(&volume, &params)?;
+    eprintln!(
+        "{name}: light volume for skin (500) and bone (1150), {} directions, on {} in {:.2} s",
+        stats.directions, stats.backend, stats.seconds
+    );
+    let scene = Scene::new(&volume, Some(&light.values))?;
+    for (surface, iso) in DEMO_SURFACES {
+        let start = Instant::now();
+        // headsq's z axis points down, from the crown to the chin.
+        let options = args.view.options(Mode::Iso(iso), [180.0, 1.3])?;
+        let (panels, by) = panels(&scene, &options, ShadingArg::Figure, args.view.backend())?;
+        let path = args.output.join(format!("headsq-{surface}.png"));
+        write_panels(&path, &panels, true)?;
+        println!("{}", path.display());
+        eprintln!(
+            "  {surface} (iso {iso}): rendered on {by} in {:.2} s",
+            start.elapsed().as_secs_f64()
+        );
+    }
+    eprintln!("demo done in {:.2} s", total.elapsed().as_secs_f64());
+    Ok(())
+}
