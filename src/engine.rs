@@ -98,12 +98,27 @@ pub fn compute_with_directions(
     params: &Params,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<(LightVolume, RunStats)> {
+    compute_with_ring(volume, directions, params, None, progress)
+}
+
+/// As [`compute_with_directions`], forcing the GPU's on-chip ring to `ring_depth` entries (walks
+/// that need more are redone exactly from global memory): a speed option, never an accuracy one.
+/// None sizes the ring from r; the CPU ignores it.
+pub fn compute_with_ring(
+    volume: &Volume,
+    directions: &DirectionSet,
+    params: &Params,
+    ring_depth: Option<u32>,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<(LightVolume, RunStats)> {
     let w = volume
         .spacing()
         .iter()
         .copied()
         .fold(f64::INFINITY, f64::min);
     let radius = params.validate(w)?;
+    #[cfg(not(feature = "gpu"))]
+    let _ = ring_depth; // only the GPU has a ring
     let start = Instant::now();
     let mut field = Field::new(volume)?;
     let subset = match &params.needed {
@@ -144,7 +159,10 @@ pub fn compute_with_directions(
                 directions,
                 params,
                 radius,
-                crate::gpu::GpuOptions::default(),
+                crate::gpu::GpuOptions {
+                    ring_depth,
+                    ..Default::default()
+                },
             );
             match run {
                 Ok((values, light)) => {

@@ -31,6 +31,7 @@ pub mod io;
 pub mod lines;
 pub mod params;
 pub mod render;
+pub mod report;
 pub mod subset;
 pub mod synthetic;
 pub mod tf;

@@ -1,4 +1,4 @@
-//! `vicinity render`, `slices` and `demo` from the command line: the images they write, and bad
+//! `vicinity render`, `slices`, `demo` and `report` from the command line: the images they write, and bad
 //! input giving one line, exit code 2 and no output file.
 #![cfg(feature = "cli")]
 
@@ -275,5 +275,49 @@ fn bad_render_input_exits_2_with_one_line_and_no_output() {
         assert_eq!(stderr.lines().count(), 1, "{args:?}: {stderr}");
         assert!(stderr.contains(needle), "{args:?}: {stderr}");
         assert!(!out.exists(), "{args:?} left an output");
+    }
+}
+
+#[test]
+fn report_writes_csv_markdown_and_plot() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("report");
+    let o = vicinity(&[
+        "report",
+        "--directions",
+        "12,42",
+        "--reference",
+        "162",
+        "--backends",
+        "cpu",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(out.join("report.csv")).unwrap();
+    // Scenes: well, trench, shell (one method each), two planes (two each) = 7 curves; headsq
+    // with both methods = 2; two direction counts each.
+    assert_eq!(csv.lines().count(), 1 + 2 * (7 + 2), "{csv}");
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("headsq (iso 1150)") && md.contains("RMS at 312"));
+    assert!(png_size(&out.join("report.png")).0 > 0);
+    for (args, needle) in [
+        (vec!["report", "--backends", "tpu"], "tpu"),
+        (vec!["report", "--directions", "13"], "13"),
+        (vec!["report", "--occlusion", "half"], "half"),
+        (
+            vec!["report", "a.nrrd", "b.nrrd", "--iso", "1,2,3"],
+            "3 values for 2 inputs",
+        ),
+        (vec!["report", &data("headsq.nrrd")], "give --iso"),
+        (
+            vec!["report", &data("headsq.nrrd"), "--iso", "99999"],
+            "no surface",
+        ),
+    ] {
+        let r = vicinity(&args);
+        let stderr = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
     }
 }

@@ -264,8 +264,10 @@ pub fn compute_light(
     });
     let none = wgpu::BufferUsages::empty();
     let tables_buf = storage("vicinity.tables", bytemuck::cast_slice(&tables), none);
-    // Every walk of the widest sweep could overflow: the list never runs out.
-    let capacity = 2 * max_lines.max(1) as u32;
+    // Every walk of the widest sweep could overflow: the list never runs out. A walk records
+    // at most one entry, and a sweep has at most one non-empty line per voxel, however many
+    // keys its box spans (a long thin volume swept across has millions of empty keys).
+    let capacity = 2 * max_lines.min(n).max(1) as u32;
     let mut overflow_init = vec![0u32; 4 + 2 * capacity as usize];
     overflow_init[2] = capacity;
     let overflow_buf = storage(

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 mod render;
+mod report;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use serde_json::json;
@@ -43,6 +44,9 @@ enum Command {
     Slices(render::SlicesArgs),
     /// Compute and render the built-in CT head's skin and bone in the paper's three panels.
     Demo(Box<render::DemoArgs>),
+    /// Error against run time over directions, occlusion methods, backends and ring depths, on
+    /// built-in analytic scenes and real volumes: CSV, Markdown and a log-log plot.
+    Report(Box<report::ReportArgs>),
 }
 
 #[derive(Args)]
@@ -345,6 +349,7 @@ fn main() -> ExitCode {
         Command::Render(args) => render::render(*args),
         Command::Slices(args) => render::slices(args),
         Command::Demo(args) => render::demo(*args),
+        Command::Report(args) => report::report(*args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

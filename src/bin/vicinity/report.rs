@@ -1,0 +1,242 @@
+//! `vicinity report`: error against run time over a matrix of settings (`vicinity::report`).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use clap::Args;
+use vicinity::report::{self, scenes, RealInput, ReportOptions};
+use vicinity::{Backend, Occlusion, Params};
+
+use super::{parse_radius, read_input, usage, Failure, RawArgs, SelectArgs};
+
+#[derive(Args)]
+pub struct ReportArgs {
+    /// Real volumes to measure (the built-in CT head when none is given and --no-volumes is not).
+    inputs: Vec<PathBuf>,
+    /// Folder for report.csv, report.md and report.png (created when missing).
+    #[arg(short, long, default_value = "vicinity-report")]
+    output: PathBuf,
+    /// Isovalue whose surface voxels are measured, one for all inputs or one per input
+    /// [default for the built-in CT head: 1150].
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    iso: Vec<f64>,
+    /// Direction counts of the matrix.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "12,42,162,642,2562,10242"
+    )]
+    directions: Vec<usize>,
+    /// Directions of the CPU reference for real volumes.
+    #[arg(long, default_value_t = 10242)]
+    reference: usize,
+    /// Occlusion methods for real volumes.
+    #[arg(long, value_delimiter = ',', default_value = "partial,binary")]
+    occlusion: Vec<String>,
+    /// Backends: cpu, gpu, or auto (the CPU, and the GPU when any adapter is found).
+    #[arg(long, value_delimiter = ',', default_value = "auto")]
+    backends: Vec<String>,
+    /// GPU ring depths to time besides the default (a speed option: overflowing walks are
+    /// redone exactly).
+    #[arg(long, value_delimiter = ',')]
+    ring_depths: Vec<u32>,
+    /// Direction counts the GPU runs [default: all of --directions].
+    #[arg(long, value_delimiter = ',')]
+    gpu_directions: Vec<usize>,
+    /// Vicinity radius for real volumes (voxel widths, or mm).
+    #[arg(long, default_value = "100")]
+    radius: String,
+    /// Leave out the built-in analytic scenes.
+    #[arg(long)]
+    no_scenes: bool,
+    /// Leave out real volumes (the built-in CT head included).
+    #[arg(long)]
+    no_volumes: bool,
+}
+
+fn backends(args: &ReportArgs) -> Result<(Vec<Backend>, String), Failure> {
+    let mut out = Vec::new();
+    let mut adapter = String::from("none");
+    for b in &args.backends {
+        match b.as_str() {
+            "cpu" => out.push(Backend::Cpu),
+            "gpu" | "auto" => {
+                #[cfg(feature = "gpu")]
+                match vicinity::gpu::Gpu::new(false) {
+                    Ok(gpu) => {
+                        adapter = gpu.adapter_description();
+                        if b == "auto" {
+                            out.push(Backend::Cpu);
+                        }
+                        out.push(Backend::Gpu);
+                    }
+                    Err(_) if b == "auto" => out.push(Backend::Cpu),
+                    Err(e) => return Err(e.into()),
+                }
+                #[cfg(not(feature = "gpu"))]
+                if b == "auto" {
+                    out.push(Backend::Cpu);
+                } else {
+                    return Err(vicinity::Error::BackendUnavailable(
+                        "this build has no GPU backend".into(),
+                    )
+                    .into());
+                }
+            }
+            other => {
+                return Err(usage(format!(
+                    "--backends {other:?}: expected cpu, gpu or auto"
+                )))
+            }
+        }
+    }
+    out.dedup();
+    Ok((out, adapter))
+}
+
+fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into())
+}
+
+pub fn report(args: ReportArgs) -> Result<(), Failure> {
+    let start = Instant::now();
+    for &n in args.directions.iter().chain([&args.reference]) {
+        vicinity::DirectionSet::icosphere(n)?;
+    }
+    let occlusions = args
+        .occlusion
+        .iter()
+        .map(|o| match o.as_str() {
+            "partial" => Ok(Occlusion::Partial),
+            "binary" => Ok(Occlusion::Binary),
+            other => Err(usage(format!(
+                "--occlusion {other:?}: expected partial or binary"
+            ))),
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let (backends, adapter) = backends(&args)?;
+    let params = Params {
+        radius: parse_radius(&args.radius)?,
+        ..Params::default()
+    };
+    let mut real = Vec::new();
+    if !args.no_volumes {
+        let inputs: Vec<Option<PathBuf>> = if args.inputs.is_empty() {
+            vec![None]
+        } else {
+            args.inputs.iter().cloned().map(Some).collect()
+        };
+        if args.iso.len() > 1 && args.iso.len() != inputs.len() {
+            return Err(usage(format!(
+                "--iso: {} values for {} inputs (give one, or one per input)",
+                args.iso.len(),
+                inputs.len()
+            )));
+        }
+        for (k, input) in inputs.iter().enumerate() {
+            let iso = match (args.iso.get(k).or(args.iso.first()), input) {
+                (Some(&v), _) => v,
+                (None, None) => 1150.0,
+                (None, Some(p)) => {
+                    return Err(usage(format!(
+                        "{}: give --iso V, the surface whose voxels are measured",
+                        p.display()
+                    )))
+                }
+            };
+            let (volume, name) = read_input(input, &SelectArgs::none(), &RawArgs::none())?;
+            let name = match input {
+                Some(p) => p
+                    .file_name()
+                    .map_or(name, |f| f.to_string_lossy().into_owned()),
+                None => "headsq".into(),
+            };
+            if report::surface_voxels(&volume, iso).is_empty() {
+                return Err(usage(format!("{name}: no surface at iso {iso}")));
+            }
+            real.push(RealInput {
+                name,
+                volume,
+                iso,
+                params: params.clone(),
+            });
+        }
+    }
+    let analytic = if args.no_scenes {
+        Vec::new()
+    } else {
+        scenes::all()
+    };
+    let options = ReportOptions {
+        directions: args.directions.clone(),
+        reference: args.reference,
+        occlusions,
+        backends,
+        ring_depths: args.ring_depths.clone(),
+        gpu_directions: (!args.gpu_directions.is_empty()).then(|| args.gpu_directions.clone()),
+    };
+    std::fs::create_dir_all(&args.output).map_err(|e| Failure {
+        code: 1,
+        message: format!("{}: {e}", args.output.display()),
+    })?;
+    let rows = report::run(&analytic, &real, &options, &mut |r| {
+        eprintln!(
+            "{:<28} {:<4} {:<7} {:<8} {:>6} dirs {:>9.3} s  rms {:.2e}  max {:.2e}",
+            r.scene,
+            r.backend,
+            format!("{:?}", r.occlusion).to_lowercase(),
+            r.variant,
+            r.directions,
+            r.seconds,
+            r.rms,
+            r.max
+        );
+    })?;
+    let header = format!(
+        "# vicinity report\n\nMachine: {} ({} threads); GPU adapter: {adapter}. Reference: the continuum \
+         closed form for the analytic scenes, the CPU at {} directions for real volumes (r = {} \
+         for those). Errors are |ΔẼ| over the surface voxels (real volumes: every corner of a cell \
+         spanning the isovalue) or the probes (analytic scenes); see `src/report/mod.rs`. Command: \
+         `vicinity {}`.",
+        cpu_model(),
+        rayon::current_num_threads(),
+        args.reference,
+        args.radius,
+        std::env::args().skip(1).collect::<Vec<_>>().join(" ")
+    );
+    let mut header = header + "\n";
+    for scene in &analytic {
+        header += &format!(
+            "\n- {}: {} = {:.4} at {} probes",
+            scene.name,
+            scene.formula,
+            scene.probes.first().map_or(f64::NAN, |p| p.1),
+            scene.probes.len()
+        );
+    }
+    let write = |name: &str, bytes: &[u8]| {
+        let path = args.output.join(name);
+        vicinity::io::write_atomic(&path, |w| w.write_all(bytes))?;
+        println!("{}", path.display());
+        Ok::<(), Failure>(())
+    };
+    write("report.csv", report::csv(&rows).as_bytes())?;
+    write("report.md", report::markdown(&rows, &header).as_bytes())?;
+    let png = args.output.join("report.png");
+    vicinity::render::figure::write_png(&png, &report::plot::draw(&rows))?;
+    println!("{}", png.display());
+    eprintln!(
+        "{} rows in {:.1} s",
+        rows.len(),
+        start.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
