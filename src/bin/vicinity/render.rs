@@ -11,7 +11,17 @@ use vicinity::render::{
 use vicinity::tf::TransferFunction;
 use vicinity::{Needed, Params, Volume};
 
-use super::{read_input, usage, EngineArgs, Failure, RawArgs, SelectArgs};
+use super::{read_input, usage, BackendArg, EngineArgs, Failure, RawArgs, SelectArgs};
+
+/// `--backend` picks the renderer as well as the engine (auto: a hardware GPU when there is one,
+/// else the CPU).
+fn render_backend(engine: &EngineArgs) -> RenderBackend {
+    match engine.backend {
+        BackendArg::Auto => RenderBackend::Auto,
+        BackendArg::Cpu => RenderBackend::Cpu,
+        BackendArg::Gpu => RenderBackend::Gpu,
+    }
+}
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum ShadingArg {
@@ -22,13 +32,6 @@ pub enum ShadingArg {
     /// The three panels of the paper's Fig. 2: vicinity values, diffuse + specular, and
     /// vicinity shading (modulated).
     Figure,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-pub enum RenderBackendArg {
-    Auto,
-    Cpu,
-    Gpu,
 }
 
 /// Camera, lighting and renderer choices shared by `render` and `demo`.
@@ -77,9 +80,6 @@ pub struct ViewArgs {
     /// Sample spacing along a ray, in voxel widths.
     #[arg(long, default_value_t = 0.5)]
     step: f64,
-    /// Which renderer draws the image (auto: a hardware GPU when there is one, else the CPU).
-    #[arg(long = "render-backend", value_enum, default_value_t = RenderBackendArg::Auto)]
-    render_backend: RenderBackendArg,
 }
 
 impl ViewArgs {
@@ -109,14 +109,6 @@ impl ViewArgs {
             step: self.step,
             ..RenderOptions::default()
         })
-    }
-
-    fn backend(&self) -> RenderBackend {
-        match self.render_backend {
-            RenderBackendArg::Auto => RenderBackend::Auto,
-            RenderBackendArg::Cpu => RenderBackend::Cpu,
-            RenderBackendArg::Gpu => RenderBackend::Gpu,
-        }
     }
 }
 
@@ -320,7 +312,7 @@ pub fn render(args: RenderArgs) -> Result<(), Failure> {
         None => e.into(),
     })?;
     let start = Instant::now();
-    let (panels, by) = panels(&scene, &options, args.shading, args.view.backend())?;
+    let (panels, by) = panels(&scene, &options, args.shading, render_backend(&args.engine))?;
     let render_seconds = start.elapsed().as_secs_f64();
     write_panels(&args.output, &panels, args.shading == ShadingArg::Figure)?;
     eprintln!(
@@ -426,7 +418,12 @@ pub fn demo(args: DemoArgs) -> Result<(), Failure> {
         let start = Instant::now();
         // headsq's z axis points down, from the crown to the chin.
         let options = args.view.options(Mode::Iso(iso), [180.0, 1.3])?;
-        let (panels, by) = panels(&scene, &options, ShadingArg::Figure, args.view.backend())?;
+        let (panels, by) = panels(
+            &scene,
+            &options,
+            ShadingArg::Figure,
+            render_backend(&args.engine),
+        )?;
         let path = args.output.join(format!("headsq-{surface}.png"));
         write_panels(&path, &panels, true)?;
         println!("{}", path.display());

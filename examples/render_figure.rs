@@ -1,0 +1,45 @@
+//! A renderer's use of the light volume, end to end: compute Ẽ for the bone of the built-in CT
+//! head (only the voxels that surface needs), then render the paper's three panels with the
+//! library's renderer and write them as one PNG.
+//!
+//! `cargo run --release --example render_figure -- [OUT.png]`
+
+use std::path::Path;
+
+use vicinity::render::{self, figure, Mode, RenderBackend, RenderOptions, Scene, Shading, View};
+use vicinity::{Needed, Params};
+
+fn main() -> Result<(), vicinity::Error> {
+    let out = std::env::args().nth(1).unwrap_or_else(|| "bone.png".into());
+    let volume = vicinity::io::read(Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/data/headsq.nrrd"
+    )))?;
+    let iso = 1150.0;
+    let params = Params {
+        needed: Needed::Values(vec![[iso, iso]]),
+        ..Params::default()
+    };
+    let light = vicinity::compute(&volume, &params)?;
+    let scene = Scene::new(&volume, Some(&light.values))?;
+    let mut panels = Vec::new();
+    for shading in [Shading::Vicinity, Shading::Phong, Shading::Modulated] {
+        let options = RenderOptions {
+            mode: Mode::Iso(iso),
+            shading,
+            // headsq's z axis runs from the crown down: turn the image upright.
+            view: View {
+                roll: 180.0,
+                zoom: 1.3,
+                ..View::default()
+            },
+            ..RenderOptions::default()
+        };
+        let (image, renderer) = render::render(&scene, &options, RenderBackend::Auto)?;
+        eprintln!("{shading:?}: drawn on the {renderer}");
+        panels.push((shading.label().to_string(), image));
+    }
+    figure::write_png(Path::new(&out), &figure::compose(&panels))?;
+    println!("{out}");
+    Ok(())
+}
