@@ -47,3 +47,24 @@ fn hash(i: usize, j: usize, k: usize) -> u64 {
     h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
     h ^ (h >> 32)
 }
+
+/// A u8 volume, 1 where `inside(i, j, k)` holds (voxel indices as f64) and 0 elsewhere.
+pub fn solid(dims: [usize; 3], inside: impl Fn(glam::DVec3) -> bool) -> Volume {
+    let v = positions(dims).map(|p| inside(p) as u8).collect();
+    Volume::from_samples(dims, Samples::U8(v)).expect("synthetic sizes are valid")
+}
+
+/// An f32 volume sampling `f(i, j, k)` (voxel indices as f64).
+pub fn field(dims: [usize; 3], f: impl Fn(glam::DVec3) -> f64) -> Volume {
+    let v = positions(dims).map(|p| f(p) as f32).collect();
+    Volume::from_samples(dims, Samples::F32(v)).expect("synthetic sizes are valid")
+}
+
+/// Voxel indices (i, j, k) as f64, x fastest.
+fn positions(dims: [usize; 3]) -> impl Iterator<Item = glam::DVec3> {
+    (0..dims[2]).flat_map(move |k| {
+        (0..dims[1]).flat_map(move |j| {
+            (0..dims[0]).map(move |i| glam::DVec3::new(i as f64, j as f64, k as f64))
+        })
+    })
+}

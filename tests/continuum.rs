@@ -2,19 +2,8 @@
 //! tolerance derived here from the geometry, not fitted to the output.
 
 use glam::DVec3;
-use vicinity::{DirectionSet, Occlusion, Params, Radius, Samples, Volume};
-
-fn solid(dims: [usize; 3], inside: impl Fn(DVec3) -> bool) -> Volume {
-    let mut v = Vec::with_capacity(dims.iter().product());
-    for k in 0..dims[2] {
-        for j in 0..dims[1] {
-            for i in 0..dims[0] {
-                v.push(inside(DVec3::new(i as f64, j as f64, k as f64)) as u8);
-            }
-        }
-    }
-    Volume::from_samples(dims, Samples::U8(v)).unwrap()
-}
+use vicinity::synthetic::solid;
+use vicinity::{DirectionSet, Occlusion, Params, Radius, Volume};
 
 fn light_at(volume: &Volume, params: &Params, q: [usize; 3]) -> f64 {
     let light = vicinity::compute(volume, params).unwrap();

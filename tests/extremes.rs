@@ -26,17 +26,7 @@ fn f32_bound(directions: usize) -> f64 {
 #[cfg(feature = "gpu")]
 fn gpu() -> Option<&'static vicinity::gpu::Gpu> {
     static GPU: std::sync::OnceLock<Option<vicinity::gpu::Gpu>> = std::sync::OnceLock::new();
-    GPU.get_or_init(|| match vicinity::gpu::Gpu::new(false) {
-        Ok(g) => Some(g),
-        Err(e) if std::env::var("CI").as_deref() == Ok("true") => {
-            panic!("CI=true but no GPU adapter: {e}")
-        }
-        Err(e) => {
-            eprintln!("SKIPPED (GPU part): {e}");
-            None
-        }
-    })
-    .as_ref()
+    GPU.get_or_init(common::gpu).as_ref()
 }
 
 /// The GPU's Ẽ, or None where no adapter (outside CI) or where lavapipe refuses a line too long

@@ -15,18 +15,7 @@ use vicinity::field::Field;
 use vicinity::gpu::{compute_values, Gpu, GpuOptions};
 use vicinity::{DirectionSet, Occlusion, Params, Radius, Samples, StepHeuristic, Volume};
 
-fn gpu() -> Option<Gpu> {
-    match Gpu::new(false) {
-        Ok(g) => Some(g),
-        Err(e) if std::env::var("CI").as_deref() == Ok("true") => {
-            panic!("CI=true but no GPU adapter: {e}")
-        }
-        Err(e) => {
-            eprintln!("SKIPPED: {e}");
-            None
-        }
-    }
-}
+use common::gpu;
 
 /// Runs both backends; returns the number of overflowed walks. Writes both volumes under
 /// target/test-artifacts/ on a mismatch.

@@ -2,23 +2,14 @@
 //! well and a flat face, and the GPU kernel against its CPU mirror on a real CT. With CI=true a
 //! missing GPU adapter is a failure, never a silent skip.
 
+mod common;
+
 use glam::DVec3;
 use vicinity::render::{
     cpu, figure, Frame, Image, Lighting, Mode, RenderOptions, Scene, Shading, View,
 };
-use vicinity::{Params, Radius, Samples, Volume};
-
-fn field(dims: [usize; 3], f: impl Fn(DVec3) -> f64) -> Volume {
-    let mut v = Vec::with_capacity(dims.iter().product());
-    for k in 0..dims[2] {
-        for j in 0..dims[1] {
-            for i in 0..dims[0] {
-                v.push(f(DVec3::new(i as f64, j as f64, k as f64)) as f32);
-            }
-        }
-    }
-    Volume::from_samples(dims, Samples::F32(v)).unwrap()
-}
+use vicinity::synthetic::field;
+use vicinity::{Params, Radius};
 
 fn options(mode: Mode, shading: Shading, view: View) -> RenderOptions {
     RenderOptions {
@@ -273,22 +264,10 @@ fn bad_options_are_refused() {
 
 #[cfg(feature = "gpu")]
 mod gpu {
+    use super::common::gpu;
     use super::*;
     use vicinity::gpu::Gpu;
     use vicinity::tf::TransferFunction;
-
-    fn gpu() -> Option<Gpu> {
-        match Gpu::new(false) {
-            Ok(g) => Some(g),
-            Err(e) if std::env::var("CI").as_deref() == Ok("true") => {
-                panic!("CI=true but no GPU adapter: {e}")
-            }
-            Err(e) => {
-                eprintln!("SKIPPED: {e}");
-                None
-            }
-        }
-    }
 
     /// Bounds between the renderers: the mean of |Δ| over all 8-bit channels below 1/255, and no
     /// channel off by more than 1/255. The kernel and its mirror run the same f32 operations; they

@@ -2,19 +2,15 @@
 //! forms falls as directions rise where direction sampling dominates, more directions take more
 //! time, the GPU agrees with the CPU within the f32 bound — and its files are what it says.
 
+mod common;
+
 use vicinity::report::{self, scenes, RealInput, ReportOptions, Row};
 use vicinity::{Backend, Occlusion, Params};
 
 fn backends() -> Vec<Backend> {
     #[cfg(feature = "gpu")]
-    {
-        match vicinity::gpu::Gpu::new(false) {
-            Ok(_) => return vec![Backend::Cpu, Backend::Gpu],
-            Err(e) if std::env::var("CI").as_deref() == Ok("true") => {
-                panic!("CI=true but no GPU adapter: {e}")
-            }
-            Err(e) => eprintln!("SKIPPED (GPU rows): {e}"),
-        }
+    if common::gpu().is_some() {
+        return vec![Backend::Cpu, Backend::Gpu];
     }
     vec![Backend::Cpu]
 }

@@ -10,7 +10,8 @@
 use glam::DVec3;
 
 use crate::params::{Occlusion, Params, Radius, StepHeuristic};
-use crate::volume::{Samples, Volume};
+use crate::synthetic::solid;
+use crate::volume::Volume;
 
 /// A scene: a volume, the parameters its closed form holds for, and (voxel, continuum Ẽ) probes.
 #[derive(Debug, Clone)]
@@ -24,18 +25,6 @@ pub struct Analytic {
     pub probes: Vec<(usize, f64)>,
     /// The closed form, in words, for the report.
     pub formula: &'static str,
-}
-
-fn solid(dims: [usize; 3], inside: impl Fn(DVec3) -> bool) -> Volume {
-    let mut v = Vec::with_capacity(dims.iter().product());
-    for k in 0..dims[2] {
-        for j in 0..dims[1] {
-            for i in 0..dims[0] {
-                v.push(inside(DVec3::new(i as f64, j as f64, k as f64)) as u8);
-            }
-        }
-    }
-    Volume::from_samples(dims, Samples::U8(v)).expect("scene sizes are valid")
 }
 
 /// Every scene: a well, a trench, a closed shell, and two tilted planes.

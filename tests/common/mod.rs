@@ -139,3 +139,19 @@ pub fn all_types(n: usize) -> Vec<Samples> {
         Samples::F64((0..n).map(|k| (i(k) as f64) * 1.1e100).collect()),
     ]
 }
+
+/// The test GPU (any adapter, lavapipe counts). With CI=true a missing adapter is a failure;
+/// elsewhere the GPU part of a test is skipped with a message.
+#[cfg(feature = "gpu")]
+pub fn gpu() -> Option<vicinity::gpu::Gpu> {
+    match vicinity::gpu::Gpu::new(false) {
+        Ok(g) => Some(g),
+        Err(e) if std::env::var("CI").as_deref() == Ok("true") => {
+            panic!("CI=true but no GPU adapter: {e}")
+        }
+        Err(e) => {
+            eprintln!("SKIPPED: {e}");
+            None
+        }
+    }
+}
