@@ -173,6 +173,51 @@ fn a_well_is_dark_at_the_bottom_in_vicinity_but_not_in_phong() {
     );
     // Modulated = Ẽ·k_d·N·L with N·L = 1 on both faces.
     assert!((m_bottom - v_bottom).abs() < 0.01 && (m_rim - v_rim).abs() < 0.01);
+
+    // Every model at once on the two faces, under the headlight (N·L = N·H = 1 on a face that
+    // looks up at the camera), with a specular term: the closed forms of SPEC §3.4 in terms of
+    // the vicinity panel's Ẽ. Tolerance 0.01: the faces' normals are exact up to f32 rounding.
+    let lighting = Lighting {
+        azimuth: 0.0,
+        elevation: 0.0,
+        k_e: 0.3,
+        k_d: 0.4,
+        k_s: 0.2,
+        shininess: 8.0,
+    };
+    let shaded = |shading| {
+        let o = RenderOptions {
+            lighting,
+            ..options(Mode::Iso(0.5), shading, view)
+        };
+        at(&render_cpu(&scene, &o))
+    };
+    for (e, phong, modulated, separate) in [
+        (
+            v_bottom,
+            shaded(Shading::Phong).0,
+            shaded(Shading::Modulated).0,
+            shaded(Shading::Separate).0,
+        ),
+        (
+            v_rim,
+            shaded(Shading::Phong).1,
+            shaded(Shading::Modulated).1,
+            shaded(Shading::Separate).1,
+        ),
+    ] {
+        assert!((phong - 0.6).abs() < 0.01, "phong {phong}");
+        let want = e * 0.4 + e.powf(8.0) * 0.2;
+        assert!(
+            (modulated - want).abs() < 0.01,
+            "modulated {modulated}, Ẽ {e}: {want}"
+        );
+        let want = 0.3 * e + 0.6;
+        assert!(
+            (separate - want).abs() < 0.01,
+            "separate {separate}, Ẽ {e}: {want}"
+        );
+    }
 }
 
 /// A half-space z ≤ h seen from above at an angle: Ẽ ≈ 1 over its whole face (at least
