@@ -699,6 +699,26 @@ fn report_writes_csv_markdown_and_plot() {
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("headsq (iso 1150)") && md.contains("RMS at 312"));
     assert!(png_size(&out.join("report.png")).0 > 0);
+    // Redrawn from the CSV alone: the same table rows.
+    let again = dir.path().join("again");
+    let o = vicinity(&[
+        "report",
+        "--replot",
+        out.join("report.csv").to_str().unwrap(),
+        "-o",
+        again.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = |md: &str| -> Vec<String> {
+        md.lines()
+            .filter(|l| l.starts_with("| ") && !l.starts_with("| scene"))
+            .map(String::from)
+            .collect()
+    };
+    let md2 = std::fs::read_to_string(again.join("report.md")).unwrap();
+    assert_eq!(table(&md), table(&md2));
+    let broken = dir.path().join("broken.csv");
+    std::fs::write(&broken, "header\n\"well\",continuum,tpu\n").unwrap();
     for (args, needle) in [
         (vec!["report", "--backends", "tpu"], "tpu"),
         (vec!["report", "--directions", "13"], "13"),
@@ -711,6 +731,10 @@ fn report_writes_csv_markdown_and_plot() {
         (
             vec!["report", &data("headsq.nrrd"), "--iso", "99999"],
             "no surface",
+        ),
+        (
+            vec!["report", "--replot", broken.to_str().unwrap()],
+            "line 2",
         ),
     ] {
         let r = vicinity(&args);

@@ -275,6 +275,51 @@ pub fn csv(rows: &[Row]) -> String {
     out
 }
 
+/// Reads rows back from [`csv`]'s output (to redraw a plot or a table without rerunning).
+pub fn parse_csv(text: &str) -> std::result::Result<Vec<Row>, String> {
+    let mut rows = Vec::new();
+    for (n, line) in text.lines().enumerate().skip(1) {
+        let bad = |what: &str| format!("line {}: {what}", n + 1);
+        // The scene is quoted and may hold commas; the other fields do not.
+        let rest = line
+            .strip_prefix('"')
+            .and_then(|l| l.split_once("\","))
+            .ok_or_else(|| bad("expected a quoted scene name"))?;
+        let f: Vec<&str> = rest.1.split(',').collect();
+        if f.len() != 11 {
+            return Err(bad("expected 12 fields"));
+        }
+        let num = |i: usize| f[i].parse::<f64>().map_err(|_| bad("expected a number"));
+        rows.push(Row {
+            scene: rest.0.to_string(),
+            reference: f[0].to_string(),
+            backend: match f[1] {
+                "cpu" => "cpu",
+                "gpu" => "gpu",
+                _ => return Err(bad("backend must be cpu or gpu")),
+            },
+            occlusion: match f[2] {
+                "partial" => Occlusion::Partial,
+                "binary" => Occlusion::Binary,
+                _ => return Err(bad("occlusion must be partial or binary")),
+            },
+            directions: num(3)? as usize,
+            variant: f[4].to_string(),
+            seconds: num(5)?,
+            voxels: num(6)? as usize,
+            rms: num(7)?,
+            p99: num(8)?,
+            max: num(9)?,
+            vs_cpu: if f[10].is_empty() {
+                None
+            } else {
+                Some(num(10)?)
+            },
+        });
+    }
+    Ok(rows)
+}
+
 /// A curve: rows of one scene, backend, occlusion and variant, by direction count.
 pub fn curves(rows: &[Row]) -> Vec<(String, Vec<&Row>)> {
     let mut out: Vec<(String, Vec<&Row>)> = Vec::new();
@@ -383,6 +428,27 @@ mod tests {
         assert_eq!(p99, 197.0 / 256.0);
         assert_eq!(max, 199.0 / 256.0);
         assert_eq!(errors(&[0.5], &[(0, 0.25)]), (0.25, 0.25, 0.25));
+    }
+
+    #[test]
+    fn csv_round_trips() {
+        let row = Row {
+            scene: "cthead.nrrd (iso 1500), a, b".into(),
+            reference: "cpu 10242".into(),
+            backend: "gpu",
+            occlusion: Occlusion::Binary,
+            directions: 642,
+            variant: "ring 4".into(),
+            seconds: 1.5,
+            voxels: 10,
+            rms: 0.25,
+            p99: 0.5,
+            max: 0.75,
+            vs_cpu: Some(1e-7),
+        };
+        let back = parse_csv(&csv(&[row.clone()])).unwrap();
+        assert_eq!(back, vec![row]);
+        assert!(parse_csv("h\nno quote,1").unwrap_err().contains("line 2"));
     }
 
     #[test]

@@ -143,7 +143,7 @@ fn panel(image: &mut RgbImage, x0: u32, y0: u32, title: &str, curves: &[&(String
             }
         }
         let legend = key
-            .split(" | ")
+            .split("; ")
             .nth(1)
             .unwrap_or(key)
             .replace(" default", "");

@@ -52,6 +52,28 @@ pub struct ReportArgs {
     /// Leave out real volumes (the built-in CT head included).
     #[arg(long)]
     no_volumes: bool,
+    /// Run nothing: redraw report.md and report.png in the output folder from a report.csv.
+    #[arg(long, value_name = "CSV")]
+    replot: Option<PathBuf>,
+}
+
+fn replot(csv: &std::path::Path, output: &std::path::Path) -> Result<(), Failure> {
+    let text =
+        std::fs::read_to_string(csv).map_err(|e| usage(format!("{}: {e}", csv.display())))?;
+    let rows = report::parse_csv(&text).map_err(|e| usage(format!("{}: {e}", csv.display())))?;
+    std::fs::create_dir_all(output).map_err(|e| Failure {
+        code: 1,
+        message: format!("{}: {e}", output.display()),
+    })?;
+    let header = format!("# vicinity report\n\nRedrawn from `{}`.", csv.display());
+    let md = output.join("report.md");
+    vicinity::io::write_atomic(&md, |w| {
+        w.write_all(report::markdown(&rows, &header).as_bytes())
+    })?;
+    let png = output.join("report.png");
+    vicinity::render::figure::write_png(&png, &report::plot::draw(&rows))?;
+    println!("{}\n{}", md.display(), png.display());
+    Ok(())
 }
 
 fn backends(args: &ReportArgs) -> Result<(Vec<Backend>, String), Failure> {
@@ -107,6 +129,9 @@ fn cpu_model() -> String {
 }
 
 pub fn report(args: ReportArgs) -> Result<(), Failure> {
+    if let Some(csv) = &args.replot {
+        return replot(csv, &args.output);
+    }
     let start = Instant::now();
     for &n in args.directions.iter().chain([&args.reference]) {
         vicinity::DirectionSet::icosphere(n)?;
