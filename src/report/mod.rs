@@ -446,7 +446,7 @@ mod tests {
             max: 0.75,
             vs_cpu: Some(1e-7),
         };
-        let back = parse_csv(&csv(&[row.clone()])).unwrap();
+        let back = parse_csv(&csv(std::slice::from_ref(&row))).unwrap();
         assert_eq!(back, vec![row]);
         assert!(parse_csv("h\nno quote,1").unwrap_err().contains("line 2"));
     }
