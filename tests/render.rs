@@ -257,6 +257,58 @@ fn a_flat_top_face_has_full_light() {
     );
 }
 
+/// Anisotropic spacing keeps the physical aspect: a ball of radius 15 mm sampled at
+/// 1 × 1.5 × 3 mm renders as a disc 30 mm across in both image directions, from the side and
+/// from above (a voxel-index aspect would make it 1.5 or 3 times taller than wide).
+#[test]
+fn anisotropic_spacing_keeps_the_aspect() {
+    let spacing = [1.0, 1.5, 3.0];
+    let dims = [40, 27, 14];
+    let centre = DVec3::new(19.5, 13.0 * 1.5, 6.5 * 3.0);
+    let samples = field(dims, |p| {
+        let q = DVec3::new(p.x * spacing[0], p.y * spacing[1], p.z * spacing[2]);
+        15.0 - (q - centre).length()
+    });
+    let volume = vicinity::Volume::new(
+        dims,
+        samples.samples().clone(),
+        vicinity::Geometry {
+            spacing,
+            ..vicinity::Geometry::default()
+        },
+    )
+    .unwrap();
+    let scene = Scene::new(&volume, None).unwrap();
+    for (azimuth, elevation) in [(0.0, 0.0), (90.0, 0.0), (0.0, 90.0)] {
+        let view = View {
+            azimuth,
+            elevation,
+            width: 120,
+            height: 120,
+            ..View::default()
+        };
+        // A green background tells a ray that missed from a hit lit at a grazing angle (black).
+        let o = RenderOptions {
+            background: [0.0, 1.0, 0.0],
+            ..options(Mode::Iso(0.0), Shading::Phong, view)
+        };
+        let image = render_cpu(&scene, &o);
+        let lit = |x: u32, y: u32| image.pixels[(y * 120 + x) as usize][1] != 1.0;
+        let columns = (0..120).filter(|&x| (0..120).any(|y| lit(x, y))).count();
+        let rows = (0..120).filter(|&y| (0..120).any(|x| lit(x, y))).count();
+        let path = artifact(&format!("aspect-{azimuth}-{elevation}"), &image);
+        // 30 mm across at 120 px per 2·33.77 mm: pixel centres within ±26.65 px of the
+        // centre, 54 of them. The interpolated field's silhouette lies up to ~0.1 mm inside the
+        // sphere, so a pixel whose centre is that close to the edge may drop on each side.
+        for (what, n) in [("columns", columns), ("rows", rows)] {
+            assert!(
+                (52..=54).contains(&n),
+                "view {azimuth},{elevation}: {n} {what}, not 54 ± 2 ({path})"
+            );
+        }
+    }
+}
+
 #[test]
 fn bad_options_are_refused() {
     let volume = field([4, 4, 4], |p| p.x);
