@@ -67,23 +67,12 @@ fn random_ranges(rng: &mut Rng, volume: &Volume) -> Vec<[f64; 2]> {
         .collect()
 }
 
-#[cfg(not(feature = "gpu"))]
+/// Whether the GPU backend can run here (with CI=true a missing adapter fails the test).
 fn gpu_available() -> bool {
+    #[cfg(feature = "gpu")]
+    return common::gpu().is_some();
+    #[cfg(not(feature = "gpu"))]
     false
-}
-
-#[cfg(feature = "gpu")]
-fn gpu_available() -> bool {
-    let ok = vicinity::gpu::Gpu::new(false).is_ok();
-    if !ok {
-        assert_ne!(
-            std::env::var("CI").as_deref(),
-            Ok("true"),
-            "CI=true but no GPU adapter"
-        );
-        eprintln!("SKIPPED: no GPU adapter");
-    }
-    ok
 }
 
 #[test]

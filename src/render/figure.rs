@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use super::{font, Image};
+use super::{font, quantize, Image};
 use crate::error::{Error, Result};
 use crate::volume::Volume;
 
@@ -76,7 +76,7 @@ pub fn slices(volume: &Volume, window: [f64; 2], height: u32) -> image::RgbImage
         } else {
             1.0
         };
-        quantize_unit(t)
+        quantize(t as f32)
     };
     // (caption, physical width, physical height, sampler over (u, v) in [0, 1]², v up).
     type Sampler<'a> = Box<dyn Fn(f64, f64) -> f64 + 'a>;
@@ -125,10 +125,6 @@ pub fn slices(volume: &Volume, window: [f64; 2], height: u32) -> image::RgbImage
         })
         .collect();
     compose(&panels)
-}
-
-fn quantize_unit(t: f64) -> u8 {
-    (t.clamp(0.0, 1.0) * 255.0).round() as u8
 }
 
 /// Images stacked top to bottom (each left-aligned on black).

@@ -239,18 +239,12 @@ impl Scene {
                 dims[0], dims[1], dims[2]
             )));
         }
+        volume.check_finite()?;
+        let (lo, hi) = volume
+            .samples()
+            .range()
+            .expect("a finite, non-empty volume has a range");
         let values = volume.samples().to_f64();
-        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-            let [nx, ny, _] = dims;
-            return Err(Error::NonFinite {
-                origin: None,
-                voxel: [i % nx, (i / nx) % ny, i / (nx * ny)],
-                value: values[i],
-            });
-        }
-        let (lo, hi) = values
-            .iter()
-            .fold((f64::MAX, -f64::MAX), |(lo, hi), &v| (lo.min(v), hi.max(v)));
         let scaled = values.iter().map(|&v| unit(v, lo, hi) as f32).collect();
         let light = match light {
             Some(l) if l.len() != values.len() => {

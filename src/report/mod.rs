@@ -206,15 +206,9 @@ pub fn run(
                     };
                     let (light, stats) =
                         compute_with_ring(case.volume, &dirs, &params, ring, &mut |_, _| {})?;
+                    let (rms, p99, max) = errors(&light.values, &case.probes);
                     let probe_values: Vec<f32> =
                         case.probes.iter().map(|&(i, _)| light.values[i]).collect();
-                    let local: Vec<(usize, f64)> = case
-                        .probes
-                        .iter()
-                        .enumerate()
-                        .map(|(k, &(_, want))| (k, want))
-                        .collect();
-                    let (rms, p99, max) = errors(&probe_values, &local);
                     let vs_cpu = match (&cpu_values, stats.backend) {
                         (Some(cpu), "gpu") => Some(
                             cpu.iter()

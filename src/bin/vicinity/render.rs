@@ -173,9 +173,10 @@ fn transfer_function(arg: &str, volume: &Volume) -> Result<TransferFunction, Fai
         )));
     }
     let mut values = volume.samples().to_f64();
-    values.sort_by(f64::total_cmp);
-    let p995 = values[((values.len() - 1) as f64 * 0.995) as usize];
-    let tf = presets::resolve(arg, values[0], p995).expect("a known preset");
+    let min = values.iter().copied().fold(f64::INFINITY, f64::min);
+    let rank = ((values.len() - 1) as f64 * 0.995) as usize;
+    let p995 = *values.select_nth_unstable_by(rank, f64::total_cmp).1;
+    let tf = presets::resolve(arg, min, p995).expect("a known preset");
     let points: Vec<String> = tf
         .points
         .iter()
@@ -185,13 +186,20 @@ fn transfer_function(arg: &str, volume: &Volume) -> Result<TransferFunction, Fai
     Ok(tf)
 }
 
+/// The voxels a view in `mode` samples.
+fn needed_for(mode: &Mode) -> Needed {
+    match mode {
+        Mode::Iso(v) => Needed::Values(vec![[*v, *v]]),
+        Mode::Volume(tf) => Needed::Values(tf.visible_ranges()),
+    }
+}
+
 /// The light volume for `volume`: read from `path` (checked against the volume), or computed
-/// for the values `mode` shows.
+/// with `params` (which say what the view needs).
 fn light_for(
     volume: &Volume,
     path: Option<&Path>,
-    mode: &Mode,
-    params: Params,
+    params: &Params,
 ) -> Result<(Vec<f32>, String), Failure> {
     if let Some(path) = path {
         let light = vicinity::io::read(path)?;
@@ -216,7 +224,7 @@ fn light_for(
             format!("read {}", path.display()),
         ));
     }
-    let (light, stats) = compute_with_stats(volume, &params_with(mode, &params))?;
+    let (light, stats) = compute_with_stats(volume, params)?;
     Ok((
         light.values,
         format!(
@@ -224,17 +232,6 @@ fn light_for(
             stats.backend, stats.seconds, stats.directions
         ),
     ))
-}
-
-fn params_with(mode: &Mode, params: &Params) -> Params {
-    let needed = match mode {
-        Mode::Iso(v) => Needed::Values(vec![[*v, *v]]),
-        Mode::Volume(tf) => Needed::Values(tf.visible_ranges()),
-    };
-    Params {
-        needed,
-        ..params.clone()
-    }
 }
 
 fn compute_with_stats(
@@ -300,8 +297,8 @@ pub fn render(args: RenderArgs) -> Result<(), Failure> {
     let start = Instant::now();
     let needs_light = args.shading != ShadingArg::Phong;
     let (light, how) = if needs_light {
-        let params = args.engine.params(Needed::All)?;
-        let (light, how) = light_for(&volume, args.light.as_deref(), &mode, params)?;
+        let params = args.engine.params(needed_for(&mode))?;
+        let (light, how) = light_for(&volume, args.light.as_deref(), &params)?;
         (Some(light), how)
     } else {
         (None, "not needed".into())
