@@ -6,8 +6,8 @@
 
 use std::path::Path;
 
-use vicinity::render::{self, figure, Mode, RenderBackend, RenderOptions, Scene, Shading, View};
-use vicinity::{Needed, Params};
+use vicinity::render::{figure, Mode, RenderOptions, Scene, Shading, View};
+use vicinity::{Backend, Engine, Needed, Params};
 
 fn main() -> Result<(), vicinity::Error> {
     let out = std::env::args().nth(1).unwrap_or_else(|| "bone.png".into());
@@ -20,7 +20,9 @@ fn main() -> Result<(), vicinity::Error> {
         needed: Needed::Values(vec![[iso, iso]]),
         ..Params::default()
     };
-    let light = vicinity::compute(&volume, &params)?;
+    // One engine computes and renders (a hardware GPU when there is one, else the CPU).
+    let engine = Engine::new(Backend::Auto)?;
+    let light = engine.compute(&volume, &params)?;
     let scene = Scene::new(&volume, Some(&light.values))?;
     let mut panels = Vec::new();
     for shading in [Shading::Vicinity, Shading::Phong, Shading::Modulated] {
@@ -35,8 +37,8 @@ fn main() -> Result<(), vicinity::Error> {
             },
             ..RenderOptions::default()
         };
-        let (image, renderer) = render::render(&scene, &options, RenderBackend::Auto)?;
-        eprintln!("{shading:?}: drawn on the {renderer}");
+        let image = engine.render(&scene, &options)?;
+        eprintln!("{shading:?}: drawn on the {}", engine.backend());
         panels.push((shading.label().to_string(), image));
     }
     figure::write_png(Path::new(&out), &figure::compose(&panels))?;

@@ -3,8 +3,8 @@
 //!
 //! `cargo run --release --example renderer_handoff [VOLUME.nrrd]`
 
-use vicinity::gpu::{compute_on_device, Gpu, LightFormat};
-use vicinity::{Backend, Params};
+use vicinity::gpu::{Gpu, LightFormat};
+use vicinity::{Engine, Needed, Params};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let path = std::env::args()
@@ -16,14 +16,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let renderer = Gpu::new(false)?;
     let (device, queue, info) = (renderer.device, renderer.queue, renderer.info);
 
-    // Hand them over; vicinity records its passes on them.
-    let gpu = Gpu::from_device(device, queue, info);
+    // Hand them over; vicinity records its passes on them and builds each pipeline once.
+    let engine = Engine::from_device(device, queue, info);
+    // Only the voxels a view of the bone surface samples (every other voxel holds 1).
     let params = Params {
         directions: 162,
-        backend: Backend::Gpu,
+        needed: Needed::Values(vec![[1150.0, 1150.0]]),
         ..Params::default()
     };
-    let out = compute_on_device(&gpu, &volume, &params, LightFormat::R16Float)?;
+    let out = engine.compute_on_device(&volume, &params, LightFormat::R16Float)?;
 
     // A renderer would now create a view and bind it next to its density texture:
     let _view = out
@@ -32,7 +33,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let size = out.texture.size();
     println!(
         "{path}: light volume on {} as a {}×{}×{} {:?} texture and {} bytes of f32 buffers ({} walks redone from global memory)",
-        gpu.adapter_description(),
+        engine.adapter().unwrap_or_default(),
         size.width,
         size.height,
         size.depth_or_array_layers,

@@ -1,5 +1,5 @@
 // vicinity.finalize: Ẽ = Σ L·c / Σ L_max·c per voxel, 1 where the denominator is 0 (SPEC Eq. 1).
-// The CPU mirror is `engine::ratio`. Dispatched once per chunk of the per-voxel arrays.
+// The CPU mirror is `cpu::finalize`. Dispatched once per chunk of the per-voxel arrays.
 
 @group(0) @binding(0) var<uniform> g: Globals;
 @group(0) @binding(1) var<storage, read> accum: array<f32>;

@@ -1,6 +1,6 @@
 // One invocation per pixel: an orthographic ray through the volume, finding an isosurface or
 // compositing through a transfer function, shaded with the light volume (§3.4). The CPU mirror
-// is `src/render/cpu.rs` (same functions, same f32 operations in the same order); the module
+// is `src/cpu/render.rs` (same functions, same f32 operations in the same order); the module
 // docs of `src/render/mod.rs` define what a ray does.
 //
 // No loop runs inside a sample: lavapipe ends an invocation's loops after 65 535 iterations in
@@ -238,11 +238,9 @@ fn trace(px: u32, py: u32) -> vec4<f32> {
     return vec4<f32>(colour + (1.0 - alpha) * P.background.xyz, 1.0);
 }
 
-// Keep in sync with `render::OPAQUE`.
-const OPAQUE: f32 = 0.99;
 
 @compute @workgroup_size(8, 8)
-fn render_main(@builtin(global_invocation_id) id: vec3<u32>) {
+fn render(@builtin(global_invocation_id) id: vec3<u32>) {
     if id.x >= P.width || id.y >= P.height {
         return;
     }

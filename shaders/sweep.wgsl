@@ -1,7 +1,9 @@
-// vicinity.sweep: one invocation per discrete line of one sweep (§3.3.2); the CPU mirror is
-// `sweep_line` in src/cpu/sweep.rs, which documents the walk. Each invocation walks its line in
-// both senses with a fixed-depth stack (a ring of DEPTH entries in private memory) and adds
-// L·cosθ and L_max·cosθ of every voxel it serves into `accum`.
+// vicinity.sweep: one invocation per discrete line of one sweep and one sense (§3.3.2); the CPU
+// mirror is `sweep_line` in src/cpu/sweep.rs, which documents the walk and walks both senses in
+// one call. Each sense is its own dispatch (`SweepParams.sense`), so two invocations never add
+// into one voxel at once. An invocation walks its line with a fixed-depth stack (a ring of DEPTH
+// entries in private memory) and adds L·cosθ and L_max·cosθ of every voxel it serves into
+// `accum`. FIXED_ONE, SKIP_NORMAL_ABOVE and OPAQUE are generated from the host's constants.
 //
 // Exactness when the ring is too small: the stack holds only entries within r, so a full ring
 // with every entry still in reach is the one case where an entry would be lost. The walk then
@@ -199,7 +201,7 @@ fn walk(l: Line, reverse: bool, limit: i32) -> i32 {
             }
             let idx = voxel(l, j);
             let c = idx / g.chunk_voxels;
-            if chunk_normal(c, 3u * (idx - c * g.chunk_voxels)) <= 1.5 {
+            if chunk_normal(c, 3u * (idx - c * g.chunk_voxels)) <= SKIP_NORMAL_ABOVE {
                 first = min(first, j);
                 last = j;
             }
@@ -259,7 +261,7 @@ fn walk(l: Line, reverse: bool, limit: i32) -> i32 {
         }
         let n = normal_of(idx);
         // SKIP_NORMAL (src/field.rs): a voxel whose light is not needed.
-        if subset() && n.x > 1.5 {
+        if subset() && n.x > SKIP_NORMAL_ABOVE {
             continue;
         }
         let flat = all(n == vec3<f32>(0.0));

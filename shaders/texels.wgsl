@@ -4,7 +4,7 @@
 
 @group(0) @binding(0) var<uniform> t: TexelParams;
 @group(0) @binding(1) var<storage, read> light: array<f32>;
-@group(0) @binding(2) var<storage, read_write> texels: array<u32>;
+@group(0) @binding(2) var<storage, read_write> packed: array<u32>;
 
 // IEEE binary16 bits of x, rounded to nearest even (pack2x16float needs a capability that not
 // every adapter has; Ẽ is finite and non-negative, so no NaN or infinity handling is needed
@@ -40,7 +40,7 @@ fn f16_bits(x: f32) -> u32 {
 }
 
 @compute @workgroup_size(64)
-fn texels_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+fn texels(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let w = gid.y * groups.x * 64u + gid.x;
     let rows = t.ny * t.nz;
     if w >= t.pitch_words * rows {
@@ -58,8 +58,8 @@ fn texels_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
         if x + 1u < t.nx {
             word = word | (f16_bits(light[base + x + 1u]) << 16u);
         }
-        texels[w] = word;
+        packed[w] = word;
     } else {
-        texels[w] = select(0u, bitcast<u32>(light[base + min(col, t.nx - 1u)]), col < t.nx);
+        packed[w] = select(0u, bitcast<u32>(light[base + min(col, t.nx - 1u)]), col < t.nx);
     }
 }

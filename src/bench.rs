@@ -5,8 +5,8 @@ use std::time::Instant;
 use glam::DVec3;
 
 use crate::cpu::oracle::Oracle;
+use crate::cpu::sweep::Sweeper;
 use crate::directions::DirectionSet;
-use crate::engine::Sweeper;
 use crate::error::Result;
 use crate::field::Field;
 use crate::params::Params;
@@ -23,8 +23,8 @@ pub fn spread_pairs(count: usize) -> Vec<DVec3> {
 
 /// Mean wall seconds per sweep over the given direction pairs.
 pub fn seconds_per_sweep(field: &Field, params: &Params, pairs: &[DVec3]) -> Result<f64> {
-    let radius = params.validate(field.voxel_width)?;
-    let sweeper = Sweeper::new(field, params, radius);
+    let resolved = params.resolve(field.spacing)?;
+    let sweeper = Sweeper::new(field, &resolved);
     let mut accum = vec![[0.0f64; 2]; field.len()];
     // One untimed sweep warms the caches and the thread pool.
     sweeper.sweep(pairs[0], &mut accum);
@@ -58,4 +58,57 @@ pub fn oracle_seconds_per_update(
     let seconds = start.elapsed().as_secs_f64();
     std::hint::black_box(sum);
     Ok(seconds / (voxels as f64 * directions.len() as f64))
+}
+
+/// GPU timings for `vicinity gpu-bench`, so the binary holds no wgpu code.
+#[cfg(feature = "gpu")]
+pub mod gpu {
+    use std::time::Instant;
+
+    use crate::directions::DirectionSet;
+    use crate::error::Result;
+    use crate::field::Field;
+    use crate::gpu::{compute_light, Gpu, GpuOptions};
+    use crate::params::Resolved;
+
+    /// Device-to-device copy bandwidth in bytes per second (read + write), over buffers of up to
+    /// `size` bytes (half the adapter's largest buffer at most).
+    pub fn copy_bandwidth(gpu: &Gpu, size: u64) -> Result<f64> {
+        let size =
+            size.min(gpu.device.limits().max_buffer_size / 2) & !(wgpu::COPY_BUFFER_ALIGNMENT - 1);
+        let make = |usage| crate::gpu::resources::empty(gpu, "vicinity.copy_bench", size, usage);
+        let src = make(wgpu::BufferUsages::COPY_SRC);
+        let dst = make(wgpu::BufferUsages::COPY_DST);
+        let run = |reps: u32| {
+            let mut enc = gpu.device.create_command_encoder(&Default::default());
+            for _ in 0..reps {
+                enc.copy_buffer_to_buffer(&src, 0, &dst, 0, size);
+            }
+            let start = Instant::now();
+            gpu.queue.submit([enc.finish()]);
+            gpu.wait().map(|_| start.elapsed().as_secs_f64())
+        };
+        run(1)?;
+        let reps = 8;
+        Ok(2.0 * size as f64 * reps as f64 / run(reps)?)
+    }
+
+    /// Wall seconds of one GPU run over `directions` until the device is idle, after a
+    /// 12-direction warm-up (pipeline compilation and first-touch allocation are not part of it).
+    pub fn run_seconds(
+        gpu: &Gpu,
+        field: &Field,
+        directions: &DirectionSet,
+        resolved: &Resolved,
+        options: GpuOptions,
+    ) -> Result<f64> {
+        let twelve = DirectionSet::icosphere(12)?;
+        compute_light(gpu, field, &twelve, resolved, options, &mut |_, _| {})?;
+        let start = Instant::now();
+        let light = compute_light(gpu, field, directions, resolved, options, &mut |_, _| {})?;
+        gpu.wait()?;
+        let seconds = start.elapsed().as_secs_f64();
+        drop(light);
+        Ok(seconds)
+    }
 }

@@ -7,7 +7,7 @@ use std::collections::HashMap;
 
 use glam::DVec3;
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, Setting, SETTING};
 
 /// Direction counts of icosphere levels 0..=5.
 pub const ICOSPHERE_COUNTS: [usize; 6] = [12, 42, 162, 642, 2562, 10242];
@@ -25,9 +25,11 @@ impl DirectionSet {
             .iter()
             .position(|&c| c == count)
             .ok_or_else(|| {
-                Error::InvalidParameter(format!(
-                    "--directions {count} is not an icosphere size; use one of {ICOSPHERE_COUNTS:?}"
-                ))
+                Error::setting(
+                    None,
+                    Setting::Directions,
+                    format!("{SETTING} {count} is not an icosphere size; use one of {ICOSPHERE_COUNTS:?}"),
+                )
             })?;
         Ok(DirectionSet::from_symmetric(&icosphere_vertices(level)))
     }

@@ -1,40 +1,34 @@
-//! Volume in, light volume out: the sweeps over all direction pairs and the final ratio (Eq. 1).
+//! Volume in, light volume out: the [`Engine`] that owns the backend (and, for the GPU, the
+//! device, queue and pipeline cache), runs the sweeps over all direction pairs and the final
+//! ratio (Eq. 1), and renders with the same device.
+//!
+//! One open policy serves every caller (compute, render, report, bench): [`Backend::Cpu`] is the
+//! CPU; [`Backend::Gpu`] is any adapter, lavapipe included, and an error without one;
+//! [`Backend::Auto`] is a hardware GPU, or the CPU with a warning when no hardware adapter exists
+//! (a software adapter is slower than the CPU path). Once an engine is open it never changes
+//! backend: a GPU failure (validation, out of memory, a lost device) is an [`Error::Gpu`], never
+//! a CPU result in its place.
 
 use std::time::Instant;
 
-use glam::DVec3;
-
-use crate::cpu::sweep::{sweep, Accum, SweepConsts};
 use crate::directions::DirectionSet;
-use crate::error::Result;
-use crate::field::{Field, Ranks};
-use crate::heuristic::StepTest;
-use crate::params::{Backend, Occlusion, Params};
+use crate::error::{Error, Result};
+use crate::field::Field;
+use crate::params::{Backend, Params, Resolved};
+use crate::render::{Frame, Image, RenderOptions, Scene};
 use crate::subset::{Needed, Subset};
-use crate::volume::{Geometry, Samples, Volume};
+use crate::volume::{LightVolume, Volume};
 
-/// Ẽ per voxel, in [0, 1], on the input's grid.
-#[derive(Debug, Clone, PartialEq)]
-pub struct LightVolume {
-    pub dims: [usize; 3],
-    pub geometry: Geometry,
-    pub values: Vec<f32>,
-}
-
-impl LightVolume {
-    /// The light volume as a float32 [`Volume`] with its input's geometry, ready for
-    /// [`crate::io::write`].
-    pub fn into_volume(self) -> Result<Volume> {
-        Volume::new(self.dims, Samples::F32(self.values), self.geometry)
-    }
-}
+#[cfg(feature = "gpu")]
+use std::sync::Arc;
 
 /// What a run did and how long it took.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunStats {
-    pub backend: &'static str,
-    /// The GPU adapter, for GPU runs.
-    pub adapter: Option<String>,
+    /// The backend that ran: `Cpu` or `Gpu`, never `Auto`.
+    pub backend: Backend,
+    /// GPU runs: the adapter and what the kernel did.
+    pub gpu: Option<GpuStats>,
     pub dims: [usize; 3],
     pub directions: usize,
     pub sweeps: usize,
@@ -44,14 +38,21 @@ pub struct RunStats {
     pub radius_voxels: f64,
     /// Wall time of the computation (normals, ranks, sweeps, ratio), excluding file I/O.
     pub seconds: f64,
-    /// GPU runs: line walks whose on-chip ring overflowed and were redone from global memory.
-    pub overflowed_lines: Option<u64>,
-    /// GPU runs: depth of the on-chip ring.
-    pub ring_depth: Option<u32>,
-    /// What a user should hear about (e.g. `auto` falling back to the CPU after a GPU failure).
+    /// What a user should hear about (e.g. `auto` running on the CPU for want of a GPU).
     pub warnings: Vec<String>,
     /// Runs limited to needed voxels ([`Needed::Values`]): what was computed.
     pub subset: Option<SubsetStats>,
+}
+
+/// What a GPU run reports besides its time.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct GpuStats {
+    /// "name (type, driver info)".
+    pub adapter: String,
+    /// Line walks whose on-chip ring overflowed and were redone from global memory.
+    pub overflowed_lines: u64,
+    /// Depth of the on-chip ring.
+    pub ring_depth: u32,
 }
 
 /// What a run limited to needed voxels left out.
@@ -76,19 +77,324 @@ impl RunStats {
     }
 }
 
-/// Computes the light volume of `volume` with the icosphere of `params.directions`.
+/// How one run differs from the default: another direction set, a forced GPU ring depth.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RunOptions<'a> {
+    /// Any symmetric direction set instead of the icosphere of `params.directions`.
+    pub directions: Option<&'a DirectionSet>,
+    /// Force the GPU's on-chip ring to this many entries (walks that need more are redone
+    /// exactly from global memory): a speed option, never an accuracy one. The CPU ignores it.
+    pub ring_depth: Option<u32>,
+}
+
+/// A backend, opened: computes light volumes and renders images.
+pub struct Engine {
+    /// `Cpu` or `Gpu`.
+    backend: Backend,
+    #[cfg(feature = "gpu")]
+    gpu: Option<Arc<crate::gpu::Gpu>>,
+    warnings: Vec<String>,
+}
+
+impl Engine {
+    /// The CPU engine.
+    pub fn cpu() -> Engine {
+        Engine {
+            backend: Backend::Cpu,
+            #[cfg(feature = "gpu")]
+            gpu: None,
+            warnings: Vec::new(),
+        }
+    }
+
+    /// Opens `choice` by the one policy of the module docs.
+    pub fn new(choice: Backend) -> Result<Engine> {
+        Engine::open(choice, false)
+    }
+
+    /// As [`Engine::new`]; with `software`, `Auto` also takes a software adapter (lavapipe) when
+    /// there is no hardware GPU (tests and reports use it to exercise the GPU path everywhere).
+    pub fn open(choice: Backend, software: bool) -> Result<Engine> {
+        match choice {
+            Backend::Cpu => Ok(Engine::cpu()),
+            #[cfg(feature = "gpu")]
+            Backend::Gpu => Ok(Engine::from_gpu(Arc::new(crate::gpu::Gpu::new(false)?))),
+            #[cfg(feature = "gpu")]
+            Backend::Auto => match crate::gpu::Gpu::new(!software) {
+                Ok(gpu) => Ok(Engine::from_gpu(Arc::new(gpu))),
+                Err(Error::BackendUnavailable(why)) => Ok(Engine {
+                    warnings: vec![format!("{why}; computing on the CPU")],
+                    ..Engine::cpu()
+                }),
+                Err(e) => Err(e),
+            },
+            #[cfg(not(feature = "gpu"))]
+            Backend::Gpu => Err(Error::BackendUnavailable(
+                "this build has no GPU backend (built without the `gpu` feature)".into(),
+            )),
+            #[cfg(not(feature = "gpu"))]
+            Backend::Auto => {
+                let _ = software;
+                Ok(Engine {
+                    warnings: vec![
+                        "this build has no GPU backend; computing on the CPU".to_string()
+                    ],
+                    ..Engine::cpu()
+                })
+            }
+        }
+    }
+
+    /// The engine for `choice` shared by the whole process (opening an adapter costs tens of
+    /// milliseconds and a device per call would rebuild every pipeline): what [`compute`] and
+    /// the command-line tool use.
+    pub fn shared(choice: Backend) -> Result<&'static Engine> {
+        use std::sync::OnceLock;
+        type Slot = OnceLock<std::result::Result<Engine, Error>>;
+        static SLOTS: [Slot; 3] = [OnceLock::new(), OnceLock::new(), OnceLock::new()];
+        let slot = match choice {
+            Backend::Auto => &SLOTS[0],
+            Backend::Cpu => &SLOTS[1],
+            Backend::Gpu => &SLOTS[2],
+        };
+        slot.get_or_init(|| Engine::new(choice))
+            .as_ref()
+            .map_err(|e| match e {
+                Error::Gpu(g) => Error::Gpu(g.clone()),
+                other => Error::BackendUnavailable(other.to_string()),
+            })
+    }
+
+    /// An engine on a GPU the caller opened or shares.
+    #[cfg(feature = "gpu")]
+    pub fn from_gpu(gpu: Arc<crate::gpu::Gpu>) -> Engine {
+        Engine {
+            backend: Backend::Gpu,
+            gpu: Some(gpu),
+            warnings: Vec::new(),
+        }
+    }
+
+    /// An engine on a renderer's own device and queue: light volumes computed there can stay
+    /// there ([`Engine::compute_on_device`]).
+    #[cfg(feature = "gpu")]
+    pub fn from_device(
+        device: wgpu::Device,
+        queue: wgpu::Queue,
+        info: wgpu::AdapterInfo,
+    ) -> Engine {
+        Engine::from_gpu(Arc::new(crate::gpu::Gpu::from_device(device, queue, info)))
+    }
+
+    /// `Cpu` or `Gpu`.
+    pub fn backend(&self) -> Backend {
+        self.backend
+    }
+
+    /// What opening the engine had to say (`auto` without a GPU).
+    pub fn warnings(&self) -> &[String] {
+        &self.warnings
+    }
+
+    /// The GPU, for GPU engines.
+    #[cfg(feature = "gpu")]
+    pub fn gpu(&self) -> Option<&crate::gpu::Gpu> {
+        self.gpu.as_deref()
+    }
+
+    /// The adapter's description, for GPU engines.
+    pub fn adapter(&self) -> Option<String> {
+        #[cfg(feature = "gpu")]
+        return self.gpu.as_ref().map(|g| g.adapter_description());
+        #[cfg(not(feature = "gpu"))]
+        None
+    }
+
+    /// Everything [`Engine::run`] would refuse about its inputs (parameters, direction count,
+    /// non-finite samples), checked without a device: a caller can refuse bad input before
+    /// opening one.
+    pub fn check(volume: &Volume, params: &Params) -> Result<()> {
+        DirectionSet::icosphere(params.directions)?;
+        params.resolve(volume.spacing())?;
+        volume.check_finite()
+    }
+
+    /// The light volume of `volume` (`params.backend` is not consulted: the engine is the
+    /// backend).
+    pub fn compute(&self, volume: &Volume, params: &Params) -> Result<LightVolume> {
+        self.run(volume, params, RunOptions::default(), &mut |_, _| {})
+            .map(|(light, _)| light)
+    }
+
+    /// As [`Engine::compute`], with `options`, calling `progress(done, total)` as sweeps finish,
+    /// and returning run statistics.
+    pub fn run(
+        &self,
+        volume: &Volume,
+        params: &Params,
+        options: RunOptions,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<(LightVolume, RunStats)> {
+        let owned;
+        let directions = match options.directions {
+            Some(d) => d,
+            None => {
+                owned = DirectionSet::icosphere(params.directions)?;
+                &owned
+            }
+        };
+        let start = Instant::now();
+        let prepared = Prepared::new(volume, params)?;
+        let mut stats = RunStats {
+            backend: self.backend,
+            gpu: None,
+            dims: volume.dims(),
+            directions: directions.len(),
+            sweeps: directions.pairs().len(),
+            radius: prepared.resolved.radius,
+            radius_voxels: prepared.resolved.radius_voxels(),
+            seconds: 0.0,
+            warnings: self.warnings.clone(),
+            subset: prepared.subset.clone(),
+        };
+        let (field, resolved) = (&prepared.field, &prepared.resolved);
+        let values = match self.gpu_handle() {
+            #[cfg(feature = "gpu")]
+            Some(gpu) => {
+                let gpu_options = crate::gpu::GpuOptions {
+                    ring_depth: options.ring_depth,
+                    ..Default::default()
+                };
+                let light = crate::gpu::compute_light(
+                    gpu,
+                    field,
+                    directions,
+                    resolved,
+                    gpu_options,
+                    progress,
+                )?;
+                stats.gpu = Some(GpuStats {
+                    adapter: gpu.adapter_description(),
+                    overflowed_lines: light.overflowed_walks,
+                    ring_depth: light.ring_depth,
+                });
+                let mut values = Vec::with_capacity(field.len());
+                for buffer in &light.buffers {
+                    let bytes = crate::gpu::read_buffer(gpu, buffer, 0, buffer.size())?;
+                    values.extend_from_slice(bytemuck::cast_slice(&bytes));
+                }
+                values
+            }
+            _ => crate::cpu::light(field, directions, resolved, progress),
+        };
+        stats.seconds = start.elapsed().as_secs_f64();
+        let light = LightVolume {
+            dims: volume.dims(),
+            geometry: volume.geometry.clone(),
+            values,
+        };
+        Ok((light, stats))
+    }
+
+    #[cfg(feature = "gpu")]
+    fn gpu_handle(&self) -> Option<&crate::gpu::Gpu> {
+        self.gpu.as_deref()
+    }
+
+    #[cfg(not(feature = "gpu"))]
+    fn gpu_handle(&self) -> Option<std::convert::Infallible> {
+        None
+    }
+
+    /// The library call for renderers: computes the light volume of `volume` on this engine's
+    /// GPU (which may be the renderer's own device, see [`Engine::from_device`]), honouring every
+    /// parameter (the needed subset included), and leaves it there as a buffer and a 3D texture
+    /// with no round trip through host memory. A CPU engine cannot: that is an error.
+    #[cfg(feature = "gpu")]
+    pub fn compute_on_device(
+        &self,
+        volume: &Volume,
+        params: &Params,
+        format: crate::gpu::LightFormat,
+    ) -> Result<crate::gpu::DeviceLight> {
+        let gpu = self.gpu().ok_or_else(|| {
+            Error::BackendUnavailable(
+                "a light texture needs a GPU engine, and this engine runs on the CPU".into(),
+            )
+        })?;
+        let directions = DirectionSet::icosphere(params.directions)?;
+        let prepared = Prepared::new(volume, params)?;
+        let light = crate::gpu::compute_light(
+            gpu,
+            &prepared.field,
+            &directions,
+            &prepared.resolved,
+            crate::gpu::GpuOptions::default(),
+            &mut |_, _| {},
+        )?;
+        let texture = crate::gpu::light_texture(gpu, &light, format)?;
+        Ok(crate::gpu::DeviceLight { light, texture })
+    }
+
+    /// Renders one image of `scene` on this engine's backend (the GPU kernel or its CPU mirror).
+    pub fn render(&self, scene: &Scene, options: &RenderOptions) -> Result<Image> {
+        let frame = Frame::new(scene, options)?;
+        match self.gpu_handle() {
+            #[cfg(feature = "gpu")]
+            Some(gpu) => crate::gpu::render::render(gpu, scene, &frame),
+            _ => Ok(crate::cpu::render::render(scene, &frame)),
+        }
+    }
+}
+
+/// A volume made ready for the sweeps of any backend: parameters resolved, ranks and normals,
+/// the needed subset applied.
+struct Prepared {
+    field: Field,
+    resolved: Resolved,
+    subset: Option<SubsetStats>,
+}
+
+impl Prepared {
+    fn new(volume: &Volume, params: &Params) -> Result<Prepared> {
+        let resolved = params.resolve(volume.spacing())?;
+        let mut field = Field::new(volume)?;
+        let subset = match &params.needed {
+            Needed::All => None,
+            Needed::Values(ranges) => {
+                let subset = Subset::new(volume, ranges);
+                let stats = SubsetStats {
+                    computed: subset.computed,
+                    skipped: volume.len() - subset.computed,
+                    bounds: subset.bounds,
+                    box_voxels: subset.box_voxels(),
+                    lowest: subset.lowest,
+                };
+                field.restrict(subset);
+                Some(stats)
+            }
+        };
+        Ok(Prepared {
+            field,
+            resolved,
+            subset,
+        })
+    }
+}
+
+/// Computes the light volume of `volume` with the icosphere of `params.directions`, on the
+/// process's shared engine for `params.backend`.
 pub fn compute(volume: &Volume, params: &Params) -> Result<LightVolume> {
     compute_with_progress(volume, params, &mut |_, _| {}).map(|(light, _)| light)
 }
 
-/// As [`compute`], calling `progress(done, total)` after each sweep, and returning run statistics.
+/// As [`compute`], calling `progress(done, total)` as sweeps finish, and returning run statistics.
 pub fn compute_with_progress(
     volume: &Volume,
     params: &Params,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<(LightVolume, RunStats)> {
-    let directions = DirectionSet::icosphere(params.directions)?;
-    compute_with_directions(volume, &directions, params, progress)
+    Engine::shared(params.backend)?.run(volume, params, RunOptions::default(), progress)
 }
 
 /// As [`compute_with_progress`] with any symmetric direction set (`params.directions` is ignored).
@@ -98,196 +404,9 @@ pub fn compute_with_directions(
     params: &Params,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<(LightVolume, RunStats)> {
-    compute_with_ring(volume, directions, params, None, progress)
-}
-
-/// As [`compute_with_directions`], forcing the GPU's on-chip ring to `ring_depth` entries (walks
-/// that need more are redone exactly from global memory): a speed option, never an accuracy one.
-/// None sizes the ring from r; the CPU ignores it.
-pub fn compute_with_ring(
-    volume: &Volume,
-    directions: &DirectionSet,
-    params: &Params,
-    ring_depth: Option<u32>,
-    progress: &mut dyn FnMut(usize, usize),
-) -> Result<(LightVolume, RunStats)> {
-    let w = volume
-        .spacing()
-        .iter()
-        .copied()
-        .fold(f64::INFINITY, f64::min);
-    let radius = params.validate(w)?;
-    #[cfg(not(feature = "gpu"))]
-    let _ = ring_depth; // only the GPU has a ring
-    let start = Instant::now();
-    let mut field = Field::new(volume)?;
-    let subset = match &params.needed {
-        Needed::All => None,
-        Needed::Values(ranges) => {
-            let subset = Subset::new(volume, ranges);
-            let stats = SubsetStats {
-                computed: subset.computed,
-                skipped: volume.len() - subset.computed,
-                bounds: subset.bounds,
-                box_voxels: subset.box_voxels(),
-                lowest: subset.lowest,
-            };
-            field.restrict(subset);
-            Some(stats)
-        }
+    let options = RunOptions {
+        directions: Some(directions),
+        ..Default::default()
     };
-    let mut stats = RunStats {
-        backend: "cpu",
-        adapter: None,
-        dims: volume.dims(),
-        directions: directions.len(),
-        sweeps: directions.pairs().len(),
-        radius,
-        radius_voxels: radius / w,
-        seconds: 0.0,
-        overflowed_lines: None,
-        ring_depth: None,
-        warnings: Vec::new(),
-        subset,
-    };
-    let values = match open_gpu(params.backend)? {
-        #[cfg(feature = "gpu")]
-        Some(gpu) => {
-            let run = crate::gpu::compute_values(
-                gpu,
-                &field,
-                directions,
-                params,
-                radius,
-                crate::gpu::GpuOptions {
-                    ring_depth,
-                    ..Default::default()
-                },
-            );
-            match run {
-                Ok((values, light)) => {
-                    progress(directions.pairs().len(), directions.pairs().len());
-                    stats.backend = "gpu";
-                    stats.adapter = Some(gpu.adapter_description());
-                    stats.overflowed_lines = Some(light.overflowed_walks);
-                    stats.ring_depth = Some(light.ring_depth);
-                    values
-                }
-                Err(e) if params.backend == Backend::Auto => {
-                    stats
-                        .warnings
-                        .push(format!("{e}; computing on the CPU instead"));
-                    accumulate(&field, directions, params, radius, progress)
-                }
-                Err(e) => return Err(e),
-            }
-        }
-        _ => accumulate(&field, directions, params, radius, progress),
-    };
-    stats.seconds = start.elapsed().as_secs_f64();
-    Ok((
-        LightVolume {
-            dims: volume.dims(),
-            geometry: volume.geometry.clone(),
-            values,
-        },
-        stats,
-    ))
-}
-
-#[cfg(feature = "gpu")]
-type OpenGpu = Option<&'static crate::gpu::Gpu>;
-#[cfg(not(feature = "gpu"))]
-type OpenGpu = Option<std::convert::Infallible>;
-
-/// The GPU for a backend choice: `Gpu` needs an adapter (lavapipe counts); `Auto` takes a
-/// hardware GPU when there is one (on a software rasteriser the CPU path is faster). Opening an
-/// adapter costs tens of milliseconds, so each kind is opened once per process and shared.
-pub(crate) fn open_gpu(backend: Backend) -> Result<OpenGpu> {
-    #[cfg(feature = "gpu")]
-    {
-        use std::sync::OnceLock;
-        static ANY: OnceLock<std::result::Result<crate::gpu::Gpu, String>> = OnceLock::new();
-        static HARDWARE: OnceLock<Option<crate::gpu::Gpu>> = OnceLock::new();
-        match backend {
-            Backend::Cpu => Ok(None),
-            Backend::Gpu => ANY
-                .get_or_init(|| crate::gpu::Gpu::new(false).map_err(|e| e.to_string()))
-                .as_ref()
-                .map(Some)
-                .map_err(|e| crate::error::Error::BackendUnavailable(e.clone())),
-            Backend::Auto => Ok(HARDWARE
-                .get_or_init(|| crate::gpu::Gpu::new(true).ok())
-                .as_ref()),
-        }
-    }
-    #[cfg(not(feature = "gpu"))]
-    match backend {
-        Backend::Cpu | Backend::Auto => Ok(None),
-        Backend::Gpu => Err(crate::error::Error::BackendUnavailable(
-            "this build has no GPU backend (built without the `gpu` feature)".into(),
-        )),
-    }
-}
-
-/// All sweeps on the CPU, then Ẽ = Σ L·c / Σ L_max·c (1 where the denominator is 0).
-pub fn accumulate(
-    field: &Field,
-    directions: &DirectionSet,
-    params: &Params,
-    radius: f64,
-    progress: &mut dyn FnMut(usize, usize),
-) -> Vec<f32> {
-    let sweeper = Sweeper::new(field, params, radius);
-    let mut accum = vec![[0.0f64; 2]; field.len()];
-    let total = directions.pairs().len();
-    for (i, &w) in directions.pairs().iter().enumerate() {
-        sweeper.sweep(w, &mut accum);
-        progress(i + 1, total);
-    }
-    accum.iter().map(|&a| ratio(a)).collect()
-}
-
-/// Runs single sweeps on the CPU (one direction pair each) over a prepared field.
-pub struct Sweeper<'a> {
-    field: &'a Field,
-    occlusion: Occlusion,
-    radius: f64,
-    step_test: Option<StepTest>,
-}
-
-impl<'a> Sweeper<'a> {
-    pub fn new(field: &'a Field, params: &Params, radius: f64) -> Self {
-        Sweeper {
-            field,
-            occlusion: params.occlusion,
-            radius,
-            step_test: params
-                .step_heuristic
-                .map(|h| StepTest::new(h, field.spacing, field.voxel_width)),
-        }
-    }
-
-    /// Adds the sweep of the pair ±w into `accum` (Σ L·c, Σ L_max·c per voxel).
-    pub fn sweep(&self, w: DVec3, accum: &mut [Accum]) {
-        let field = self.field;
-        let lines = field.lines(w);
-        let mut consts =
-            SweepConsts::new(&lines, self.occlusion, self.radius, self.step_test.as_ref());
-        consts.floor = field.floor;
-        match &field.ranks {
-            Ranks::U8(r) => sweep(&consts, r, field, accum),
-            Ranks::U16(r) => sweep(&consts, r, field, accum),
-            Ranks::U32(r) => sweep(&consts, r, field, accum),
-        }
-    }
-}
-
-/// Ẽ from the two sums: in [0, 1], never NaN.
-pub fn ratio([num, den]: Accum) -> f32 {
-    if den > 0.0 {
-        (num / den).clamp(0.0, 1.0) as f32
-    } else {
-        1.0
-    }
+    Engine::shared(params.backend)?.run(volume, params, options, progress)
 }

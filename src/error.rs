@@ -15,7 +15,7 @@ pub enum Error {
         source: std::io::Error,
     },
     /// The file was read but its contents are malformed, inconsistent or unsupported.
-    #[error("{}: {message}", path.display())]
+    #[error("{}: {}", path.display(), library_names(message))]
     Format { path: PathBuf, message: String },
     /// A voxel holds NaN or an infinity; vicinity shading needs an order on every value.
     #[error("{}non-finite value {value} at voxel ({}, {}, {})", origin_prefix(origin), voxel[0], voxel[1], voxel[2])]
@@ -26,14 +26,97 @@ pub enum Error {
         value: f64,
     },
     /// A parameter is out of its range.
-    #[error("invalid parameter: {0}")]
+    #[error("invalid parameter: {}", library_names(.0))]
     InvalidParameter(String),
     /// The volume itself is unusable (empty, too large, samples not matching the sizes).
     #[error("invalid volume: {0}")]
     InvalidVolume(String),
-    /// The requested backend cannot run here.
+    /// The requested backend cannot run here (no adapter, a build without it).
     #[error("backend unavailable: {0}")]
     BackendUnavailable(String),
+    /// The GPU backend failed while running: never turned into a CPU result behind the caller's
+    /// back, whatever the backend choice.
+    #[error("GPU {0}")]
+    Gpu(#[from] GpuError),
+}
+
+/// How a GPU run failed. Messages name the adapter's limit or wgpu's words; they name no CLI flag
+/// (the command-line tool adds its own hint).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum GpuError {
+    /// wgpu rejected a shader, pipeline, binding or command: a bug in vicinity (or in the
+    /// driver), not in the input.
+    #[error("validation error: {0}")]
+    Validation(String),
+    /// The device could not allocate what the run needs.
+    #[error("out of memory: {0}")]
+    OutOfMemory(String),
+    /// The device was lost or stopped answering.
+    #[error("device lost: {0}")]
+    Lost(String),
+    /// The run needs more than this adapter allows (bindings, binding sizes, loop iterations).
+    #[error("limit exceeded: {0}")]
+    Limit(String),
+    /// Any other error wgpu reported.
+    #[error("error: {0}")]
+    Other(String),
+}
+
+/// The choices a caller makes (a frame, a series, the direction count) that a `Format` or
+/// `InvalidParameter` message can name: the message holds the setting's [`Setting::marker`];
+/// `Display` writes the library's name for it and the command-line tool its flag
+/// ([`Error::naming`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Setting {
+    /// `io::ReadOptions::frame`.
+    Frame,
+    /// `io::ReadOptions::series`.
+    Series,
+    /// `Params::directions`.
+    Directions,
+    /// The layout of a headerless file (`io::raw::RawSpec`).
+    RawLayout,
+}
+
+impl Setting {
+    pub const ALL: [Setting; 4] = [
+        Setting::Frame,
+        Setting::Series,
+        Setting::Directions,
+        Setting::RawLayout,
+    ];
+
+    /// What a message holds where it names this setting.
+    pub fn marker(self) -> &'static str {
+        match self {
+            Setting::Frame => "{setting:frame}",
+            Setting::Series => "{setting:series}",
+            Setting::Directions => "{setting:directions}",
+            Setting::RawLayout => "{setting:raw}",
+        }
+    }
+
+    pub fn library_name(self) -> &'static str {
+        match self {
+            Setting::Frame => "ReadOptions.frame",
+            Setting::Series => "ReadOptions.series",
+            Setting::Directions => "Params.directions",
+            Setting::RawLayout => "a RawSpec (io::raw::read)",
+        }
+    }
+}
+
+/// `message` with every setting marker replaced by `name(setting)`.
+fn named(message: &str, name: impl Fn(Setting) -> &'static str) -> String {
+    Setting::ALL
+        .iter()
+        .fold(message.to_string(), |m, &s| m.replace(s.marker(), name(s)))
+}
+
+fn library_names(message: &str) -> String {
+    named(message, Setting::library_name)
 }
 
 fn origin_prefix(origin: &Option<PathBuf>) -> String {
@@ -58,6 +141,32 @@ impl Error {
         }
     }
 
+    /// A `Format` error about a file (or, without one, an `InvalidParameter`) whose `message`
+    /// names `setting` by its marker wherever it holds [`SETTING`].
+    pub(crate) fn setting(
+        path: Option<&std::path::Path>,
+        setting: Setting,
+        message: String,
+    ) -> Self {
+        let message = message.replace(SETTING, setting.marker());
+        match path {
+            Some(path) => Error::format(path, message),
+            None => Error::InvalidParameter(message),
+        }
+    }
+
+    /// The message with each setting named by `name` (the CLI's flags) instead of the library's
+    /// names; otherwise as `Display` writes it.
+    pub fn naming(&self, name: impl Fn(Setting) -> &'static str + Copy) -> String {
+        match self {
+            Error::Format { path, message } => {
+                format!("{}: {}", path.display(), named(message, name))
+            }
+            Error::InvalidParameter(m) => format!("invalid parameter: {}", named(m, name)),
+            other => other.to_string(),
+        }
+    }
+
     /// Attaches the file a volume was read from to an error that lacks it.
     pub fn with_origin(self, path: &std::path::Path) -> Self {
         match self {
@@ -74,5 +183,8 @@ impl Error {
         }
     }
 }
+
+/// Where a message passed to `Error::setting` names its setting.
+pub(crate) const SETTING: &str = "{setting}";
 
 pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -50,6 +50,10 @@ pub struct Field {
 /// keeps Ẽ = 1. Unit normals never have a component of 2.
 pub const SKIP_NORMAL: [f32; 3] = [2.0, 0.0, 0.0];
 
+/// The test for [`SKIP_NORMAL`] in the GPU kernel: an x component above this (midway between a
+/// unit normal's largest, 1, and SKIP_NORMAL's 2, so no rounding can cross it).
+pub const SKIP_NORMAL_ABOVE: f32 = 1.5;
+
 impl Field {
     /// Ranks and normals of a volume; refuses non-finite samples.
     pub fn new(volume: &Volume) -> Result<Field> {

@@ -17,7 +17,24 @@
 //! All sums stay below 2³¹. The test differs from the real-number one only when a quantity lies
 //! within about 2⁻¹³·D of its threshold; then it is still the same on every backend.
 
-use crate::params::StepHeuristic;
+/// The step heuristic of §3.3.2 (Fig. 6): a denser voxel v close to u and close to u's tangent
+/// plane does not block u.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepHeuristic {
+    /// Largest |P(v) − P(u)| that can be excused, in voxel widths (paper: 3).
+    pub distance: f64,
+    /// Largest |N(u)·(P(v) − P(u))| that can be excused, in voxel widths (paper: 1.5).
+    pub tangent: f64,
+}
+
+impl Default for StepHeuristic {
+    fn default() -> Self {
+        StepHeuristic {
+            distance: 3.0,
+            tangent: 1.5,
+        }
+    }
+}
 
 /// Fixed-point one: 2¹⁴.
 pub const ONE: i32 = 1 << 14;

@@ -6,15 +6,20 @@
 //! least as dense (§3.3). One light volume serves every isosurface at once. The semantics are
 //! pinned down in the project's SPEC and summarised in the README.
 //!
-//! Backends: the exact CPU sweep (`cpu::sweep`, checked against the brute-force `cpu::oracle`)
-//! and, with the default `gpu` feature, wgpu compute kernels (`gpu`, checked against the CPU
-//! sweep), which can also hand a renderer its light volume as a 3D texture on its own device.
+//! An [`Engine`] owns the backend: the exact CPU sweep (`cpu::sweep`, checked against the
+//! brute-force `cpu::oracle`) or, with the default `gpu` feature, wgpu compute kernels (`gpu`,
+//! checked against the CPU sweep), which can also hand a renderer its light volume as a 3D
+//! texture on the renderer's own device ([`Engine::from_device`]). Each GPU kernel has a CPU
+//! mirror of the same name under `cpu`.
 //!
 //! ```no_run
-//! use vicinity::{io, Params};
+//! use vicinity::{io, Backend, Engine, Params};
 //! let volume = io::read(std::path::Path::new("data/headsq.nrrd"))?;
-//! let light = vicinity::compute(&volume, &Params::default())?;
+//! let engine = Engine::new(Backend::Auto)?;
+//! let light = engine.compute(&volume, &Params::default())?;
 //! io::nrrd::write(std::path::Path::new("light.nrrd"), &light, true)?;
+//! // Or, on the process's shared engine for `params.backend`:
+//! let light = vicinity::compute(&volume, &Params::default())?;
 //! # Ok::<(), vicinity::Error>(())
 //! ```
 
@@ -38,8 +43,11 @@ pub mod tf;
 pub mod volume;
 
 pub use directions::DirectionSet;
-pub use engine::{compute, compute_with_directions, compute_with_progress, LightVolume, RunStats};
-pub use error::{Error, Result};
-pub use params::{Backend, Occlusion, Params, Radius, StepHeuristic};
+pub use engine::{
+    compute, compute_with_directions, compute_with_progress, Engine, GpuStats, RunOptions,
+    RunStats, SubsetStats,
+};
+pub use error::{Error, GpuError, Result};
+pub use params::{Backend, Occlusion, Params, Radius, Resolved, StepHeuristic};
 pub use subset::Needed;
-pub use volume::{Geometry, Samples, ScalarType, Volume};
+pub use volume::{Geometry, LightVolume, Samples, ScalarType, Volume};

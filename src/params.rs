@@ -1,6 +1,8 @@
 //! Run parameters: plain structs with public fields and defaults matching the CLI.
 
 use crate::error::{Error, Result};
+pub use crate::heuristic::StepHeuristic;
+use crate::heuristic::StepTest;
 
 /// How the light arriving along one direction is measured (§3.2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -37,32 +39,106 @@ impl Radius {
     }
 }
 
-/// Which engine computes the light volume.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+/// Which engine computes (and renders) the light volume: the one backend choice of the library,
+/// the CLI's `--backend` and `--backends`. A run reports the backend that ran it as `Cpu` or
+/// `Gpu`, never `Auto`. How a choice opens a device is [`crate::Engine::new`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 pub enum Backend {
-    /// A hardware GPU when there is one, else the CPU.
+    /// A hardware GPU when there is one, else the CPU (software adapters such as lavapipe are
+    /// slower than the CPU path and are not chosen).
     #[default]
     Auto,
     Cpu,
+    /// Any GPU adapter, lavapipe included; an error when there is none.
     Gpu,
 }
 
-/// The step heuristic of §3.3.2 (Fig. 6): a denser voxel v close to u and close to u's tangent
-/// plane does not block u.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct StepHeuristic {
-    /// Largest |P(v) − P(u)| that can be excused, in voxel widths (paper: 3).
-    pub distance: f64,
-    /// Largest |N(u)·(P(v) − P(u))| that can be excused, in voxel widths (paper: 1.5).
-    pub tangent: f64,
+impl Backend {
+    /// The names `FromStr` accepts, in declaration order.
+    pub const NAMES: [&'static str; 3] = ["auto", "cpu", "gpu"];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Backend::Auto => "auto",
+            Backend::Cpu => "cpu",
+            Backend::Gpu => "gpu",
+        }
+    }
 }
 
-impl Default for StepHeuristic {
-    fn default() -> Self {
-        StepHeuristic {
-            distance: 3.0,
-            tangent: 1.5,
+impl std::fmt::Display for Backend {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.name())
+    }
+}
+
+impl std::str::FromStr for Backend {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Backend> {
+        match s {
+            "auto" => Ok(Backend::Auto),
+            "cpu" => Ok(Backend::Cpu),
+            "gpu" => Ok(Backend::Gpu),
+            other => Err(Error::InvalidParameter(format!(
+                "backend {other:?}: expected auto, cpu or gpu"
+            ))),
         }
+    }
+}
+
+impl Occlusion {
+    pub const NAMES: [&'static str; 2] = ["partial", "binary"];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Occlusion::Partial => "partial",
+            Occlusion::Binary => "binary",
+        }
+    }
+}
+
+impl std::str::FromStr for Occlusion {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Occlusion> {
+        match s {
+            "partial" => Ok(Occlusion::Partial),
+            "binary" => Ok(Occlusion::Binary),
+            other => Err(Error::InvalidParameter(format!(
+                "occlusion {other:?}: expected partial or binary"
+            ))),
+        }
+    }
+}
+
+impl std::fmt::Display for Radius {
+    /// As [`FromStr`](std::str::FromStr) reads it: `100` or `40mm`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Radius::Voxels(v) => f.pad(&v.to_string()),
+            Radius::Physical(r) => f.pad(&format!("{r}mm")),
+        }
+    }
+}
+
+impl std::str::FromStr for Radius {
+    type Err = Error;
+    /// `100` (voxel widths) or `40mm` (physical).
+    fn from_str(s: &str) -> Result<Radius> {
+        let s = s.trim();
+        let (number, physical) = match s.strip_suffix("mm") {
+            Some(n) => (n.trim(), true),
+            None => (s, false),
+        };
+        let v: f64 = number.parse().map_err(|_| {
+            Error::InvalidParameter(format!(
+                "radius {s:?}: expected a number of voxel widths (100) or a length in mm (40mm)"
+            ))
+        })?;
+        Ok(if physical {
+            Radius::Physical(v)
+        } else {
+            Radius::Voxels(v)
+        })
     }
 }
 
@@ -97,6 +173,21 @@ impl Default for Params {
 pub const MAX_STEP_DISTANCE: f64 = 64.0;
 
 impl Params {
+    /// Checks every parameter and resolves what depends on the grid (r in physical units, the
+    /// integer step test): what the sweeps of every backend read.
+    pub fn resolve(&self, spacing: [f64; 3]) -> Result<Resolved> {
+        let voxel_width = spacing.iter().copied().fold(f64::INFINITY, f64::min);
+        let radius = self.validate(voxel_width)?;
+        Ok(Resolved {
+            occlusion: self.occlusion,
+            radius,
+            voxel_width,
+            step_test: self
+                .step_heuristic
+                .map(|h| StepTest::new(h, spacing, voxel_width)),
+        })
+    }
+
     /// Checks ranges that do not depend on the volume; returns r in physical units.
     pub fn validate(&self, voxel_width: f64) -> Result<f64> {
         let r = self.radius.physical(voxel_width);
@@ -122,5 +213,73 @@ impl Params {
             }
         }
         Ok(r)
+    }
+}
+
+/// Parameters checked and resolved for one grid by [`Params::resolve`]: everything a sweep reads
+/// besides the field and the direction, so nothing travels beside it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Resolved {
+    pub occlusion: Occlusion,
+    /// r in physical units.
+    pub radius: f64,
+    /// w = min(spacing).
+    pub voxel_width: f64,
+    /// The integer step test for this grid; None without the heuristic.
+    pub step_test: Option<StepTest>,
+}
+
+impl Resolved {
+    /// r in voxel widths.
+    pub fn radius_voxels(&self) -> f64 {
+        self.radius / self.voxel_width
+    }
+
+    /// R for a sweep whose line advances `step` per voxel: see [`reach_steps`].
+    pub fn reach(&self, step: f64) -> usize {
+        reach_steps(self.radius, step)
+    }
+
+    /// K, the heuristic window of a sweep along dominant axis `axis` (0 without the heuristic).
+    pub fn lag(&self, axis: usize) -> usize {
+        self.step_test.as_ref().map_or(0, |t| t.window[axis])
+    }
+}
+
+/// The largest k ≥ 0 with k·λ ≤ r, evaluated exactly as SPEC's comparison d_b ≤ r.
+pub fn reach_steps(radius: f64, step: f64) -> usize {
+    let mut k = (radius / step).floor().max(0.0) as usize;
+    while k > 0 && k as f64 * step > radius {
+        k -= 1;
+    }
+    while (k + 1) as f64 * step <= radius {
+        k += 1;
+    }
+    k
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reach_is_the_exact_floor() {
+        assert_eq!(reach_steps(100.0, 1.0), 100);
+        assert_eq!(reach_steps(0.5, 1.0), 0);
+        assert_eq!(reach_steps(0.3, 0.1), 2); // 3·0.1 = 0.30000000000000004 > 0.3
+        assert_eq!(reach_steps(3.0 * 0.1, 0.1), 3);
+    }
+
+    #[test]
+    fn names_round_trip() {
+        for name in Backend::NAMES {
+            assert_eq!(name.parse::<Backend>().unwrap().name(), name);
+        }
+        for name in Occlusion::NAMES {
+            assert_eq!(name.parse::<Occlusion>().unwrap().name(), name);
+        }
+        assert_eq!("40mm".parse::<Radius>().unwrap(), Radius::Physical(40.0));
+        assert_eq!("100".parse::<Radius>().unwrap(), Radius::Voxels(100.0));
+        assert!("tpu".parse::<Backend>().is_err() && "x".parse::<Radius>().is_err());
     }
 }

@@ -27,6 +27,22 @@ pub enum Needed {
 }
 
 impl Needed {
+    /// What views of the value `ranges`, of isosurfaces at `isos` and through a transfer
+    /// function's visible ranges need together; [`Needed::All`] when none is given.
+    pub fn of_views(ranges: &[[f64; 2]], isos: &[f64], tf: &[[f64; 2]]) -> Needed {
+        let all: Vec<[f64; 2]> = ranges
+            .iter()
+            .copied()
+            .chain(isos.iter().map(|&v| [v, v]))
+            .chain(tf.iter().copied())
+            .collect();
+        if all.is_empty() {
+            Needed::All
+        } else {
+            Needed::Values(all)
+        }
+    }
+
     /// Refuses empty, reversed or non-finite ranges.
     pub fn validate(&self) -> Result<()> {
         if let Needed::Values(ranges) = self {
@@ -44,6 +60,19 @@ impl Needed {
             }
         }
         Ok(())
+    }
+}
+
+/// A value range written `LO..HI` with LO ≤ HI (e.g. `300..3000`).
+pub fn parse_range(s: &str) -> Result<[f64; 2]> {
+    let parsed = s
+        .split_once("..")
+        .and_then(|(lo, hi)| Some([lo.trim().parse().ok()?, hi.trim().parse().ok()?]));
+    match parsed {
+        Some([lo, hi]) if lo <= hi => Ok([lo, hi]),
+        _ => Err(Error::InvalidParameter(format!(
+            "value range {s:?}: expected LO..HI with LO ≤ HI (e.g. 300..3000)"
+        ))),
     }
 }
 

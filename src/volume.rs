@@ -316,3 +316,51 @@ fn check_spacing(spacing: [f64; 3]) -> Result<()> {
         )))
     }
 }
+
+/// Ẽ per voxel, in [0, 1], on the input's grid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LightVolume {
+    pub dims: [usize; 3],
+    pub geometry: Geometry,
+    pub values: Vec<f32>,
+}
+
+impl LightVolume {
+    /// The light volume as a float32 [`Volume`] with its input's geometry, ready for
+    /// [`crate::io::write`].
+    pub fn into_volume(self) -> Result<Volume> {
+        Volume::new(self.dims, Samples::F32(self.values), self.geometry)
+    }
+
+    /// A light volume read back from a file (`origin`, named in errors) for a volume of sizes
+    /// `dims`: refused unless the sizes match and every value lies in [0, 1].
+    pub fn from_volume(
+        volume: Volume,
+        origin: &std::path::Path,
+        dims: [usize; 3],
+    ) -> Result<LightVolume> {
+        if volume.dims() != dims {
+            let [a, b, c] = volume.dims();
+            let [x, y, z] = dims;
+            return Err(Error::format(
+                origin,
+                format!("light volume is {a}×{b}×{c} but the volume is {x}×{y}×{z}"),
+            ));
+        }
+        let values = volume.samples().to_f64();
+        if let Some(i) = values.iter().position(|v| !(0.0..=1.0).contains(v)) {
+            return Err(Error::format(
+                origin,
+                format!(
+                    "value {} at voxel {i} is not a light value in [0, 1]",
+                    values[i]
+                ),
+            ));
+        }
+        Ok(LightVolume {
+            dims,
+            geometry: volume.geometry.clone(),
+            values: values.iter().map(|&v| v as f32).collect(),
+        })
+    }
+}

@@ -163,7 +163,7 @@ fn malformed_dicom_series_are_refused_naming_the_slice() {
             "two series",
             "I500",
             Box::new(move |b| patch(b, uid_tail, b"23067202722091553971")),
-            "--series",
+            "ReadOptions.series",
         ),
     ];
     for (what, file, edit, needle) in cases {

@@ -35,14 +35,9 @@ fn gpu() -> Option<&'static vicinity::gpu::Gpu> {
 fn gpu_values(volume: &Volume, dirs: &DirectionSet, params: &Params) -> Option<Vec<f32>> {
     let gpu = gpu()?;
     let field = Field::new(volume).unwrap();
-    let w = volume
-        .spacing()
-        .iter()
-        .copied()
-        .fold(f64::INFINITY, f64::min);
-    let radius = params.validate(w).unwrap();
+    let resolved = params.resolve(volume.spacing()).unwrap();
     let options = vicinity::gpu::GpuOptions::default();
-    match vicinity::gpu::compute_values(gpu, &field, dirs, params, radius, options) {
+    match vicinity::gpu::compute_values(gpu, &field, dirs, &resolved, options) {
         Ok((values, _)) => Some(values),
         Err(e) if e.to_string().contains("loop iterations") => None,
         Err(e) => panic!("GPU failed: {e}"),

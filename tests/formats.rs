@@ -257,7 +257,10 @@ fn four_d_series_need_a_frame_and_give_the_chosen_one() {
     std::fs::write(&nii, &b).unwrap();
     for p in [&plain, &packed, &nii] {
         let err = io::read(p).unwrap_err().to_string();
-        assert!(err.contains("3 frames") && err.contains("--frame"), "{err}");
+        assert!(
+            err.contains("3 frames") && err.contains("ReadOptions.frame"),
+            "{err}"
+        );
         for k in 0..3u8 {
             let opts = ReadOptions {
                 frame: Some(k as usize),
@@ -271,7 +274,10 @@ fn four_d_series_need_a_frame_and_give_the_chosen_one() {
             ..ReadOptions::default()
         };
         let err = io::read_with(p, &opts).unwrap_err().to_string();
-        assert!(err.contains("--frame 3") && err.contains("0 to 2"), "{err}");
+        assert!(
+            err.contains("ReadOptions.frame 3") && err.contains("0 to 2"),
+            "{err}"
+        );
     }
     // A 3-D file takes --frame 0 and refuses --frame 1; NRRD refuses --frame at all.
     let flat = dir.path().join("flat.nii");

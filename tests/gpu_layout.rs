@@ -5,27 +5,75 @@
 use std::mem::{offset_of, size_of};
 
 use naga::valid::{Capabilities, ValidationFlags, Validator};
-use vicinity::gpu::layout::{shader_source, Globals, SweepParams, TexelParams};
+use vicinity::gpu::layout::{shader_source, Globals, Kernel, SweepParams, TexelParams};
 use vicinity::render::RenderParams;
 
-fn module(kernel: &str, depth: u32, chunks: u32) -> naga::Module {
+fn module(kernel: Kernel, depth: u32, chunks: u32) -> naga::Module {
     let source = shader_source(kernel, depth, chunks);
     let module = naga::front::wgsl::parse_str(&source)
-        .unwrap_or_else(|e| panic!("{kernel}: {}", e.emit_to_string(&source)));
+        .unwrap_or_else(|e| panic!("{kernel:?}: {}", e.emit_to_string(&source)));
     Validator::new(ValidationFlags::all(), Capabilities::default())
         .validate(&module)
-        .unwrap_or_else(|e| panic!("{kernel}: {}", e.emit_to_string(&source)));
+        .unwrap_or_else(|e| panic!("{kernel:?}: {}", e.emit_to_string(&source)));
     module
 }
 
 #[test]
 fn every_kernel_validates() {
     for (depth, chunks) in [(1, 1), (7, 3), (64, 9)] {
-        module("sweep", depth, chunks);
+        module(Kernel::Sweep, depth, chunks);
     }
-    module("finalize", 1, 0);
-    module("texels", 1, 0);
-    module("render", 1, 0);
+    module(Kernel::Finalize, 1, 0);
+    module(Kernel::Texels, 1, 0);
+    module(Kernel::Render, 1, 0);
+}
+
+/// One name per kernel: its one entry point is named as the kernel (and so as its file, its
+/// pipeline label `vicinity.NAME`, its host module `gpu::NAME` and its CPU mirror `cpu::NAME`).
+#[test]
+fn each_kernel_has_one_entry_point_of_its_name() {
+    for kernel in Kernel::ALL {
+        let m = module(kernel, 4, 2);
+        let names: Vec<&str> = m.entry_points.iter().map(|e| e.name.as_str()).collect();
+        assert_eq!(names, vec![kernel.name()], "{kernel:?}");
+    }
+}
+
+/// The value of the WGSL constant `name` in `module`.
+fn constant(module: &naga::Module, name: &str) -> naga::Literal {
+    let (_, c) = module
+        .constants
+        .iter()
+        .find(|(_, c)| c.name.as_deref() == Some(name))
+        .unwrap_or_else(|| panic!("no WGSL constant {name}"));
+    match module.global_expressions[c.init] {
+        naga::Expression::Literal(l) => l,
+        ref other => panic!("{name} is {other:?}, not a literal"),
+    }
+}
+
+/// The constants the kernels share with the host are the host's, read back from naga's module
+/// of every kernel that uses them.
+#[test]
+fn shared_constants_match_the_host() {
+    for kernel in Kernel::ALL {
+        let m = module(kernel, 4, 2);
+        assert_eq!(
+            constant(&m, "FIXED_ONE"),
+            naga::Literal::I32(vicinity::heuristic::ONE)
+        );
+        assert_eq!(
+            constant(&m, "SKIP_NORMAL_ABOVE"),
+            naga::Literal::F32(vicinity::field::SKIP_NORMAL_ABOVE)
+        );
+        assert_eq!(
+            constant(&m, "OPAQUE"),
+            naga::Literal::F32(vicinity::render::OPAQUE)
+        );
+    }
+    // The marker test separates SKIP_NORMAL from every unit normal.
+    let skip = vicinity::field::SKIP_NORMAL[0];
+    assert!(1.0 < vicinity::field::SKIP_NORMAL_ABOVE && vicinity::field::SKIP_NORMAL_ABOVE < skip);
 }
 
 /// (name, offset) of each Rust field, in declaration order.
@@ -54,7 +102,7 @@ fn check_struct(module: &naga::Module, name: &str, size: usize, fields: Vec<(&st
 
 #[test]
 fn rust_structs_match_the_wgsl_layout() {
-    let m = module("sweep", 4, 2);
+    let m = module(Kernel::Sweep, 4, 2);
     check_struct(
         &m,
         "Globals",
@@ -67,24 +115,18 @@ fn rust_structs_match_the_wgsl_layout() {
         size_of::<SweepParams>(),
         fields!(SweepParams: omega_x, omega_y, omega_z, step, radius, reach, lag, axis, other0, other1, key_count0, key_count1, key_min0, key_min1, stride0, stride1, table_offset, n_a, range_offset0, range_offset1, line_count, sense, span_offset0, span_offset1),
     );
-    let m = module("texels", 1, 0);
+    let m = module(Kernel::Texels, 1, 0);
     check_struct(
         &m,
         "TexelParams",
         size_of::<TexelParams>(),
         fields!(TexelParams: nx, ny, nz, pitch_words, half, _pad0, _pad1, _pad2),
     );
-    let m = module("render", 1, 0);
+    let m = module(Kernel::Render, 1, 0);
     check_struct(
         &m,
         "RenderParams",
         size_of::<RenderParams>(),
         fields!(RenderParams: width, height, mode, shading, nx, ny, nz, max_steps, spacing, extent, plane, right, up, forward, light, coeffs, background, surface),
     );
-    // The kernel's constant mirrors the host's.
-    let source = shader_source("render", 1, 0);
-    assert!(source.contains(&format!(
-        "const OPAQUE: f32 = {};",
-        vicinity::render::OPAQUE
-    )));
 }

@@ -38,8 +38,8 @@ fn check(
     )
     .unwrap();
     let field = Field::new(volume).unwrap();
-    let radius = params.validate(field.voxel_width).unwrap();
-    let (values, light) = compute_values(gpu, &field, dirs, params, radius, options).unwrap();
+    let resolved = params.resolve(field.spacing).unwrap();
+    let (values, light) = compute_values(gpu, &field, dirs, &resolved, options).unwrap();
     let worst = cpu
         .values
         .iter()
@@ -200,8 +200,10 @@ fn real_scans_match_the_cpu() {
 /// to half-precision rounding, ≤ 2⁻¹¹ relative, in R16Float), read back here only to check it.
 #[test]
 fn texture_hand_off_holds_the_light_volume() {
-    use vicinity::gpu::{compute_on_device, read_buffer, LightFormat};
+    use vicinity::gpu::{read_buffer, LightFormat};
     let Some(gpu) = gpu() else { return };
+    let engine = vicinity::Engine::from_gpu(std::sync::Arc::new(gpu));
+    let gpu = engine.gpu().unwrap();
     let volume = vicinity::synthetic::phantom(21);
     let params = Params {
         directions: 42,
@@ -217,7 +219,7 @@ fn texture_hand_off_holds_the_light_volume() {
     )
     .unwrap();
     for format in [LightFormat::R32Float, LightFormat::R16Float] {
-        let out = compute_on_device(&gpu, &volume, &params, format).unwrap();
+        let out = engine.compute_on_device(&volume, &params, format).unwrap();
         let [nx, ny, nz] = volume.dims().map(|d| d as u32);
         let texel = if format == LightFormat::R16Float {
             2
@@ -245,9 +247,9 @@ fn texture_hand_off_holds_the_light_volume() {
             out.texture.size(),
         );
         gpu.queue.submit([enc.finish()]);
-        let bytes = read_buffer(&gpu, &staging, 0, (pitch * ny * nz) as u64).unwrap();
+        let bytes = read_buffer(gpu, &staging, 0, (pitch * ny * nz) as u64).unwrap();
         let buffer: Vec<f32> = bytemuck::cast_slice(
-            &read_buffer(&gpu, &out.light.buffers[0], 0, 4 * volume.len() as u64).unwrap(),
+            &read_buffer(gpu, &out.light.buffers[0], 0, 4 * volume.len() as u64).unwrap(),
         )
         .to_vec();
         for (i, (&want, &cpu_value)) in buffer.iter().zip(&cpu.values).enumerate() {
@@ -297,15 +299,15 @@ fn split_bindings_give_the_unsplit_result() {
     };
     for (volume, slices) in [(vicinity::synthetic::phantom(24), 10usize), (u8_volume, 5)] {
         let field = Field::new(&volume).unwrap();
-        let radius = params.validate(field.voxel_width).unwrap();
+        let resolved = params.resolve(field.spacing).unwrap();
         let slice = volume.dims()[0] * volume.dims()[1];
         let (whole, one) =
-            compute_values(&gpu, &field, &dirs, &params, radius, GpuOptions::default()).unwrap();
+            compute_values(&gpu, &field, &dirs, &resolved, GpuOptions::default()).unwrap();
         let options = GpuOptions {
             max_binding_bytes: Some(12 * (slice * slices) as u64),
             ..GpuOptions::default()
         };
-        let (split, many) = compute_values(&gpu, &field, &dirs, &params, radius, options).unwrap();
+        let (split, many) = compute_values(&gpu, &field, &dirs, &resolved, options).unwrap();
         assert_eq!(one.buffers.len(), 1);
         assert_eq!(
             many.buffers.len(),
@@ -396,12 +398,14 @@ fn overlong_lines_fail_clearly_on_lavapipe_and_match_elsewhere() {
         ..Params::default()
     };
     let field = Field::new(&volume).unwrap();
-    match compute_values(&gpu, &field, &dirs, &params, 10.0, GpuOptions::default()) {
+    let resolved = params.resolve(field.spacing).unwrap();
+    match compute_values(&gpu, &field, &dirs, &resolved, GpuOptions::default()) {
         Err(e) => {
             assert_eq!(gpu.info.device_type, wgpu::DeviceType::Cpu, "{e}");
+            // A typed limit error (the CLI adds "use --backend cpu"; the library names no flag).
             assert!(
-                e.to_string().contains("loop iterations")
-                    && e.to_string().contains("--backend cpu"),
+                matches!(e, vicinity::Error::Gpu(vicinity::GpuError::Limit(_)))
+                    && e.to_string().contains("loop iterations"),
                 "{e}"
             );
         }

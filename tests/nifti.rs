@@ -224,7 +224,7 @@ fn malformed_nifti_is_refused_with_the_file_named() {
         (
             "series.nii",
             [series, vec![0u8; 144]].concat(),
-            "a 4-D series of 3 frames: choose one with --frame",
+            "a 4-D series of 3 frames: choose one with ReadOptions.frame",
         ),
         (
             "negative.nii",

@@ -5,9 +5,7 @@
 mod common;
 
 use glam::DVec3;
-use vicinity::render::{
-    cpu, figure, Frame, Image, Lighting, Mode, RenderOptions, Scene, Shading, View,
-};
+use vicinity::render::{figure, Frame, Image, Lighting, Mode, RenderOptions, Scene, Shading, View};
 use vicinity::synthetic::field;
 use vicinity::{Params, Radius};
 
@@ -28,7 +26,7 @@ fn options(mode: Mode, shading: Shading, view: View) -> RenderOptions {
 }
 
 fn render_cpu(scene: &Scene, options: &RenderOptions) -> Image {
-    cpu::render(scene, &Frame::new(scene, options).unwrap())
+    vicinity::cpu::render::render(scene, &Frame::new(scene, options).unwrap())
 }
 
 fn grey(image: &Image, x: u32, y: u32) -> f32 {
@@ -375,7 +373,7 @@ mod gpu {
 
     fn compare(gpu: &Gpu, name: &str, scene: &Scene, options: &RenderOptions) -> (f64, u8, f64) {
         let frame = Frame::new(scene, options).unwrap();
-        let a = cpu::render(scene, &frame);
+        let a = vicinity::cpu::render::render(scene, &frame);
         let b = vicinity::gpu::render::render(gpu, scene, &frame).unwrap();
         let (qa, qb) = (a.to_rgb8(), b.to_rgb8());
         let diffs: Vec<u8> = qa.iter().zip(&qb).map(|(x, y)| x.abs_diff(*y)).collect();

@@ -4,7 +4,7 @@
 
 mod common;
 
-use vicinity::report::{self, scenes, RealInput, ReportOptions, Row};
+use vicinity::report::{self, scenes, RealInput, ReportOptions, Row, Variant};
 use vicinity::{Backend, Occlusion, Params};
 
 fn backends() -> Vec<Backend> {
@@ -15,9 +15,9 @@ fn backends() -> Vec<Backend> {
     vec![Backend::Cpu]
 }
 
-fn rows_of<'a>(rows: &'a [Row], scene: &str, backend: &str) -> Vec<&'a Row> {
+fn rows_of<'a>(rows: &'a [Row], scene: &str, backend: Backend) -> Vec<&'a Row> {
     rows.iter()
-        .filter(|r| r.scene == scene && r.backend == backend && r.variant == "default")
+        .filter(|r| r.scene == scene && r.backend == backend && r.variant == Variant::Default)
         .collect()
 }
 
@@ -35,7 +35,7 @@ fn error_falls_and_time_rises_with_directions_on_the_analytic_scenes() {
     let analytic = vec![scenes::well(), scenes::trench(), scenes::shell()];
     let rows = report::run(&analytic, &[], &options, &mut |_| {}).unwrap();
     for scene in ["well", "trench"] {
-        let cpu = rows_of(&rows, scene, "cpu");
+        let cpu = rows_of(&rows, scene, Backend::Cpu);
         assert_eq!(cpu.len(), 4);
         let (first, last) = (cpu[0], cpu[3]);
         eprintln!(
@@ -58,7 +58,7 @@ fn error_falls_and_time_rises_with_directions_on_the_analytic_scenes() {
     }
     // The GPU (f32 sums) equals the CPU (f64) within (2N + 7.5)·2⁻²⁴ at every probe, whatever
     // its ring depth; the ring is a speed option, never an accuracy one.
-    for r in rows.iter().filter(|r| r.backend == "gpu") {
+    for r in rows.iter().filter(|r| r.backend == Backend::Gpu) {
         let bound = (2.0 * r.directions as f64 + 7.5) * 2f64.powi(-24);
         assert!(r.vs_cpu.unwrap() <= bound, "{r:?}");
     }

@@ -301,13 +301,13 @@ fn specialised_and_generic_gpu_kernels_agree_bit_for_bit() {
         if case >= 3 {
             field.restrict(Subset::new(&volume, &random_ranges(&mut rng, &volume)));
         }
-        let radius = params.validate(field.voxel_width).unwrap();
+        let resolved = params.resolve(field.spacing).unwrap();
         let run = |generic| {
             let options = GpuOptions {
                 generic,
                 ..GpuOptions::default()
             };
-            compute_values(&gpu, &field, &dirs, &params, radius, options)
+            compute_values(&gpu, &field, &dirs, &resolved, options)
                 .unwrap()
                 .0
         };

@@ -65,8 +65,6 @@ struct SweepParams {
     span_offset1: u32,
 }
 
-const FIXED_ONE: i32 = 16384;
-
 // Texel packing for the 3D texture hand-off (vicinity.texels).
 struct TexelParams {
     nx: u32,

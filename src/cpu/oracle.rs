@@ -36,17 +36,15 @@ impl<'a> Oracle<'a> {
         directions: &DirectionSet,
         params: &Params,
     ) -> Result<Oracle<'a>> {
-        let radius = params.validate(field.voxel_width)?;
+        let resolved = params.resolve(field.spacing)?;
         Ok(Oracle {
             volume,
             values: volume.samples().to_f64(),
             field,
             directions: directions.all(),
-            occlusion: params.occlusion,
-            radius,
-            step_test: params
-                .step_heuristic
-                .map(|h| StepTest::new(h, field.spacing, field.voxel_width)),
+            occlusion: resolved.occlusion,
+            radius: resolved.radius,
+            step_test: resolved.step_test,
         })
     }
 

@@ -1,5 +1,5 @@
 //! The CPU sweep (§3.3.2): one call of `sweep_line` per discrete line, in parallel over lines,
-//! shaped like the GPU kernel `shaders/sweep.wgsl` will be (one invocation per line).
+//! shaped like the GPU kernel `shaders/sweep.wgsl` (one invocation per line and sense).
 //!
 //! ## The walk
 //! A line's voxels are numbered p = 0..m in the sense being served. The blocker of u = p is the
@@ -20,14 +20,42 @@
 //! than R − K entries (the bound the GPU's fixed-depth stack is sized by) nor more entries than
 //! the line has distinct values.
 //!
-//! Both senses of the line are walked in turn, serving ω and −ω of the pair.
+//! Both senses of the line are walked in turn by one call, serving ω and −ω of the pair (the GPU
+//! walks each sense in its own dispatch, so two invocations never add into one voxel at once).
 
 use rayon::prelude::*;
 
-use crate::field::{Field, SKIP_NORMAL};
+use glam::DVec3;
+
+use crate::field::{Field, Ranks, SKIP_NORMAL};
 use crate::heuristic::{quantize_normal, StepTest};
 use crate::lines::LineSet;
-use crate::params::Occlusion;
+use crate::params::{Occlusion, Resolved};
+
+/// Runs single sweeps on the CPU (one direction pair each) over a prepared field.
+pub struct Sweeper<'a> {
+    field: &'a Field,
+    resolved: &'a Resolved,
+}
+
+impl<'a> Sweeper<'a> {
+    pub fn new(field: &'a Field, resolved: &'a Resolved) -> Self {
+        Sweeper { field, resolved }
+    }
+
+    /// Adds the sweep of the pair ±w into `accum` (Σ L·c, Σ L_max·c per voxel).
+    pub fn sweep(&self, w: DVec3, accum: &mut [Accum]) {
+        let field = self.field;
+        let lines = field.lines(w);
+        let mut consts = SweepConsts::new(&lines, self.resolved);
+        consts.floor = field.floor;
+        match &field.ranks {
+            Ranks::U8(r) => sweep(&consts, r, field, accum),
+            Ranks::U16(r) => sweep(&consts, r, field, accum),
+            Ranks::U32(r) => sweep(&consts, r, field, accum),
+        }
+    }
+}
 
 /// Per-sweep constants.
 #[derive(Debug, Clone)]
@@ -49,13 +77,9 @@ pub struct SweepConsts<'a> {
 }
 
 impl<'a> SweepConsts<'a> {
-    pub fn new(
-        lines: &'a LineSet,
-        occlusion: Occlusion,
-        radius: f64,
-        step_test: Option<&'a StepTest>,
-    ) -> Self {
-        let lag = step_test.map_or(0, |h| h.window[lines.axis]);
+    pub fn new(lines: &'a LineSet, resolved: &'a Resolved) -> Self {
+        let step_test = resolved.step_test.as_ref();
+        let lag = resolved.lag(lines.axis);
         let n_a = lines.base_index.len();
         let near = match step_test {
             Some(test) => (0..n_a)
@@ -70,27 +94,15 @@ impl<'a> SweepConsts<'a> {
         };
         SweepConsts {
             lines,
-            occlusion,
-            radius,
-            reach: reach_steps(radius, lines.step),
+            occlusion: resolved.occlusion,
+            radius: resolved.radius,
+            reach: resolved.reach(lines.step),
             step_test,
             lag,
             floor: 0,
             near,
         }
     }
-}
-
-/// The largest k ≥ 0 with k·λ ≤ r, evaluated exactly as SPEC's comparison d_b ≤ r.
-pub fn reach_steps(radius: f64, step: f64) -> usize {
-    let mut k = (radius / step).floor().max(0.0) as usize;
-    while k > 0 && k as f64 * step > radius {
-        k -= 1;
-    }
-    while (k + 1) as f64 * step <= radius {
-        k += 1;
-    }
-    k
 }
 
 /// Rank types: u8, u16 or u32.
@@ -307,17 +319,4 @@ pub fn displacement(lines: &LineSet, tu: u32, tv: u32) -> [i32; 3] {
         d[lines.others[s]] = lines.offsets[s][tv] - lines.offsets[s][tu];
     }
     d
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn reach_is_the_exact_floor() {
-        assert_eq!(reach_steps(100.0, 1.0), 100);
-        assert_eq!(reach_steps(0.5, 1.0), 0);
-        assert_eq!(reach_steps(0.3, 0.1), 2); // 3·0.1 = 0.30000000000000004 > 0.3
-        assert_eq!(reach_steps(3.0 * 0.1, 0.1), 3);
-    }
 }

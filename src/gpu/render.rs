@@ -1,10 +1,10 @@
-//! The GPU renderer: `shaders/render.wgsl`, one invocation per pixel, writing linear RGBA to a
-//! storage buffer that is read back. Its CPU mirror is `render::cpu`.
+//! Host of `shaders/render.wgsl` (`vicinity.render`): one invocation per pixel, writing linear
+//! RGBA to a storage buffer that is read back. Its CPU mirror is `cpu::render`.
 
-use wgpu::util::DeviceExt;
-
-use super::{bind, gpu_error, read_buffer, Gpu};
-use crate::error::{Error, Result};
+use super::device::{Gpu, PipelineKey, Scopes};
+use super::layout::Kernel;
+use super::resources::{bind, empty, read_buffer, storage, uniform};
+use crate::error::{GpuError, Result};
 use crate::render::{Frame, Image, Scene};
 
 /// Renders `frame` of `scene` on `gpu`.
@@ -15,24 +15,35 @@ pub fn render(gpu: &Gpu, scene: &Scene, frame: &Frame) -> Result<Image> {
     let limit = device.limits().max_storage_buffer_binding_size;
     let volume_bytes = 4 * scene.values.len() as u64;
     if volume_bytes > limit || 16 * pixels > limit {
-        return Err(Error::BackendUnavailable(format!(
-            "GPU renderer: a {volume_bytes}-byte volume or a {}-byte image exceeds this adapter's storage binding limit of {limit} bytes",
+        return Err(GpuError::Limit(format!(
+            "renderer: a {volume_bytes}-byte volume or a {}-byte image exceeds this adapter's storage binding limit of {limit} bytes",
             16 * pixels
-        )));
+        ))
+        .into());
     }
-    let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
-    let storage = |label, bytes: &[u8]| {
-        device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some(label),
-            contents: bytes,
-            usage: wgpu::BufferUsages::STORAGE,
-        })
-    };
-    let params = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-        label: Some("vicinity.render_params"),
-        contents: bytemuck::bytes_of(&p),
-        usage: wgpu::BufferUsages::UNIFORM,
-    });
+    let scopes = Scopes::open(gpu);
+    let pixels_buf = draw(gpu, scene, frame);
+    scopes.finish(gpu, "render")?;
+    let bytes = read_buffer(gpu, &pixels_buf?, 0, 16 * pixels)?;
+    let floats: &[f32] = bytemuck::cast_slice(&bytes);
+    Ok(Image {
+        width: p.width,
+        height: p.height,
+        pixels: floats
+            .chunks_exact(4)
+            .map(|c| [c[0], c[1], c[2], c[3]])
+            .collect(),
+    })
+}
+
+/// Records and submits the image; returns the buffer of its pixels.
+fn draw(gpu: &Gpu, scene: &Scene, frame: &Frame) -> Result<wgpu::Buffer> {
+    let device = &gpu.device;
+    let p = frame.params;
+    let pixels = p.width as u64 * p.height as u64;
+    let none = wgpu::BufferUsages::empty();
+    let storage = |label, bytes: &[u8]| storage(gpu, label, bytes, none);
+    let params = uniform(gpu, "vicinity.render_params", bytemuck::bytes_of(&p));
     let values = storage(
         "vicinity.render_values",
         bytemuck::cast_slice(&scene.values),
@@ -44,27 +55,16 @@ pub fn render(gpu: &Gpu, scene: &Scene, frame: &Frame) -> Result<Image> {
         storage("vicinity.render_light", bytemuck::cast_slice(&scene.light))
     };
     let table = storage("vicinity.render_table", bytemuck::cast_slice(&frame.table));
-    let output = device.create_buffer(&wgpu::BufferDescriptor {
-        label: Some("vicinity.render_pixels"),
-        size: 16 * pixels,
-        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-        mapped_at_creation: false,
-    });
-    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some("vicinity.render"),
-        source: wgpu::ShaderSource::Wgsl(super::layout::shader_source("render", 1, 0).into()),
-    });
-    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-        label: Some("vicinity.render"),
-        layout: None,
-        module: &module,
-        entry_point: Some("render_main"),
-        compilation_options: Default::default(),
-        cache: None,
-    });
+    let output = empty(
+        gpu,
+        "vicinity.render_pixels",
+        16 * pixels,
+        wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+    );
+    let pipeline = gpu.pipeline(&PipelineKey::plain(Kernel::Render, "vicinity.render"), None)?;
     let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
         label: Some("vicinity.render"),
-        layout: &pipeline.get_bind_group_layout(0),
+        layout: &pipeline.layout,
         entries: &[
             bind(0, &params),
             bind(1, &values),
@@ -81,22 +81,10 @@ pub fn render(gpu: &Gpu, scene: &Scene, frame: &Frame) -> Result<Image> {
             label: Some("vicinity.render"),
             timestamp_writes: None,
         });
-        pass.set_pipeline(&pipeline);
+        pass.set_pipeline(&pipeline.pipeline);
         pass.set_bind_group(0, &group, &[]);
         pass.dispatch_workgroups(p.width.div_ceil(8), p.height.div_ceil(8), 1);
     }
     gpu.queue.submit([encoder.finish()]);
-    if let Some(e) = pollster::block_on(scope.pop()) {
-        return Err(gpu_error("render", e));
-    }
-    let bytes = read_buffer(gpu, &output, 0, 16 * pixels)?;
-    let floats: &[f32] = bytemuck::cast_slice(&bytes);
-    Ok(Image {
-        width: p.width,
-        height: p.height,
-        pixels: floats
-            .chunks_exact(4)
-            .map(|c| [c[0], c[1], c[2], c[3]])
-            .collect(),
-    })
+    Ok(output)
 }

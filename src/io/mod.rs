@@ -13,7 +13,7 @@ use std::fs::File;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, Setting, SETTING};
 use crate::volume::{Geometry, Volume};
 
 /// Choices a reader cannot make from the file alone.
@@ -74,9 +74,10 @@ impl Format {
                 "is one DICOM slice: give the directory holding its series",
             ));
         }
-        Err(Error::format(
-            path,
-            "unrecognised format: expected NRRD (magic \"NRRD000x\"), NIfTI (.nii, .nii.gz, .hdr), MetaImage (.mha, .mhd) or a directory of DICOM slices; for headerless data give --raw-dims and --raw-type",
+        Err(Error::setting(
+            Some(path),
+            Setting::RawLayout,
+            format!("unrecognised format: expected NRRD (magic \"NRRD000x\"), NIfTI (.nii, .nii.gz, .hdr), MetaImage (.mha, .mhd) or a directory of DICOM slices; for headerless data give {SETTING}"),
         ))
     }
 
@@ -107,17 +108,19 @@ pub fn read(path: &Path) -> Result<Volume> {
 pub fn read_with(path: &Path, options: &ReadOptions) -> Result<Volume> {
     let format = Format::detect(path)?;
     if options.series.is_some() && format != Format::Dicom {
-        return Err(Error::format(
-            path,
-            "--series applies only to a DICOM directory",
+        return Err(Error::setting(
+            Some(path),
+            Setting::Series,
+            format!("{SETTING} applies only to a DICOM directory"),
         ));
     }
     match format {
         Format::Nrrd => {
             if options.frame.is_some() {
-                return Err(Error::format(
-                    path,
-                    "--frame applies only to 4-D NIfTI and MetaImage files",
+                return Err(Error::setting(
+                    Some(path),
+                    Setting::Frame,
+                    format!("{SETTING} applies only to 4-D NIfTI and MetaImage files"),
                 ));
             }
             nrrd::read(path)
@@ -131,9 +134,10 @@ pub fn read_with(path: &Path, options: &ReadOptions) -> Result<Volume> {
 #[cfg(feature = "dicom")]
 fn read_dicom(path: &Path, options: &ReadOptions) -> Result<Volume> {
     if options.frame.is_some() {
-        return Err(Error::format(
-            path,
-            "--frame does not apply to a DICOM series",
+        return Err(Error::setting(
+            Some(path),
+            Setting::Frame,
+            format!("{SETTING} does not apply to a DICOM series"),
         ));
     }
     dicom::read_series(path, options.series.as_deref()).map(|(volume, _)| volume)
@@ -163,19 +167,21 @@ pub fn write(path: &Path, volume: &Volume, gzip: bool) -> Result<()> {
 /// beyond it.
 pub(crate) fn choose_frame(path: &Path, frames: usize, chosen: Option<usize>) -> Result<usize> {
     match chosen {
-        None if frames > 1 => Err(Error::format(
-            path,
+        None if frames > 1 => Err(Error::setting(
+            Some(path),
+            Setting::Frame,
             format!(
-                "a 4-D series of {frames} frames: choose one with --frame K (0 to {})",
+                "a 4-D series of {frames} frames: choose one with {SETTING} K (0 to {})",
                 frames - 1
             ),
         )),
         None => Ok(0),
         Some(k) if k < frames => Ok(k),
-        Some(k) => Err(Error::format(
-            path,
+        Some(k) => Err(Error::setting(
+            Some(path),
+            Setting::Frame,
             format!(
-                "--frame {k}: the file holds {frames} frame{} (0 to {})",
+                "{SETTING} {k}: the file holds {frames} frame{} (0 to {})",
                 if frames == 1 { "" } else { "s" },
                 frames - 1
             ),

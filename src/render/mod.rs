@@ -3,9 +3,11 @@
 //! specular, and their product).
 //!
 //! Two renderers compute the same image: the WGSL kernel `shaders/render.wgsl` (`gpu::render`)
-//! and its CPU mirror [`cpu::render`], a loop over pixels calling the per-pixel function in f32
+//! and its CPU mirror `cpu::render`, a loop over pixels calling the per-pixel function in f32
 //! with the same operations in the same order. Both read a [`Frame`] (camera, shading, and the
-//! [`RenderParams`] bytes the kernel gets) built once on the host.
+//! [`RenderParams`] bytes the kernel gets) built once on the host; [`crate::Engine::render`]
+//! picks the one of its backend. This module holds only the description of an image, so the
+//! renderers depend on it and it on neither.
 //!
 //! What a ray does (SPEC "Grid": voxel (i, j, k) sits at (i·sx, j·sy, k·sz), so anisotropic
 //! spacing keeps its aspect):
@@ -29,7 +31,6 @@
 //!   I = Ẽ·k_d·(N·L)⁺ + Ẽⁿ·k_s·(N·H)ⁿ; separate I = k_e·Ẽ + k_d·(N·L)⁺ + k_s·(N·H)ⁿ (clamped to 1).
 //!   The specular term is 0 where N·L ≤ 0. A sample with a zero gradient takes N = V.
 
-pub mod cpu;
 pub mod figure;
 pub mod font;
 pub mod presets;
@@ -94,6 +95,17 @@ pub enum Mode {
     Iso(f64),
     /// Direct volume rendering through a transfer function.
     Volume(TransferFunction),
+}
+
+impl Mode {
+    /// The voxels a view in this mode samples: what a light volume for it must compute.
+    pub fn needed(&self) -> crate::subset::Needed {
+        use crate::subset::Needed;
+        match self {
+            Mode::Iso(v) => Needed::Values(vec![[*v, *v]]),
+            Mode::Volume(tf) => Needed::Values(tf.visible_ranges()),
+        }
+    }
 }
 
 /// Camera and image.
@@ -466,49 +478,4 @@ impl Image {
 /// A channel in [0, 1] as 8 bits.
 pub fn quantize(x: f32) -> u8 {
     (x.clamp(0.0, 1.0) * 255.0).round() as u8
-}
-
-/// Which renderer draws an image.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum RenderBackend {
-    /// A hardware GPU when there is one, else the CPU.
-    #[default]
-    Auto,
-    Cpu,
-    Gpu,
-}
-
-/// Renders one image; returns it with the name of the renderer that drew it.
-pub fn render(
-    scene: &Scene,
-    options: &RenderOptions,
-    backend: RenderBackend,
-) -> Result<(Image, &'static str)> {
-    let frame = Frame::new(scene, options)?;
-    match backend {
-        RenderBackend::Cpu => Ok((cpu::render(scene, &frame), "cpu")),
-        #[cfg(feature = "gpu")]
-        RenderBackend::Gpu | RenderBackend::Auto => {
-            let gpu = crate::engine::open_gpu(match backend {
-                RenderBackend::Gpu => crate::Backend::Gpu,
-                _ => crate::Backend::Auto,
-            })?;
-            match gpu {
-                Some(gpu) => match crate::gpu::render::render(gpu, scene, &frame) {
-                    Ok(image) => Ok((image, "gpu")),
-                    Err(_) if backend == RenderBackend::Auto => {
-                        Ok((cpu::render(scene, &frame), "cpu"))
-                    }
-                    Err(e) => Err(e),
-                },
-                None => Ok((cpu::render(scene, &frame), "cpu")),
-            }
-        }
-        #[cfg(not(feature = "gpu"))]
-        RenderBackend::Auto => Ok((cpu::render(scene, &frame), "cpu")),
-        #[cfg(not(feature = "gpu"))]
-        RenderBackend::Gpu => Err(Error::BackendUnavailable(
-            "this build has no GPU backend (built without the `gpu` feature)".into(),
-        )),
-    }
 }

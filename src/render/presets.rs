@@ -46,3 +46,16 @@ pub fn resolve(name: &str, min: f64, p995: f64) -> Option<TransferFunction> {
     };
     Some(TransferFunction { points })
 }
+
+/// The preset `name` resolved for `volume` (its minimum and 99.5th percentile, the nearest rank
+/// at ⌊0.995·(n − 1)⌋). None for an unknown name.
+pub fn for_volume(name: &str, volume: &crate::volume::Volume) -> Option<TransferFunction> {
+    if !NAMES.contains(&name) {
+        return None;
+    }
+    let mut values = volume.samples().to_f64();
+    let min = values.iter().copied().fold(f64::INFINITY, f64::min);
+    let rank = ((values.len() - 1) as f64 * 0.995) as usize;
+    let p995 = *values.select_nth_unstable_by(rank, f64::total_cmp).1;
+    resolve(name, min, p995)
+}

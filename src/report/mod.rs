@@ -19,7 +19,7 @@ pub mod plot;
 pub mod scenes;
 
 use crate::directions::DirectionSet;
-use crate::engine::compute_with_ring;
+use crate::engine::{Engine, RunOptions};
 use crate::error::Result;
 use crate::params::{Backend, Occlusion, Params};
 use crate::subset::{Needed, Subset};
@@ -35,7 +35,8 @@ pub struct ReportOptions {
     pub reference: usize,
     /// Occlusion methods for real volumes (analytic scenes use those their closed form holds for).
     pub occlusions: Vec<Occlusion>,
-    /// `Backend::Cpu` and/or `Backend::Gpu`.
+    /// `Backend::Cpu` and/or `Backend::Gpu`, each run on the process's shared engine
+    /// ([`Engine::shared`]).
     pub backends: Vec<Backend>,
     /// GPU ring depths to time besides the default (None): smaller rings overflow more walks
     /// into the exact global-memory fallback.
@@ -68,17 +69,74 @@ pub struct RealInput {
     pub params: Params,
 }
 
+/// What a row's errors are measured against.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reference {
+    /// The closed form (written "continuum").
+    Continuum,
+    /// The CPU at this many directions (written "cpu N").
+    Cpu(usize),
+}
+
+impl std::fmt::Display for Reference {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Reference::Continuum => f.pad("continuum"),
+            Reference::Cpu(n) => f.pad(&format!("cpu {n}")),
+        }
+    }
+}
+
+impl std::str::FromStr for Reference {
+    type Err = ();
+    fn from_str(s: &str) -> std::result::Result<Reference, ()> {
+        match s.strip_prefix("cpu ") {
+            _ if s == "continuum" => Ok(Reference::Continuum),
+            Some(n) => n.parse().map(Reference::Cpu).map_err(|_| ()),
+            None => Err(()),
+        }
+    }
+}
+
+/// How a row's run differs from the default one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Variant {
+    /// Written "default".
+    Default,
+    /// A forced GPU ring depth (written "ring D").
+    Ring(u32),
+}
+
+impl std::fmt::Display for Variant {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Variant::Default => f.pad("default"),
+            Variant::Ring(d) => f.pad(&format!("ring {d}")),
+        }
+    }
+}
+
+impl std::str::FromStr for Variant {
+    type Err = ();
+    fn from_str(s: &str) -> std::result::Result<Variant, ()> {
+        match s.strip_prefix("ring ") {
+            _ if s == "default" => Ok(Variant::Default),
+            Some(d) => d.parse().map(Variant::Ring).map_err(|_| ()),
+            None => Err(()),
+        }
+    }
+}
+
 /// One measured setting.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Row {
     pub scene: String,
-    /// "continuum" (closed form) or "cpu N" (the reference run).
-    pub reference: String,
-    pub backend: &'static str,
+    pub reference: Reference,
+    /// `Cpu` or `Gpu`.
+    pub backend: Backend,
     pub occlusion: Occlusion,
     pub directions: usize,
-    /// "default", or "ring D" for a forced GPU ring depth.
-    pub variant: String,
+    pub variant: Variant,
     pub seconds: f64,
     /// Probes (surface voxels) the errors are over.
     pub voxels: usize,
@@ -110,31 +168,23 @@ pub fn surface_voxels(volume: &Volume, iso: f64) -> Vec<usize> {
     (0..volume.len()).filter(|&i| subset.needed[i]).collect()
 }
 
-fn occlusion_name(o: Occlusion) -> &'static str {
-    match o {
-        Occlusion::Partial => "partial",
-        Occlusion::Binary => "binary",
-    }
-}
-
 /// One case the matrix runs: a volume, its parameters, probes, and what they are compared with.
 struct Case<'a> {
     scene: String,
     volume: &'a Volume,
     params: Params,
     probes: Vec<(usize, f64)>,
-    reference: String,
+    reference: Reference,
     /// Direction counts to run.
     directions: Vec<usize>,
 }
 
-/// Runs every case on every backend and setting, calling `progress` with each row.
-pub fn run(
-    analytic: &[scenes::Analytic],
-    real: &[RealInput],
+/// Every scene and real volume with each occlusion method, its probes and reference values.
+fn cases<'a>(
+    analytic: &'a [scenes::Analytic],
+    real: &'a [RealInput],
     options: &ReportOptions,
-    progress: &mut dyn FnMut(&Row),
-) -> Result<Vec<Row>> {
+) -> Result<Vec<Case<'a>>> {
     let mut cases = Vec::new();
     for scene in analytic {
         for &occlusion in &scene.occlusions {
@@ -146,7 +196,7 @@ pub fn run(
                     ..scene.params.clone()
                 },
                 probes: scene.probes.clone(),
-                reference: "continuum".into(),
+                reference: Reference::Continuum,
                 directions: options.directions.clone(),
             });
         }
@@ -161,8 +211,11 @@ pub fn run(
                 ..input.params.clone()
             };
             let dirs = DirectionSet::icosphere(options.reference)?;
-            let (light, _) =
-                compute_with_ring(&input.volume, &dirs, &params, None, &mut |_, _| {})?;
+            let run = RunOptions {
+                directions: Some(&dirs),
+                ring_depth: None,
+            };
+            let (light, _) = Engine::cpu().run(&input.volume, &params, run, &mut |_, _| {})?;
             cases.push(Case {
                 scene: format!("{} (iso {})", input.name, input.iso),
                 volume: &input.volume,
@@ -171,7 +224,7 @@ pub fn run(
                     .iter()
                     .map(|&i| (i, light.values[i] as f64))
                     .collect(),
-                reference: format!("cpu {}", options.reference),
+                reference: Reference::Cpu(options.reference),
                 directions: options
                     .directions
                     .iter()
@@ -181,6 +234,17 @@ pub fn run(
             });
         }
     }
+    Ok(cases)
+}
+
+/// Runs every case on every backend and setting, calling `progress` with each row.
+pub fn run(
+    analytic: &[scenes::Analytic],
+    real: &[RealInput],
+    options: &ReportOptions,
+    progress: &mut dyn FnMut(&Row),
+) -> Result<Vec<Row>> {
+    let cases = cases(analytic, real, options)?;
     let mut rows = Vec::new();
     for case in &cases {
         for &n in &case.directions {
@@ -195,22 +259,26 @@ pub fn run(
                 if skip {
                     continue;
                 }
-                let mut variants = vec![None];
+                let mut variants = vec![Variant::Default];
                 if backend == Backend::Gpu {
-                    variants.extend(options.ring_depths.iter().map(|&d| Some(d)));
+                    variants.extend(options.ring_depths.iter().map(|&d| Variant::Ring(d)));
                 }
-                for ring in variants {
-                    let params = Params {
-                        backend,
-                        ..case.params.clone()
+                let engine = Engine::shared(backend)?;
+                for variant in variants {
+                    let run = RunOptions {
+                        directions: Some(&dirs),
+                        ring_depth: match variant {
+                            Variant::Ring(d) => Some(d),
+                            Variant::Default => None,
+                        },
                     };
                     let (light, stats) =
-                        compute_with_ring(case.volume, &dirs, &params, ring, &mut |_, _| {})?;
+                        engine.run(case.volume, &case.params, run, &mut |_, _| {})?;
                     let (rms, p99, max) = errors(&light.values, &case.probes);
                     let probe_values: Vec<f32> =
                         case.probes.iter().map(|&(i, _)| light.values[i]).collect();
                     let vs_cpu = match (&cpu_values, stats.backend) {
-                        (Some(cpu), "gpu") => Some(
+                        (Some(cpu), Backend::Gpu) => Some(
                             cpu.iter()
                                 .zip(&probe_values)
                                 .map(|(a, b)| (*a as f64 - *b as f64).abs())
@@ -218,16 +286,16 @@ pub fn run(
                         ),
                         _ => None,
                     };
-                    if stats.backend == "cpu" {
+                    if stats.backend == Backend::Cpu {
                         cpu_values = Some(probe_values);
                     }
                     let row = Row {
                         scene: case.scene.clone(),
-                        reference: case.reference.clone(),
+                        reference: case.reference,
                         backend: stats.backend,
                         occlusion: case.params.occlusion,
                         directions: n,
-                        variant: ring.map_or("default".into(), |d| format!("ring {d}")),
+                        variant,
                         seconds: stats.seconds,
                         voxels: case.probes.len(),
                         rms,
@@ -255,7 +323,7 @@ pub fn csv(rows: &[Row]) -> String {
             r.scene,
             r.reference,
             r.backend,
-            occlusion_name(r.occlusion),
+            r.occlusion.name(),
             r.directions,
             r.variant,
             r.seconds,
@@ -286,19 +354,21 @@ pub fn parse_csv(text: &str) -> std::result::Result<Vec<Row>, String> {
         let num = |i: usize| f[i].parse::<f64>().map_err(|_| bad("expected a number"));
         rows.push(Row {
             scene: rest.0.to_string(),
-            reference: f[0].to_string(),
+            reference: f[0]
+                .parse()
+                .map_err(|_| bad("reference must be continuum or cpu N"))?,
             backend: match f[1] {
-                "cpu" => "cpu",
-                "gpu" => "gpu",
+                "cpu" => Backend::Cpu,
+                "gpu" => Backend::Gpu,
                 _ => return Err(bad("backend must be cpu or gpu")),
             },
-            occlusion: match f[2] {
-                "partial" => Occlusion::Partial,
-                "binary" => Occlusion::Binary,
-                _ => return Err(bad("occlusion must be partial or binary")),
-            },
+            occlusion: f[2]
+                .parse()
+                .map_err(|_| bad("occlusion must be partial or binary"))?,
             directions: num(3)? as usize,
-            variant: f[4].to_string(),
+            variant: f[4]
+                .parse()
+                .map_err(|_| bad("variant must be default or ring D"))?,
             seconds: num(5)?,
             voxels: num(6)? as usize,
             rms: num(7)?,
@@ -322,7 +392,7 @@ pub fn curves(rows: &[Row]) -> Vec<(String, Vec<&Row>)> {
             "{}; {} {} {}",
             r.scene,
             r.backend,
-            occlusion_name(r.occlusion),
+            r.occlusion.name(),
             r.variant
         );
         match out.iter_mut().find(|(k, _)| *k == key) {
@@ -376,7 +446,7 @@ pub fn markdown(rows: &[Row], header: &str) -> String {
             "| {} | {} | {} | {} | {} | {:.3} | {} | {:.2e} | {:.2e} | {:.2e} | {} |\n",
             r.scene,
             r.backend,
-            occlusion_name(r.occlusion),
+            r.occlusion.name(),
             r.variant,
             r.directions,
             r.seconds,
@@ -428,11 +498,11 @@ mod tests {
     fn csv_round_trips() {
         let row = Row {
             scene: "cthead.nrrd (iso 1500), a, b".into(),
-            reference: "cpu 10242".into(),
-            backend: "gpu",
+            reference: Reference::Cpu(10242),
+            backend: Backend::Gpu,
             occlusion: Occlusion::Binary,
             directions: 642,
-            variant: "ring 4".into(),
+            variant: Variant::Ring(4),
             seconds: 1.5,
             voxels: 10,
             rms: 0.25,

@@ -6,22 +6,15 @@ use std::time::Instant;
 
 use clap::{Args, ValueEnum};
 use vicinity::render::{
-    figure, presets, Image, Lighting, Mode, RenderBackend, RenderOptions, Scene, Shading, View,
+    figure, presets, Image, Lighting, Mode, RenderOptions, Scene, Shading, View,
 };
 use vicinity::tf::TransferFunction;
-use vicinity::{Needed, Params, Volume};
+use vicinity::{Backend, Engine, LightVolume, Needed, Params, Volume};
 
-use super::{read_input, usage, BackendArg, EngineArgs, Failure, RawArgs, SelectArgs};
-
-/// `--backend` picks the renderer as well as the engine (auto: a hardware GPU when there is one,
-/// else the CPU).
-fn render_backend(engine: &EngineArgs) -> RenderBackend {
-    match engine.backend {
-        BackendArg::Auto => RenderBackend::Auto,
-        BackendArg::Cpu => RenderBackend::Cpu,
-        BackendArg::Gpu => RenderBackend::Gpu,
-    }
-}
+use crate::args::{
+    output_failure, parse_angles, parse_size, read_input, usage, EngineArgs, Failure, RawArgs,
+    SelectArgs,
+};
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum ShadingArg {
@@ -43,9 +36,10 @@ pub struct ViewArgs {
         long,
         value_name = "AZ,EL",
         default_value = "-90,10",
-        allow_hyphen_values = true
+        allow_hyphen_values = true,
+        value_parser = parse_angles
     )]
-    view: String,
+    view: [f64; 2],
     /// Degrees the image turns clockwise about the view direction (180 turns a volume whose z
     /// axis points down upright) [default: 0; demo: 180].
     #[arg(long, allow_hyphen_values = true)]
@@ -54,17 +48,18 @@ pub struct ViewArgs {
     #[arg(long)]
     zoom: Option<f64>,
     /// Size of each panel in pixels.
-    #[arg(long, value_name = "WxH", default_value = "400x400")]
-    size: String,
+    #[arg(long, value_name = "WxH", default_value = "400x400", value_parser = parse_size)]
+    size: [u32; 2],
     /// Light direction relative to the view, in degrees to the right of and above it
     /// (`0,0`: a headlight from the camera).
     #[arg(
         long,
         value_name = "AZ,EL",
         default_value = "-25,25",
-        allow_hyphen_values = true
+        allow_hyphen_values = true,
+        value_parser = parse_angles
     )]
-    light_dir: String,
+    light_dir: [f64; 2],
     /// Weight of Ẽ in the separate model.
     #[arg(long, default_value_t = 0.5)]
     ke: f64,
@@ -84,11 +79,11 @@ pub struct ViewArgs {
 
 impl ViewArgs {
     /// The options for `mode`, with `roll` and `zoom` where the command line leaves them out.
-    fn options(&self, mode: Mode, [roll, zoom]: [f64; 2]) -> Result<RenderOptions, Failure> {
-        let [azimuth, elevation] = pair("--view", &self.view, ',')?;
-        let [light_az, light_el] = pair("--light-dir", &self.light_dir, ',')?;
-        let [width, height] = pair::<u32>("--size", &self.size, 'x')?;
-        Ok(RenderOptions {
+    fn options(&self, mode: Mode, [roll, zoom]: [f64; 2]) -> RenderOptions {
+        let [azimuth, elevation] = self.view;
+        let [light_az, light_el] = self.light_dir;
+        let [width, height] = self.size;
+        RenderOptions {
             mode,
             view: View {
                 azimuth,
@@ -108,21 +103,8 @@ impl ViewArgs {
             },
             step: self.step,
             ..RenderOptions::default()
-        })
+        }
     }
-}
-
-fn pair<T: std::str::FromStr>(flag: &str, s: &str, sep: char) -> Result<[T; 2], Failure> {
-    let bad = || {
-        usage(format!(
-            "{flag} {s:?}: expected two numbers separated by '{sep}'"
-        ))
-    };
-    let (a, b) = s.split_once(sep).ok_or_else(bad)?;
-    Ok([
-        a.trim().parse().map_err(|_| bad())?,
-        b.trim().parse().map_err(|_| bad())?,
-    ])
 }
 
 #[derive(Args)]
@@ -166,17 +148,12 @@ fn transfer_function(arg: &str, volume: &Volume) -> Result<TransferFunction, Fai
     if path.exists() {
         return Ok(TransferFunction::read(path)?);
     }
-    if !presets::NAMES.contains(&arg) {
-        return Err(usage(format!(
+    let tf = presets::for_volume(arg, volume).ok_or_else(|| {
+        usage(format!(
             "--tf {arg:?}: no such file, and not a preset ({})",
             presets::NAMES.join(", ")
-        )));
-    }
-    let mut values = volume.samples().to_f64();
-    let min = values.iter().copied().fold(f64::INFINITY, f64::min);
-    let rank = ((values.len() - 1) as f64 * 0.995) as usize;
-    let p995 = *values.select_nth_unstable_by(rank, f64::total_cmp).1;
-    let tf = presets::resolve(arg, min, p995).expect("a known preset");
+        ))
+    })?;
     let points: Vec<String> = tf
         .points
         .iter()
@@ -186,45 +163,19 @@ fn transfer_function(arg: &str, volume: &Volume) -> Result<TransferFunction, Fai
     Ok(tf)
 }
 
-/// The voxels a view in `mode` samples.
-fn needed_for(mode: &Mode) -> Needed {
-    match mode {
-        Mode::Iso(v) => Needed::Values(vec![[*v, *v]]),
-        Mode::Volume(tf) => Needed::Values(tf.visible_ranges()),
-    }
-}
-
 /// The light volume for `volume`: read from `path` (checked against the volume), or computed
-/// with `params` (which say what the view needs).
+/// with `params` (which say what the view needs) on `engine`.
 fn light_for(
     volume: &Volume,
     path: Option<&Path>,
     params: &Params,
+    engine: &Engine,
 ) -> Result<(Vec<f32>, String), Failure> {
     if let Some(path) = path {
-        let light = vicinity::io::read(path)?;
-        if light.dims() != volume.dims() {
-            let [a, b, c] = light.dims();
-            let [x, y, z] = volume.dims();
-            return Err(usage(format!(
-                "{}: light volume is {a}×{b}×{c} but the volume is {x}×{y}×{z}",
-                path.display()
-            )));
-        }
-        let values = light.samples().to_f64();
-        if let Some(i) = values.iter().position(|v| !(0.0..=1.0).contains(v)) {
-            return Err(usage(format!(
-                "{}: value {} at voxel {i} is not a light value in [0, 1]",
-                path.display(),
-                values[i]
-            )));
-        }
-        return Ok((
-            values.iter().map(|&v| v as f32).collect(),
-            format!("read {}", path.display()),
-        ));
+        let light = LightVolume::from_volume(vicinity::io::read(path)?, path, volume.dims())?;
+        return Ok((light.values, format!("read {}", path.display())));
     }
-    let (light, stats) = compute_with_stats(volume, params)?;
+    let (light, stats) = compute_with_stats(volume, params, engine)?;
     Ok((
         light.values,
         format!(
@@ -237,12 +188,9 @@ fn light_for(
 fn compute_with_stats(
     volume: &Volume,
     params: &Params,
-) -> Result<(vicinity::LightVolume, vicinity::RunStats), Failure> {
-    let (light, stats) = vicinity::compute_with_progress(volume, params, &mut |_, _| {})?;
-    for w in &stats.warnings {
-        eprintln!("vicinity: warning: {w}");
-    }
-    Ok((light, stats))
+    engine: &Engine,
+) -> Result<(LightVolume, vicinity::RunStats), Failure> {
+    Ok(engine.run(volume, params, Default::default(), &mut |_, _| {})?)
 }
 
 /// Captioned images.
@@ -253,8 +201,8 @@ fn panels(
     scene: &Scene,
     options: &RenderOptions,
     shading: ShadingArg,
-    backend: RenderBackend,
-) -> Result<(Panels, &'static str), Failure> {
+    engine: &Engine,
+) -> Result<(Panels, Backend), Failure> {
     let models: &[Shading] = match shading {
         ShadingArg::Phong => &[Shading::Phong],
         ShadingArg::Vicinity => &[Shading::Vicinity],
@@ -263,17 +211,14 @@ fn panels(
         ShadingArg::Figure => &[Shading::Vicinity, Shading::Phong, Shading::Modulated],
     };
     let mut out = Vec::new();
-    let mut used = "cpu";
     for &model in models {
         let options = RenderOptions {
             shading: model,
             ..options.clone()
         };
-        let (image, by) = vicinity::render::render(scene, &options, backend)?;
-        used = by;
-        out.push((model.label().to_string(), image));
+        out.push((model.label().to_string(), engine.render(scene, &options)?));
     }
-    Ok((out, used))
+    Ok((out, engine.backend()))
 }
 
 fn write_panels(path: &Path, panels: &[(String, Image)], captions: bool) -> Result<(), Failure> {
@@ -293,12 +238,13 @@ pub fn render(args: RenderArgs) -> Result<(), Failure> {
         (None, Some(tf)) => Mode::Volume(transfer_function(tf, &volume)?),
         _ => return Err(usage("give --iso V or --tf FILE|PRESET")),
     };
-    let options = args.view.options(mode.clone(), [0.0, 1.0])?;
+    let options = args.view.options(mode.clone(), [0.0, 1.0]);
+    let engine = args.engine.engine()?;
     let start = Instant::now();
     let needs_light = args.shading != ShadingArg::Phong;
     let (light, how) = if needs_light {
-        let params = args.engine.params(needed_for(&mode))?;
-        let (light, how) = light_for(&volume, args.light.as_deref(), &params)?;
+        let params = args.engine.params(mode.needed());
+        let (light, how) = light_for(&volume, args.light.as_deref(), &params, engine)?;
         (Some(light), how)
     } else {
         (None, "not needed".into())
@@ -309,7 +255,7 @@ pub fn render(args: RenderArgs) -> Result<(), Failure> {
         None => e.into(),
     })?;
     let start = Instant::now();
-    let (panels, by) = panels(&scene, &options, args.shading, render_backend(&args.engine))?;
+    let (panels, by) = panels(&scene, &options, args.shading, engine)?;
     let render_seconds = start.elapsed().as_secs_f64();
     write_panels(&args.output, &panels, args.shading == ShadingArg::Figure)?;
     eprintln!(
@@ -393,19 +339,12 @@ const DEMO_SURFACES: [(&str, f64); 2] = [("skin", 500.0), ("bone", 1150.0)];
 
 pub fn demo(args: DemoArgs) -> Result<(), Failure> {
     let total = Instant::now();
-    let (volume, name) = read_input(&None, &SelectArgs::none(), &RawArgs::none())?;
-    std::fs::create_dir_all(&args.output)
-        .map_err(|e| vicinity::Error::Io {
-            path: args.output.clone(),
-            source: e,
-        })
-        .map_err(|e| Failure {
-            code: 1,
-            message: e.to_string(),
-        })?;
+    let (volume, name) = read_input(&None, &SelectArgs::default(), &RawArgs::default())?;
+    std::fs::create_dir_all(&args.output).map_err(|e| output_failure(&args.output, e))?;
     let ranges = DEMO_SURFACES.iter().map(|&(_, v)| [v, v]).collect();
-    let params = args.engine.params(Needed::Values(ranges))?;
-    let (light, stats) = compute_with_stats(&volume, &params)?;
+    let params = args.engine.params(Needed::Values(ranges));
+    let engine = args.engine.engine()?;
+    let (light, stats) = compute_with_stats(&volume, &params, engine)?;
     eprintln!(
         "{name}: light volume for skin (500) and bone (1150), {} directions, on {} in {:.2} s",
         stats.directions, stats.backend, stats.seconds
@@ -414,13 +353,8 @@ pub fn demo(args: DemoArgs) -> Result<(), Failure> {
     for (surface, iso) in DEMO_SURFACES {
         let start = Instant::now();
         // headsq's z axis points down, from the crown to the chin.
-        let options = args.view.options(Mode::Iso(iso), [180.0, 1.3])?;
-        let (panels, by) = panels(
-            &scene,
-            &options,
-            ShadingArg::Figure,
-            render_backend(&args.engine),
-        )?;
+        let options = args.view.options(Mode::Iso(iso), [180.0, 1.3]);
+        let (panels, by) = panels(&scene, &options, ShadingArg::Figure, engine)?;
         let path = args.output.join(format!("headsq-{surface}.png"));
         write_panels(&path, &panels, true)?;
         println!("{}", path.display());

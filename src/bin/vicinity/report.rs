@@ -5,9 +5,12 @@ use std::time::Instant;
 
 use clap::Args;
 use vicinity::report::{self, scenes, RealInput, ReportOptions};
-use vicinity::{Backend, Occlusion, Params};
+use vicinity::{Backend, Engine, Occlusion, Params, Radius};
 
-use super::{parse_radius, read_input, usage, Failure, RawArgs, SelectArgs};
+use crate::args::{
+    backend_parser, occlusion_parser, output_failure, parse_radius, read_input, usage, Failure,
+    RawArgs, SelectArgs,
+};
 
 #[derive(Args)]
 pub struct ReportArgs {
@@ -31,11 +34,12 @@ pub struct ReportArgs {
     #[arg(long, default_value_t = 10242)]
     reference: usize,
     /// Occlusion methods for real volumes.
-    #[arg(long, value_delimiter = ',', default_value = "partial,binary")]
-    occlusion: Vec<String>,
-    /// Backends: cpu, gpu, or auto (the CPU, and the GPU when any adapter is found).
-    #[arg(long, value_delimiter = ',', default_value = "auto")]
-    backends: Vec<String>,
+    #[arg(long, value_delimiter = ',', default_value = "partial,binary", value_parser = occlusion_parser())]
+    occlusion: Vec<Occlusion>,
+    /// Backends: cpu, gpu, or auto (the CPU, and the GPU when any adapter is found, lavapipe
+    /// included: the report measures every backend there is).
+    #[arg(long, value_delimiter = ',', default_value = "auto", value_parser = backend_parser())]
+    backends: Vec<Backend>,
     /// GPU ring depths to time besides the default (a speed option: overflowing walks are
     /// redone exactly).
     #[arg(long, value_delimiter = ',')]
@@ -44,8 +48,8 @@ pub struct ReportArgs {
     #[arg(long, value_delimiter = ',')]
     gpu_directions: Vec<usize>,
     /// Vicinity radius for real volumes (voxel widths, or mm).
-    #[arg(long, default_value = "100")]
-    radius: String,
+    #[arg(long, default_value = "100", value_parser = parse_radius, allow_hyphen_values = true)]
+    radius: Radius,
     /// Leave out the built-in analytic scenes.
     #[arg(long)]
     no_scenes: bool,
@@ -61,10 +65,7 @@ fn replot(csv: &std::path::Path, output: &std::path::Path) -> Result<(), Failure
     let text =
         std::fs::read_to_string(csv).map_err(|e| usage(format!("{}: {e}", csv.display())))?;
     let rows = report::parse_csv(&text).map_err(|e| usage(format!("{}: {e}", csv.display())))?;
-    std::fs::create_dir_all(output).map_err(|e| Failure {
-        code: 1,
-        message: format!("{}: {e}", output.display()),
-    })?;
+    std::fs::create_dir_all(output).map_err(|e| output_failure(output, e))?;
     let header = format!("# vicinity report\n\nRedrawn from `{}`.", csv.display());
     let md = output.join("report.md");
     vicinity::io::write_atomic(&md, |w| {
@@ -76,41 +77,28 @@ fn replot(csv: &std::path::Path, output: &std::path::Path) -> Result<(), Failure
     Ok(())
 }
 
+/// The backends to run, and the GPU adapter's description. `auto` is the CPU and, when any
+/// adapter opens, the GPU.
 fn backends(args: &ReportArgs) -> Result<(Vec<Backend>, String), Failure> {
     let mut out = Vec::new();
     let mut adapter = String::from("none");
-    for b in &args.backends {
-        match b.as_str() {
-            "cpu" => out.push(Backend::Cpu),
-            "gpu" | "auto" => {
-                #[cfg(feature = "gpu")]
-                match vicinity::gpu::Gpu::new(false) {
-                    Ok(gpu) => {
-                        adapter = gpu.adapter_description();
-                        if b == "auto" {
-                            out.push(Backend::Cpu);
-                        }
-                        out.push(Backend::Gpu);
-                    }
-                    Err(_) if b == "auto" => out.push(Backend::Cpu),
-                    Err(e) => return Err(e.into()),
-                }
-                #[cfg(not(feature = "gpu"))]
-                if b == "auto" {
-                    out.push(Backend::Cpu);
-                } else {
-                    return Err(vicinity::Error::BackendUnavailable(
-                        "this build has no GPU backend".into(),
-                    )
-                    .into());
+    for &b in &args.backends {
+        let gpu = match b {
+            Backend::Cpu => {
+                out.push(Backend::Cpu);
+                continue;
+            }
+            Backend::Auto => {
+                out.push(Backend::Cpu);
+                match Engine::shared(Backend::Gpu) {
+                    Ok(engine) => engine,
+                    Err(_) => continue,
                 }
             }
-            other => {
-                return Err(usage(format!(
-                    "--backends {other:?}: expected cpu, gpu or auto"
-                )))
-            }
-        }
+            Backend::Gpu => Engine::shared(Backend::Gpu)?,
+        };
+        adapter = gpu.adapter().unwrap_or_default();
+        out.push(Backend::Gpu);
     }
     out.dedup();
     Ok((out, adapter))
@@ -136,65 +124,13 @@ pub fn report(args: ReportArgs) -> Result<(), Failure> {
     for &n in args.directions.iter().chain([&args.reference]) {
         vicinity::DirectionSet::icosphere(n)?;
     }
-    let occlusions = args
-        .occlusion
-        .iter()
-        .map(|o| match o.as_str() {
-            "partial" => Ok(Occlusion::Partial),
-            "binary" => Ok(Occlusion::Binary),
-            other => Err(usage(format!(
-                "--occlusion {other:?}: expected partial or binary"
-            ))),
-        })
-        .collect::<Result<Vec<_>, _>>()?;
+    let occlusions = args.occlusion.clone();
     let (backends, adapter) = backends(&args)?;
     let params = Params {
-        radius: parse_radius(&args.radius)?,
+        radius: args.radius,
         ..Params::default()
     };
-    let mut real = Vec::new();
-    if !args.no_volumes {
-        let inputs: Vec<Option<PathBuf>> = if args.inputs.is_empty() {
-            vec![None]
-        } else {
-            args.inputs.iter().cloned().map(Some).collect()
-        };
-        if args.iso.len() > 1 && args.iso.len() != inputs.len() {
-            return Err(usage(format!(
-                "--iso: {} values for {} inputs (give one, or one per input)",
-                args.iso.len(),
-                inputs.len()
-            )));
-        }
-        for (k, input) in inputs.iter().enumerate() {
-            let iso = match (args.iso.get(k).or(args.iso.first()), input) {
-                (Some(&v), _) => v,
-                (None, None) => 1150.0,
-                (None, Some(p)) => {
-                    return Err(usage(format!(
-                        "{}: give --iso V, the surface whose voxels are measured",
-                        p.display()
-                    )))
-                }
-            };
-            let (volume, name) = read_input(input, &SelectArgs::none(), &RawArgs::none())?;
-            let name = match input {
-                Some(p) => p
-                    .file_name()
-                    .map_or(name, |f| f.to_string_lossy().into_owned()),
-                None => "headsq".into(),
-            };
-            if report::surface_voxels(&volume, iso).is_empty() {
-                return Err(usage(format!("{name}: no surface at iso {iso}")));
-            }
-            real.push(RealInput {
-                name,
-                volume,
-                iso,
-                params: params.clone(),
-            });
-        }
-    }
+    let real = real_inputs(&args, &params)?;
     let analytic = if args.no_scenes {
         Vec::new()
     } else {
@@ -208,16 +144,13 @@ pub fn report(args: ReportArgs) -> Result<(), Failure> {
         ring_depths: args.ring_depths.clone(),
         gpu_directions: (!args.gpu_directions.is_empty()).then(|| args.gpu_directions.clone()),
     };
-    std::fs::create_dir_all(&args.output).map_err(|e| Failure {
-        code: 1,
-        message: format!("{}: {e}", args.output.display()),
-    })?;
+    std::fs::create_dir_all(&args.output).map_err(|e| output_failure(&args.output, e))?;
     let rows = report::run(&analytic, &real, &options, &mut |r| {
         eprintln!(
             "{:<28} {:<4} {:<7} {:<8} {:>6} dirs {:>9.3} s  rms {:.2e}  max {:.2e}",
             r.scene,
             r.backend,
-            format!("{:?}", r.occlusion).to_lowercase(),
+            r.occlusion.name(),
             r.variant,
             r.directions,
             r.seconds,
@@ -264,4 +197,53 @@ pub fn report(args: ReportArgs) -> Result<(), Failure> {
         start.elapsed().as_secs_f64()
     );
     Ok(())
+}
+
+/// The real volumes to measure, each with its isovalue (the built-in CT head when none is given).
+fn real_inputs(args: &ReportArgs, params: &Params) -> Result<Vec<RealInput>, Failure> {
+    let mut real = Vec::new();
+    if args.no_volumes {
+        return Ok(real);
+    }
+    let inputs: Vec<Option<PathBuf>> = if args.inputs.is_empty() {
+        vec![None]
+    } else {
+        args.inputs.iter().cloned().map(Some).collect()
+    };
+    if args.iso.len() > 1 && args.iso.len() != inputs.len() {
+        return Err(usage(format!(
+            "--iso: {} values for {} inputs (give one, or one per input)",
+            args.iso.len(),
+            inputs.len()
+        )));
+    }
+    for (k, input) in inputs.iter().enumerate() {
+        let iso = match (args.iso.get(k).or(args.iso.first()), input) {
+            (Some(&v), _) => v,
+            (None, None) => 1150.0,
+            (None, Some(p)) => {
+                return Err(usage(format!(
+                    "{}: give --iso V, the surface whose voxels are measured",
+                    p.display()
+                )))
+            }
+        };
+        let (volume, name) = read_input(input, &SelectArgs::default(), &RawArgs::default())?;
+        let name = match input {
+            Some(p) => p
+                .file_name()
+                .map_or(name, |f| f.to_string_lossy().into_owned()),
+            None => "headsq".into(),
+        };
+        if report::surface_voxels(&volume, iso).is_empty() {
+            return Err(usage(format!("{name}: no surface at iso {iso}")));
+        }
+        real.push(RealInput {
+            name,
+            volume,
+            iso,
+            params: params.clone(),
+        });
+    }
+    Ok(real)
 }

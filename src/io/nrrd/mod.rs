@@ -3,12 +3,15 @@
 //! or `space directions`, `space origin`. The writer produces NRRD0005 with the input's geometry,
 //! so 3D Slicer, ParaView and teem open a light volume aligned with its input.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use crate::engine::LightVolume;
 use crate::error::{Error, Result};
 use crate::volume::{checked_voxel_count, Geometry, Samples, ScalarType, Volume};
+
+mod decode;
+mod write;
+use decode::{decode, parse_ascii};
+pub use write::{write, write_volume};
 
 /// Largest header accepted: real headers are a few hundred bytes.
 const MAX_HEADER: usize = 1 << 20;
@@ -203,6 +206,9 @@ fn finish(path: &Path, dims: [usize; 3], samples: Samples, geometry: Geometry) -
 }
 
 /// Splits the header into fields; returns the offset just after the blank line, if any.
+///
+/// Long (about 160 lines) on purpose: one match arm per NRRD field, as teem's field table is
+/// one list; splitting it would scatter that table.
 fn parse_header(path: &Path, bytes: &[u8]) -> Result<(Header, Option<usize>)> {
     let bad = |m: String| Error::format(path, m);
     let mut pos = 0;
@@ -548,180 +554,4 @@ fn skip_bytes_then_inflate(
     )?;
     bytes.drain(..skip);
     Ok(bytes)
-}
-
-fn decode(ty: NrrdType, bytes: &[u8], big_endian: bool, path: &Path) -> Result<Samples> {
-    match ty {
-        NrrdType::Scalar(t) => Ok(Samples::from_bytes(t, bytes, big_endian)),
-        NrrdType::I64 | NrrdType::U64 => bytes
-            .chunks_exact(8)
-            .map(|c| {
-                let a: [u8; 8] = c.try_into().expect("8-byte chunk");
-                let (as_f64, exact) = if ty == NrrdType::I64 {
-                    let v = if big_endian {
-                        i64::from_be_bytes(a)
-                    } else {
-                        i64::from_le_bytes(a)
-                    };
-                    (v as f64, v.unsigned_abs() <= 1 << 53)
-                } else {
-                    let v = if big_endian {
-                        u64::from_be_bytes(a)
-                    } else {
-                        u64::from_le_bytes(a)
-                    };
-                    (v as f64, v <= 1 << 53)
-                };
-                exact.then_some(as_f64)
-            })
-            .collect::<Option<Vec<f64>>>()
-            .map(Samples::F64)
-            .ok_or_else(|| {
-                Error::format(
-                    path,
-                    "64-bit integer values beyond ±2^53 cannot be represented exactly",
-                )
-            }),
-    }
-}
-
-fn parse_ascii(path: &Path, data: &[u8], ty: NrrdType, count: usize) -> Result<Samples> {
-    let text =
-        std::str::from_utf8(data).map_err(|_| Error::format(path, "ascii data is not text"))?;
-    let mut values = Vec::with_capacity(count.min(data.len() / 2 + 1));
-    for tok in text
-        .split(|c: char| c.is_whitespace() || c == ',')
-        .filter(|t| !t.is_empty())
-    {
-        if values.len() == count {
-            return Err(Error::format(
-                path,
-                format!("ascii data holds more than the {count} values declared"),
-            ));
-        }
-        let v = parse_f64(tok)
-            .ok_or_else(|| Error::format(path, format!("ascii value {tok:?} is not a number")))?;
-        values.push(v);
-    }
-    if values.len() < count {
-        return Err(Error::format(
-            path,
-            format!("truncated: {} ascii values, {count} declared", values.len()),
-        ));
-    }
-    let t = match ty {
-        NrrdType::Scalar(t) => t,
-        _ => ScalarType::F64,
-    };
-    macro_rules! ints {
-        ($t:ty, $v:ident) => {
-            values
-                .iter()
-                .map(|&x| {
-                    (x.fract() == 0.0 && x >= <$t>::MIN as f64 && x <= <$t>::MAX as f64)
-                        .then_some(x as $t)
-                })
-                .collect::<Option<Vec<$t>>>()
-                .map(Samples::$v)
-        };
-    }
-    let samples = match t {
-        ScalarType::U8 => ints!(u8, U8),
-        ScalarType::I8 => ints!(i8, I8),
-        ScalarType::U16 => ints!(u16, U16),
-        ScalarType::I16 => ints!(i16, I16),
-        ScalarType::U32 => ints!(u32, U32),
-        ScalarType::I32 => ints!(i32, I32),
-        ScalarType::F32 => Some(Samples::F32(values.iter().map(|&x| x as f32).collect())),
-        ScalarType::F64 => Some(Samples::F64(values)),
-    };
-    samples.ok_or_else(|| {
-        Error::format(
-            path,
-            format!("ascii value out of range for type {}", t.name()),
-        )
-    })
-}
-
-fn nrrd_type_name(t: ScalarType) -> &'static str {
-    match t {
-        ScalarType::U8 => "uint8",
-        ScalarType::I8 => "int8",
-        ScalarType::U16 => "uint16",
-        ScalarType::I16 => "int16",
-        ScalarType::U32 => "uint32",
-        ScalarType::I32 => "int32",
-        ScalarType::F32 => "float",
-        ScalarType::F64 => "double",
-    }
-}
-
-/// Writes a light volume as NRRD float32, carrying its geometry.
-pub fn write(path: &Path, light: &LightVolume, gzip: bool) -> Result<()> {
-    write_samples(
-        path,
-        light.dims,
-        &Samples::F32(light.values.clone()),
-        &light.geometry,
-        gzip,
-        false,
-    )
-}
-
-/// Writes any volume as NRRD0005 (used for round-trip tests and conversions).
-pub fn write_volume(path: &Path, volume: &Volume, gzip: bool, big_endian: bool) -> Result<()> {
-    write_samples(
-        path,
-        volume.dims(),
-        volume.samples(),
-        &volume.geometry,
-        gzip,
-        big_endian,
-    )
-}
-
-fn write_samples(
-    path: &Path,
-    dims: [usize; 3],
-    samples: &Samples,
-    g: &Geometry,
-    gzip: bool,
-    big_endian: bool,
-) -> Result<()> {
-    let mut header = String::from("NRRD0005\n# Complete NRRD file format specification at:\n# http://teem.sourceforge.net/nrrd/format.html\n");
-    header += &format!(
-        "type: {}\ndimension: 3\n",
-        nrrd_type_name(samples.scalar_type())
-    );
-    match &g.space {
-        Some(space) => header += &format!("space: {space}\n"),
-        None => header += "space dimension: 3\n",
-    }
-    header += &format!("sizes: {} {} {}\n", dims[0], dims[1], dims[2]);
-    let dirs: Vec<String> = (0..3)
-        .map(|a| {
-            let v = g.axes[a].map(|x| x * g.spacing[a]);
-            format!("({},{},{})", v[0], v[1], v[2])
-        })
-        .collect();
-    header += &format!("space directions: {}\n", dirs.join(" "));
-    header += "kinds: domain domain domain\n";
-    header += &format!("endian: {}\n", if big_endian { "big" } else { "little" });
-    header += &format!("encoding: {}\n", if gzip { "gzip" } else { "raw" });
-    header += &format!(
-        "space origin: ({},{},{})\n\n",
-        g.origin[0], g.origin[1], g.origin[2]
-    );
-    let data = samples.to_bytes(big_endian);
-    super::write_atomic(path, |out| {
-        out.write_all(header.as_bytes())?;
-        if gzip {
-            let mut enc = flate2::write::GzEncoder::new(out, flate2::Compression::new(6));
-            enc.write_all(&data)?;
-            enc.finish()?;
-        } else {
-            out.write_all(&data)?;
-        }
-        Ok(())
-    })
 }

@@ -4,7 +4,7 @@
 use glam::{Vec3, Vec4};
 use rayon::prelude::*;
 
-use super::{Frame, Image, RenderParams, Scene, OPAQUE};
+use crate::render::{Frame, Image, RenderParams, Scene, OPAQUE};
 
 /// Renders `frame` of `scene`.
 pub fn render(scene: &Scene, frame: &Frame) -> Image {

@@ -1,0 +1,204 @@
+//! `vicinity bench` (the CPU sweep) and `vicinity gpu-bench` (the GPU backend against the CPU
+//! and a device-to-device copy; see scripts/gpu-bench.sh).
+
+use std::path::PathBuf;
+
+use clap::Args;
+use serde_json::json;
+use vicinity::{Params, Radius, Volume};
+
+use crate::args::Failure;
+
+#[derive(Args)]
+pub struct BenchArgs {
+    /// Sweeps timed per measurement (spread over the sphere).
+    #[arg(long, default_value_t = 8)]
+    sweeps: usize,
+    /// A real CT to include (skipped with a message when absent).
+    #[arg(long, default_value = "../shared/data/cthead.nrrd")]
+    cthead: PathBuf,
+    /// Largest synthetic phantom edge (128 and this are timed).
+    #[arg(long, default_value_t = 256)]
+    size: usize,
+    /// Voxels sampled for the brute-force oracle's rate.
+    #[arg(long, default_value_t = 2000)]
+    oracle_voxels: usize,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+pub struct GpuBenchArgs {
+    /// Edge of the synthetic CT phantom (256 gives 256³).
+    #[arg(long, default_value_t = 256)]
+    size: usize,
+    /// Direction counts to time.
+    #[arg(long, value_delimiter = ',', default_value = "642,2562")]
+    directions: Vec<usize>,
+    /// Also time the CPU path on the same volume (slow for large volumes on few cores).
+    #[arg(long)]
+    with_cpu: bool,
+    /// Use any adapter (lavapipe included), not only a hardware GPU.
+    #[arg(long)]
+    any_adapter: bool,
+    /// Also time the generic sweep kernel (occlusion method and heuristic read at run time), to
+    /// show what specialising the pipeline saves.
+    #[arg(long)]
+    compare_generic: bool,
+}
+
+pub fn bench(args: BenchArgs) -> Result<(), Failure> {
+    use vicinity::bench::{oracle_seconds_per_update, seconds_per_sweep, spread_pairs};
+    use vicinity::field::Field;
+    let pairs = spread_pairs(args.sweeps.max(1));
+    let params = |r: f64| Params {
+        radius: Radius::Voxels(r),
+        ..Params::default()
+    };
+    let mut volumes: Vec<(String, Volume)> = vec![
+        ("phantom 128³".into(), vicinity::synthetic::phantom(128)),
+        (
+            format!("phantom {0}³", args.size),
+            vicinity::synthetic::phantom(args.size),
+        ),
+    ];
+    match vicinity::io::read(&args.cthead) {
+        Ok(v) => volumes.insert(1, (args.cthead.display().to_string(), v)),
+        Err(e) => eprintln!("skipping cthead: {e}"),
+    }
+    let mut rows = Vec::new();
+    if !args.json {
+        println!(
+            "CPU sweep, {} threads, r in voxel widths, {} sweeps timed per row (directions spread over the 2562-sphere)",
+            rayon::current_num_threads(),
+            pairs.len()
+        );
+        println!(
+            "| volume | dims | ms/sweep r=100 | updates/s | ms/sweep r=8 | ms/sweep r=200 | r200/r8 | 1281 sweeps (s) |"
+        );
+        println!("|---|---|---|---|---|---|---|---|");
+    }
+    for (name, volume) in &volumes {
+        let field = Field::new(volume)?;
+        let n = volume.len() as f64;
+        let t100 = seconds_per_sweep(&field, &params(100.0), &pairs)?;
+        let t8 = seconds_per_sweep(&field, &params(8.0), &pairs)?;
+        let t200 = seconds_per_sweep(&field, &params(200.0), &pairs)?;
+        let d = volume.dims();
+        if !args.json {
+            println!(
+                "| {name} | {}×{}×{} | {:.1} | {:.3e} | {:.1} | {:.1} | {:.2} | {:.1} |",
+                d[0],
+                d[1],
+                d[2],
+                t100 * 1e3,
+                2.0 * n / t100,
+                t8 * 1e3,
+                t200 * 1e3,
+                t200 / t8,
+                t100 * 1281.0
+            );
+        }
+        rows.push(
+            json!({"volume": name, "dims": d, "seconds_per_sweep_r100": t100,
+            "updates_per_second": 2.0 * n / t100, "seconds_per_sweep_r8": t8,
+            "seconds_per_sweep_r200": t200, "ratio_r200_r8": t200 / t8}),
+        );
+    }
+    // Speed-up over the oracle, on the 128³ phantom.
+    let (name, volume) = &volumes[0];
+    let field = Field::new(volume)?;
+    let dirs = vicinity::DirectionSet::from_pairs(&pairs)?;
+    let mut speedups = Vec::new();
+    for r in [32.0, 100.0] {
+        let sweep = seconds_per_sweep(&field, &params(r), &pairs)? / (2.0 * volume.len() as f64);
+        let oracle =
+            oracle_seconds_per_update(volume, &field, &params(r), &dirs, args.oracle_voxels)?;
+        if !args.json {
+            println!(
+                "sweep vs brute-force oracle on {name}, r = {r}: {:.2} ns vs {:.1} ns per voxel-direction: {:.0}× faster",
+                sweep * 1e9,
+                oracle * 1e9,
+                oracle / sweep
+            );
+        }
+        speedups.push(json!({"radius": r, "sweep_ns": sweep * 1e9, "oracle_ns": oracle * 1e9, "speedup": oracle / sweep}));
+    }
+    if args.json {
+        println!(
+            "{}",
+            json!({"threads": rayon::current_num_threads(), "rows": rows, "oracle": speedups})
+        );
+    }
+    Ok(())
+}
+
+#[cfg(feature = "gpu")]
+pub fn gpu_bench(args: GpuBenchArgs) -> Result<(), Failure> {
+    use vicinity::bench::gpu::{copy_bandwidth, run_seconds};
+    use vicinity::field::Field;
+    use vicinity::gpu::{Gpu, GpuOptions};
+    let gpu = Gpu::new(!args.any_adapter)?;
+    let volume = vicinity::synthetic::phantom(args.size);
+    let field = Field::new(&volume)?;
+    let n = volume.len() as f64;
+    let params = Params::default();
+    let resolved = params.resolve(field.spacing)?;
+    let copy = copy_bandwidth(&gpu, 1 << 30)?;
+    let size = args.size;
+    println!("adapter: {}", gpu.adapter_description());
+    println!(
+        "device-to-device copy: {:.1} GB/s (1 GiB buffer, read + write)",
+        copy / 1e9
+    );
+    println!("| volume | directions | backend | seconds | voxel-directions/s | sweep bytes/s | of copy |");
+    println!("|---|---|---|---|---|---|---|");
+    for &count in &args.directions {
+        let dirs = vicinity::DirectionSet::icosphere(count)?;
+        let kernels: &[(bool, &str)] = if args.compare_generic {
+            &[(false, "gpu"), (true, "gpu, generic kernel")]
+        } else {
+            &[(false, "gpu")]
+        };
+        for &(generic, label) in kernels {
+            let options = GpuOptions {
+                generic,
+                ..GpuOptions::default()
+            };
+            let t = run_seconds(&gpu, &field, &dirs, &resolved, options)?;
+            // Bytes the sweep kernel must move per voxel and sweep at the least: rank (2 or 4),
+            // normal (12), the two f32 sums read and written (16).
+            let bytes = 30.0 * n * dirs.pairs().len() as f64;
+            println!(
+                "| phantom {size}³ | {count} | {label} | {t:.3} | {:.3e} | {:.1} GB/s | {:.0}% |",
+                n * count as f64 / t,
+                bytes / t / 1e9,
+                100.0 * bytes / t / copy
+            );
+        }
+        if args.with_cpu {
+            let cpu = Params {
+                directions: count,
+                ..params.clone()
+            };
+            let start = std::time::Instant::now();
+            vicinity::Engine::cpu().compute(&volume, &cpu)?;
+            let t = start.elapsed().as_secs_f64();
+            println!(
+                "| phantom {size}³ | {count} | cpu ({} threads) | {t:.3} | {:.3e} | | |",
+                rayon::current_num_threads(),
+                n * count as f64 / t
+            );
+        }
+    }
+    Ok(())
+}
+
+#[cfg(not(feature = "gpu"))]
+pub fn gpu_bench(_: GpuBenchArgs) -> Result<(), Failure> {
+    Err(Failure {
+        code: 1,
+        message: "built without the `gpu` feature".into(),
+    })
+}

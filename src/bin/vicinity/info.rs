@@ -1,0 +1,142 @@
+//! `vicinity info`: what a volume file or DICOM directory holds.
+
+use std::path::{Path, PathBuf};
+
+use clap::Args;
+use serde_json::json;
+use vicinity::Volume;
+
+use crate::args::{Failure, SelectArgs};
+
+#[derive(Args)]
+pub struct InfoArgs {
+    /// A volume file (NRRD, NIfTI, MetaImage) or a directory of DICOM slices.
+    input: PathBuf,
+    #[command(flatten)]
+    select: SelectArgs,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn info(args: InfoArgs) -> Result<(), Failure> {
+    use vicinity::io::Format;
+    let path = &args.input;
+    let format = Format::detect(path)?;
+    let mut series_json = serde_json::Value::Null;
+    let mut lines: Vec<String> = vec![format!("file: {}", path.display())];
+    let volume = if format == Format::Dicom {
+        dicom_listing(path, &args, &mut lines, &mut series_json)?
+    } else {
+        lines.push(format!("format: {}", format.name()));
+        Some(vicinity::io::read_with(path, &args.select.options())?)
+    };
+    let mut report = json!({
+        "file": path.display().to_string(),
+        "format": format.name(),
+        "series": series_json,
+    });
+    if let Some(volume) = volume {
+        let g = &volume.geometry;
+        let d = volume.dims();
+        let range = volume.samples().range();
+        let code = vicinity::io::orientation_code(g);
+        lines.push(format!(
+            "sizes: {}×{}×{} ({} voxels)",
+            d[0],
+            d[1],
+            d[2],
+            volume.len()
+        ));
+        lines.push(format!("type: {}", volume.samples().scalar_type().name()));
+        lines.push(format!(
+            "spacing: {} × {} × {}",
+            g.spacing[0], g.spacing[1], g.spacing[2]
+        ));
+        lines.push(format!(
+            "origin: ({}, {}, {})",
+            g.origin[0], g.origin[1], g.origin[2]
+        ));
+        for (name, a) in ["i", "j", "k"].iter().zip(&g.axes) {
+            // + 0.0 turns −0 into 0 for display.
+            let a = a.map(|x| x + 0.0);
+            lines.push(format!(
+                "axis {name}: ({:.6}, {:.6}, {:.6})",
+                a[0], a[1], a[2]
+            ));
+        }
+        lines.push(format!(
+            "space: {}{}",
+            g.space.as_deref().unwrap_or("none declared"),
+            code.as_deref()
+                .map(|c| format!(" (index axes point {c})"))
+                .unwrap_or_default()
+        ));
+        if let Some((lo, hi)) = range {
+            lines.push(format!("range: {lo} .. {hi}"));
+        }
+        let obj = report.as_object_mut().expect("an object");
+        obj.insert("dims".into(), json!(d));
+        obj.insert("type".into(), json!(volume.samples().scalar_type().name()));
+        obj.insert("spacing".into(), json!(g.spacing));
+        obj.insert("origin".into(), json!(g.origin));
+        obj.insert("axes".into(), json!(g.axes));
+        obj.insert("space".into(), json!(g.space));
+        obj.insert("orientation".into(), json!(code));
+        obj.insert("range".into(), json!(range.map(|(a, b)| [a, b])));
+    }
+    if args.json {
+        println!("{report}");
+    } else {
+        println!("{}", lines.join("\n"));
+    }
+    Ok(())
+}
+
+/// Lists a DICOM directory's series; reads the one chosen (or the only one).
+#[cfg(feature = "dicom")]
+fn dicom_listing(
+    path: &Path,
+    args: &InfoArgs,
+    lines: &mut Vec<String>,
+    series_json: &mut serde_json::Value,
+) -> Result<Option<Volume>, Failure> {
+    let directory = vicinity::io::dicom::Directory::scan(path)?;
+    let (series, skipped) = (directory.series(), directory.skipped);
+    lines.push(format!(
+        "format: DICOM directory, {} series{}",
+        series.len(),
+        if skipped > 0 {
+            format!(" ({skipped} other files skipped)")
+        } else {
+            String::new()
+        }
+    ));
+    for s in &series {
+        lines.push(format!(
+            "series {}: {} slices of {}×{}, {} {:?}",
+            s.uid, s.slices, s.size[0], s.size[1], s.modality, s.description
+        ));
+    }
+    *series_json = json!(series
+        .iter()
+        .map(|s| json!({"uid": s.uid, "slices": s.slices, "size": s.size,
+            "modality": s.modality, "description": s.description}))
+        .collect::<Vec<_>>());
+    if series.len() > 1 && args.select.series.is_none() {
+        lines.push("choose one with --series UID to describe its volume".into());
+        return Ok(None);
+    }
+    let (volume, _) = directory.read(args.select.series.as_deref())?;
+    Ok(Some(volume))
+}
+
+#[cfg(not(feature = "dicom"))]
+fn dicom_listing(
+    path: &Path,
+    _: &InfoArgs,
+    _: &mut Vec<String>,
+    _: &mut serde_json::Value,
+) -> Result<Option<Volume>, Failure> {
+    Ok(Some(vicinity::io::read(path)?))
+}

@@ -1,0 +1,250 @@
+//! A pre-check of every declared value length in a DICOM file against the bytes present,
+//! before dicom-rs sees it (see [`check_lengths`]).
+
+use std::path::Path;
+
+use dicom_core::dictionary::{DataDictionary, DataDictionaryEntry};
+use dicom_core::{Tag, VR};
+use dicom_dictionary_std::StandardDataDictionary;
+
+use super::compressed_syntax;
+use crate::error::{Error, Result};
+
+/// Refuses an element whose declared length runs past the end of the file, before dicom-rs
+/// sees it: dicom-parser allocates a value's declared length (up to 4 GiB) before reading it,
+/// so a 1 KiB file could otherwise ask for gigabytes (found by `scripts/fuzz.sh`).
+///
+/// A flat walk over element headers (explicit or implicit VR, little or big endian): sequences
+/// and items are entered rather than skipped, so nested lengths are checked too. Where the walk
+/// cannot follow the encoding (an undefined-length UN, an unknown transfer syntax), it stops and
+/// leaves the rest to dicom-rs; it refuses only a length it has read for certain. Transfer
+/// syntaxes other than the native ones are refused here, before any decoding.
+pub(super) fn check_lengths(path: &Path, bytes: &[u8]) -> Result<()> {
+    if !(bytes.len() >= 132 && &bytes[128..132] == b"DICM") {
+        return Ok(());
+    }
+    let lie = |at: usize, len: u64, tag: (u16, u16)| {
+        Error::format(
+            path,
+            format!(
+                "truncated or corrupt: element ({:04X},{:04X}) at byte {at} declares {len} bytes, {} remain",
+                tag.0,
+                tag.1,
+                bytes.len().saturating_sub(at)
+            ),
+        )
+    };
+    // The file meta group, explicit VR little endian, read as dicom-rs reads it: the group length
+    // first, then whole elements until that many bytes are consumed.
+    let Some(first) = element_header(bytes, 132, true, false) else {
+        return Ok(());
+    };
+    if first.tag != (0x0002, 0x0000) || first.len != 4 || first.body + 4 > bytes.len() {
+        return Ok(()); // dicom-rs refuses this itself, allocating nothing
+    }
+    let group_length = u32::from_le_bytes(bytes[first.body..first.body + 4].try_into().unwrap());
+    let mut at = first.body + 4;
+    let mut consumed: u64 = 0;
+    let mut syntax = String::new();
+    while consumed < u64::from(group_length) {
+        let Some(h) = element_header(bytes, at, true, false) else {
+            return Ok(());
+        };
+        if h.len == u32::MAX {
+            return Ok(());
+        }
+        if h.len as usize > bytes.len() - h.body {
+            return Err(lie(at, h.len.into(), h.tag));
+        }
+        if h.tag == (0x0002, 0x0010) {
+            let text = String::from_utf8_lossy(&bytes[h.body..h.body + h.len as usize]);
+            syntax = text.trim_end_matches(['\0', ' ']).to_string();
+        }
+        consumed += (h.body - at) as u64 + u64::from(h.len);
+        at = h.body + h.len as usize;
+    }
+    let (mut explicit, mut big) = match syntax.as_str() {
+        "1.2.840.10008.1.2" => (false, false),
+        "1.2.840.10008.1.2.1" => (true, false),
+        "1.2.840.10008.1.2.2" => (true, true),
+        "" => {
+            return Err(Error::format(
+                path,
+                "has no TransferSyntaxUID in its file meta group",
+            ))
+        }
+        // Refused here, before dicom-rs would decode (and allocate for) a data set we cannot use.
+        _ => return Err(compressed_syntax(path, &syntax)),
+    };
+    // Entered regions of implicit VR little endian: an explicit-VR UN of undefined length holds
+    // its content so, up to its sequence delimiter. Each entry counts the undefined-length
+    // sequences open inside it, and keeps the encoding to return to.
+    let mut regions: Vec<(usize, bool, bool)> = Vec::new();
+    while let Some(h) = element_header(bytes, at, explicit, big) {
+        if h.tag == (0xFFFE, 0xE0DD) {
+            if let Some(region) = regions.last_mut() {
+                if region.0 == 0 {
+                    (explicit, big) = (region.1, region.2);
+                    regions.pop();
+                } else {
+                    region.0 -= 1;
+                }
+            }
+        }
+        if h.len == u32::MAX {
+            if h.tag.0 != 0xFFFE {
+                if explicit && h.vr == Some(*b"UN") {
+                    regions.push((0, explicit, big));
+                    (explicit, big) = (false, false);
+                } else if let Some(region) = regions.last_mut() {
+                    region.0 += 1;
+                }
+            }
+            // Undefined length: a sequence or item; walk into it.
+            at = h.body;
+            continue;
+        }
+        if h.len as usize > bytes.len() - h.body {
+            return Err(lie(at, h.len.into(), h.tag));
+        }
+        let starts_item = |i: usize| {
+            i + 4 <= bytes.len()
+                && read_u16(bytes, i, big) == 0xFFFE
+                && read_u16(bytes, i + 2, big) == 0xE000
+        };
+        let enters = h.vr == Some(*b"SQ")
+            || h.tag == (0xFFFE, 0xE000)
+            // An unknown VR holding an item tag: dicom-rs may read it as a sequence.
+            || (h.vr == Some(*b"UN") && h.len >= 8 && starts_item(h.body));
+        // dicom-rs reads whole numbers of a numeric VR's values and moves on from there.
+        let unit = h.vr.map_or(1, value_unit);
+        at = if enters {
+            h.body
+        } else {
+            h.body + (h.len as usize - h.len as usize % unit)
+        };
+    }
+    Ok(())
+}
+
+/// An element header as dicom-rs decodes it.
+struct ElementHeader {
+    tag: (u16, u16),
+    vr: Option<[u8; 2]>,
+    len: u32,
+    /// Where the value starts.
+    body: usize,
+}
+
+fn read_u16(b: &[u8], i: usize, big: bool) -> u16 {
+    let a = [b[i], b[i + 1]];
+    if big {
+        u16::from_be_bytes(a)
+    } else {
+        u16::from_le_bytes(a)
+    }
+}
+
+fn read_u32(b: &[u8], i: usize, big: bool) -> u32 {
+    let a = [b[i], b[i + 1], b[i + 2], b[i + 3]];
+    if big {
+        u32::from_be_bytes(a)
+    } else {
+        u32::from_le_bytes(a)
+    }
+}
+
+fn vr_bytes(vr: VR) -> [u8; 2] {
+    let s = vr.to_string().as_bytes();
+    [s[0], s[1]]
+}
+
+/// Bytes per value of the numeric VRs, as dicom-rs decodes them; 1 for the rest.
+fn value_unit(vr: [u8; 2]) -> usize {
+    match &vr {
+        b"US" | b"OW" | b"SS" => 2,
+        b"AT" | b"FL" | b"OF" | b"SL" | b"OL" | b"UL" => 4,
+        b"FD" | b"OD" | b"SV" | b"OV" | b"UV" => 8,
+        _ => 1,
+    }
+}
+
+/// The header at `at`, or None where the bytes end first.
+fn element_header(b: &[u8], at: usize, explicit: bool, big: bool) -> Option<ElementHeader> {
+    if at + 8 > b.len() {
+        return None;
+    }
+    let tag = (read_u16(b, at, big), read_u16(b, at + 2, big));
+    // Items and delimiters have no VR.
+    if tag.0 == 0xFFFE {
+        return Some(ElementHeader {
+            tag,
+            vr: None,
+            len: read_u32(b, at + 4, big),
+            body: at + 8,
+        });
+    }
+    // Implicit VR: the dictionary's, as dicom-rs resolves it.
+    if !explicit {
+        let vr = if tag == (0x7FE0, 0x0010) || (tag.0 >> 8 == 0x60 && tag.1 == 0x3000) {
+            *b"OW"
+        } else {
+            StandardDataDictionary
+                .by_tag(Tag(tag.0, tag.1))
+                .map_or(*b"UN", |e| vr_bytes(e.vr().relaxed()))
+        };
+        return Some(ElementHeader {
+            tag,
+            vr: Some(vr),
+            len: read_u32(b, at + 4, big),
+            body: at + 8,
+        });
+    }
+    let mut vr = [b[at + 4], b[at + 5]];
+    if VR::from_binary(vr).is_none() {
+        vr = *b"UN";
+    }
+    // These VRs have a 16-bit length; every other, an unknown VR included (read as UN), has
+    // two reserved bytes and a 32-bit length.
+    let short = matches!(
+        &vr,
+        b"AE"
+            | b"AS"
+            | b"AT"
+            | b"CS"
+            | b"DA"
+            | b"DS"
+            | b"DT"
+            | b"FL"
+            | b"FD"
+            | b"IS"
+            | b"LO"
+            | b"LT"
+            | b"PN"
+            | b"SH"
+            | b"SL"
+            | b"SS"
+            | b"ST"
+            | b"TM"
+            | b"UI"
+            | b"UL"
+            | b"US"
+    );
+    if short {
+        return Some(ElementHeader {
+            tag,
+            vr: Some(vr),
+            len: read_u16(b, at + 6, big).into(),
+            body: at + 8,
+        });
+    }
+    if at + 12 > b.len() {
+        return None;
+    }
+    Some(ElementHeader {
+        tag,
+        vr: Some(vr),
+        len: read_u32(b, at + 8, big),
+        body: at + 12,
+    })
+}
