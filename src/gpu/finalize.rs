@@ -3,7 +3,9 @@
 
 use super::device::{Gpu, PipelineKey};
 use super::layout::Kernel;
-use super::resources::{bind, empty, grid, layout_entry, READ, UNIFORM, WRITE};
+use super::resources::{
+    bind_buffers, empty, encode_pass, grid, layout_entry, READ, UNIFORM, WRITE,
+};
 use super::sweep::Sweeps;
 use crate::error::Result;
 
@@ -30,28 +32,16 @@ pub fn finalize(gpu: &Gpu, sweeps: &Sweeps, n: usize) -> Result<Vec<wgpu::Buffer
             )
         })
         .collect();
-    let mut encoder = gpu
-        .device
-        .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-            label: Some("vicinity.finalize"),
-        });
-    {
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some("vicinity.finalize"),
-            timestamp_writes: None,
-        });
+    let encoder = encode_pass(gpu, "vicinity.finalize", |pass| {
         pass.set_pipeline(&pipeline.pipeline);
         for ((accum, out), range) in sweeps.accum.iter().zip(&light).zip(&ranges) {
-            let group = gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("vicinity.finalize"),
-                layout: &pipeline.layout,
-                entries: &[bind(0, &sweeps.globals), bind(1, accum), bind(2, out)],
-            });
+            let buffers = [&sweeps.globals, accum, out];
+            let group = bind_buffers(gpu, "vicinity.finalize", &pipeline.layout, &buffers);
             pass.set_bind_group(0, &group, &[]);
             let (x, y) = grid(gpu, range.len() as u32);
             pass.dispatch_workgroups(x, y, 1);
         }
-    }
+    });
     gpu.queue.submit([encoder.finish()]);
     Ok(light)
 }

@@ -3,7 +3,7 @@
 
 use super::device::{Gpu, PipelineKey, Scopes};
 use super::layout::Kernel;
-use super::resources::{bind, empty, read_buffer, storage, uniform};
+use super::resources::{bind_buffers, empty, encode_pass, read_buffer, storage, uniform};
 use crate::error::{GpuError, Result};
 use crate::render::{Frame, Image, Scene};
 
@@ -38,7 +38,6 @@ pub fn render(gpu: &Gpu, scene: &Scene, frame: &Frame) -> Result<Image> {
 
 /// Records and submits the image; returns the buffer of its pixels.
 fn draw(gpu: &Gpu, scene: &Scene, frame: &Frame) -> Result<wgpu::Buffer> {
-    let device = &gpu.device;
     let p = frame.params;
     let pixels = p.width as u64 * p.height as u64;
     let none = wgpu::BufferUsages::empty();
@@ -62,29 +61,13 @@ fn draw(gpu: &Gpu, scene: &Scene, frame: &Frame) -> Result<wgpu::Buffer> {
         wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
     );
     let pipeline = gpu.pipeline(&PipelineKey::plain(Kernel::Render, "vicinity.render"), None)?;
-    let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-        label: Some("vicinity.render"),
-        layout: &pipeline.layout,
-        entries: &[
-            bind(0, &params),
-            bind(1, &values),
-            bind(2, &light),
-            bind(3, &table),
-            bind(4, &output),
-        ],
-    });
-    let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-        label: Some("vicinity.render"),
-    });
-    {
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some("vicinity.render"),
-            timestamp_writes: None,
-        });
+    let buffers = [&params, &values, &light, &table, &output];
+    let group = bind_buffers(gpu, "vicinity.render", &pipeline.layout, &buffers);
+    let encoder = encode_pass(gpu, "vicinity.render", |pass| {
         pass.set_pipeline(&pipeline.pipeline);
         pass.set_bind_group(0, &group, &[]);
         pass.dispatch_workgroups(p.width.div_ceil(8), p.height.div_ceil(8), 1);
-    }
+    });
     gpu.queue.submit([encoder.finish()]);
     Ok(output)
 }

@@ -70,6 +70,40 @@ pub const READ: wgpu::BufferBindingType = wgpu::BufferBindingType::Storage { rea
 pub const WRITE: wgpu::BufferBindingType = wgpu::BufferBindingType::Storage { read_only: false };
 pub const UNIFORM: wgpu::BufferBindingType = wgpu::BufferBindingType::Uniform;
 
+/// A command encoder holding one compute pass that `record` fills, both labelled `label`.
+pub fn encode_pass(
+    gpu: &Gpu,
+    label: &str,
+    record: impl FnOnce(&mut wgpu::ComputePass<'_>),
+) -> wgpu::CommandEncoder {
+    let mut encoder = gpu
+        .device
+        .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) });
+    {
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some(label),
+            timestamp_writes: None,
+        });
+        record(&mut pass);
+    }
+    encoder
+}
+
+/// A bind group of whole buffers at bindings 0, 1, … of `layout`.
+pub fn bind_buffers(
+    gpu: &Gpu,
+    label: &str,
+    layout: &wgpu::BindGroupLayout,
+    buffers: &[&wgpu::Buffer],
+) -> wgpu::BindGroup {
+    let entries: Vec<_> = (0u32..).zip(buffers).map(|(i, b)| bind(i, b)).collect();
+    gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some(label),
+        layout,
+        entries: &entries,
+    })
+}
+
 /// Workgroups (x, y) covering `threads` invocations of [`WORKGROUP`], x within the adapter's
 /// per-dimension limit (the kernels compute their index as y·x·64 + x).
 pub fn grid(gpu: &Gpu, threads: u32) -> (u32, u32) {

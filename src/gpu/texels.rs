@@ -4,7 +4,7 @@
 
 use super::device::{Gpu, PipelineKey, Scopes};
 use super::layout::{Kernel, TexelParams};
-use super::resources::{bind, empty, grid, uniform};
+use super::resources::{bind_buffers, empty, encode_pass, grid, uniform};
 use super::GpuLight;
 use crate::error::Result;
 
@@ -72,26 +72,14 @@ fn fill(gpu: &Gpu, light: &GpuLight, format: LightFormat) -> Result<wgpu::Textur
             4 * words,
             wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
         );
-        let group = gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("vicinity.texels"),
-            layout: &pipeline.layout,
-            entries: &[bind(0, &params_buf), bind(1, buffer), bind(2, &staging)],
-        });
-        let mut encoder = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("vicinity.texels"),
-            });
-        {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("vicinity.texels"),
-                timestamp_writes: None,
-            });
+        let buffers = [&params_buf, buffer, &staging];
+        let group = bind_buffers(gpu, "vicinity.texels", &pipeline.layout, &buffers);
+        let mut encoder = encode_pass(gpu, "vicinity.texels", |pass| {
             pass.set_pipeline(&pipeline.pipeline);
             pass.set_bind_group(0, &group, &[]);
             let (x, y) = grid(gpu, words as u32);
             pass.dispatch_workgroups(x, y, 1);
-        }
+        });
         encoder.copy_buffer_to_texture(
             wgpu::TexelCopyBufferInfo {
                 buffer: &staging,
