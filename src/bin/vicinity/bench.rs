@@ -138,14 +138,25 @@ pub fn bench(args: BenchArgs) -> Result<(), Failure> {
 pub fn gpu_bench(args: GpuBenchArgs) -> Result<(), Failure> {
     use vicinity::bench::gpu::{copy_bandwidth, run_seconds};
     use vicinity::field::Field;
-    use vicinity::gpu::{Gpu, GpuOptions};
-    let gpu = Gpu::new(!args.any_adapter)?;
+    use vicinity::gpu::GpuOptions;
+    // The one open policy: `auto` is a hardware GPU (or the CPU, which is no use here); with
+    // --any-adapter, `gpu` takes lavapipe too.
+    let choice = if args.any_adapter {
+        vicinity::Backend::Gpu
+    } else {
+        vicinity::Backend::Auto
+    };
+    let engine = vicinity::Engine::shared(choice)?;
+    let gpu = engine.gpu().ok_or_else(|| Failure {
+        code: 1,
+        message: "gpu-bench needs a GPU and found no hardware adapter (--any-adapter takes a software one such as lavapipe too)".into(),
+    })?;
     let volume = vicinity::synthetic::phantom(args.size);
     let field = Field::new(&volume)?;
     let n = volume.len() as f64;
     let params = Params::default();
     let resolved = params.resolve(field.spacing)?;
-    let copy = copy_bandwidth(&gpu, 1 << 30)?;
+    let copy = copy_bandwidth(gpu, 1 << 30)?;
     let size = args.size;
     println!("adapter: {}", gpu.adapter_description());
     println!(
@@ -166,7 +177,7 @@ pub fn gpu_bench(args: GpuBenchArgs) -> Result<(), Failure> {
                 generic,
                 ..GpuOptions::default()
             };
-            let t = run_seconds(&gpu, &field, &dirs, &resolved, options)?;
+            let t = run_seconds(gpu, &field, &dirs, &resolved, options)?;
             // Bytes the sweep kernel must move per voxel and sweep at the least: rank (2 or 4),
             // normal (12), the two f32 sums read and written (16).
             let bytes = 30.0 * n * dirs.pairs().len() as f64;
