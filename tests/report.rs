@@ -1,6 +1,6 @@
 //! The report on small inputs (what CI runs): its numbers are sane — error against the closed
-//! forms falls as directions rise where direction sampling dominates, more directions take more
-//! time, the GPU agrees with the CPU within the f32 bound — and its files are what it says.
+//! forms falls as directions rise where direction sampling dominates, every setting is run and
+//! timed (no assertion on time: that would be a flaky test), the GPU agrees with the CPU within the f32 bound — and its files are what it says.
 
 mod common;
 
@@ -47,13 +47,16 @@ fn error_falls_and_time_rises_with_directions_on_the_analytic_scenes() {
     for r in &rows {
         assert!(r.rms.is_finite() && r.max <= 1.0 && r.p99 <= r.max && r.rms <= r.max);
     }
-    // 53 times the sweeps take more time on every curve (a ratio this large is not noise).
+    // Every curve ran every direction count, in order, and timed each run. (Time itself is not
+    // asserted: under load a 12-direction run on lavapipe once took longer than a 642 one.)
     for (key, curve) in report::curves(&rows) {
+        let counts: Vec<usize> = curve.iter().map(|r| r.directions).collect();
+        assert_eq!(counts, vec![12, 42, 162, 642], "{key}");
         assert!(
-            curve[3].seconds > curve[0].seconds,
-            "{key}: {:.4} s at 642, {:.4} s at 12",
-            curve[3].seconds,
-            curve[0].seconds
+            curve
+                .iter()
+                .all(|r| r.seconds.is_finite() && r.seconds > 0.0),
+            "{key}"
         );
     }
     // The GPU (f32 sums) equals the CPU (f64) within (2N + 7.5)·2⁻²⁴ at every probe, whatever
