@@ -176,6 +176,14 @@ impl Params {
     /// Checks every parameter and resolves what depends on the grid (r in physical units, the
     /// integer step test): what the sweeps of every backend read.
     pub fn resolve(&self, spacing: [f64; 3]) -> Result<Resolved> {
+        // Public fields let a caller set any spacing after construction: check it here, where
+        // every run passes (a zero or negative step would make every reach infinite or empty).
+        if !spacing.iter().all(|s| s.is_finite() && *s > 0.0) {
+            return Err(Error::InvalidVolume(format!(
+                "spacing {} × {} × {} must be positive and finite",
+                spacing[0], spacing[1], spacing[2]
+            )));
+        }
         let voxel_width = spacing.iter().copied().fold(f64::INFINITY, f64::min);
         let radius = self.validate(voxel_width)?;
         Ok(Resolved {
@@ -246,13 +254,28 @@ impl Resolved {
     }
 }
 
-/// The largest k ≥ 0 with k·λ ≤ r, evaluated exactly as SPEC's comparison d_b ≤ r.
+/// The largest reach [`reach_steps`] returns: longer than any line can be (a line has at most
+/// [`crate::volume::MAX_VOXELS`] voxels), so a larger r changes nothing.
+pub const MAX_REACH: usize = 1 << 40;
+
+/// The largest k ≥ 0 with k·λ ≤ r, evaluated exactly as SPEC's comparison d_b ≤ r, capped at
+/// [`MAX_REACH`]. 0 for a step that is not positive or a radius that is NaN or negative.
 pub fn reach_steps(radius: f64, step: f64) -> usize {
-    let mut k = (radius / step).floor().max(0.0) as usize;
+    let q = radius / step;
+    // A NaN quotient (or step) fails both tests, so it is 0 too.
+    let positive_step = step > 0.0;
+    let non_negative = q >= 0.0;
+    if !positive_step || !non_negative {
+        return 0;
+    }
+    if q >= MAX_REACH as f64 {
+        return MAX_REACH;
+    }
+    let mut k = q.floor() as usize;
     while k > 0 && k as f64 * step > radius {
         k -= 1;
     }
-    while (k + 1) as f64 * step <= radius {
+    while k < MAX_REACH && (k + 1) as f64 * step <= radius {
         k += 1;
     }
     k
@@ -268,6 +291,38 @@ mod tests {
         assert_eq!(reach_steps(0.5, 1.0), 0);
         assert_eq!(reach_steps(0.3, 0.1), 2); // 3·0.1 = 0.30000000000000004 > 0.3
         assert_eq!(reach_steps(3.0 * 0.1, 0.1), 3);
+    }
+
+    /// These hung (a saturated `r/step` wrapped `k + 1`, or a non-positive step never passed r).
+    #[test]
+    fn reach_is_bounded_for_any_input() {
+        assert_eq!(reach_steps(1e20, 1.0), MAX_REACH);
+        assert_eq!(reach_steps(1e300, 0.5), MAX_REACH);
+        assert_eq!(reach_steps(f64::INFINITY, 1.0), MAX_REACH);
+        assert_eq!(reach_steps(5.0, 0.0), 0);
+        assert_eq!(reach_steps(5.0, -1.0), 0);
+        assert_eq!(reach_steps(f64::NAN, 1.0), 0);
+        assert_eq!(reach_steps(-3.0, 1.0), 0);
+        assert_eq!(reach_steps(MAX_REACH as f64 - 1.0, 1.0), MAX_REACH - 1);
+    }
+
+    #[test]
+    fn resolve_refuses_degenerate_spacing() {
+        let p = Params::default();
+        for s in [
+            [0.0, 1.0, 1.0],
+            [1.0, -1.0, 1.0],
+            [1.0, 1.0, f64::NAN],
+            [f64::INFINITY; 3],
+        ] {
+            let e = p.resolve(s).unwrap_err().to_string();
+            assert!(e.contains("spacing"), "{s:?}: {e}");
+        }
+        let r = Params {
+            radius: Radius::Voxels(1e20),
+            ..Params::default()
+        };
+        assert_eq!(r.resolve([1.0; 3]).unwrap().reach(1.0), MAX_REACH);
     }
 
     #[test]
