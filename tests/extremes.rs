@@ -160,7 +160,7 @@ fn spacing_from_1e_minus_3_to_1e3_and_strongly_anisotropic() {
 fn values_at_the_limits_of_their_types() {
     let dims = [7, 6, 5];
     let n = 210;
-    let pick = |k: usize, lo: f64, hi: f64| if (k * 7919) % 3 == 0 { lo } else { hi };
+    let pick = |k: usize, lo: f64, hi: f64| if (k * 7919).is_multiple_of(3) { lo } else { hi };
     let cases: Vec<(&str, Samples)> = vec![
         (
             "u16 65535",

@@ -48,7 +48,7 @@ fn element_type_name(t: ScalarType) -> &'static str {
 
 /// Reads a MetaImage file.
 pub fn read(path: &Path, options: &ReadOptions) -> Result<Volume> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = super::read_file(path)?;
     read_bytes(path, &bytes, options)
 }
 
@@ -184,7 +184,7 @@ pub fn read_bytes(path: &Path, bytes: &[u8], options: &ReadOptions) -> Result<Vo
         )));
     } else {
         let p = path.parent().unwrap_or(Path::new(".")).join(data_file);
-        let d = std::fs::read(&p).map_err(|e| Error::io(&p, e))?;
+        let d = super::read_file(&p)?;
         (p, d.into())
     };
     // The chosen frame starts `start` bytes into `data` (after HeaderSize, or inflated).
@@ -268,6 +268,19 @@ fn parse_header(path: &Path, bytes: &[u8]) -> Result<(Vec<(String, String)>, usi
 
 /// Writes a volume as MetaImage in ITK's frame: `.mha` with the data inside, `.mhd` with the data
 /// in a `.raw` (or, compressed, `.zraw`) file beside it. Both files are written atomically.
+/// The data file an `.mhd` header at `path` names: `<stem>.raw`, or `<stem>.zraw` compressed.
+/// None for `.mha` (data inside).
+pub fn data_file(path: &Path, compress: bool) -> Option<PathBuf> {
+    let detached = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mhd"));
+    detached.then(|| {
+        let stem = path.file_stem().unwrap_or_default().to_string_lossy();
+        let name = format!("{stem}.{}", if compress { "zraw" } else { "raw" });
+        path.parent().unwrap_or(Path::new("")).join(name)
+    })
+}
+
 pub fn write(path: &Path, volume: &Volume, compress: bool) -> Result<()> {
     let g = super::geometry_in(&volume.geometry, SPACE);
     let dims = volume.dims();
@@ -284,12 +297,12 @@ pub fn write(path: &Path, volume: &Volume, compress: bool) -> Result<()> {
         enc.write_all(&data).map_err(|e| Error::io(path, e))?;
         data = enc.finish().map_err(|e| Error::io(path, e))?;
     }
-    let detached = path
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("mhd"));
-    let data_name = detached.then(|| {
-        let stem = path.file_stem().unwrap_or_default().to_string_lossy();
-        format!("{stem}.{}", if compress { "zraw" } else { "raw" })
+    let data_path = data_file(path, compress);
+    let data_name = data_path.as_ref().map(|p| {
+        p.file_name()
+            .unwrap_or_default()
+            .to_string_lossy()
+            .into_owned()
     });
     let mut header = String::new();
     header += "ObjectType = Image\nNDims = 3\nBinaryData = True\nBinaryDataByteOrderMSB = False\n";
@@ -313,14 +326,8 @@ pub fn write(path: &Path, volume: &Volume, compress: bool) -> Result<()> {
         "ElementDataFile = {}\n",
         data_name.as_deref().unwrap_or("LOCAL")
     );
-    match data_name {
-        Some(name) => {
-            let data_path = path.parent().unwrap_or(Path::new("")).join(name);
-            super::write_atomic(&data_path, |out| out.write_all(&data))?;
-            super::write_atomic(path, |out| out.write_all(header.as_bytes())).inspect_err(|_| {
-                let _ = std::fs::remove_file(&data_path);
-            })
-        }
+    match data_path {
+        Some(data_path) => super::write_pair(path, header.as_bytes(), &data_path, &data),
         None => super::write_atomic(path, |out| {
             out.write_all(header.as_bytes())?;
             out.write_all(&data)

@@ -7,10 +7,13 @@ pub mod dicom;
 pub mod metaimage;
 pub mod nifti;
 pub mod nrrd;
+mod output;
 pub mod raw;
 
+pub use output::{check_not_input, write_atomic, write_pair};
+
 use std::fs::File;
-use std::io::{Read, Write};
+use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result, Setting, SETTING};
@@ -52,6 +55,7 @@ impl Format {
         if path.is_dir() {
             return Ok(Format::Dicom);
         }
+        regular(path)?;
         let mut head = [0u8; 132];
         let mut file = File::open(path).map_err(|e| Error::io(path, e))?;
         let got = read_up_to(&mut file, &mut head).map_err(|e| Error::io(path, e))?;
@@ -97,6 +101,61 @@ impl Format {
             ))
         }
     }
+}
+
+std::thread_local! {
+    /// The files read since [`read_with_sources`] started collecting (None: not collecting).
+    static SOURCES: std::cell::RefCell<Option<Vec<PathBuf>>> = const { std::cell::RefCell::new(None) };
+}
+
+/// Reads a whole input file: only a regular file (a device or FIFO would be read forever or
+/// block), recorded for [`read_with_sources`]. Every reader reads its files through this.
+pub fn read_file(path: &Path) -> Result<Vec<u8>> {
+    regular(path)?;
+    SOURCES.with(|s| {
+        if let Some(list) = s.borrow_mut().as_mut() {
+            list.push(path.to_path_buf());
+        }
+    });
+    std::fs::read(path).map_err(|e| Error::io(path, e))
+}
+
+/// Refuses anything but a regular file (following links) as data.
+pub(crate) fn regular(path: &Path) -> Result<()> {
+    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+    if meta.is_file() {
+        Ok(())
+    } else if meta.is_dir() {
+        Err(Error::format(path, "is a folder, not a data file"))
+    } else {
+        Err(Error::format(
+            path,
+            "is not a regular file (a device, FIFO or socket cannot be read as data)",
+        ))
+    }
+}
+
+/// As [`read_with`], also returning every file it read (the header, detached data files, each
+/// DICOM slice): what an output must not overwrite ([`check_not_input`]).
+pub fn read_with_sources(path: &Path, options: &ReadOptions) -> Result<(Volume, Vec<PathBuf>)> {
+    SOURCES.with(|s| *s.borrow_mut() = Some(vec![path.to_path_buf()]));
+    let volume = read_with(path, options);
+    let sources = SOURCES.with(|s| s.borrow_mut().take()).unwrap_or_default();
+    volume.map(|v| (v, sources))
+}
+
+/// As [`raw::read`], also returning the file it read.
+pub fn read_raw_with_sources(path: &Path, spec: &raw::RawSpec) -> Result<(Volume, Vec<PathBuf>)> {
+    raw::read(path, spec).map(|v| (v, vec![path.to_path_buf()]))
+}
+
+/// Every file [`write`] creates or replaces for `path`: the file itself and, for a MetaImage
+/// `.mhd`, its data file.
+pub fn output_files(path: &Path, gzip: bool) -> Vec<PathBuf> {
+    let gz = gzip || path.to_string_lossy().to_ascii_lowercase().ends_with(".gz");
+    let mut files = vec![path.to_path_buf()];
+    files.extend(metaimage::data_file(path, gz));
+    files
 }
 
 /// Reads a volume, choosing the format by content or extension (see [`Format::detect`]).
@@ -361,36 +420,4 @@ pub(crate) fn inflate_exact_or_more(
         ));
     }
     Ok(out)
-}
-
-/// Writes a file atomically: the bytes go to a temporary file beside `path`, renamed into place
-/// only once complete, so a failure never leaves a partial output.
-pub fn write_atomic(
-    path: &Path,
-    write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
-) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .ok_or_else(|| Error::format(path, "output path has no file name"))?;
-    let tmp: PathBuf = dir.join(format!(
-        ".{}.tmp-{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
-    let result = (|| {
-        let file = File::create(&tmp)?;
-        let mut out = std::io::BufWriter::new(file);
-        write(&mut out)?;
-        let file = out.into_inner().map_err(|e| e.into_error())?;
-        file.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    result.map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        Error::io(path, e)
-    })
 }

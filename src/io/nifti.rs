@@ -42,7 +42,7 @@ fn scalar_type(datatype: i16) -> Option<(ScalarType, usize)> {
 
 /// Reads a NIfTI file; a `.hdr` reads its data from the `.img` beside it.
 pub fn read(path: &Path, options: &ReadOptions) -> Result<Volume> {
-    let raw = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let raw = super::read_file(path)?;
     read_bytes(path, raw, options)
 }
 
@@ -110,7 +110,7 @@ pub fn read_bytes(path: &Path, raw: Vec<u8>, options: &ReadOptions) -> Result<Vo
         let file = if h.single_file {
             raw
         } else {
-            std::fs::read(&data_path).map_err(|e| Error::io(&data_path, e))?
+            super::read_file(&data_path)?
         };
         let file = if file.starts_with(&[0x1f, 0x8b]) {
             super::inflate_exact_or_more(&data_path, &file, end, Codec::Gzip)?

@@ -33,7 +33,7 @@ pub fn read(path: &Path, spec: &RawSpec) -> Result<Volume> {
             ),
         ));
     }
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = super::read_file(path)?;
     let samples = Samples::from_bytes(spec.scalar_type, &bytes, spec.big_endian);
     let geometry = Geometry {
         spacing: spec.spacing,

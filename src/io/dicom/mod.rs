@@ -378,7 +378,7 @@ fn has_dicm_magic(path: &Path) -> Result<bool> {
 }
 
 fn open(path: &Path, header_only: bool) -> Result<DefaultDicomObject> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::io::read_file(path)?;
     check_lengths(path, &bytes)?;
     let options = OpenFileOptions::new();
     let options = if header_only {

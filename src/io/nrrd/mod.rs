@@ -91,7 +91,7 @@ struct Header {
 
 /// Reads a NRRD file (attached or detached header).
 pub fn read(path: &Path) -> Result<Volume> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::io::read_file(path)?;
     read_bytes(path, &bytes)
 }
 
@@ -163,8 +163,8 @@ pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<Volume> {
         Some(name) => {
             let base = path.parent().unwrap_or(Path::new("."));
             let p = base.join(name);
-            let b = std::fs::read(&p)
-                .map_err(|e| Error::format(path, format!("data file {}: {e}", p.display())))?;
+            let b = crate::io::read_file(&p)
+                .map_err(|e| Error::format(path, format!("data file {e}")))?;
             (p, b)
         }
     };
