@@ -52,6 +52,18 @@ fn flag(setting: Setting) -> &'static str {
     }
 }
 
+/// One line on stdout; a closed or full stdout is a failure (exit 1), not a panic.
+pub fn stdout_line(line: std::fmt::Arguments) -> Result<(), Failure> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "{line}")
+        .and_then(|_| out.flush())
+        .map_err(|e| Failure {
+            code: 1,
+            message: format!("stdout: {e}"),
+        })
+}
+
 pub fn usage(message: impl Into<String>) -> Failure {
     Failure {
         code: 2,
@@ -118,6 +130,14 @@ pub fn parse_size(s: &str) -> Result<[u32; 2], String> {
         a.trim().parse().map_err(|_| bad())?,
         b.trim().parse().map_err(|_| bad())?,
     ])
+}
+
+/// The edge of a synthetic cube: 2 to 1024 (1024³ is the largest volume accepted).
+pub fn parse_edge(s: &str) -> Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(n) if (2..=1024).contains(&n) => Ok(n),
+        _ => Err("expected an edge of 2 to 1024 voxels".into()),
+    }
 }
 
 pub fn parse_scalar_type(s: &str) -> Result<ScalarType, String> {
@@ -262,6 +282,15 @@ pub fn read_input(
     select: &SelectArgs,
     raw: &RawArgs,
 ) -> Result<(Volume, String), Failure> {
+    read_input_with_sources(input, select, raw).map(|(v, name, _)| (v, name))
+}
+
+/// As [`read_input`], also returning every file read (what no output may overwrite).
+pub fn read_input_with_sources(
+    input: &Option<PathBuf>,
+    select: &SelectArgs,
+    raw: &RawArgs,
+) -> Result<(Volume, String, Vec<PathBuf>), Failure> {
     let Some(path) = input else {
         if raw.raw_dims.is_some() || raw.raw_type.is_some() {
             return Err(usage("--raw-dims and --raw-type need an INPUT file"));
@@ -270,10 +299,11 @@ pub fn read_input(
             return Err(usage("--frame and --series need an INPUT"));
         }
         let volume = vicinity::io::nrrd::read_bytes(Path::new("<built-in headsq>"), HEADSQ)?;
-        return Ok((volume, "built-in headsq (VTK CT head, 64×64×93)".into()));
+        let name = "built-in headsq (VTK CT head, 64×64×93)".into();
+        return Ok((volume, name, Vec::new()));
     };
-    let volume = match (raw.raw_dims, raw.raw_type) {
-        (None, None) => vicinity::io::read_with(path, &select.options())?,
+    let (volume, sources) = match (raw.raw_dims, raw.raw_type) {
+        (None, None) => vicinity::io::read_with_sources(path, &select.options())?,
         (Some(dims), Some(scalar_type)) => {
             let spec = RawSpec {
                 dims,
@@ -281,7 +311,7 @@ pub fn read_input(
                 spacing: raw.raw_spacing.unwrap_or([1.0; 3]),
                 big_endian: matches!(raw.raw_endian, EndianArg::Big),
             };
-            vicinity::io::raw::read(path, &spec)?
+            vicinity::io::read_raw_with_sources(path, &spec)?
         }
         _ => {
             return Err(usage(
@@ -289,5 +319,5 @@ pub fn read_input(
             ))
         }
     };
-    Ok((volume, path.display().to_string()))
+    Ok((volume, path.display().to_string(), sources))
 }

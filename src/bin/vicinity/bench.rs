@@ -7,7 +7,7 @@ use clap::Args;
 use serde_json::json;
 use vicinity::{Params, Radius, Volume};
 
-use crate::args::Failure;
+use crate::args::{parse_edge, Failure};
 
 #[derive(Args)]
 pub struct BenchArgs {
@@ -18,7 +18,7 @@ pub struct BenchArgs {
     #[arg(long, default_value = "../shared/data/cthead.nrrd")]
     cthead: PathBuf,
     /// Largest synthetic phantom edge (128 and this are timed).
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, default_value_t = 256, value_parser = parse_edge)]
     size: usize,
     /// Voxels sampled for the brute-force oracle's rate.
     #[arg(long, default_value_t = 2000)]
@@ -31,7 +31,7 @@ pub struct BenchArgs {
 #[derive(Args)]
 pub struct GpuBenchArgs {
     /// Edge of the synthetic CT phantom (256 gives 256³).
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, default_value_t = 256, value_parser = parse_edge)]
     size: usize,
     /// Direction counts to time.
     #[arg(long, value_delimiter = ',', default_value = "642,2562")]
@@ -65,19 +65,19 @@ pub fn bench(args: BenchArgs) -> Result<(), Failure> {
     ];
     match vicinity::io::read(&args.cthead) {
         Ok(v) => volumes.insert(1, (args.cthead.display().to_string(), v)),
-        Err(e) => eprintln!("skipping cthead: {e}"),
+        Err(e) => note!("skipping cthead: {e}"),
     }
     let mut rows = Vec::new();
     if !args.json {
-        println!(
+        out!(
             "CPU sweep, {} threads, r in voxel widths, {} sweeps timed per row (directions spread over the 2562-sphere)",
             rayon::current_num_threads(),
             pairs.len()
         );
-        println!(
+        out!(
             "| volume | dims | ms/sweep r=100 | updates/s | ms/sweep r=8 | ms/sweep r=200 | r200/r8 | 1281 sweeps (s) |"
         );
-        println!("|---|---|---|---|---|---|---|---|");
+        out!("|---|---|---|---|---|---|---|---|");
     }
     for (name, volume) in &volumes {
         let field = Field::new(volume)?;
@@ -87,7 +87,7 @@ pub fn bench(args: BenchArgs) -> Result<(), Failure> {
         let t200 = seconds_per_sweep(&field, &params(200.0), &pairs)?;
         let d = volume.dims();
         if !args.json {
-            println!(
+            out!(
                 "| {name} | {}×{}×{} | {:.1} | {:.3e} | {:.1} | {:.1} | {:.2} | {:.1} |",
                 d[0],
                 d[1],
@@ -116,7 +116,7 @@ pub fn bench(args: BenchArgs) -> Result<(), Failure> {
         let oracle =
             oracle_seconds_per_update(volume, &field, &params(r), &dirs, args.oracle_voxels)?;
         if !args.json {
-            println!(
+            out!(
                 "sweep vs brute-force oracle on {name}, r = {r}: {:.2} ns vs {:.1} ns per voxel-direction: {:.0}× faster",
                 sweep * 1e9,
                 oracle * 1e9,
@@ -126,7 +126,7 @@ pub fn bench(args: BenchArgs) -> Result<(), Failure> {
         speedups.push(json!({"radius": r, "sweep_ns": sweep * 1e9, "oracle_ns": oracle * 1e9, "speedup": oracle / sweep}));
     }
     if args.json {
-        println!(
+        out!(
             "{}",
             json!({"threads": rayon::current_num_threads(), "rows": rows, "oracle": speedups})
         );
@@ -158,13 +158,13 @@ pub fn gpu_bench(args: GpuBenchArgs) -> Result<(), Failure> {
     let resolved = params.resolve(field.spacing)?;
     let copy = copy_bandwidth(gpu, 1 << 30)?;
     let size = args.size;
-    println!("adapter: {}", gpu.adapter_description());
-    println!(
+    out!("adapter: {}", gpu.adapter_description());
+    out!(
         "device-to-device copy: {:.1} GB/s (1 GiB buffer, read + write)",
         copy / 1e9
     );
-    println!("| volume | directions | backend | seconds | voxel-directions/s | sweep bytes/s | of copy |");
-    println!("|---|---|---|---|---|---|---|");
+    out!("| volume | directions | backend | seconds | voxel-directions/s | sweep bytes/s | of copy |");
+    out!("|---|---|---|---|---|---|---|");
     for &count in &args.directions {
         let dirs = vicinity::DirectionSet::icosphere(count)?;
         let kernels: &[(bool, &str)] = if args.compare_generic {
@@ -181,7 +181,7 @@ pub fn gpu_bench(args: GpuBenchArgs) -> Result<(), Failure> {
             // Bytes the sweep kernel must move per voxel and sweep at the least: rank (2 or 4),
             // normal (12), the two f32 sums read and written (16).
             let bytes = 30.0 * n * dirs.pairs().len() as f64;
-            println!(
+            out!(
                 "| phantom {size}³ | {count} | {label} | {t:.3} | {:.3e} | {:.1} GB/s | {:.0}% |",
                 n * count as f64 / t,
                 bytes / t / 1e9,
@@ -196,7 +196,7 @@ pub fn gpu_bench(args: GpuBenchArgs) -> Result<(), Failure> {
             let start = std::time::Instant::now();
             vicinity::Engine::cpu().compute(&volume, &cpu)?;
             let t = start.elapsed().as_secs_f64();
-            println!(
+            out!(
                 "| phantom {size}³ | {count} | cpu ({} threads) | {t:.3} | {:.3e} | | |",
                 rayon::current_num_threads(),
                 n * count as f64 / t

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use clap::Args;
 use serde_json::json;
 
-use crate::args::{read_input, EngineArgs, Failure, NeededArgs, RawArgs, SelectArgs};
+use crate::args::{read_input_with_sources, EngineArgs, Failure, NeededArgs, RawArgs, SelectArgs};
 
 #[derive(Args)]
 pub struct ComputeArgs {
@@ -52,7 +52,11 @@ fn progress_bar(quiet: bool) -> Option<indicatif::ProgressBar> {
 pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
     // Refuse an unknown output name before spending the run.
     vicinity::io::Format::for_output(&args.output)?;
-    let (volume, input_name) = read_input(&args.input, &args.select, &args.raw)?;
+    let (volume, input_name, sources) =
+        read_input_with_sources(&args.input, &args.select, &args.raw)?;
+    // No output file may be one of the files just read (the header, a data file, a slice).
+    let outputs = vicinity::io::output_files(&args.output, args.gzip);
+    vicinity::io::check_not_input(&outputs, &sources)?;
     let params = args.engine.params(args.needed.needed()?);
     let with_origin = |e: vicinity::Error| match &args.input {
         Some(p) => e.with_origin(p),
@@ -75,7 +79,7 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
     }
     for w in &stats.warnings {
         if !args.quiet && !args.json {
-            eprintln!("vicinity: warning: {w}");
+            note!("vicinity: warning: {w}");
         }
     }
     vicinity::io::write(&args.output, &light.into_volume()?, args.gzip)?;
@@ -109,10 +113,10 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
             "crop_box_voxels": subset.map(|s| s.box_voxels),
             "lowest_needed_value": subset.and_then(|s| s.lowest),
         });
-        println!("{report}");
+        out!("{report}");
     } else if !args.quiet {
         let [x, y, z] = stats.dims;
-        eprintln!(
+        note!(
             "{input_name}: {x}×{y}×{z} voxels, {} directions ({} sweeps), r = {:.4} ({} voxel widths), {} backend: {:.3} s ({rate:.3e} voxel-directions/s) -> {}",
             stats.directions,
             stats.sweeps,
@@ -123,7 +127,7 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
             args.output.display()
         );
         if let Some(sub) = subset {
-            eprintln!(
+            note!(
                 "  computed {} of {} voxels ({:.1}%; the rest hold 1), sweeps cropped to {} voxels",
                 sub.computed,
                 volume.len(),

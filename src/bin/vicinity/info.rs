@@ -86,9 +86,9 @@ pub fn info(args: InfoArgs) -> Result<(), Failure> {
         obj.insert("range".into(), json!(range.map(|(a, b)| [a, b])));
     }
     if args.json {
-        println!("{report}");
+        out!("{report}");
     } else {
-        println!("{}", lines.join("\n"));
+        out!("{}", lines.join("\n"));
     }
     Ok(())
 }

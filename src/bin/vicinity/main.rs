@@ -3,6 +3,22 @@
 
 use std::process::ExitCode;
 
+/// `println!` that returns a [`args::Failure`] instead of panicking when stdout is closed or full
+/// (`| head -1`, `> /dev/full`).
+macro_rules! out {
+    ($($t:tt)*) => {
+        $crate::args::stdout_line(format_args!($($t)*))?
+    };
+}
+
+/// `eprintln!` that never panics: a closed stderr loses the note, not the run.
+macro_rules! note {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($t)*);
+    }};
+}
+
 mod args;
 mod bench;
 mod compute;
@@ -58,7 +74,7 @@ fn main() -> ExitCode {
         {
             let text = e.to_string();
             let first = text.lines().next().unwrap_or("invalid value");
-            eprintln!("vicinity: {first}");
+            note!("vicinity: {first}");
             return ExitCode::from(2);
         }
         Err(e) => e.exit(),
@@ -76,7 +92,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(f) => {
-            eprintln!("vicinity: error: {}", f.message.replace('\n', " "));
+            note!("vicinity: error: {}", f.message.replace('\n', " "));
             ExitCode::from(f.code)
         }
     }

@@ -159,7 +159,7 @@ fn transfer_function(arg: &str, volume: &Volume) -> Result<TransferFunction, Fai
         .iter()
         .map(|p| format!("{} {}", p.value, p.opacity))
         .collect();
-    eprintln!("vicinity: --tf {arg}: {}", points.join(", "));
+    note!("vicinity: --tf {arg}: {}", points.join(", "));
     Ok(tf)
 }
 
@@ -258,7 +258,7 @@ pub fn render(args: RenderArgs) -> Result<(), Failure> {
     let (panels, by) = panels(&scene, &options, args.shading, engine)?;
     let render_seconds = start.elapsed().as_secs_f64();
     write_panels(&args.output, &panels, args.shading == ShadingArg::Figure)?;
-    eprintln!(
+    note!(
         "{name}: light volume {how} ({light_seconds:.2} s); {} panel(s) rendered on {by} in {render_seconds:.2} s -> {}",
         panels.len(),
         args.output.display()
@@ -319,7 +319,7 @@ pub fn slices(args: SlicesArgs) -> Result<(), Failure> {
         rows.push(figure::slices(&volume, [lo, hi], args.height));
     }
     figure::write_png(&args.output, &figure::stack(&rows))?;
-    eprintln!("{} -> {}", args.light.display(), args.output.display());
+    note!("{} -> {}", args.light.display(), args.output.display());
     Ok(())
 }
 
@@ -345,9 +345,11 @@ pub fn demo(args: DemoArgs) -> Result<(), Failure> {
     let params = args.engine.params(Needed::Values(ranges));
     let engine = args.engine.engine()?;
     let (light, stats) = compute_with_stats(&volume, &params, engine)?;
-    eprintln!(
+    note!(
         "{name}: light volume for skin (500) and bone (1150), {} directions, on {} in {:.2} s",
-        stats.directions, stats.backend, stats.seconds
+        stats.directions,
+        stats.backend,
+        stats.seconds
     );
     let scene = Scene::new(&volume, Some(&light.values))?;
     for (surface, iso) in DEMO_SURFACES {
@@ -357,12 +359,12 @@ pub fn demo(args: DemoArgs) -> Result<(), Failure> {
         let (panels, by) = panels(&scene, &options, ShadingArg::Figure, engine)?;
         let path = args.output.join(format!("headsq-{surface}.png"));
         write_panels(&path, &panels, true)?;
-        println!("{}", path.display());
-        eprintln!(
+        out!("{}", path.display());
+        note!(
             "  {surface} (iso {iso}): rendered on {by} in {:.2} s",
             start.elapsed().as_secs_f64()
         );
     }
-    eprintln!("demo done in {:.2} s", total.elapsed().as_secs_f64());
+    note!("demo done in {:.2} s", total.elapsed().as_secs_f64());
     Ok(())
 }

@@ -62,8 +62,8 @@ pub struct ReportArgs {
 }
 
 fn replot(csv: &std::path::Path, output: &std::path::Path) -> Result<(), Failure> {
-    let text =
-        std::fs::read_to_string(csv).map_err(|e| usage(format!("{}: {e}", csv.display())))?;
+    let text = String::from_utf8(vicinity::io::read_file(csv)?)
+        .map_err(|_| usage(format!("{}: is not a text file (not UTF-8)", csv.display())))?;
     let rows = report::parse_csv(&text).map_err(|e| usage(format!("{}: {e}", csv.display())))?;
     std::fs::create_dir_all(output).map_err(|e| output_failure(output, e))?;
     let header = format!("# vicinity report\n\nRedrawn from `{}`.", csv.display());
@@ -73,7 +73,7 @@ fn replot(csv: &std::path::Path, output: &std::path::Path) -> Result<(), Failure
     })?;
     let png = output.join("report.png");
     vicinity::render::figure::write_png(&png, &report::plot::draw(&rows))?;
-    println!("{}\n{}", md.display(), png.display());
+    out!("{}\n{}", md.display(), png.display());
     Ok(())
 }
 
@@ -146,7 +146,7 @@ pub fn report(args: ReportArgs) -> Result<(), Failure> {
     };
     std::fs::create_dir_all(&args.output).map_err(|e| output_failure(&args.output, e))?;
     let rows = report::run(&analytic, &real, &options, &mut |r| {
-        eprintln!(
+        note!(
             "{:<28} {:<4} {:<7} {:<8} {:>6} dirs {:>9.3} s  rms {:.2e}  max {:.2e}",
             r.scene,
             r.backend,
@@ -183,15 +183,15 @@ pub fn report(args: ReportArgs) -> Result<(), Failure> {
     let write = |name: &str, bytes: &[u8]| {
         let path = args.output.join(name);
         vicinity::io::write_atomic(&path, |w| w.write_all(bytes))?;
-        println!("{}", path.display());
+        out!("{}", path.display());
         Ok::<(), Failure>(())
     };
     write("report.csv", report::csv(&rows).as_bytes())?;
     write("report.md", report::markdown(&rows, &header).as_bytes())?;
     let png = args.output.join("report.png");
     vicinity::render::figure::write_png(&png, &report::plot::draw(&rows))?;
-    println!("{}", png.display());
-    eprintln!(
+    out!("{}", png.display());
+    note!(
         "{} rows in {:.1} s",
         rows.len(),
         start.elapsed().as_secs_f64()

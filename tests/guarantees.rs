@@ -1,0 +1,308 @@
+//! What the tool promises about a user's files (README "Guarantees"): no output overwrites an
+//! input, a two-file output is published whole or not at all and restores what it replaced on
+//! failure, temporary files are exclusive and unpredictable, only regular files are read as data,
+//! and no radius hangs a run. Each case failed before its fix (issue 16).
+#![cfg(feature = "cli")]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use vicinity::{Geometry, Samples, Volume};
+
+const QUICK: [&str; 5] = ["--backend", "cpu", "--directions", "12", "-q"];
+
+/// Runs the binary, killing it after `limit` (a hang is a failure, not a stuck CI).
+fn vicinity_within(args: &[&str], limit: Duration) -> Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_vicinity"))
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the binary runs");
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > limit {
+            child.kill().unwrap();
+            panic!("{args:?} did not finish within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+fn vicinity(args: &[&str]) -> Output {
+    vicinity_within(args, Duration::from_secs(120))
+}
+
+fn compute(input: &Path, output: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "compute",
+        input.to_str().unwrap(),
+        "-o",
+        output.to_str().unwrap(),
+    ];
+    args.extend(QUICK);
+    args.extend(extra);
+    vicinity(&args)
+}
+
+fn headsq() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("data/headsq.nrrd")
+}
+
+/// Bad input: exit 2 and one line (lavapipe's XDG notices aside) containing `needle`.
+fn assert_refused(o: &Output, needle: &str) {
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let lines: Vec<&str> = stderr
+        .lines()
+        .filter(|l| !l.contains("XDG_RUNTIME_DIR"))
+        .collect();
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert_eq!(lines.len(), 1, "{stderr}");
+    assert!(lines[0].contains(needle), "{stderr}");
+}
+
+/// Files in `dir` whose names start with a dot (where temporaries live).
+fn hidden(dir: &Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.'))
+        .collect()
+}
+
+#[test]
+fn an_output_that_is_the_input_is_refused_and_the_input_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in.nrrd");
+    std::fs::copy(headsq(), &input).unwrap();
+    let before = std::fs::read(&input).unwrap();
+    let sub = dir.path().join("sub");
+    std::fs::create_dir(&sub).unwrap();
+    std::os::unix::fs::symlink(&input, dir.path().join("link.nrrd")).unwrap();
+    std::fs::hard_link(&input, dir.path().join("hard.nrrd")).unwrap();
+    for out in [
+        input.clone(),
+        sub.join("../in.nrrd"),
+        dir.path().join("link.nrrd"),
+        dir.path().join("hard.nrrd"),
+    ] {
+        let o = compute(&input, &out, &[]);
+        assert_refused(&o, "is an input of this run");
+        assert_eq!(std::fs::read(&input).unwrap(), before, "{out:?}");
+    }
+    // NIfTI and MetaImage inputs too.
+    let head = vicinity::io::read(&headsq()).unwrap();
+    for name in ["in.nii", "in.mha"] {
+        let p = dir.path().join(name);
+        vicinity::io::write(&p, &head, false).unwrap();
+        let before = std::fs::read(&p).unwrap();
+        assert_refused(&compute(&p, &p, &[]), "is an input of this run");
+        assert_eq!(std::fs::read(&p).unwrap(), before, "{name}");
+    }
+}
+
+#[test]
+fn an_mhd_whose_data_file_is_the_input_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    // A headerless input named like the .mhd's data file.
+    let raw = dir.path().join("ct.raw");
+    let bytes: Vec<u8> = (0..32 * 32 * 32).map(|i| (i * 7 % 251) as u8).collect();
+    std::fs::write(&raw, &bytes).unwrap();
+    let o = compute(
+        &raw,
+        &dir.path().join("ct.mhd"),
+        &["--raw-dims", "32,32,32", "--raw-type", "u8"],
+    );
+    assert_refused(&o, "is an input of this run");
+    assert_eq!(std::fs::read(&raw).unwrap(), bytes);
+    assert!(!dir.path().join("ct.mhd").exists());
+    // A detached NRRD whose data file is scan.raw, written as scan.mhd.
+    let nhdr = dir.path().join("scan.nhdr");
+    std::fs::write(
+        &nhdr,
+        "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 32 32 32\nencoding: raw\ndata file: scan.raw\n",
+    )
+    .unwrap();
+    std::fs::copy(&raw, dir.path().join("scan.raw")).unwrap();
+    assert_refused(
+        &compute(&nhdr, &dir.path().join("scan.mhd"), &[]),
+        "is an input of this run",
+    );
+    assert_eq!(std::fs::read(dir.path().join("scan.raw")).unwrap(), bytes);
+    // With --gzip the data file is scan.zraw, which is no input: that run goes ahead.
+    let o = compute(&nhdr, &dir.path().join("scan.mhd"), &["--gzip"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(std::fs::read(dir.path().join("scan.raw")).unwrap(), bytes);
+}
+
+#[test]
+fn a_failed_mhd_write_restores_the_data_file_it_replaced() {
+    let dir = tempfile::tempdir().unwrap();
+    // The header cannot be placed: a folder holds its name.
+    std::fs::create_dir(dir.path().join("out.mhd")).unwrap();
+    std::fs::write(dir.path().join("out.raw"), "precious").unwrap();
+    let o = compute(&headsq(), &dir.path().join("out.mhd"), &[]);
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.path().join("out.raw")).unwrap(),
+        "precious"
+    );
+    assert_eq!(hidden(dir.path()), Vec::<String>::new(), "temporaries left");
+}
+
+fn filled(dims: [usize; 3], value: f32) -> Volume {
+    let n = dims.iter().product();
+    Volume::new(dims, Samples::F32(vec![value; n]), Geometry::default()).unwrap()
+}
+
+/// Two writers racing to one `.mhd` name leave a pair from one of them, never one's header with
+/// the other's data (which happened in 3 of 40 rounds).
+#[test]
+fn concurrent_mhd_writes_publish_whole_pairs() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("race.mhd");
+    let a = filled([8, 8, 8], 0.25);
+    let b = filled([8, 8, 9], 0.75);
+    for round in 0..40 {
+        std::thread::scope(|s| {
+            for v in [&a, &b] {
+                let path = &path;
+                s.spawn(move || vicinity::io::write(path, v, false).unwrap());
+            }
+        });
+        let got = vicinity::io::read(&path).unwrap_or_else(|e| panic!("round {round}: {e}"));
+        assert!(
+            got.samples() == a.samples() || got.samples() == b.samples(),
+            "round {round}: a mixed pair"
+        );
+    }
+    assert_eq!(hidden(dir.path()), Vec::<String>::new(), "temporaries left");
+}
+
+/// The temporary file is created exclusively under an unpredictable name: a link planted at the
+/// old predictable name `.NAME.tmp-PID` is not followed, and its target is untouched.
+#[test]
+fn a_planted_link_at_a_temporary_name_is_not_followed() {
+    let dir = tempfile::tempdir().unwrap();
+    let victim = dir.path().join("victim.txt");
+    std::fs::write(&victim, "keep").unwrap();
+    let out = dir.path().join("o.nrrd");
+    let planted = dir
+        .path()
+        .join(format!(".o.nrrd.tmp-{}", std::process::id()));
+    std::os::unix::fs::symlink(&victim, &planted).unwrap();
+    vicinity::io::write(&out, &filled([4, 4, 4], 0.5), false).unwrap();
+    assert_eq!(std::fs::read_to_string(&victim).unwrap(), "keep");
+    assert_eq!(vicinity::io::read(&out).unwrap().dims(), [4, 4, 4]);
+    assert_eq!(
+        hidden(dir.path()),
+        vec![planted.file_name().unwrap().to_string_lossy().into_owned()]
+    );
+}
+
+/// Devices and FIFOs are refused as inputs, data files and transfer functions, at once.
+#[test]
+fn devices_and_fifos_are_not_read_as_data() {
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("pipe.nrrd");
+    let made = Command::new("mkfifo").arg(&fifo).status().unwrap();
+    assert!(made.success());
+    let out = dir.path().join("o.nrrd");
+    let limit = Duration::from_secs(20);
+    let run = |args: &[&str]| vicinity_within(args, limit);
+    let o = out.to_str().unwrap();
+    assert_refused(
+        &run(&["compute", fifo.to_str().unwrap(), "-o", o]),
+        "not a regular file",
+    );
+    assert_refused(
+        &run(&["compute", "/dev/zero", "-o", o]),
+        "not a regular file",
+    );
+    let nhdr = dir.path().join("zero.nhdr");
+    std::fs::write(
+        &nhdr,
+        "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 8 8 8\nencoding: raw\ndata file: /dev/zero\n",
+    )
+    .unwrap();
+    assert_refused(
+        &run(&["compute", nhdr.to_str().unwrap(), "-o", o]),
+        "not a regular file",
+    );
+    let headsq = headsq();
+    assert_refused(
+        &run(&[
+            "compute",
+            headsq.to_str().unwrap(),
+            "--tf",
+            fifo.to_str().unwrap(),
+            "-o",
+            o,
+        ]),
+        "not a regular file",
+    );
+    assert!(!out.exists());
+}
+
+/// A radius far past the volume finishes (it hung: the reach saturated and wrapped).
+#[test]
+fn a_huge_radius_finishes() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o.nrrd");
+    for radius in ["1e20", "1e300"] {
+        let o = compute(&headsq(), &out, &["--radius", radius]);
+        assert!(
+            o.status.success(),
+            "{radius}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+}
+
+/// A full or closed stdout is one line and exit 1, never a panic.
+#[test]
+fn a_full_or_closed_stdout_is_an_error_not_a_panic() {
+    let headsq = headsq();
+    let full = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/full")
+        .unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vicinity"))
+        .args(["info", headsq.to_str().unwrap()])
+        .stdout(full)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("stdout: No space left"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    // A reader that went away (`| head -1`): the pipe's read end is closed before the run.
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let o = Command::new(env!("CARGO_BIN_EXE_vicinity"))
+        .args(["info", headsq.to_str().unwrap(), "--json"])
+        .stdout(writer)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+}
+
+/// Benchmark sizes outside 2..=1024 are bad input (they panicked or aborted).
+#[test]
+fn benchmark_sizes_are_checked() {
+    for cmd in ["bench", "gpu-bench"] {
+        for size in ["0", "1", "2000", "100000"] {
+            assert_refused(&vicinity(&[cmd, "--size", size]), "--size");
+        }
+    }
+}
