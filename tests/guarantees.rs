@@ -306,3 +306,15 @@ fn benchmark_sizes_are_checked() {
         }
     }
 }
+
+/// The README's first command prints no error line on success: probing for a GPU leaves out the
+/// GL backend, whose EGL probe made Mesa print "error: XDG_RUNTIME_DIR is invalid" twice.
+#[test]
+fn the_demo_prints_no_error_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = vicinity(&["demo", "-o", dir.path().to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    let errors: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error")).collect();
+    assert!(errors.is_empty(), "{errors:?}");
+}

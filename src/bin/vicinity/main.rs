@@ -63,6 +63,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    quiet_wayland_probe();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         // A bad value of a flag is bad input like any other: one line naming the flag, exit 2.
@@ -95,5 +96,22 @@ fn main() -> ExitCode {
             note!("vicinity: error: {}", f.message.replace('\n', " "));
             ExitCode::from(f.code)
         }
+    }
+}
+
+/// Mesa's Vulkan drivers (lavapipe among them) connect to Wayland while listing adapters; without a
+/// session, libwayland prints "error: XDG_RUNTIME_DIR is invalid or not set in the environment"
+/// twice, on runs that succeed. With neither XDG_RUNTIME_DIR nor WAYLAND_DISPLAY set there is no
+/// session to find, and an absolute WAYLAND_DISPLAY that does not exist makes the connection fail
+/// without a word. Done first thing, while the process has one thread (setting the environment
+/// races with other threads reading it).
+fn quiet_wayland_probe() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none()
+        && std::env::var_os("WAYLAND_DISPLAY").is_none()
+    {
+        std::env::set_var(
+            "WAYLAND_DISPLAY",
+            "/nonexistent/vicinity-no-wayland-session",
+        );
     }
 }
