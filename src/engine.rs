@@ -161,6 +161,8 @@ impl Engine {
             .as_ref()
             .map_err(|e| match e {
                 Error::Gpu(g) => Error::Gpu(g.clone()),
+                Error::BackendUnavailable(why) => Error::BackendUnavailable(why.clone()),
+                // Opening returns no other kind of error; keep its words if it ever does.
                 other => Error::BackendUnavailable(other.to_string()),
             })
     }

@@ -318,3 +318,88 @@ fn the_demo_prints_no_error_line() {
     let errors: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error")).collect();
     assert!(errors.is_empty(), "{errors:?}");
 }
+
+/// Bad input gives exit 2 and one line everywhere: unknown flags, a binary transfer function, a
+/// data file that is a folder, a bad --reference (which named --directions).
+#[test]
+fn bad_input_is_exit_2_and_one_line_everywhere() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o.nrrd");
+    let o = out.to_str().unwrap();
+    let headsq = headsq();
+    let h = headsq.to_str().unwrap();
+    assert_refused(&vicinity(&["compute", h, "-o", o, "--foo"]), "--foo");
+    assert_refused(&vicinity(&["render", "--iso"]), "--iso");
+    let binary = dir.path().join("binary.tf");
+    std::fs::write(&binary, [0xffu8, 0xfe, 0, 1, 2]).unwrap();
+    assert_refused(
+        &vicinity(&["compute", h, "-o", o, "--tf", binary.to_str().unwrap()]),
+        "not a text file",
+    );
+    let mha = dir.path().join("folder.mha");
+    std::fs::write(
+        &mha,
+        "ObjectType = Image\nNDims = 3\nDimSize = 2 2 2\nElementType = MET_UCHAR\nElementDataFile = sub\n",
+    )
+    .unwrap();
+    std::fs::create_dir(dir.path().join("sub")).unwrap();
+    assert_refused(
+        &vicinity(&["compute", mha.to_str().unwrap(), "-o", o]),
+        "is a folder",
+    );
+    assert_refused(
+        &vicinity(&["report", "--reference", "0", "--no-scenes"]),
+        "--reference 0",
+    );
+    assert!(!out.exists());
+}
+
+/// An interrupt while the output is being written removes its temporary file: exit 130, no
+/// hidden partial file left (they accumulated, 1–4 MB each).
+#[test]
+fn an_interrupt_during_the_write_leaves_no_temporary_file() {
+    let dir = tempfile::tempdir().unwrap();
+    // A 256³ headerless input: 12 directions take a few seconds, and gzip of the 64 MB output
+    // about a second more, long enough to catch the write.
+    let raw = dir.path().join("big.raw");
+    let bytes: Vec<u8> = (0..256usize * 256 * 256)
+        .map(|i| ((i * 2_654_435_761) >> 24) as u8)
+        .collect();
+    std::fs::write(&raw, bytes).unwrap();
+    let outdir = dir.path().join("out");
+    std::fs::create_dir(&outdir).unwrap();
+    let out = outdir.join("o.nrrd.gz");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_vicinity"))
+        .args([
+            "compute",
+            raw.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+        ])
+        .args(["--raw-dims", "256,256,256", "--raw-type", "u8"])
+        .args(QUICK)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    let caught = loop {
+        if !hidden(&outdir).is_empty() {
+            break true;
+        }
+        if child.try_wait().unwrap().is_some() || start.elapsed() > Duration::from_secs(120) {
+            break false;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    assert!(caught, "the run ended before its temporary file was seen");
+    let killed = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let o = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(130), "{stderr}");
+    assert_eq!(hidden(&outdir), Vec::<String>::new(), "{stderr}");
+    assert!(!out.exists());
+}

@@ -10,7 +10,7 @@ pub mod nrrd;
 mod output;
 pub mod raw;
 
-pub use output::{check_not_input, write_atomic, write_pair};
+pub use output::{check_not_input, remove_temporaries, write_atomic, write_pair};
 
 use std::fs::File;
 use std::io::Read;
@@ -57,7 +57,7 @@ impl Format {
         }
         regular(path)?;
         let mut head = [0u8; 132];
-        let mut file = File::open(path).map_err(|e| Error::io(path, e))?;
+        let mut file = File::open(path).map_err(|e| input_error(path, e))?;
         let got = read_up_to(&mut file, &mut head).map_err(|e| Error::io(path, e))?;
         if head[..got].starts_with(b"NRRD") {
             return Ok(Format::Nrrd);
@@ -117,7 +117,16 @@ pub fn read_file(path: &Path) -> Result<Vec<u8>> {
             list.push(path.to_path_buf());
         }
     });
-    std::fs::read(path).map_err(|e| Error::io(path, e))
+    std::fs::read(path).map_err(|e| input_error(path, e))
+}
+
+/// An input that exists but cannot be read is bad input, like a malformed one (exit 2); a
+/// missing one stays an I/O error of kind NotFound (also exit 2 in the CLI).
+pub(crate) fn input_error(path: &Path, e: std::io::Error) -> Error {
+    match e.kind() {
+        std::io::ErrorKind::PermissionDenied => Error::format(path, format!("cannot be read: {e}")),
+        _ => Error::io(path, e),
+    }
 }
 
 /// Refuses anything but a regular file (following links) as data.

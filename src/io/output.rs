@@ -9,11 +9,74 @@
 //!   turns, the data file is renamed into place (what was there kept aside) and the header after
 //!   it. If the header cannot be placed, the new data file is removed and the old one restored.
 //! - [`check_not_input`] refuses an output that is one of the run's input files, before any work.
+//! - Temporary files in flight are registered, so that [`remove_temporaries`] (the CLI calls it on
+//!   SIGINT, SIGTERM and SIGHUP) removes them; it waits for a publish in progress to finish first,
+//!   so an interrupt never leaves a pair half-renamed or an old data file set aside.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
 use crate::error::{Error, Result};
+
+/// Temporary files being written, by every thread.
+static LIVE: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+/// Held while files are renamed into place (and while [`remove_temporaries`] runs).
+static PUBLISH: Mutex<()> = Mutex::new(());
+
+fn live() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
+    LIVE.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn publishing() -> std::sync::MutexGuard<'static, ()> {
+    PUBLISH.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Removes every temporary file still being written, after any publish in progress: for a
+/// signal handler that is about to end the process. Returns how many it removed.
+pub fn remove_temporaries() -> usize {
+    let _publish = publishing();
+    let mut live = live();
+    let n = live.len();
+    for path in live.drain(..) {
+        let _ = std::fs::remove_file(path);
+    }
+    n
+}
+
+/// A temporary file registered in [`LIVE`] while it exists.
+struct Staged(Option<tempfile::NamedTempFile>);
+
+impl Staged {
+    fn new(file: tempfile::NamedTempFile) -> Staged {
+        live().push(file.path().to_path_buf());
+        Staged(Some(file))
+    }
+
+    fn file(&mut self) -> &mut tempfile::NamedTempFile {
+        self.0.as_mut().expect("a staged file")
+    }
+
+    /// Renames it to `path` (the caller holds [`PUBLISH`]).
+    fn persist(mut self, path: &Path) -> std::io::Result<()> {
+        let file = self.0.take().expect("a staged file");
+        let tmp = file.path().to_path_buf();
+        let result = file.persist(path).map(|_| ()).map_err(|e| e.error);
+        // Persisted or removed by the failed persist's drop: no longer in flight either way.
+        live().retain(|p| *p != tmp);
+        result
+    }
+}
+
+impl Drop for Staged {
+    fn drop(&mut self) {
+        if let Some(file) = self.0.take() {
+            let tmp = file.path().to_path_buf();
+            drop(file);
+            live().retain(|p| *p != tmp);
+        }
+    }
+}
 
 /// The folder and file name of an output path.
 fn split(path: &Path) -> Result<(&Path, String)> {
@@ -32,19 +95,21 @@ fn split(path: &Path) -> Result<(&Path, String)> {
 fn staged(
     path: &Path,
     write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
-) -> Result<tempfile::NamedTempFile> {
+) -> Result<Staged> {
     let (dir, name) = split(path)?;
-    let mut tmp = tempfile::Builder::new()
-        .prefix(&format!(".{name}."))
-        .suffix(".tmp")
-        .tempfile_in(dir)
-        .map_err(|e| Error::io(path, e))?;
+    let mut tmp = Staged::new(
+        tempfile::Builder::new()
+            .prefix(&format!(".{name}."))
+            .suffix(".tmp")
+            .tempfile_in(dir)
+            .map_err(|e| Error::io(path, e))?,
+    );
     (|| {
-        let mut out = std::io::BufWriter::new(tmp.as_file_mut());
+        let mut out = std::io::BufWriter::new(tmp.file().as_file_mut());
         write(&mut out)?;
         out.flush()?;
         drop(out);
-        tmp.as_file().sync_all()
+        tmp.file().as_file().sync_all()
     })()
     .map_err(|e| Error::io(path, e))?;
     Ok(tmp)
@@ -56,8 +121,8 @@ pub fn write_atomic(
     write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> Result<()> {
     let tmp = staged(path, write)?;
-    tmp.persist(path).map_err(|e| Error::io(path, e.error))?;
-    Ok(())
+    let _publish = publishing();
+    tmp.persist(path).map_err(|e| Error::io(path, e))
 }
 
 /// Publishes `header` and its data file `data` (in the same folder) as a pair: see the module
@@ -73,6 +138,7 @@ pub fn write_pair(
     let (dir, _) = split(header)?;
     let folder = std::fs::File::open(dir).map_err(|e| Error::io(dir, e))?;
     folder.lock().map_err(|e| Error::io(dir, e))?;
+    let _publish = publishing();
     // What is at `data` now is kept aside until the header is in place.
     let kept = match std::fs::symlink_metadata(data) {
         Ok(_) => {
@@ -95,12 +161,12 @@ pub fn write_pair(
     };
     if let Err(e) = new_data.persist(data) {
         restore(kept);
-        return Err(Error::io(data, e.error));
+        return Err(Error::io(data, e));
     }
     if let Err(e) = new_header.persist(header) {
         let _ = std::fs::remove_file(data);
         restore(kept);
-        return Err(Error::io(header, e.error));
+        return Err(Error::io(header, e));
     }
     // Dropping the kept file's path removes it: the pair is the new one.
     drop(kept);

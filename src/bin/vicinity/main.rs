@@ -64,21 +64,30 @@ enum Command {
 
 fn main() -> ExitCode {
     quiet_wayland_probe();
+    // An interrupt removes the temporary files of outputs still being written (a publish in
+    // progress finishes first): 130, the shell's code for a run ended by SIGINT.
+    let _ = ctrlc::set_handler(|| {
+        vicinity::io::remove_temporaries();
+        note!("vicinity: interrupted; outputs not yet complete were removed");
+        std::process::exit(130);
+    });
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
-        // A bad value of a flag is bad input like any other: one line naming the flag, exit 2.
+        // Help and version (and the help a bare `vicinity` prints) as clap writes them.
         Err(e)
-            if matches!(
-                e.kind(),
-                clap::error::ErrorKind::InvalidValue | clap::error::ErrorKind::ValueValidation
-            ) =>
+            if !e.use_stderr()
+                || e.kind() == clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand =>
         {
+            e.exit()
+        }
+        // A bad flag or value is bad input like any other: one line naming it, exit 2 (clap's
+        // first line names the flag and the value; its usage lines follow).
+        Err(e) => {
             let text = e.to_string();
-            let first = text.lines().next().unwrap_or("invalid value");
+            let first = text.lines().next().unwrap_or("error: bad arguments");
             note!("vicinity: {first}");
             return ExitCode::from(2);
         }
-        Err(e) => e.exit(),
     };
     let result = match cli.command {
         Command::Compute(args) => compute::compute(*args),

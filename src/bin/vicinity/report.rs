@@ -121,8 +121,15 @@ pub fn report(args: ReportArgs) -> Result<(), Failure> {
         return replot(csv, &args.output);
     }
     let start = Instant::now();
-    for &n in args.directions.iter().chain([&args.reference]) {
+    for &n in &args.directions {
         vicinity::DirectionSet::icosphere(n)?;
+    }
+    if !vicinity::directions::ICOSPHERE_COUNTS.contains(&args.reference) {
+        return Err(usage(format!(
+            "--reference {}: not an icosphere size; use one of {:?}",
+            args.reference,
+            vicinity::directions::ICOSPHERE_COUNTS
+        )));
     }
     let occlusions = args.occlusion.clone();
     let (backends, adapter) = backends(&args)?;

@@ -372,7 +372,7 @@ fn scan(dir: &Path) -> Result<(Vec<Slice>, usize)> {
 
 fn has_dicm_magic(path: &Path) -> Result<bool> {
     let mut head = [0u8; 132];
-    let mut file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut file = std::fs::File::open(path).map_err(|e| crate::io::input_error(path, e))?;
     let got = super::read_up_to(&mut file, &mut head).map_err(|e| Error::io(path, e))?;
     Ok(got == 132 && &head[128..] == b"DICM")
 }
