@@ -4,6 +4,7 @@
 //! and no radius hangs a run. Each case failed before its fix (issue 16).
 #![cfg(feature = "cli")]
 
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -402,4 +403,70 @@ fn an_interrupt_during_the_write_leaves_no_temporary_file() {
     assert_eq!(o.status.code(), Some(130), "{stderr}");
     assert_eq!(hidden(&outdir), Vec::<String>::new(), "{stderr}");
     assert!(!out.exists());
+}
+
+/// A gzip stream of `head`, `zeros` zero bytes and `tail`, written as it is compressed.
+fn gzip_around_zeros(out: &mut impl Write, head: &[u8], zeros: usize, tail: &[u8]) {
+    let mut enc = flate2::write::GzEncoder::new(out, flate2::Compression::fast());
+    enc.write_all(head).unwrap();
+    let block = vec![0u8; 1 << 20];
+    let mut left = zeros;
+    while left > 0 {
+        let n = left.min(block.len());
+        enc.write_all(&block[..n]).unwrap();
+        left -= n;
+    }
+    enc.write_all(tail).unwrap();
+    enc.finish().unwrap();
+}
+
+/// An offset far into a compressed stream (NIfTI vox_offset, NRRD byte skip) costs no memory:
+/// under a 250 MB address-space limit a 600 MB offset reads (it was inflated and held: a 31 MB
+/// `.nii.gz` was OOM-killed at 21.9 GB).
+#[test]
+fn offsets_into_compressed_data_are_not_held_in_memory() {
+    let dir = tempfile::tempdir().unwrap();
+    let skip = 600_000_000usize;
+    let data: Vec<u8> = (0..512).map(|i| (i % 7) as u8).collect();
+    // NIfTI-1: the header of a plain 8³ u8 file with vox_offset moved 600 MB on.
+    let plain = dir.path().join("plain.nii");
+    let v = Volume::new([8, 8, 8], Samples::U8(data.clone()), Geometry::default()).unwrap();
+    vicinity::io::write(&plain, &v, false).unwrap();
+    let mut header = std::fs::read(&plain).unwrap()[..352].to_vec();
+    header[108..112].copy_from_slice(&(skip as f32).to_le_bytes());
+    let nii = dir.path().join("far.nii.gz");
+    let mut f = std::fs::File::create(&nii).unwrap();
+    gzip_around_zeros(&mut f, &header, skip - 352, &data);
+    // NRRD: gzip encoding with a byte skip of 600 MB.
+    let nrrd = dir.path().join("far.nrrd");
+    let mut f = std::fs::File::create(&nrrd).unwrap();
+    write!(
+        f,
+        "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 8 8 8\nencoding: gzip\nbyte skip: {skip}\n\n"
+    )
+    .unwrap();
+    gzip_around_zeros(&mut f, &[], skip, &data);
+    drop(f);
+    for input in [&nii, &nrrd] {
+        let out = dir.path().join("o.nrrd");
+        let o = Command::new("prlimit")
+            .arg("--as=250000000")
+            .arg(env!("CARGO_BIN_EXE_vicinity"))
+            .args([
+                "compute",
+                input.to_str().unwrap(),
+                "-o",
+                out.to_str().unwrap(),
+            ])
+            .args(QUICK)
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "{input:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let light = vicinity::io::read(&out).unwrap();
+        assert_eq!(light.dims(), [8, 8, 8]);
+    }
 }

@@ -385,6 +385,32 @@ pub(crate) fn inflate_at_most(
     Ok(out)
 }
 
+/// Bytes `skip..skip + take` of a compressed stream (fewer where it ends sooner), and the number of
+/// bytes before them that the stream held (`skip` unless it ended sooner). The skipped bytes are
+/// inflated and thrown away a buffer at a time: an offset in a header costs time, never memory
+/// (a `.nii.gz` whose vox_offset pointed 20 GB into a stream of zeros was OOM-killed).
+pub(crate) fn inflate_range(
+    path: &Path,
+    compressed: &[u8],
+    skip: usize,
+    take: usize,
+    codec: Codec,
+) -> Result<(usize, Vec<u8>)> {
+    let mut reader: Box<dyn Read> = match codec {
+        Codec::Gzip => Box::new(flate2::read::MultiGzDecoder::new(compressed)),
+        Codec::Zlib => Box::new(flate2::read::ZlibDecoder::new(compressed)),
+    };
+    let corrupt = |e: std::io::Error| Error::format(path, format!("corrupt compressed data: {e}"));
+    let skipped = std::io::copy(&mut (&mut reader).take(skip as u64), &mut std::io::sink())
+        .map_err(corrupt)? as usize;
+    let mut out = Vec::with_capacity(take.min(compressed.len().saturating_mul(64)));
+    reader
+        .take(take as u64)
+        .read_to_end(&mut out)
+        .map_err(corrupt)?;
+    Ok((skipped, out))
+}
+
 /// Inflates a stream that must hold exactly `expected` bytes, refusing more without inflating
 /// past `expected + 1`.
 pub(crate) fn inflate_exact(

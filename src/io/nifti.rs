@@ -103,21 +103,33 @@ pub fn read_bytes(path: &Path, raw: Vec<u8>, options: &ReadOptions) -> Result<Vo
         .checked_add(needed)
         .ok_or_else(|| bad(format!("vox_offset {} lies beyond any file", h.vox_offset)))?;
     let start = end - frame_bytes;
+    // Only the chosen frame is kept: the bytes before it (the offset, earlier frames) are
+    // inflated and dropped as they come.
+    let gz_frame = |p: &Path, compressed: &[u8]| -> Result<Vec<u8>> {
+        let (skipped, frame_data) =
+            super::inflate_range(p, compressed, start, frame_bytes, Codec::Gzip)?;
+        if frame_data.len() < frame_bytes {
+            return Err(Error::format(
+                p,
+                format!(
+                    "truncated: compressed data inflates to {} bytes, the header declares {end}",
+                    skipped + frame_data.len()
+                ),
+            ));
+        }
+        Ok(frame_data)
+    };
     let bytes: Vec<u8> = if h.single_file && gz {
-        let all = super::inflate_exact_or_more(path, &raw, end, Codec::Gzip)?;
-        all[start..end].to_vec()
+        gz_frame(path, &raw)?
     } else {
         let file = if h.single_file {
             raw
         } else {
             super::read_file(&data_path)?
         };
-        let file = if file.starts_with(&[0x1f, 0x8b]) {
-            super::inflate_exact_or_more(&data_path, &file, end, Codec::Gzip)?
-        } else {
-            file
-        };
-        if file.len() < end {
+        if file.starts_with(&[0x1f, 0x8b]) {
+            gz_frame(&data_path, &file)?
+        } else if file.len() < end {
             return Err(super::truncated(
                 &data_path,
                 file.len().saturating_sub(offset),
@@ -126,8 +138,9 @@ pub fn read_bytes(path: &Path, raw: Vec<u8>, options: &ReadOptions) -> Result<Vo
                 frame,
                 needed,
             ));
+        } else {
+            file[start..end].to_vec()
         }
-        file[start..end].to_vec()
     };
     let mut samples = Samples::from_bytes(ty, &bytes, h.big_endian);
     // scl_slope = 0 means "no scaling" (NIfTI-1 §scl_slope).

@@ -543,15 +543,34 @@ fn skip_bytes_then_inflate(
             "\"byte skip: -1\" is only defined for raw encoding",
         ));
     }
+    if byte_skip == 0 {
+        return super::inflate_exact(path, data, needed, super::Codec::Gzip);
+    }
+    // The skipped bytes are inflated and dropped as they come, never held.
     let skip = byte_skip as usize;
-    let mut bytes = super::inflate_exact(path, data, needed + skip, super::Codec::Gzip).map_err(
-        |e| match e {
-            Error::Format { message, .. } if skip > 0 => {
-                Error::format(path, format!("{message} (including a byte skip of {skip})"))
-            }
-            other => other,
-        },
+    let (skipped, bytes) = super::inflate_range(
+        path,
+        data,
+        skip,
+        needed.saturating_add(1),
+        super::Codec::Gzip,
     )?;
-    bytes.drain(..skip);
-    Ok(bytes)
+    let total = skipped + bytes.len();
+    match bytes.len().cmp(&needed) {
+        std::cmp::Ordering::Equal => Ok(bytes),
+        std::cmp::Ordering::Less => Err(Error::format(
+            path,
+            format!(
+                "truncated: compressed data inflates to {total} bytes, the header declares {} (including a byte skip of {skip})",
+                skip + needed
+            ),
+        )),
+        std::cmp::Ordering::Greater => Err(Error::format(
+            path,
+            format!(
+                "compressed data inflates past the {} bytes the header declares (including a byte skip of {skip})",
+                skip + needed
+            ),
+        )),
+    }
 }
