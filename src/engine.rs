@@ -218,7 +218,8 @@ impl Engine {
     pub fn check(volume: &Volume, params: &Params) -> Result<()> {
         DirectionSet::icosphere(params.directions)?;
         params.resolve(volume.spacing())?;
-        volume.check_finite()
+        volume.check_finite()?;
+        check_memory(memory_needed(volume, params), available_memory())
     }
 
     /// The light volume of `volume` (`params.backend` is not consulted: the engine is the
@@ -246,6 +247,7 @@ impl Engine {
             }
         };
         let start = Instant::now();
+        check_memory(memory_needed(volume, params), available_memory())?;
         let prepared = Prepared::new(volume, params)?;
         let mut stats = RunStats {
             backend: self.backend,
@@ -346,6 +348,51 @@ impl Engine {
             Some(gpu) => crate::gpu::render::render(gpu, scene, &frame),
             _ => Ok(crate::cpu::render::render(scene, &frame)),
         }
+    }
+}
+
+/// Bytes of host memory a run over `volume` needs at its peak, besides the volume itself: ranks
+/// (1, 2 or 4 bytes), normals (12), the two f64 sums (16), Ẽ (4), the needed flags of a subset
+/// run (1), one more copy of the samples while ranks are made, and 64 MiB for everything else.
+/// (Measured: 34 B per voxel in all for a 256³ u8 volume on the CPU, where this says 40.)
+pub fn memory_needed(volume: &Volume, params: &Params) -> u64 {
+    let sample = volume.samples().scalar_type().size() as u64;
+    let rank = sample.min(4);
+    let subset = matches!(params.needed, Needed::Values(_)) as u64;
+    (volume.len() as u64) * (sample + rank + 12 + 16 + 4 + subset) + (64 << 20)
+}
+
+/// Memory this process can still take: Linux's MemAvailable, lowered to what a cgroup (v2)
+/// limit leaves. None where neither can be read (the check is then skipped).
+pub fn available_memory() -> Option<u64> {
+    let meminfo = std::fs::read_to_string("/proc/meminfo").ok();
+    let available = meminfo.as_deref().and_then(|m| {
+        m.lines()
+            .find(|l| l.starts_with("MemAvailable:"))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|kb| kb.parse::<u64>().ok())
+            .map(|kb| kb << 10)
+    });
+    let read = |name: &str| {
+        std::fs::read_to_string(format!("/sys/fs/cgroup/{name}"))
+            .ok()
+            .and_then(|s| s.trim().parse::<u64>().ok())
+    };
+    let cgroup = match (read("memory.max"), read("memory.current")) {
+        (Some(max), Some(current)) => Some(max.saturating_sub(current)),
+        _ => None,
+    };
+    match (available, cgroup) {
+        (Some(a), Some(c)) => Some(a.min(c)),
+        (a, c) => a.or(c),
+    }
+}
+
+/// Refuses a run that needs more than is available (nothing is refused when that is unknown).
+pub fn check_memory(needed: u64, available: Option<u64>) -> Result<()> {
+    match available {
+        Some(available) if needed > available => Err(Error::OutOfMemory { needed, available }),
+        _ => Ok(()),
     }
 }
 

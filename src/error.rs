@@ -31,6 +31,9 @@ pub enum Error {
     /// The volume itself is unusable (empty, too large, samples not matching the sizes).
     #[error("invalid volume: {0}")]
     InvalidVolume(String),
+    /// The run needs more memory than the machine has free: refused before allocating.
+    #[error("the run needs about {} MiB of memory and {} MiB are available; use a smaller volume or a larger machine", needed >> 20, available >> 20)]
+    OutOfMemory { needed: u64, available: u64 },
     /// The requested backend cannot run here (no adapter, a build without it).
     #[error("backend unavailable: {0}")]
     BackendUnavailable(String),

@@ -44,8 +44,8 @@ pub mod volume;
 
 pub use directions::DirectionSet;
 pub use engine::{
-    compute, compute_with_directions, compute_with_progress, Engine, GpuStats, RunOptions,
-    RunStats, SubsetStats,
+    available_memory, check_memory, compute, compute_with_directions, compute_with_progress,
+    memory_needed, Engine, GpuStats, RunOptions, RunStats, SubsetStats,
 };
 pub use error::{Error, GpuError, Result};
 pub use params::{Backend, Occlusion, Params, Radius, Resolved, StepHeuristic};

@@ -192,6 +192,47 @@ pub struct Geometry {
     pub space: Option<String>,
 }
 
+/// Spacings and coordinates outside [1e-30, 1e30] are refused on output: every format we write
+/// stores them (NIfTI-1 as float32, whose normal range this is), and our readers refuse what they
+/// would become (0, a subnormal or an infinity).
+pub const GEOMETRY_RANGE: [f64; 2] = [1e-30, 1e30];
+
+impl Geometry {
+    /// Refuses a geometry no format can carry: spacing outside [`GEOMETRY_RANGE`] or not
+    /// finite, an origin coordinate not finite or beyond it, an axis not finite or not of unit
+    /// length (within 0.1%: DICOM orientations are stored to few digits). Public fields let any
+    /// value in; writers call this first.
+    pub fn validate(&self) -> Result<()> {
+        let [lo, hi] = GEOMETRY_RANGE;
+        let bad = |m: String| Err(Error::InvalidVolume(m));
+        if let Some(s) = self
+            .spacing
+            .iter()
+            .find(|s| !(s.is_finite() && **s >= lo && **s <= hi))
+        {
+            return bad(format!(
+                "spacing {s} must be finite and within {lo:e}..{hi:e}"
+            ));
+        }
+        if let Some(o) = self
+            .origin
+            .iter()
+            .find(|o| !(o.is_finite() && o.abs() <= hi))
+        {
+            return bad(format!(
+                "origin coordinate {o} must be finite and within ±{hi:e}"
+            ));
+        }
+        for (i, a) in self.axes.iter().enumerate() {
+            let len = a.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if !(a.iter().all(|x| x.is_finite()) && (len - 1.0).abs() <= 1e-3) {
+                return bad(format!("axis {i} {a:?} must be a finite unit vector"));
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Default for Geometry {
     fn default() -> Self {
         Geometry {

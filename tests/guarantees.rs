@@ -470,3 +470,124 @@ fn offsets_into_compressed_data_are_not_held_in_memory() {
         assert_eq!(light.dims(), [8, 8, 8]);
     }
 }
+
+/// A geometry no format can carry (set through the public fields) is refused by every writer,
+/// naming the field, and nothing is written (NaN origins and quaternions, 1e300 axes and a
+/// 1e-320 spacing were written into files our own readers refuse). Samples that do not fill the
+/// sizes are refused too (a 3-value light volume for 2×2×2 was written truncated).
+#[test]
+fn writers_refuse_what_no_reader_can_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad: Vec<(&str, Geometry)> = vec![
+        (
+            "origin",
+            Geometry {
+                origin: [f64::NAN, 0.0, 0.0],
+                ..Geometry::default()
+            },
+        ),
+        (
+            "axis 1",
+            Geometry {
+                axes: [[1.0, 0.0, 0.0], [0.0, 1e300, 0.0], [0.0, 0.0, 1.0]],
+                ..Geometry::default()
+            },
+        ),
+        (
+            "axis 0",
+            Geometry {
+                axes: [[f64::NAN, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+                ..Geometry::default()
+            },
+        ),
+        (
+            "spacing",
+            Geometry {
+                spacing: [1e-320, 1.0, 1.0],
+                ..Geometry::default()
+            },
+        ),
+    ];
+    for (what, g) in bad {
+        let mut v = filled([2, 2, 2], 0.5);
+        v.geometry = g.clone();
+        for name in ["o.nrrd", "o.nii", "o.nii.gz", "o.mha", "o.mhd"] {
+            let p = dir.path().join(name);
+            let e = vicinity::io::write(&p, &v, false).unwrap_err().to_string();
+            assert!(
+                e.contains(what) && e.contains("not written"),
+                "{name} {what}: {e}"
+            );
+            assert!(!p.exists(), "{name} {what}");
+        }
+        let light = vicinity::LightVolume {
+            dims: [2, 2, 2],
+            geometry: g,
+            values: vec![0.5; 8],
+        };
+        assert!(vicinity::io::nrrd::write(&dir.path().join("l.nrrd"), &light, false).is_err());
+    }
+    let short = vicinity::LightVolume {
+        dims: [2, 2, 2],
+        geometry: Geometry::default(),
+        values: vec![0.5; 3],
+    };
+    let p = dir.path().join("short.nrrd");
+    let e = vicinity::io::nrrd::write(&p, &short, false)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("needs 8 values"), "{e}");
+    assert!(!p.exists());
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+}
+
+/// A MetaImage axis of 1e300s has a length (it was reported as having none).
+#[test]
+fn a_huge_metaimage_axis_is_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("big.mha");
+    let mut bytes = b"ObjectType = Image\nNDims = 3\nDimSize = 2 2 2\nElementType = MET_UCHAR\n\
+        TransformMatrix = 1e300 0 0 0 1 0 0 0 1\nElementDataFile = LOCAL\n"
+        .to_vec();
+    bytes.extend([7u8; 8]);
+    std::fs::write(&p, bytes).unwrap();
+    let v = vicinity::io::read(&p).unwrap();
+    assert_eq!(v.geometry.axes[0], [1.0, 0.0, 0.0]);
+}
+
+/// A run that cannot fit says so before allocating its working memory (a 1024³ u8 volume needs
+/// about 34 GiB and was OOM-killed at 24 GB with no message): one line, exit 1.
+#[test]
+fn a_run_that_does_not_fit_is_refused_before_it_allocates() {
+    let v = filled([64, 64, 64], 0.5);
+    let needed = vicinity::memory_needed(&v, &vicinity::Params::default());
+    // f32 samples and ranks: 4 + 4 + 12 + 16 + 4 bytes a voxel, and 64 MiB.
+    assert_eq!(needed, 64 * 64 * 64 * 40 + (64 << 20));
+    assert!(vicinity::check_memory(needed, Some(needed)).is_ok());
+    assert!(vicinity::check_memory(needed, None).is_ok());
+    let e = vicinity::check_memory(needed, Some(needed - 1)).unwrap_err();
+    assert!(matches!(e, vicinity::Error::OutOfMemory { .. }), "{e}");
+    // The CLI, on a sparse 1 GiB headerless volume (no disk is used).
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("huge.raw");
+    std::fs::File::create(&raw)
+        .unwrap()
+        .set_len(1 << 30)
+        .unwrap();
+    let huge_needed = (1u64 << 30) * 34;
+    if vicinity::available_memory().is_some_and(|a| a >= huge_needed) {
+        eprintln!("SKIPPED: this machine has room for a 1024³ run");
+        return;
+    }
+    let out = dir.path().join("o.nrrd");
+    let o = compute(
+        &raw,
+        &out,
+        &["--raw-dims", "1024,1024,1024", "--raw-type", "u8"],
+    );
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(stderr.contains("MiB of memory"), "{stderr}");
+    assert!(!out.exists());
+}

@@ -164,8 +164,15 @@ pub fn read_bytes(path: &Path, bytes: &[u8], options: &ReadOptions) -> Result<Vo
         if let Some(m) = matrix {
             for axis in 0..3 {
                 let col = [m[axis * ndims], m[axis * ndims + 1], m[axis * ndims + 2]];
-                let len = (col[0] * col[0] + col[1] * col[1] + col[2] * col[2]).sqrt();
-                if len.is_nan() || len <= 0.0 {
+                // Scaled first, so a column of 1e300s has a length, not an overflow.
+                let scale = col.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+                let len = scale
+                    * col
+                        .iter()
+                        .map(|x| (x / scale) * (x / scale))
+                        .sum::<f64>()
+                        .sqrt();
+                if !len.is_finite() || len <= 0.0 {
                     return Err(bad(format!("TransformMatrix axis {axis} has no length")));
                 }
                 geometry.axes[axis] = col.map(|x| x / len);
@@ -282,6 +289,7 @@ pub fn data_file(path: &Path, compress: bool) -> Option<PathBuf> {
 }
 
 pub fn write(path: &Path, volume: &Volume, compress: bool) -> Result<()> {
+    super::check_writable(path, volume.dims(), volume.len(), &volume.geometry)?;
     let g = super::geometry_in(&volume.geometry, SPACE);
     let dims = volume.dims();
     let list = |v: &[f64]| {

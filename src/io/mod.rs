@@ -158,6 +158,30 @@ pub fn read_raw_with_sources(path: &Path, spec: &raw::RawSpec) -> Result<(Volume
     raw::read(path, spec).map(|v| (v, vec![path.to_path_buf()]))
 }
 
+/// What every writer checks first: the samples fill the sizes, and the geometry is one every
+/// format (and our readers) can carry (public fields let anything in; see [`Geometry::validate`]).
+pub(crate) fn check_writable(
+    path: &Path,
+    dims: [usize; 3],
+    samples: usize,
+    geometry: &Geometry,
+) -> Result<()> {
+    let count = crate::volume::checked_voxel_count(dims)
+        .map_err(|e| Error::format(path, format!("not written: {e}")))?;
+    if samples != count {
+        return Err(Error::format(
+            path,
+            format!(
+                "not written: {}×{}×{} needs {count} values, the volume holds {samples}",
+                dims[0], dims[1], dims[2]
+            ),
+        ));
+    }
+    geometry
+        .validate()
+        .map_err(|e| Error::format(path, format!("not written: {e}")))
+}
+
 /// Every file [`write`] creates or replaces for `path`: the file itself and, for a MetaImage
 /// `.mhd`, its data file.
 pub fn output_files(path: &Path, gzip: bool) -> Vec<PathBuf> {

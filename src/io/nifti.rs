@@ -364,6 +364,7 @@ pub const SPACE: &str = "right-anterior-superior";
 /// in the RAS frame as both an sform (code 1, scanner) and, when the axes are orthonormal, a
 /// qform. NIfTI-1 stores geometry as float32: spacing, origin and axes round to 24 bits.
 pub fn write(path: &Path, volume: &Volume, gzip: bool) -> Result<()> {
+    super::check_writable(path, volume.dims(), volume.len(), &volume.geometry)?;
     let g = super::geometry_in(&volume.geometry, SPACE);
     let dims = volume.dims();
     let ty = volume.samples().scalar_type();

@@ -27,7 +27,7 @@ impl From<Error> for Failure {
                 std::io::ErrorKind::NotFound => 2,
                 _ => 1,
             },
-            Error::BackendUnavailable(_) | Error::Gpu(_) => 1,
+            Error::BackendUnavailable(_) | Error::Gpu(_) | Error::OutOfMemory { .. } => 1,
             _ => 2,
         };
         let hint = match &e {

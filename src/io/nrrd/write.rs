@@ -51,6 +51,7 @@ fn write_samples(
     gzip: bool,
     big_endian: bool,
 ) -> Result<()> {
+    crate::io::check_writable(path, dims, samples.len(), g)?;
     let mut header = String::from("NRRD0005\n# Complete NRRD file format specification at:\n# http://teem.sourceforge.net/nrrd/format.html\n");
     header += &format!(
         "type: {}\ndimension: 3\n",
