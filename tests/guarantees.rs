@@ -591,3 +591,54 @@ fn a_run_that_does_not_fit_is_refused_before_it_allocates() {
     assert!(stderr.contains("MiB of memory"), "{stderr}");
     assert!(!out.exists());
 }
+
+/// Output problems are found before the run: each case pairs one with an input the run itself
+/// would refuse (a NaN sample), and the output's error is the one reported — it used to come only
+/// after the whole computation.
+#[test]
+fn output_problems_are_found_before_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let nan = dir.path().join("nan.raw");
+    let mut values = vec![0.5f32; 32768 * 2];
+    values[7] = f32::NAN;
+    std::fs::write(&nan, bytemuck::cast_slice::<f32, u8>(&values)).unwrap();
+    let raw = ["--raw-dims", "32768,1,2", "--raw-type", "f32"];
+    let long = format!("{}.nrrd", "a".repeat(240));
+    let cases = [
+        (dir.path().join("missing/o.nrrd"), "missing/o.nrrd"),
+        (dir.path().join("o.nii"), "NIfTI-1 sizes are at most 32767"),
+        (dir.path().join(&long), "too long"),
+    ];
+    for (out, needle) in cases {
+        let o = compute(&nan, &out, &raw);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_ne!(o.status.code(), Some(0), "{stderr}");
+        assert!(stderr.contains(needle), "{needle}: {stderr}");
+        assert!(!stderr.contains("non-finite"), "{needle}: {stderr}");
+        assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    }
+    // render: a bad --size is refused before the light volume is computed for it.
+    let small = dir.path().join("nan.nrrd");
+    std::fs::write(
+        &small,
+        [
+            b"NRRD0004\ntype: float\ndimension: 3\nsizes: 2 2 2\nencoding: raw\nendian: little\n\n"
+                .as_slice(),
+            bytemuck::cast_slice::<f32, u8>(&[f32::NAN; 8]),
+        ]
+        .concat(),
+    )
+    .unwrap();
+    let png = dir.path().join("o.png");
+    let o = vicinity(&[
+        "render",
+        small.to_str().unwrap(),
+        "--iso",
+        "0.5",
+        "--size",
+        "0x10",
+        "-o",
+        png.to_str().unwrap(),
+    ]);
+    assert_refused(&o, "image size");
+}

@@ -10,7 +10,7 @@ pub mod nrrd;
 mod output;
 pub mod raw;
 
-pub use output::{check_not_input, remove_temporaries, write_atomic, write_pair};
+pub use output::{check_not_input, probe_output, remove_temporaries, write_atomic, write_pair};
 
 use std::fs::File;
 use std::io::Read;
@@ -180,6 +180,23 @@ pub(crate) fn check_writable(
     geometry
         .validate()
         .map_err(|e| Error::format(path, format!("not written: {e}")))
+}
+
+/// What can be checked of an output before computing it: the format its name gives, sizes that
+/// format can hold (NIfTI-1: 32767 per axis), and that every file it writes can be created.
+pub fn check_output(path: &Path, dims: [usize; 3], gzip: bool) -> Result<()> {
+    if Format::for_output(path)? == Format::Nifti {
+        if let Some(d) = dims.iter().find(|&&d| d > i16::MAX as usize) {
+            return Err(Error::format(
+                path,
+                format!("NIfTI-1 sizes are at most 32767; this volume has {d}"),
+            ));
+        }
+    }
+    for file in output_files(path, gzip) {
+        probe_output(&file)?;
+    }
+    Ok(())
 }
 
 /// Every file [`write`] creates or replaces for `path`: the file itself and, for a MetaImage

@@ -115,6 +115,22 @@ fn staged(
     Ok(tmp)
 }
 
+/// Checks that `path` can be written, before the work that produces it: its folder exists and
+/// takes a temporary file of the name a write would use (a missing or read-only folder, or a name
+/// too long for the temporary file, is found now, not after the computation).
+pub fn probe_output(path: &Path) -> Result<()> {
+    let (dir, name) = split(path)?;
+    if std::fs::metadata(path).is_ok_and(|m| m.is_dir()) {
+        return Err(Error::format(path, "is a folder; name an output file"));
+    }
+    tempfile::Builder::new()
+        .prefix(&format!(".{name}."))
+        .suffix(".tmp")
+        .tempfile_in(dir)
+        .map(drop)
+        .map_err(|e| Error::io(path, e))
+}
+
 /// Writes a file atomically: see the module docs.
 pub fn write_atomic(
     path: &Path,

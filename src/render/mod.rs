@@ -178,6 +178,52 @@ pub struct RenderOptions {
     pub background: [f32; 3],
 }
 
+impl RenderOptions {
+    /// Checks what does not depend on the scene (image size, view, step, lighting), so a caller
+    /// can refuse bad options before computing a light volume for them.
+    pub fn validate(&self) -> Result<()> {
+        let options = self;
+        let v = &options.view;
+        let l = &options.lighting;
+        let positive = |x: f64| x.is_finite() && x > 0.0;
+        if v.width == 0 || v.height == 0 || v.width > 8192 || v.height > 8192 {
+            return Err(Error::InvalidParameter(format!(
+                "image size {}×{} must be 1..8192 on each side",
+                v.width, v.height
+            )));
+        }
+        if !positive(v.zoom)
+            || ![v.azimuth, v.elevation, v.roll]
+                .iter()
+                .all(|a| a.is_finite())
+        {
+            return Err(Error::InvalidParameter(format!(
+                "view {},{} roll {} zoom {}: angles must be finite and zoom positive",
+                v.azimuth, v.elevation, v.roll, v.zoom
+            )));
+        }
+        if !positive(options.step) {
+            return Err(Error::InvalidParameter(format!(
+                "ray step {} must be positive",
+                options.step
+            )));
+        }
+        let coeffs = [l.k_e, l.k_d, l.k_s];
+        if coeffs.iter().any(|&k| !(k.is_finite() && k >= 0.0)) || !positive(l.shininess) {
+            return Err(Error::InvalidParameter(format!(
+                "k_e {}, k_d {}, k_s {} must be finite and ≥ 0, n {} positive",
+                l.k_e, l.k_d, l.k_s, l.shininess
+            )));
+        }
+        if !l.azimuth.is_finite() || !l.elevation.is_finite() {
+            return Err(Error::InvalidParameter(
+                "light angles must be finite".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Default for RenderOptions {
     fn default() -> Self {
         RenderOptions {
@@ -304,43 +350,9 @@ pub struct Frame {
 
 impl Frame {
     pub fn new(scene: &Scene, options: &RenderOptions) -> Result<Frame> {
+        options.validate()?;
         let v = &options.view;
         let l = &options.lighting;
-        let positive = |x: f64| x.is_finite() && x > 0.0;
-        if v.width == 0 || v.height == 0 || v.width > 8192 || v.height > 8192 {
-            return Err(Error::InvalidParameter(format!(
-                "image size {}×{} must be 1..8192 on each side",
-                v.width, v.height
-            )));
-        }
-        if !positive(v.zoom)
-            || ![v.azimuth, v.elevation, v.roll]
-                .iter()
-                .all(|a| a.is_finite())
-        {
-            return Err(Error::InvalidParameter(format!(
-                "view {},{} roll {} zoom {}: angles must be finite and zoom positive",
-                v.azimuth, v.elevation, v.roll, v.zoom
-            )));
-        }
-        if !positive(options.step) {
-            return Err(Error::InvalidParameter(format!(
-                "ray step {} must be positive",
-                options.step
-            )));
-        }
-        let coeffs = [l.k_e, l.k_d, l.k_s];
-        if coeffs.iter().any(|&k| !(k.is_finite() && k >= 0.0)) || !positive(l.shininess) {
-            return Err(Error::InvalidParameter(format!(
-                "k_e {}, k_d {}, k_s {} must be finite and ≥ 0, n {} positive",
-                l.k_e, l.k_d, l.k_s, l.shininess
-            )));
-        }
-        if !l.azimuth.is_finite() || !l.elevation.is_finite() {
-            return Err(Error::InvalidParameter(
-                "light angles must be finite".into(),
-            ));
-        }
         if options.shading.needs_light() && scene.light.is_empty() {
             return Err(Error::InvalidParameter(format!(
                 "{:?} shading needs a light volume",

@@ -57,6 +57,7 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
     // No output file may be one of the files just read (the header, a data file, a slice).
     let outputs = vicinity::io::output_files(&args.output, args.gzip);
     vicinity::io::check_not_input(&outputs, &sources)?;
+    vicinity::io::check_output(&args.output, volume.dims(), args.gzip)?;
     let params = args.engine.params(args.needed.needed()?);
     let with_origin = |e: vicinity::Error| match &args.input {
         Some(p) => e.with_origin(p),

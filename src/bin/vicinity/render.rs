@@ -239,6 +239,9 @@ pub fn render(args: RenderArgs) -> Result<(), Failure> {
         _ => return Err(usage("give --iso V or --tf FILE|PRESET")),
     };
     let options = args.view.options(mode.clone(), [0.0, 1.0]);
+    // Bad options and an unwritable output are found before the light volume is computed.
+    options.validate()?;
+    vicinity::io::probe_output(&args.output)?;
     let engine = args.engine.engine()?;
     let start = Instant::now();
     let needs_light = args.shading != ShadingArg::Phong;
@@ -343,6 +346,9 @@ pub fn demo(args: DemoArgs) -> Result<(), Failure> {
     std::fs::create_dir_all(&args.output).map_err(|e| output_failure(&args.output, e))?;
     let ranges = DEMO_SURFACES.iter().map(|&(_, v)| [v, v]).collect();
     let params = args.engine.params(Needed::Values(ranges));
+    args.view
+        .options(Mode::Iso(DEMO_SURFACES[0].1), [180.0, 1.3])
+        .validate()?;
     let engine = args.engine.engine()?;
     let (light, stats) = compute_with_stats(&volume, &params, engine)?;
     note!(
