@@ -419,7 +419,7 @@ impl Prepared {
                     box_voxels: subset.box_voxels(),
                     lowest: subset.lowest,
                 };
-                field.restrict(subset);
+                field.restrict(subset)?;
                 Some(stats)
             }
         };

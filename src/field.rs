@@ -3,7 +3,7 @@
 
 use rayon::prelude::*;
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::volume::{each_samples, Samples, Volume};
 
 /// Ranks of the samples: a ≤ b in ρ exactly when rank(a) ≤ rank(b).
@@ -164,7 +164,15 @@ impl Field {
     /// Limits the work to `subset`: voxels it does not need are marked with [`SKIP_NORMAL`],
     /// and sweeps walk only its crop box. Ranks and the normals of needed voxels are untouched,
     /// so every needed voxel gets exactly the value of the full run.
-    pub fn restrict(&mut self, subset: crate::subset::Subset) {
+    /// Refuses a subset made for another volume (its flags must cover every voxel).
+    pub fn restrict(&mut self, subset: crate::subset::Subset) -> Result<()> {
+        if subset.needed.len() != self.len() {
+            return Err(Error::InvalidParameter(format!(
+                "a subset of {} voxels cannot restrict a field of {}",
+                subset.needed.len(),
+                self.len()
+            )));
+        }
         for (n, &needed) in self.normals.iter_mut().zip(&subset.needed) {
             if !needed {
                 *n = SKIP_NORMAL;
@@ -177,6 +185,7 @@ impl Field {
             .min()
             .unwrap_or(u32::MAX);
         self.needed = Some(subset.needed);
+        Ok(())
     }
 
     /// The lines a sweep of the pair ±`w` walks: the grid's, cut to the crop box if there is one.

@@ -17,6 +17,8 @@
 //! All sums stay below 2³¹. The test differs from the real-number one only when a quantity lies
 //! within about 2⁻¹³·D of its threshold; then it is still the same on every backend.
 
+use crate::error::{Error, Result};
+
 /// The step heuristic of §3.3.2 (Fig. 6): a denser voxel v close to u and close to u's tangent
 /// plane does not block u.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -36,6 +38,13 @@ impl Default for StepHeuristic {
     }
 }
 
+/// Largest step distance accepted, in voxel widths: the heuristic window is walked voxel by voxel.
+pub const MAX_STEP_DISTANCE: f64 = 64.0;
+
+/// Most steps a heuristic window may span along any axis (w is the smallest spacing, so a valid
+/// distance spans at most [`MAX_STEP_DISTANCE`] of them; a caller's own `w` could ask for more).
+pub const MAX_WINDOW: usize = 1024;
+
 /// Fixed-point one: 2¹⁴.
 pub const ONE: i32 = 1 << 14;
 
@@ -54,11 +63,43 @@ pub struct StepTest {
 
 impl StepTest {
     /// The test for heuristic `h` (in voxel widths) on a grid of `spacing` with voxel width `w`.
-    pub fn new(h: StepHeuristic, spacing: [f64; 3], w: f64) -> StepTest {
+    /// Refuses what would make the window tables absurd (a distance of 1e10 asked for 80 GB):
+    /// a distance outside (0, [`MAX_STEP_DISTANCE`]], a negative or non-finite tangent, a
+    /// spacing or `w` that is not positive and finite, or a window over [`MAX_WINDOW`] steps.
+    pub fn new(h: StepHeuristic, spacing: [f64; 3], w: f64) -> Result<StepTest> {
+        let bad = |m: String| Err(Error::InvalidParameter(m));
+        if !(h.distance.is_finite() && h.distance > 0.0 && h.distance <= MAX_STEP_DISTANCE) {
+            return bad(format!(
+                "step distance {} must be in (0, {MAX_STEP_DISTANCE}] voxel widths",
+                h.distance
+            ));
+        }
+        if !(h.tangent.is_finite() && h.tangent >= 0.0) {
+            return bad(format!(
+                "step tangent distance {} must be finite and non-negative",
+                h.tangent
+            ));
+        }
+        if !spacing
+            .iter()
+            .chain([&w])
+            .all(|s| s.is_finite() && *s > 0.0)
+        {
+            return bad(format!(
+                "spacing {spacing:?} and voxel width {w} must be positive and finite"
+            ));
+        }
         let d = h.distance * w;
         // k steps along axis a move k·s_a along it, so k > D/s_a can never be excused. The
         // quantised distance test admits at most half a unit more: widen by 2⁻¹⁴.
-        let window = spacing.map(|s| (d / s * (1.0 + 1.0 / ONE as f64)).floor() as usize);
+        let steps = spacing.map(|s| (d / s * (1.0 + 1.0 / ONE as f64)).floor());
+        if steps.iter().any(|&k| k > MAX_WINDOW as f64) {
+            return bad(format!(
+                "a step distance of {} voxel widths spans {steps:?} voxels on spacing {spacing:?}, more than {MAX_WINDOW}",
+                h.distance
+            ));
+        }
+        let window = steps.map(|k| k as usize);
         let max_steps = window.into_iter().max().unwrap_or(0);
         let table = spacing.map(|s| {
             (-(max_steps as i64)..=max_steps as i64)
@@ -71,12 +112,12 @@ impl StepTest {
         let tangent = ((h.tangent / h.distance) * (1u64 << 28) as f64)
             .floor()
             .min(i32::MAX as f64) as i32;
-        StepTest {
+        Ok(StepTest {
             window,
             max_steps,
             table,
             tangent,
-        }
+        })
     }
 
     /// Whether v, displaced by `delta` voxels from u with fixed-point normal `n`, is excused.
@@ -122,7 +163,7 @@ mod tests {
     use super::*;
 
     fn paper() -> StepTest {
-        StepTest::new(StepHeuristic::default(), [1.0; 3], 1.0)
+        StepTest::new(StepHeuristic::default(), [1.0; 3], 1.0).unwrap()
     }
 
     #[test]
@@ -160,9 +201,9 @@ mod tests {
 
     #[test]
     fn anisotropic_spacing_narrows_the_window() {
-        let t = StepTest::new(StepHeuristic::default(), [0.3, 0.3, 5.0], 0.3);
+        let t = StepTest::new(StepHeuristic::default(), [0.3, 0.3, 5.0], 0.3).unwrap();
         assert_eq!(t.window, [3, 3, 0]);
-        let t = StepTest::new(StepHeuristic::default(), [1.0, 1.5, 2.0], 1.0);
+        let t = StepTest::new(StepHeuristic::default(), [1.0, 1.5, 2.0], 1.0).unwrap();
         assert_eq!(t.window, [3, 2, 1]);
         // Δy = 1 is 1.5 mm: on the tangent threshold exactly, still excused.
         assert!(t.excused(quantize_normal([0.0, 1.0, 0.0]), [0, 1, 0]));

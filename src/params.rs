@@ -169,8 +169,7 @@ impl Default for Params {
     }
 }
 
-/// Largest step distance accepted, in voxel widths: the heuristic window is walked voxel by voxel.
-pub const MAX_STEP_DISTANCE: f64 = 64.0;
+pub use crate::heuristic::MAX_STEP_DISTANCE;
 
 impl Params {
     /// Checks every parameter and resolves what depends on the grid (r in physical units, the
@@ -192,7 +191,8 @@ impl Params {
             voxel_width,
             step_test: self
                 .step_heuristic
-                .map(|h| StepTest::new(h, spacing, voxel_width)),
+                .map(|h| StepTest::new(h, spacing, voxel_width))
+                .transpose()?,
         })
     }
 

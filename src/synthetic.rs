@@ -4,8 +4,10 @@ use crate::volume::{Samples, Volume};
 
 /// A CT-like head phantom of n³ voxels (u16): air, a soft-tissue ellipsoid, a bone shell with
 /// holes (orbits), a denser inner structure, and a little deterministic noise, so lines see the
-/// plateaus, ramps and ties of real scans.
+/// plateaus, ramps and ties of real scans. An edge below 2 is taken as 2 (the phantom needs a
+/// centre and a boundary; 0 panicked and 1 divided by zero).
 pub fn phantom(n: usize) -> Volume {
+    let n = n.max(2);
     let c = (n as f64 - 1.0) / 2.0;
     let mut v = Vec::with_capacity(n * n * n);
     for k in 0..n {

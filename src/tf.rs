@@ -84,6 +84,10 @@ impl TransferFunction {
     /// transfer function samples (see [`crate::subset`]).
     pub fn visible_ranges(&self) -> Vec<[f64; 2]> {
         let p = &self.points;
+        // Public fields allow no points at all: nothing is visible (it panicked).
+        if p.is_empty() {
+            return Vec::new();
+        }
         let mut ranges: Vec<[f64; 2]> = Vec::new();
         let mut push = |lo: f64, hi: f64| match ranges.last_mut() {
             Some(last) if last[1] >= lo => last[1] = last[1].max(hi),

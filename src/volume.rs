@@ -130,7 +130,16 @@ impl Samples {
     }
 
     /// Decodes `count` samples of type `ty` from raw bytes in the given byte order.
-    pub fn from_bytes(ty: ScalarType, bytes: &[u8], big_endian: bool) -> Samples {
+    /// Refuses bytes that are not a whole number of samples (3 bytes of f32 gave 0 samples).
+    pub fn from_bytes(ty: ScalarType, bytes: &[u8], big_endian: bool) -> Result<Samples> {
+        if !bytes.len().is_multiple_of(ty.size()) {
+            return Err(Error::InvalidVolume(format!(
+                "{} bytes are not a whole number of {}-byte {} samples",
+                bytes.len(),
+                ty.size(),
+                ty.name()
+            )));
+        }
         macro_rules! decode {
             ($t:ty, $variant:ident) => {{
                 const N: usize = std::mem::size_of::<$t>();
@@ -149,7 +158,7 @@ impl Samples {
                 )
             }};
         }
-        match ty {
+        Ok(match ty {
             ScalarType::U8 => Samples::U8(bytes.to_vec()),
             ScalarType::I8 => Samples::I8(bytes.iter().map(|&b| b as i8).collect()),
             ScalarType::U16 => decode!(u16, U16),
@@ -158,7 +167,7 @@ impl Samples {
             ScalarType::I32 => decode!(i32, I32),
             ScalarType::F32 => decode!(f32, F32),
             ScalarType::F64 => decode!(f64, F64),
-        }
+        })
     }
 
     /// Encodes the samples as bytes in the given byte order.

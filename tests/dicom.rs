@@ -217,3 +217,29 @@ fn mutated_dicom_slices_never_panic() {
         let _ = io::read(dir.path());
     }
 }
+
+/// A 500 KB slice whose Rows and Columns claim 32768² (2³⁰ voxels, within the limit) is refused
+/// before 8 bytes a voxel are reserved for it (it aborted on an 8 GiB reservation): the file is
+/// too short to hold such pixels.
+#[test]
+fn slices_claiming_huge_sizes_are_refused_before_allocating() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = "I470";
+    let mut b = std::fs::read(phantom_dir().join(f)).unwrap();
+    patch(
+        &mut b,
+        &[0x28, 0, 0x10, 0, b'U', b'S', 2, 0, 0, 2],
+        &[0x28, 0, 0x10, 0, b'U', b'S', 2, 0, 0, 0x80],
+    );
+    patch(
+        &mut b,
+        &[0x28, 0, 0x11, 0, b'U', b'S', 2, 0, 0, 2],
+        &[0x28, 0, 0x11, 0, b'U', b'S', 2, 0, 0, 0x80],
+    );
+    std::fs::write(dir.path().join(f), b).unwrap();
+    let err = io::read(dir.path()).unwrap_err().to_string();
+    assert!(
+        err.contains("truncated") && err.contains("32768×32768"),
+        "{err}"
+    );
+}

@@ -145,18 +145,22 @@ fn a_failed_mhd_write_restores_the_data_file_it_replaced() {
     // The header cannot be placed: a folder holds its name.
     std::fs::create_dir(dir.path().join("out.mhd")).unwrap();
     std::fs::write(dir.path().join("out.raw"), "precious").unwrap();
-    let o = compute(&headsq(), &dir.path().join("out.mhd"), &[]);
-    assert_eq!(
-        o.status.code(),
-        Some(1),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    // The library's pair publish fails on the header and puts the old data file back.
+    let e = vicinity::io::write(&dir.path().join("out.mhd"), &filled([4, 4, 4], 0.5), false)
+        .unwrap_err();
+    assert!(matches!(e, vicinity::Error::Io { .. }), "{e}");
     assert_eq!(
         std::fs::read_to_string(dir.path().join("out.raw")).unwrap(),
         "precious"
     );
     assert_eq!(hidden(dir.path()), Vec::<String>::new(), "temporaries left");
+    // The CLI finds the folder before computing anything.
+    let o = compute(&headsq(), &dir.path().join("out.mhd"), &[]);
+    assert_refused(&o, "is a folder");
+    assert_eq!(
+        std::fs::read_to_string(dir.path().join("out.raw")).unwrap(),
+        "precious"
+    );
 }
 
 fn filled(dims: [usize; 3], value: f32) -> Volume {
@@ -641,4 +645,121 @@ fn output_problems_are_found_before_the_run() {
         png.to_str().unwrap(),
     ]);
     assert_refused(&o, "image size");
+}
+
+/// Library misuse through public constructors and fields is an error, not a panic or an abort.
+#[test]
+fn library_misuse_is_an_error_not_a_panic() {
+    use vicinity::heuristic::StepTest;
+    use vicinity::tf::TransferFunction;
+    // No control points: nothing visible, and a volume rendering through it is refused.
+    let empty = TransferFunction { points: vec![] };
+    assert!(empty.visible_ranges().is_empty());
+    let v = vicinity::synthetic::phantom(8);
+    let scene = vicinity::render::Scene::new(&v, None).unwrap();
+    let options = vicinity::render::RenderOptions {
+        mode: vicinity::render::Mode::Volume(empty),
+        shading: vicinity::render::Shading::Phong,
+        ..Default::default()
+    };
+    let e = vicinity::Engine::cpu()
+        .render(&scene, &options)
+        .unwrap_err();
+    assert!(e.to_string().contains("control point"), "{e}");
+    // A subset made for another volume.
+    let mut field = vicinity::field::Field::new(&v).unwrap();
+    let other = vicinity::synthetic::phantom(4);
+    let subset = vicinity::subset::Subset::new(&other, &[[500.0, 500.0]]);
+    assert!(field.restrict(subset).is_err());
+    // Edges below 2 make the smallest phantom instead of panicking.
+    assert_eq!(vicinity::synthetic::phantom(0).dims(), [2, 2, 2]);
+    assert_eq!(vicinity::synthetic::phantom(1).dims(), [2, 2, 2]);
+    // A step distance of 1e10 asked for an 80 GB table.
+    let far = vicinity::StepHeuristic {
+        distance: 1e10,
+        tangent: 1.5,
+    };
+    assert!(StepTest::new(far, [1.0; 3], 1.0).is_err());
+    let near = vicinity::StepHeuristic::default();
+    assert!(StepTest::new(near, [1.0, 1.0, f64::NAN], 1.0).is_err());
+    assert!(
+        StepTest::new(near, [1e-9, 1.0, 1.0], 1.0).is_err(),
+        "w far above a spacing"
+    );
+    // Bytes that are not whole samples.
+    assert!(Samples::from_bytes(vicinity::ScalarType::F32, &[0, 0, 0], false).is_err());
+    assert_eq!(
+        Samples::from_bytes(vicinity::ScalarType::F32, &[0; 8], false)
+            .unwrap()
+            .len(),
+        2
+    );
+}
+
+/// A huge file whose header declares a small volume is not loaded whole (a 10 GiB sparse `.nii`
+/// was OOM-killed, a 10 GiB `.nrrd` cost 10.5 GB before its error): under a 250 MB limit the
+/// NIfTI reads its 8³ voxels and the NRRD is refused at once for its extra data.
+#[test]
+fn huge_files_declaring_small_volumes_are_not_loaded_whole() {
+    let dir = tempfile::tempdir().unwrap();
+    let data: Vec<u8> = (0..512).map(|i| (i % 5) as u8).collect();
+    let v = Volume::new([8, 8, 8], Samples::U8(data), Geometry::default()).unwrap();
+    let nii = dir.path().join("sparse.nii");
+    vicinity::io::write(&nii, &v, false).unwrap();
+    let nrrd = dir.path().join("sparse.nrrd");
+    vicinity::io::nrrd::write_volume(&nrrd, &v, false, false).unwrap();
+    for p in [&nii, &nrrd] {
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open(p)
+            .unwrap()
+            .set_len(10 << 30)
+            .unwrap();
+    }
+    let out = dir.path().join("o.nrrd");
+    let run = |input: &Path| {
+        Command::new("prlimit")
+            .arg("--as=250000000")
+            .arg(env!("CARGO_BIN_EXE_vicinity"))
+            .args([
+                "compute",
+                input.to_str().unwrap(),
+                "-o",
+                out.to_str().unwrap(),
+            ])
+            .args(QUICK)
+            .output()
+            .unwrap()
+    };
+    let o = run(&nii);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_refused(&run(&nrrd), "more than the 512 that sizes and type declare");
+}
+
+/// A DICOM slice padded to 10 GiB is read only through its pixels (the whole file was loaded).
+#[test]
+fn a_huge_dicom_slice_is_read_only_through_its_pixels() {
+    let dir = tempfile::tempdir().unwrap();
+    let phantom = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/dicom-head-phantom");
+    for f in ["I470", "I480", "I490", "I500"] {
+        std::fs::copy(phantom.join(f), dir.path().join(f)).unwrap();
+    }
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(dir.path().join("I480"))
+        .unwrap()
+        .set_len(10 << 30)
+        .unwrap();
+    let o = Command::new("prlimit")
+        .arg("--as=400000000")
+        .arg(env!("CARGO_BIN_EXE_vicinity"))
+        .args(["info", dir.path().to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    let expected = vicinity::io::read(&phantom).unwrap().dims();
+    let json = String::from_utf8_lossy(&o.stdout);
+    let dims = format!("\"dims\":[{},{},{}]", expected[0], expected[1], expected[2]);
+    assert!(json.contains(&dims), "{json}");
 }

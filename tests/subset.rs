@@ -299,7 +299,9 @@ fn specialised_and_generic_gpu_kernels_agree_bit_for_bit() {
         };
         let mut field = Field::new(&volume).unwrap();
         if case >= 3 {
-            field.restrict(Subset::new(&volume, &random_ranges(&mut rng, &volume)));
+            field
+                .restrict(Subset::new(&volume, &random_ranges(&mut rng, &volume)))
+                .unwrap();
         }
         let resolved = params.resolve(field.spacing).unwrap();
         let run = |generic| {

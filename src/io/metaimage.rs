@@ -233,7 +233,8 @@ pub fn read_bytes(path: &Path, bytes: &[u8], options: &ReadOptions) -> Result<Vo
         (data, skip)
     };
     let frame_data = &data[start + needed - frame_bytes..start + needed];
-    let samples = Samples::from_bytes(ty, frame_data, big_endian);
+    let samples = Samples::from_bytes(ty, frame_data, big_endian)
+        .map_err(|e| Error::format(path, e.to_string()))?;
     Volume::new(dims, samples, geometry).map_err(|e| bad(e.to_string()))
 }
 

@@ -129,6 +129,31 @@ pub(crate) fn input_error(path: &Path, e: std::io::Error) -> Error {
     }
 }
 
+/// As [`read_file`], reading at most the first `limit` bytes: for a reader that knows from the
+/// header how much of a file it needs (a 10 GiB file declaring 8³ voxels is not loaded whole).
+pub(crate) fn read_prefix(path: &Path, limit: u64) -> Result<Vec<u8>> {
+    regular(path)?;
+    SOURCES.with(|s| {
+        if let Some(list) = s.borrow_mut().as_mut() {
+            list.push(path.to_path_buf());
+        }
+    });
+    let file = File::open(path).map_err(|e| input_error(path, e))?;
+    let len = file.metadata().map_err(|e| input_error(path, e))?.len();
+    let mut out = Vec::with_capacity(len.min(limit) as usize);
+    file.take(limit)
+        .read_to_end(&mut out)
+        .map_err(|e| input_error(path, e))?;
+    Ok(out)
+}
+
+/// The length of an input file.
+pub(crate) fn file_len(path: &Path) -> Result<u64> {
+    Ok(std::fs::metadata(path)
+        .map_err(|e| input_error(path, e))?
+        .len())
+}
+
 /// Refuses anything but a regular file (following links) as data.
 pub(crate) fn regular(path: &Path) -> Result<()> {
     let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;

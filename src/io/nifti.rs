@@ -40,24 +40,24 @@ fn scalar_type(datatype: i16) -> Option<(ScalarType, usize)> {
     })
 }
 
-/// Reads a NIfTI file; a `.hdr` reads its data from the `.img` beside it.
-pub fn read(path: &Path, options: &ReadOptions) -> Result<Volume> {
-    let raw = super::read_file(path)?;
-    read_bytes(path, raw, options)
+/// What a header says about where the chosen frame's data lies.
+struct Plan {
+    h: Header,
+    ty: ScalarType,
+    dims: [usize; 3],
+    frame: usize,
+    needed: usize,
+    frame_bytes: usize,
+    data_path: PathBuf,
+    offset: usize,
+    start: usize,
+    end: usize,
 }
 
-/// Reads a NIfTI file held in memory; `path` names it in errors and locates a `.img` beside a
-/// `.hdr`.
-pub fn read_bytes(path: &Path, raw: Vec<u8>, options: &ReadOptions) -> Result<Volume> {
+/// Reads the header in `head` and locates the chosen frame's data.
+fn plan(path: &Path, head: &[u8], options: &ReadOptions) -> Result<Plan> {
     let bad = |m: String| Error::format(path, m);
-    let gz = raw.starts_with(&[0x1f, 0x8b]);
-    // Enough of the stream for either header; the data is inflated below once sizes are known.
-    let head = if gz {
-        super::inflate_at_most(path, &raw, 540, Codec::Gzip)?
-    } else {
-        raw.clone()
-    };
-    let h = parse_header(path, &head)?;
+    let h = parse_header(path, head)?;
     let (ty, size) = scalar_type(h.datatype).ok_or_else(|| {
         bad(format!(
             "NIfTI datatype {} is not supported (use 8-, 16- or 32-bit integers, float32 or float64)",
@@ -103,6 +103,61 @@ pub fn read_bytes(path: &Path, raw: Vec<u8>, options: &ReadOptions) -> Result<Vo
         .checked_add(needed)
         .ok_or_else(|| bad(format!("vox_offset {} lies beyond any file", h.vox_offset)))?;
     let start = end - frame_bytes;
+    Ok(Plan {
+        h,
+        ty,
+        dims,
+        frame,
+        needed,
+        frame_bytes,
+        data_path,
+        offset,
+        start,
+        end,
+    })
+}
+
+/// Reads a NIfTI file; a `.hdr` reads its data from the `.img` beside it. An uncompressed file
+/// is read only as far as the chosen frame ends (a 10 GiB file declaring 8³ voxels is not loaded
+/// whole).
+pub fn read(path: &Path, options: &ReadOptions) -> Result<Volume> {
+    let head = super::read_prefix(path, 540)?;
+    if head.starts_with(&[0x1f, 0x8b]) {
+        return read_bytes(path, super::read_file(path)?, options);
+    }
+    let raw = match plan(path, &head, options) {
+        Ok(p) if p.h.single_file => super::read_prefix(path, p.end as u64)?,
+        Ok(_) => head,
+        Err(e) => return Err(e),
+    };
+    read_bytes(path, raw, options)
+}
+
+/// Reads a NIfTI file held in memory; `path` names it in errors and locates a `.img` beside a
+/// `.hdr`.
+pub fn read_bytes(path: &Path, raw: Vec<u8>, options: &ReadOptions) -> Result<Volume> {
+    let bad = |m: String| Error::format(path, m);
+    let gz = raw.starts_with(&[0x1f, 0x8b]);
+    // Enough of the stream for either header; the data is inflated below once sizes are known.
+    let inflated;
+    let head: &[u8] = if gz {
+        inflated = super::inflate_at_most(path, &raw, 540, Codec::Gzip)?;
+        &inflated
+    } else {
+        &raw
+    };
+    let Plan {
+        h,
+        ty,
+        dims,
+        frame,
+        needed,
+        frame_bytes,
+        data_path,
+        offset,
+        start,
+        end,
+    } = plan(path, head, options)?;
     // Only the chosen frame is kept: the bytes before it (the offset, earlier frames) are
     // inflated and dropped as they come.
     let gz_frame = |p: &Path, compressed: &[u8]| -> Result<Vec<u8>> {
@@ -124,8 +179,10 @@ pub fn read_bytes(path: &Path, raw: Vec<u8>, options: &ReadOptions) -> Result<Vo
     } else {
         let file = if h.single_file {
             raw
-        } else {
+        } else if super::read_prefix(&data_path, 2)?.starts_with(&[0x1f, 0x8b]) {
             super::read_file(&data_path)?
+        } else {
+            super::read_prefix(&data_path, end as u64)?
         };
         if file.starts_with(&[0x1f, 0x8b]) {
             gz_frame(&data_path, &file)?
@@ -142,7 +199,8 @@ pub fn read_bytes(path: &Path, raw: Vec<u8>, options: &ReadOptions) -> Result<Vo
             file[start..end].to_vec()
         }
     };
-    let mut samples = Samples::from_bytes(ty, &bytes, h.big_endian);
+    let mut samples =
+        Samples::from_bytes(ty, &bytes, h.big_endian).map_err(|e| bad(e.to_string()))?;
     // scl_slope = 0 means "no scaling" (NIfTI-1 §scl_slope).
     if h.scl_slope != 0.0 && !(h.scl_slope == 1.0 && h.scl_inter == 0.0) {
         if !(h.scl_slope.is_finite() && h.scl_inter.is_finite()) {

@@ -34,7 +34,8 @@ pub fn read(path: &Path, spec: &RawSpec) -> Result<Volume> {
         ));
     }
     let bytes = super::read_file(path)?;
-    let samples = Samples::from_bytes(spec.scalar_type, &bytes, spec.big_endian);
+    let samples = Samples::from_bytes(spec.scalar_type, &bytes, spec.big_endian)
+        .map_err(|e| Error::format(path, e.to_string()))?;
     let geometry = Geometry {
         spacing: spec.spacing,
         ..Geometry::default()

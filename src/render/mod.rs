@@ -368,6 +368,11 @@ impl Frame {
                 }
                 (0, scene.scaled(*value), vec![[0.0; 4]])
             }
+            Mode::Volume(tf) if tf.points.is_empty() => {
+                return Err(Error::InvalidParameter(
+                    "a transfer function needs at least one control point".into(),
+                ))
+            }
             Mode::Volume(tf) => (1, 0.0, tabulate(tf, scene)),
         };
 

@@ -19,9 +19,17 @@ use crate::error::{Error, Result};
 /// cannot follow the encoding (an undefined-length UN, an unknown transfer syntax), it stops and
 /// leaves the rest to dicom-rs; it refuses only a length it has read for certain. Transfer
 /// syntaxes other than the native ones are refused here, before any decoding.
-pub(super) fn check_lengths(path: &Path, bytes: &[u8]) -> Result<()> {
+/// `bytes` may be the first part of a file of `total` bytes (a header-only read): lengths are
+/// checked against what the whole file holds, and the walk stops where `bytes` ends or, with
+/// `header_only`, at PixelData. Returns where PixelData's value ends, when the walk reached it.
+pub(super) fn check_lengths(
+    path: &Path,
+    bytes: &[u8],
+    total: usize,
+    header_only: bool,
+) -> Result<Option<usize>> {
     if !(bytes.len() >= 132 && &bytes[128..132] == b"DICM") {
-        return Ok(());
+        return Ok(None);
     }
     let lie = |at: usize, len: u64, tag: (u16, u16)| {
         Error::format(
@@ -30,17 +38,17 @@ pub(super) fn check_lengths(path: &Path, bytes: &[u8]) -> Result<()> {
                 "truncated or corrupt: element ({:04X},{:04X}) at byte {at} declares {len} bytes, {} remain",
                 tag.0,
                 tag.1,
-                bytes.len().saturating_sub(at)
+                total.saturating_sub(at)
             ),
         )
     };
     // The file meta group, explicit VR little endian, read as dicom-rs reads it: the group length
     // first, then whole elements until that many bytes are consumed.
     let Some(first) = element_header(bytes, 132, true, false) else {
-        return Ok(());
+        return Ok(None);
     };
     if first.tag != (0x0002, 0x0000) || first.len != 4 || first.body + 4 > bytes.len() {
-        return Ok(()); // dicom-rs refuses this itself, allocating nothing
+        return Ok(None); // dicom-rs refuses this itself, allocating nothing
     }
     let group_length = u32::from_le_bytes(bytes[first.body..first.body + 4].try_into().unwrap());
     let mut at = first.body + 4;
@@ -48,13 +56,16 @@ pub(super) fn check_lengths(path: &Path, bytes: &[u8]) -> Result<()> {
     let mut syntax = String::new();
     while consumed < u64::from(group_length) {
         let Some(h) = element_header(bytes, at, true, false) else {
-            return Ok(());
+            return Ok(None);
         };
         if h.len == u32::MAX {
-            return Ok(());
+            return Ok(None);
         }
-        if h.len as usize > bytes.len() - h.body {
+        if h.len as usize > total - h.body {
             return Err(lie(at, h.len.into(), h.tag));
+        }
+        if h.body + h.len as usize > bytes.len() {
+            return Ok(None); // beyond what was read: dicom-rs will find the end itself
         }
         if h.tag == (0x0002, 0x0010) {
             let text = String::from_utf8_lossy(&bytes[h.body..h.body + h.len as usize]);
@@ -80,6 +91,7 @@ pub(super) fn check_lengths(path: &Path, bytes: &[u8]) -> Result<()> {
     // its content so, up to its sequence delimiter. Each entry counts the undefined-length
     // sequences open inside it, and keeps the encoding to return to.
     let mut regions: Vec<(usize, bool, bool)> = Vec::new();
+    let mut pixel_end = None;
     while let Some(h) = element_header(bytes, at, explicit, big) {
         if h.tag == (0xFFFE, 0xE0DD) {
             if let Some(region) = regions.last_mut() {
@@ -104,8 +116,19 @@ pub(super) fn check_lengths(path: &Path, bytes: &[u8]) -> Result<()> {
             at = h.body;
             continue;
         }
-        if h.len as usize > bytes.len() - h.body {
+        if h.len as usize > total - h.body {
             return Err(lie(at, h.len.into(), h.tag));
+        }
+        if h.tag == (0x7FE0, 0x0010) {
+            // Where the pixels end: all a reader needs of the file.
+            let end = h.body + h.len as usize;
+            if header_only {
+                return Ok(Some(end)); // a header-only read stops here, as dicom-rs does
+            }
+            pixel_end = Some(end);
+        }
+        if h.body + h.len as usize > bytes.len() {
+            return Ok(None);
         }
         let starts_item = |i: usize| {
             i + 4 <= bytes.len()
@@ -124,7 +147,7 @@ pub(super) fn check_lengths(path: &Path, bytes: &[u8]) -> Result<()> {
             h.body + (h.len as usize - h.len as usize % unit)
         };
     }
-    Ok(())
+    Ok(pixel_end)
 }
 
 /// An element header as dicom-rs decodes it.

@@ -226,6 +226,23 @@ impl Directory {
         let dims = [columns, rows, slices.len()];
         let count = checked_voxel_count(dims).map_err(|e| bad(e.to_string()))?;
         let per_slice = columns * rows;
+        // Each slice's file must be able to hold its pixels before 8 bytes a voxel are reserved
+        // for them (a 500 KB slice claiming 32768² rows and columns asked for 8 GiB).
+        for s in &slices {
+            let pixels = per_slice as u64 * u64::from(s.bits_allocated).div_ceil(8);
+            let len = std::fs::metadata(&s.path)
+                .map_err(|e| Error::io(&s.path, e))?
+                .len();
+            if len < pixels {
+                return Err(Error::format(
+                    &s.path,
+                    format!(
+                        "truncated: {columns}×{rows} pixels of {} bits need {pixels} bytes, the file holds {len}",
+                        s.bits_allocated
+                    ),
+                ));
+            }
+        }
         let mut raw: Vec<i64> = Vec::with_capacity(count);
         for s in &slices {
             read_pixels(s, per_slice, &mut raw)?;
@@ -377,9 +394,34 @@ fn has_dicm_magic(path: &Path) -> Result<bool> {
     Ok(got == 132 && &head[128..] == b"DICM")
 }
 
+/// The first bytes of a slice read for its header: enough for any header we have seen, so a
+/// 10 GiB slice is not loaded whole to learn its size (a longer header falls back to the whole
+/// file).
+const HEADER_PREFIX: u64 = 4 << 20;
+
 fn open(path: &Path, header_only: bool) -> Result<DefaultDicomObject> {
-    let bytes = crate::io::read_file(path)?;
-    check_lengths(path, &bytes)?;
+    let total = crate::io::file_len(path)?;
+    let mut bytes = None;
+    if total > HEADER_PREFIX {
+        // A large file: its header first, then (for the pixels) only as far as they end.
+        let head = crate::io::read_prefix(path, HEADER_PREFIX)?;
+        let pixel_end = check_lengths(path, &head, total as usize, true)?;
+        if header_only {
+            if let Ok(obj) = OpenFileOptions::new()
+                .read_until(tags::PIXEL_DATA)
+                .from_reader(&head[..])
+            {
+                return Ok(obj);
+            }
+        } else if let Some(end) = pixel_end {
+            bytes = Some(crate::io::read_prefix(path, end as u64)?);
+        }
+    }
+    let bytes = match bytes {
+        Some(b) => b,
+        None => crate::io::read_file(path)?,
+    };
+    check_lengths(path, &bytes, bytes.len(), header_only)?;
     let options = OpenFileOptions::new();
     let options = if header_only {
         options.read_until(tags::PIXEL_DATA)

@@ -8,7 +8,8 @@ use crate::volume::{Samples, ScalarType};
 
 pub(super) fn decode(ty: NrrdType, bytes: &[u8], big_endian: bool, path: &Path) -> Result<Samples> {
     match ty {
-        NrrdType::Scalar(t) => Ok(Samples::from_bytes(t, bytes, big_endian)),
+        NrrdType::Scalar(t) => Samples::from_bytes(t, bytes, big_endian)
+            .map_err(|e| Error::format(path, e.to_string())),
         NrrdType::I64 | NrrdType::U64 => bytes
             .chunks_exact(8)
             .map(|c| {

@@ -89,10 +89,43 @@ struct Header {
     byte_skip: i64,
 }
 
-/// Reads a NRRD file (attached or detached header).
+/// Reads a NRRD file (attached or detached header). Raw data longer than the header declares is
+/// refused from the file's length, before it is read (a 10 GiB file declaring 8³ voxels cost
+/// 10.5 GB before its error).
 pub fn read(path: &Path) -> Result<Volume> {
+    let head = crate::io::read_prefix(path, MAX_HEADER as u64 + 1)?;
+    if let Ok((header, Some(start))) = parse_header(path, &head) {
+        if header.data_file.is_none() {
+            refuse_long_raw(path, &header, crate::io::file_len(path)?, start as u64)?;
+        }
+    }
     let bytes = crate::io::read_file(path)?;
     read_bytes(path, &bytes)
+}
+
+/// For raw data after `start` in a file of `len` bytes: take_raw's "more data than declared"
+/// error, decided from the length alone. Other encodings and layouts are left to the reader.
+fn refuse_long_raw(path: &Path, header: &Header, len: u64, start: u64) -> Result<()> {
+    let (Some(ty), Some(sizes), Some(Encoding::Raw)) = (header.ty, &header.sizes, header.encoding)
+    else {
+        return Ok(());
+    };
+    if header.line_skip != 0 || header.byte_skip < 0 {
+        return Ok(());
+    }
+    let needed = sizes
+        .iter()
+        .try_fold(ty.size() as u64, |n, &s| n.checked_mul(s as u64));
+    let data = len.saturating_sub(start + header.byte_skip as u64);
+    match needed {
+        Some(needed) if data > needed => Err(Error::format(
+            path,
+            format!(
+                "holds {data} bytes of data, more than the {needed} that sizes and type declare"
+            ),
+        )),
+        _ => Ok(()),
+    }
 }
 
 /// Reads NRRD from memory; `path` names it in errors and anchors a relative `data file`.
@@ -163,6 +196,7 @@ pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<Volume> {
         Some(name) => {
             let base = path.parent().unwrap_or(Path::new("."));
             let p = base.join(name);
+            refuse_long_raw(&p, &header, crate::io::file_len(&p).unwrap_or(0), 0)?;
             let b = crate::io::read_file(&p)
                 .map_err(|e| Error::format(path, format!("data file {e}")))?;
             (p, b)
