@@ -763,3 +763,24 @@ fn a_huge_dicom_slice_is_read_only_through_its_pixels() {
     let dims = format!("\"dims\":[{},{},{}]", expected[0], expected[1], expected[2]);
     assert!(json.contains(&dims), "{json}");
 }
+
+/// A fuzzer's find (kept as `fuzz/seeds/dicom/ambiguous-un.dcm`): an element whose VR was
+/// mutated reads as UN holding an item. Our length check entered it as a sequence; dicom-rs
+/// skipped it as bytes and met a 2.4 GB length behind it, which it allocated. Both readings are
+/// now checked, and the file is refused under a 1 GB limit.
+#[test]
+fn an_element_dicom_rs_could_read_two_ways_is_checked_both_ways() {
+    let dir = tempfile::tempdir().unwrap();
+    let seed = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/seeds/dicom/ambiguous-un.dcm");
+    let mut file = vec![0u8; 128];
+    file.extend_from_slice(b"DICM");
+    file.extend(std::fs::read(seed).unwrap());
+    std::fs::write(dir.path().join("slice"), file).unwrap();
+    let o = Command::new("prlimit")
+        .arg("--as=1000000000")
+        .arg(env!("CARGO_BIN_EXE_vicinity"))
+        .args(["info", dir.path().to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_refused(&o, "declares 2482438168 bytes");
+}

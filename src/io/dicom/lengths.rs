@@ -20,28 +20,12 @@ use crate::error::{Error, Result};
 /// leaves the rest to dicom-rs; it refuses only a length it has read for certain. Transfer
 /// syntaxes other than the native ones are refused here, before any decoding.
 /// `bytes` may be the first part of a file of `total` bytes (a header-only read): lengths are
-/// checked against what the whole file holds, and the walk stops where `bytes` ends or, with
-/// `header_only`, at PixelData. Returns where PixelData's value ends, when the walk reached it.
-pub(super) fn check_lengths(
-    path: &Path,
-    bytes: &[u8],
-    total: usize,
-    header_only: bool,
-) -> Result<Option<usize>> {
+/// checked against what the whole file holds, and the walk stops where `bytes` ends. Returns
+/// where the last PixelData value seen ends (for a large file: how far its pixels go).
+pub(super) fn check_lengths(path: &Path, bytes: &[u8], total: usize) -> Result<Option<usize>> {
     if !(bytes.len() >= 132 && &bytes[128..132] == b"DICM") {
         return Ok(None);
     }
-    let lie = |at: usize, len: u64, tag: (u16, u16)| {
-        Error::format(
-            path,
-            format!(
-                "truncated or corrupt: element ({:04X},{:04X}) at byte {at} declares {len} bytes, {} remain",
-                tag.0,
-                tag.1,
-                total.saturating_sub(at)
-            ),
-        )
-    };
     // The file meta group, explicit VR little endian, read as dicom-rs reads it: the group length
     // first, then whole elements until that many bytes are consumed.
     let Some(first) = element_header(bytes, 132, true, false) else {
@@ -62,7 +46,7 @@ pub(super) fn check_lengths(
             return Ok(None);
         }
         if h.len as usize > total - h.body {
-            return Err(lie(at, h.len.into(), h.tag));
+            return Err(lie(path, total, at, h.len.into(), h.tag));
         }
         if h.body + h.len as usize > bytes.len() {
             return Ok(None); // beyond what was read: dicom-rs will find the end itself
@@ -74,7 +58,7 @@ pub(super) fn check_lengths(
         consumed += (h.body - at) as u64 + u64::from(h.len);
         at = h.body + h.len as usize;
     }
-    let (mut explicit, mut big) = match syntax.as_str() {
+    let (explicit, big) = match syntax.as_str() {
         "1.2.840.10008.1.2" => (false, false),
         "1.2.840.10008.1.2.1" => (true, false),
         "1.2.840.10008.1.2.2" => (true, true),
@@ -87,11 +71,40 @@ pub(super) fn check_lengths(
         // Refused here, before dicom-rs would decode (and allocate for) a data set we cannot use.
         _ => return Err(compressed_syntax(path, &syntax)),
     };
+    lie_in(path, bytes, total, at, explicit, big, true)
+}
+
+/// The error for an element at `at` declaring `len` bytes past the end of a `total`-byte file.
+fn lie(path: &Path, total: usize, at: usize, len: u64, tag: (u16, u16)) -> Error {
+    Error::format(
+        path,
+        format!(
+            "truncated or corrupt: element ({:04X},{:04X}) at byte {at} declares {len} bytes, {} remain",
+            tag.0,
+            tag.1,
+            total.saturating_sub(at)
+        ),
+    )
+}
+
+/// Walks a data set from `at` in the given encoding, refusing a length that runs past the end
+/// of the file (`total` bytes, of which `bytes` were read). With `branch`, an element that
+/// dicom-rs could read two ways is checked both ways. Returns where the last PixelData ends.
+fn lie_in(
+    path: &Path,
+    bytes: &[u8],
+    total: usize,
+    at: usize,
+    explicit: bool,
+    big: bool,
+    branch: bool,
+) -> Result<Option<usize>> {
     // Entered regions of implicit VR little endian: an explicit-VR UN of undefined length holds
     // its content so, up to its sequence delimiter. Each entry counts the undefined-length
     // sequences open inside it, and keeps the encoding to return to.
     let mut regions: Vec<(usize, bool, bool)> = Vec::new();
     let mut pixel_end = None;
+    let (mut at, mut explicit, mut big) = (at, explicit, big);
     while let Some(h) = element_header(bytes, at, explicit, big) {
         if h.tag == (0xFFFE, 0xE0DD) {
             if let Some(region) = regions.last_mut() {
@@ -117,28 +130,38 @@ pub(super) fn check_lengths(
             continue;
         }
         if h.len as usize > total - h.body {
-            return Err(lie(at, h.len.into(), h.tag));
+            return Err(lie(path, total, at, h.len.into(), h.tag));
         }
         if h.tag == (0x7FE0, 0x0010) {
-            // Where the pixels end: all a reader needs of the file.
-            let end = h.body + h.len as usize;
-            if header_only {
-                return Ok(Some(end)); // a header-only read stops here, as dicom-rs does
-            }
-            pixel_end = Some(end);
+            // Where the pixels end: all a reader needs of the file. (The walk goes on: an icon's
+            // PixelData inside a sequence comes before the image's own.)
+            pixel_end = Some(h.body + h.len as usize);
         }
         if h.body + h.len as usize > bytes.len() {
-            return Ok(None);
+            return Ok(pixel_end);
         }
         let starts_item = |i: usize| {
             i + 4 <= bytes.len()
                 && read_u16(bytes, i, big) == 0xFFFE
                 && read_u16(bytes, i + 2, big) == 0xE000
         };
-        let enters = h.vr == Some(*b"SQ")
-            || h.tag == (0xFFFE, 0xE000)
-            // An unknown VR holding an item tag: dicom-rs may read it as a sequence.
-            || (h.vr == Some(*b"UN") && h.len >= 8 && starts_item(h.body));
+        // An unknown VR holding an item tag: dicom-rs may read it as a sequence, or skip it as
+        // bytes. Both readings are checked: the main walk enters it, and a second walk goes on
+        // from its end as if it were skipped (a fuzzed VR made dicom-rs skip one and meet a
+        // 2.4 GB length our walk, inside it, never saw). That second walk skips such values.
+        let ambiguous = h.vr == Some(*b"UN") && h.len >= 8 && starts_item(h.body);
+        if ambiguous && branch {
+            lie_in(
+                path,
+                bytes,
+                total,
+                h.body + h.len as usize,
+                explicit,
+                big,
+                false,
+            )?;
+        }
+        let enters = h.vr == Some(*b"SQ") || h.tag == (0xFFFE, 0xE000) || (ambiguous && branch);
         // dicom-rs reads whole numbers of a numeric VR's values and moves on from there.
         let unit = h.vr.map_or(1, value_unit);
         at = if enters {
@@ -270,4 +293,14 @@ fn element_header(b: &[u8], at: usize, explicit: bool, big: bool) -> Option<Elem
         len: read_u32(b, at + 8, big),
         body: at + 12,
     })
+}
+
+#[cfg(test)]
+mod scratch {
+    #[test]
+    fn fz() {
+        let b = std::fs::read("/tmp/fz/slice").unwrap();
+        let r = super::check_lengths(std::path::Path::new("x"), &b, b.len());
+        eprintln!("RESULT {r:?}");
+    }
 }

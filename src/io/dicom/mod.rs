@@ -405,7 +405,7 @@ fn open(path: &Path, header_only: bool) -> Result<DefaultDicomObject> {
     if total > HEADER_PREFIX {
         // A large file: its header first, then (for the pixels) only as far as they end.
         let head = crate::io::read_prefix(path, HEADER_PREFIX)?;
-        let pixel_end = check_lengths(path, &head, total as usize, true)?;
+        let pixel_end = check_lengths(path, &head, total as usize)?;
         if header_only {
             if let Ok(obj) = OpenFileOptions::new()
                 .read_until(tags::PIXEL_DATA)
@@ -421,7 +421,7 @@ fn open(path: &Path, header_only: bool) -> Result<DefaultDicomObject> {
         Some(b) => b,
         None => crate::io::read_file(path)?,
     };
-    check_lengths(path, &bytes, bytes.len(), header_only)?;
+    check_lengths(path, &bytes, bytes.len())?;
     let options = OpenFileOptions::new();
     let options = if header_only {
         options.read_until(tags::PIXEL_DATA)
