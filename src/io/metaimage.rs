@@ -54,7 +54,7 @@ pub fn read(path: &Path, options: &ReadOptions) -> Result<Volume> {
 
 /// Reads a MetaImage held in memory; `path` names it in errors and locates a detached data file.
 ///
-/// Long (about 170 lines) on purpose: one match arm per header key, then the checks between
+/// Long (about 180 lines) on purpose: one match arm per header key, then the checks between
 /// keys; the key table reads best in one place.
 pub fn read_bytes(path: &Path, bytes: &[u8], options: &ReadOptions) -> Result<Volume> {
     let bad = |m: String| Error::format(path, m);

@@ -15,10 +15,12 @@ use dicom_dictionary_std::tags;
 use dicom_object::{DefaultDicomObject, OpenFileOptions};
 
 use crate::error::{Error, Result, Setting, SETTING};
-use crate::volume::{checked_voxel_count, Geometry, Samples, Volume};
+use crate::volume::{checked_voxel_count, Geometry, Volume};
 
 mod lengths;
+mod pixels;
 use lengths::check_lengths;
+use pixels::{read_pixels, rescale};
 
 /// DICOM's patient frame.
 pub const SPACE: &str = "left-posterior-superior";
@@ -226,23 +228,7 @@ impl Directory {
         let dims = [columns, rows, slices.len()];
         let count = checked_voxel_count(dims).map_err(|e| bad(e.to_string()))?;
         let per_slice = columns * rows;
-        // Each slice's file must be able to hold its pixels before 8 bytes a voxel are reserved
-        // for them (a 500 KB slice claiming 32768² rows and columns asked for 8 GiB).
-        for s in &slices {
-            let pixels = per_slice as u64 * u64::from(s.bits_allocated).div_ceil(8);
-            let len = std::fs::metadata(&s.path)
-                .map_err(|e| Error::io(&s.path, e))?
-                .len();
-            if len < pixels {
-                return Err(Error::format(
-                    &s.path,
-                    format!(
-                        "truncated: {columns}×{rows} pixels of {} bits need {pixels} bytes, the file holds {len}",
-                        s.bits_allocated
-                    ),
-                ));
-            }
-        }
+        pixels::check_fit(&slices, [columns, rows])?;
         let mut raw: Vec<i64> = Vec::with_capacity(count);
         for s in &slices {
             read_pixels(s, per_slice, &mut raw)?;
@@ -265,96 +251,6 @@ impl Directory {
         let volume = Volume::new(dims, samples, geometry).map_err(|e| bad(e.to_string()))?;
         Ok((volume, summary))
     }
-}
-
-/// The stored values with each slice's rescale applied, in the narrowest exact type: i16 or i32
-/// when slope and intercept are integers and the results fit, float64 otherwise.
-fn rescale(slices: &[Slice], per_slice: usize, raw: Vec<i64>) -> Samples {
-    // Stored values have at most 32 bits: with |slope|, |intercept| ≤ 2^30 the integer rescale
-    // cannot overflow i64.
-    let small = |x: f64| x.fract() == 0.0 && x.abs() <= (1u64 << 30) as f64;
-    let integral = slices.iter().all(|s| small(s.slope) && small(s.intercept));
-    if integral {
-        let rescaled = || {
-            raw.chunks(per_slice).zip(slices).flat_map(|(chunk, s)| {
-                let (m, b) = (s.slope as i64, s.intercept as i64);
-                chunk.iter().map(move |&v| v * m + b)
-            })
-        };
-        let (lo, hi) = rescaled().fold((i64::MAX, i64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
-        if lo >= i16::MIN as i64 && hi <= i16::MAX as i64 {
-            return Samples::I16(rescaled().map(|v| v as i16).collect());
-        }
-        if lo >= i32::MIN as i64 && hi <= i32::MAX as i64 {
-            return Samples::I32(rescaled().map(|v| v as i32).collect());
-        }
-    }
-    Samples::F64(
-        raw.chunks(per_slice)
-            .zip(slices)
-            .flat_map(|(chunk, s)| chunk.iter().map(move |&v| v as f64 * s.slope + s.intercept))
-            .collect(),
-    )
-}
-
-/// Appends one slice's stored values (masked to BitsStored, sign-extended when signed).
-fn read_pixels(s: &Slice, per_slice: usize, out: &mut Vec<i64>) -> Result<()> {
-    let obj = open(&s.path, false)?;
-    let element = obj
-        .element(tags::PIXEL_DATA)
-        .map_err(|_| Error::format(&s.path, "has no PixelData"))?;
-    let value = element.value().primitive().ok_or_else(|| {
-        Error::format(
-            &s.path,
-            "PixelData is encapsulated (compressed): not supported",
-        )
-    })?;
-    let bits = u32::from(s.bits_stored);
-    let mask: i64 = (1i64 << bits) - 1;
-    let extend = |v: i64| {
-        let v = v & mask;
-        if s.signed && v >> (bits - 1) & 1 == 1 {
-            v - (1i64 << bits)
-        } else {
-            v
-        }
-    };
-    use dicom_core::PrimitiveValue as P;
-    let before = out.len();
-    match (s.bits_allocated, value) {
-        (8, P::U8(v)) => out.extend(v.iter().take(per_slice).map(|&x| extend(x as i64))),
-        (16, P::U16(v)) => out.extend(v.iter().take(per_slice).map(|&x| extend(x as i64))),
-        (16, P::I16(v)) => out.extend(v.iter().take(per_slice).map(|&x| extend(x as u16 as i64))),
-        (16, P::U8(v)) => out.extend(
-            v.chunks_exact(2)
-                .take(per_slice)
-                .map(|b| extend(u16::from_le_bytes([b[0], b[1]]) as i64)),
-        ),
-        (32, P::U32(v)) => out.extend(v.iter().take(per_slice).map(|&x| extend(x as i64))),
-        (32, P::I32(v)) => out.extend(v.iter().take(per_slice).map(|&x| extend(x as u32 as i64))),
-        (32, P::U8(v)) => out.extend(
-            v.chunks_exact(4)
-                .take(per_slice)
-                .map(|b| extend(u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as i64)),
-        ),
-        (b, _) => {
-            return Err(Error::format(
-                &s.path,
-                format!("PixelData of {b}-bit samples in an unexpected encoding"),
-            ))
-        }
-    }
-    let got = out.len() - before;
-    if got < per_slice {
-        return Err(Error::format(
-            &s.path,
-            format!(
-                "truncated: PixelData holds {got} of the {per_slice} samples a {}×{} slice needs",
-                s.size[0], s.size[1]
-            ),
-        ));
-    }
-    Ok(())
 }
 
 /// The DICOM slices of `dir` (files with the DICM magic; others are counted and skipped).

@@ -8,8 +8,10 @@ use std::path::{Path, PathBuf};
 use crate::error::{Error, Result};
 use crate::volume::{checked_voxel_count, Geometry, Samples, ScalarType, Volume};
 
+mod data;
 mod decode;
 mod write;
+use data::{refuse_long_raw, skip_bytes_then_inflate, skip_lines, take_raw};
 use decode::{decode, parse_ascii};
 pub use write::{write, write_volume};
 
@@ -101,31 +103,6 @@ pub fn read(path: &Path) -> Result<Volume> {
     }
     let bytes = crate::io::read_file(path)?;
     read_bytes(path, &bytes)
-}
-
-/// For raw data after `start` in a file of `len` bytes: take_raw's "more data than declared"
-/// error, decided from the length alone. Other encodings and layouts are left to the reader.
-fn refuse_long_raw(path: &Path, header: &Header, len: u64, start: u64) -> Result<()> {
-    let (Some(ty), Some(sizes), Some(Encoding::Raw)) = (header.ty, &header.sizes, header.encoding)
-    else {
-        return Ok(());
-    };
-    if header.line_skip != 0 || header.byte_skip < 0 {
-        return Ok(());
-    }
-    let needed = sizes
-        .iter()
-        .try_fold(ty.size() as u64, |n, &s| n.checked_mul(s as u64));
-    let data = len.saturating_sub(start + header.byte_skip as u64);
-    match needed {
-        Some(needed) if data > needed => Err(Error::format(
-            path,
-            format!(
-                "holds {data} bytes of data, more than the {needed} that sizes and type declare"
-            ),
-        )),
-        _ => Ok(()),
-    }
 }
 
 /// Reads NRRD from memory; `path` names it in errors and anchors a relative `data file`.
@@ -513,98 +490,4 @@ fn geometry(path: &Path, h: &Header, axes: &[usize]) -> Result<Geometry> {
         }
     }
     Ok(g)
-}
-
-fn skip_lines<'a>(path: &Path, data: &'a [u8], lines: usize) -> Result<&'a [u8]> {
-    let mut rest = data;
-    for i in 0..lines {
-        let nl = rest.iter().position(|&b| b == b'\n').ok_or_else(|| {
-            Error::format(
-                path,
-                format!("\"line skip: {lines}\" but the data ends after {i} lines"),
-            )
-        })?;
-        rest = &rest[nl + 1..];
-    }
-    Ok(rest)
-}
-
-fn take_raw<'a>(path: &Path, data: &'a [u8], byte_skip: i64, needed: usize) -> Result<&'a [u8]> {
-    let data = if byte_skip == -1 {
-        if data.len() < needed {
-            return Err(short(path, data.len(), needed));
-        }
-        &data[data.len() - needed..]
-    } else {
-        let skip = byte_skip as usize;
-        if data.len() < skip {
-            return Err(Error::format(
-                path,
-                format!("\"byte skip: {skip}\" passes the end of the data"),
-            ));
-        }
-        &data[skip..]
-    };
-    match data.len().cmp(&needed) {
-        std::cmp::Ordering::Equal => Ok(data),
-        std::cmp::Ordering::Less => Err(short(path, data.len(), needed)),
-        std::cmp::Ordering::Greater => Err(Error::format(
-            path,
-            format!(
-                "holds {} bytes of data, more than the {needed} that sizes and type declare",
-                data.len()
-            ),
-        )),
-    }
-}
-
-fn short(path: &Path, got: usize, needed: usize) -> Error {
-    Error::format(
-        path,
-        format!("truncated: {got} bytes of data, sizes and type declare {needed}"),
-    )
-}
-
-fn skip_bytes_then_inflate(
-    path: &Path,
-    data: &[u8],
-    byte_skip: i64,
-    needed: usize,
-) -> Result<Vec<u8>> {
-    if byte_skip == -1 {
-        return Err(Error::format(
-            path,
-            "\"byte skip: -1\" is only defined for raw encoding",
-        ));
-    }
-    if byte_skip == 0 {
-        return super::inflate_exact(path, data, needed, super::Codec::Gzip);
-    }
-    // The skipped bytes are inflated and dropped as they come, never held.
-    let skip = byte_skip as usize;
-    let (skipped, bytes) = super::inflate_range(
-        path,
-        data,
-        skip,
-        needed.saturating_add(1),
-        super::Codec::Gzip,
-    )?;
-    let total = skipped + bytes.len();
-    match bytes.len().cmp(&needed) {
-        std::cmp::Ordering::Equal => Ok(bytes),
-        std::cmp::Ordering::Less => Err(Error::format(
-            path,
-            format!(
-                "truncated: compressed data inflates to {total} bytes, the header declares {} (including a byte skip of {skip})",
-                skip + needed
-            ),
-        )),
-        std::cmp::Ordering::Greater => Err(Error::format(
-            path,
-            format!(
-                "compressed data inflates past the {} bytes the header declares (including a byte skip of {skip})",
-                skip + needed
-            ),
-        )),
-    }
 }
