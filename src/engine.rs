@@ -282,12 +282,7 @@ impl Engine {
                     overflowed_lines: light.overflowed_walks,
                     ring_depth: light.ring_depth,
                 });
-                let mut values = Vec::with_capacity(field.len());
-                for buffer in &light.buffers {
-                    let bytes = crate::gpu::read_buffer(gpu, buffer, 0, buffer.size())?;
-                    values.extend_from_slice(bytemuck::cast_slice(&bytes));
-                }
-                values
+                crate::gpu::read_light(gpu, &light)?
             }
             _ => crate::cpu::light(field, directions, resolved, progress),
         };

@@ -37,6 +37,28 @@ fn vicinity(args: &[&str]) -> Output {
     vicinity_within(args, Duration::from_secs(120))
 }
 
+/// Runs the binary under `prlimit --as=BYTES`: an allocation the fix avoided aborts it.
+fn vicinity_limited(address_space: u64, args: &[&str]) -> Output {
+    Command::new("prlimit")
+        .arg(format!("--as={address_space}"))
+        .arg(env!("CARGO_BIN_EXE_vicinity"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// `compute INPUT -o OUT` with [`QUICK`] under an address-space limit.
+fn compute_limited(address_space: u64, input: &Path, output: &Path) -> Output {
+    let mut args = vec![
+        "compute",
+        input.to_str().unwrap(),
+        "-o",
+        output.to_str().unwrap(),
+    ];
+    args.extend(QUICK);
+    vicinity_limited(address_space, &args)
+}
+
 fn compute(input: &Path, output: &Path, extra: &[&str]) -> Output {
     let mut args = vec![
         "compute",
@@ -453,18 +475,7 @@ fn offsets_into_compressed_data_are_not_held_in_memory() {
     drop(f);
     for input in [&nii, &nrrd] {
         let out = dir.path().join("o.nrrd");
-        let o = Command::new("prlimit")
-            .arg("--as=250000000")
-            .arg(env!("CARGO_BIN_EXE_vicinity"))
-            .args([
-                "compute",
-                input.to_str().unwrap(),
-                "-o",
-                out.to_str().unwrap(),
-            ])
-            .args(QUICK)
-            .output()
-            .unwrap();
+        let o = compute_limited(250_000_000, input, &out);
         assert!(
             o.status.success(),
             "{input:?}: {}",
@@ -717,20 +728,7 @@ fn huge_files_declaring_small_volumes_are_not_loaded_whole() {
             .unwrap();
     }
     let out = dir.path().join("o.nrrd");
-    let run = |input: &Path| {
-        Command::new("prlimit")
-            .arg("--as=250000000")
-            .arg(env!("CARGO_BIN_EXE_vicinity"))
-            .args([
-                "compute",
-                input.to_str().unwrap(),
-                "-o",
-                out.to_str().unwrap(),
-            ])
-            .args(QUICK)
-            .output()
-            .unwrap()
-    };
+    let run = |input: &Path| compute_limited(250_000_000, input, &out);
     let o = run(&nii);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_refused(&run(&nrrd), "more than the 512 that sizes and type declare");
@@ -750,12 +748,10 @@ fn a_huge_dicom_slice_is_read_only_through_its_pixels() {
         .unwrap()
         .set_len(10 << 30)
         .unwrap();
-    let o = Command::new("prlimit")
-        .arg("--as=400000000")
-        .arg(env!("CARGO_BIN_EXE_vicinity"))
-        .args(["info", dir.path().to_str().unwrap(), "--json"])
-        .output()
-        .unwrap();
+    let o = vicinity_limited(
+        400_000_000,
+        &["info", dir.path().to_str().unwrap(), "--json"],
+    );
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{stderr}");
     let expected = vicinity::io::read(&phantom).unwrap().dims();
@@ -776,11 +772,6 @@ fn an_element_dicom_rs_could_read_two_ways_is_checked_both_ways() {
     file.extend_from_slice(b"DICM");
     file.extend(std::fs::read(seed).unwrap());
     std::fs::write(dir.path().join("slice"), file).unwrap();
-    let o = Command::new("prlimit")
-        .arg("--as=1000000000")
-        .arg(env!("CARGO_BIN_EXE_vicinity"))
-        .args(["info", dir.path().to_str().unwrap()])
-        .output()
-        .unwrap();
+    let o = vicinity_limited(1_000_000_000, &["info", dir.path().to_str().unwrap()]);
     assert_refused(&o, "declares 2482438168 bytes");
 }

@@ -86,10 +86,15 @@ pub fn compute_values(
     options: GpuOptions,
 ) -> Result<(Vec<f32>, GpuLight)> {
     let light = compute_light(gpu, field, directions, resolved, options, &mut |_, _| {})?;
-    let mut values = Vec::with_capacity(field.len());
+    Ok((read_light(gpu, &light)?, light))
+}
+
+/// Ẽ of a light volume on the device, read back to the host, chunk by chunk.
+pub fn read_light(gpu: &Gpu, light: &GpuLight) -> Result<Vec<f32>> {
+    let mut values = Vec::with_capacity(light.dims.iter().product());
     for buffer in &light.buffers {
         let bytes = read_buffer(gpu, buffer, 0, buffer.size())?;
         values.extend_from_slice(bytemuck::cast_slice(&bytes));
     }
-    Ok((values, light))
+    Ok(values)
 }

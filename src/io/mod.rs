@@ -111,13 +111,7 @@ std::thread_local! {
 /// Reads a whole input file: only a regular file (a device or FIFO would be read forever or
 /// block), recorded for [`read_with_sources`]. Every reader reads its files through this.
 pub fn read_file(path: &Path) -> Result<Vec<u8>> {
-    regular(path)?;
-    SOURCES.with(|s| {
-        if let Some(list) = s.borrow_mut().as_mut() {
-            list.push(path.to_path_buf());
-        }
-    });
-    std::fs::read(path).map_err(|e| input_error(path, e))
+    read_prefix(path, u64::MAX)
 }
 
 /// An input that exists but cannot be read is bad input, like a malformed one (exit 2); a
@@ -435,20 +429,7 @@ pub(crate) fn inflate_at_most(
     limit: usize,
     codec: Codec,
 ) -> Result<Vec<u8>> {
-    let mut out = Vec::with_capacity(limit.min(compressed.len().saturating_mul(64)));
-    let reader: Box<dyn Read> = match codec {
-        Codec::Gzip => Box::new(flate2::read::MultiGzDecoder::new(compressed)),
-        Codec::Zlib => Box::new(flate2::read::ZlibDecoder::new(compressed)),
-    };
-    let name = match codec {
-        Codec::Gzip => "gzip",
-        Codec::Zlib => "zlib",
-    };
-    reader
-        .take(limit as u64)
-        .read_to_end(&mut out)
-        .map_err(|e| Error::format(path, format!("corrupt {name} data: {e}")))?;
-    Ok(out)
+    inflate_range(path, compressed, 0, limit, codec).map(|(_, out)| out)
 }
 
 /// Bytes `skip..skip + take` of a compressed stream (fewer where it ends sooner), and the number of
@@ -462,11 +443,14 @@ pub(crate) fn inflate_range(
     take: usize,
     codec: Codec,
 ) -> Result<(usize, Vec<u8>)> {
-    let mut reader: Box<dyn Read> = match codec {
-        Codec::Gzip => Box::new(flate2::read::MultiGzDecoder::new(compressed)),
-        Codec::Zlib => Box::new(flate2::read::ZlibDecoder::new(compressed)),
+    let (mut reader, name): (Box<dyn Read>, &str) = match codec {
+        Codec::Gzip => (
+            Box::new(flate2::read::MultiGzDecoder::new(compressed)),
+            "gzip",
+        ),
+        Codec::Zlib => (Box::new(flate2::read::ZlibDecoder::new(compressed)), "zlib"),
     };
-    let corrupt = |e: std::io::Error| Error::format(path, format!("corrupt compressed data: {e}"));
+    let corrupt = |e: std::io::Error| Error::format(path, format!("corrupt {name} data: {e}"));
     let skipped = std::io::copy(&mut (&mut reader).take(skip as u64), &mut std::io::sink())
         .map_err(corrupt)? as usize;
     let mut out = Vec::with_capacity(take.min(compressed.len().saturating_mul(64)));
@@ -485,19 +469,39 @@ pub(crate) fn inflate_exact(
     expected: usize,
     codec: Codec,
 ) -> Result<Vec<u8>> {
-    let out = inflate_at_most(path, compressed, expected.saturating_add(1), codec)?;
+    inflate_exact_after(path, compressed, 0, expected, codec)
+}
+
+/// As [`inflate_exact`] for the `expected` bytes that follow `skip` bytes of the stream (NRRD's
+/// `byte skip`), which are dropped as they are inflated.
+pub(crate) fn inflate_exact_after(
+    path: &Path,
+    compressed: &[u8],
+    skip: usize,
+    expected: usize,
+    codec: Codec,
+) -> Result<Vec<u8>> {
+    let (skipped, out) = inflate_range(path, compressed, skip, expected.saturating_add(1), codec)?;
+    let declared = skip + expected;
+    let including = if skip > 0 {
+        format!(" (including a byte skip of {skip})")
+    } else {
+        String::new()
+    };
     match out.len().cmp(&expected) {
         std::cmp::Ordering::Equal => Ok(out),
         std::cmp::Ordering::Less => Err(Error::format(
             path,
             format!(
-                "truncated: compressed data inflates to {} bytes, the header declares {expected}",
-                out.len()
+                "truncated: compressed data inflates to {} bytes, the header declares {declared}{including}",
+                skipped + out.len()
             ),
         )),
         std::cmp::Ordering::Greater => Err(Error::format(
             path,
-            format!("compressed data inflates past the {expected} bytes the header declares"),
+            format!(
+                "compressed data inflates past the {declared} bytes the header declares{including}"
+            ),
         )),
     }
 }
@@ -510,13 +514,27 @@ pub(crate) fn inflate_exact_or_more(
     needed: usize,
     codec: Codec,
 ) -> Result<Vec<u8>> {
-    let out = inflate_at_most(path, compressed, needed, codec)?;
+    inflate_at_least_after(path, compressed, 0, needed, codec)
+}
+
+/// As [`inflate_exact_or_more`] for the `needed` bytes that follow `skip` bytes of the stream
+/// (a NIfTI frame after its offset and the frames before it), which are dropped as they are
+/// inflated.
+pub(crate) fn inflate_at_least_after(
+    path: &Path,
+    compressed: &[u8],
+    skip: usize,
+    needed: usize,
+    codec: Codec,
+) -> Result<Vec<u8>> {
+    let (skipped, out) = inflate_range(path, compressed, skip, needed, codec)?;
     if out.len() < needed {
         return Err(Error::format(
             path,
             format!(
-                "truncated: compressed data inflates to {} bytes, the header declares {needed}",
-                out.len()
+                "truncated: compressed data inflates to {} bytes, the header declares {}",
+                skipped + out.len(),
+                skip + needed
             ),
         ));
     }

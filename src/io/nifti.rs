@@ -160,19 +160,8 @@ pub fn read_bytes(path: &Path, raw: Vec<u8>, options: &ReadOptions) -> Result<Vo
     } = plan(path, head, options)?;
     // Only the chosen frame is kept: the bytes before it (the offset, earlier frames) are
     // inflated and dropped as they come.
-    let gz_frame = |p: &Path, compressed: &[u8]| -> Result<Vec<u8>> {
-        let (skipped, frame_data) =
-            super::inflate_range(p, compressed, start, frame_bytes, Codec::Gzip)?;
-        if frame_data.len() < frame_bytes {
-            return Err(Error::format(
-                p,
-                format!(
-                    "truncated: compressed data inflates to {} bytes, the header declares {end}",
-                    skipped + frame_data.len()
-                ),
-            ));
-        }
-        Ok(frame_data)
+    let gz_frame = |p: &Path, compressed: &[u8]| {
+        super::inflate_at_least_after(p, compressed, start, frame_bytes, Codec::Gzip)
     };
     let bytes: Vec<u8> = if h.single_file && gz {
         gz_frame(path, &raw)?

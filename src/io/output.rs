@@ -90,20 +90,23 @@ fn split(path: &Path) -> Result<(&Path, String)> {
     Ok((dir, name.to_string_lossy().into_owned()))
 }
 
+/// A new temporary file beside `path`, created exclusively as `.NAME.XXXXXX{suffix}`.
+fn temp_beside(path: &Path, suffix: &str) -> Result<tempfile::NamedTempFile> {
+    let (dir, name) = split(path)?;
+    tempfile::Builder::new()
+        .prefix(&format!(".{name}."))
+        .suffix(suffix)
+        .tempfile_in(dir)
+        .map_err(|e| Error::io(path, e))
+}
+
 /// A complete, synced temporary file beside `path` holding what `write` wrote; removed when
 /// dropped unless persisted.
 fn staged(
     path: &Path,
     write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> Result<Staged> {
-    let (dir, name) = split(path)?;
-    let mut tmp = Staged::new(
-        tempfile::Builder::new()
-            .prefix(&format!(".{name}."))
-            .suffix(".tmp")
-            .tempfile_in(dir)
-            .map_err(|e| Error::io(path, e))?,
-    );
+    let mut tmp = Staged::new(temp_beside(path, ".tmp")?);
     (|| {
         let mut out = std::io::BufWriter::new(tmp.file().as_file_mut());
         write(&mut out)?;
@@ -119,16 +122,11 @@ fn staged(
 /// takes a temporary file of the name a write would use (a missing or read-only folder, or a name
 /// too long for the temporary file, is found now, not after the computation).
 pub fn probe_output(path: &Path) -> Result<()> {
-    let (dir, name) = split(path)?;
+    split(path)?;
     if std::fs::metadata(path).is_ok_and(|m| m.is_dir()) {
         return Err(Error::format(path, "is a folder; name an output file"));
     }
-    tempfile::Builder::new()
-        .prefix(&format!(".{name}."))
-        .suffix(".tmp")
-        .tempfile_in(dir)
-        .map(drop)
-        .map_err(|e| Error::io(path, e))
+    temp_beside(path, ".tmp").map(drop)
 }
 
 /// Writes a file atomically: see the module docs.
@@ -158,13 +156,7 @@ pub fn write_pair(
     // What is at `data` now is kept aside until the header is in place.
     let kept = match std::fs::symlink_metadata(data) {
         Ok(_) => {
-            let (_, name) = split(data)?;
-            let aside = tempfile::Builder::new()
-                .prefix(&format!(".{name}."))
-                .suffix(".old")
-                .tempfile_in(dir)
-                .map_err(|e| Error::io(data, e))?
-                .into_temp_path();
+            let aside = temp_beside(data, ".old")?.into_temp_path();
             std::fs::rename(data, &aside).map_err(|e| Error::io(data, e))?;
             Some(aside)
         }

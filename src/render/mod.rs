@@ -182,9 +182,8 @@ impl RenderOptions {
     /// Checks what does not depend on the scene (image size, view, step, lighting), so a caller
     /// can refuse bad options before computing a light volume for them.
     pub fn validate(&self) -> Result<()> {
-        let options = self;
-        let v = &options.view;
-        let l = &options.lighting;
+        let v = &self.view;
+        let l = &self.lighting;
         let positive = |x: f64| x.is_finite() && x > 0.0;
         if v.width == 0 || v.height == 0 || v.width > 8192 || v.height > 8192 {
             return Err(Error::InvalidParameter(format!(
@@ -202,10 +201,10 @@ impl RenderOptions {
                 v.azimuth, v.elevation, v.roll, v.zoom
             )));
         }
-        if !positive(options.step) {
+        if !positive(self.step) {
             return Err(Error::InvalidParameter(format!(
                 "ray step {} must be positive",
-                options.step
+                self.step
             )));
         }
         let coeffs = [l.k_e, l.k_d, l.k_s];

@@ -78,8 +78,8 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
-    for w in &stats.warnings {
-        if !args.quiet && !args.json {
+    if !args.quiet && !args.json {
+        for w in &stats.warnings {
             note!("vicinity: warning: {w}");
         }
     }

@@ -98,34 +98,12 @@ pub(super) fn skip_bytes_then_inflate(
             "\"byte skip: -1\" is only defined for raw encoding",
         ));
     }
-    if byte_skip == 0 {
-        return crate::io::inflate_exact(path, data, needed, crate::io::Codec::Gzip);
-    }
     // The skipped bytes are inflated and dropped as they come, never held.
-    let skip = byte_skip as usize;
-    let (skipped, bytes) = crate::io::inflate_range(
+    crate::io::inflate_exact_after(
         path,
         data,
-        skip,
-        needed.saturating_add(1),
+        byte_skip as usize,
+        needed,
         crate::io::Codec::Gzip,
-    )?;
-    let total = skipped + bytes.len();
-    match bytes.len().cmp(&needed) {
-        std::cmp::Ordering::Equal => Ok(bytes),
-        std::cmp::Ordering::Less => Err(Error::format(
-            path,
-            format!(
-                "truncated: compressed data inflates to {total} bytes, the header declares {} (including a byte skip of {skip})",
-                skip + needed
-            ),
-        )),
-        std::cmp::Ordering::Greater => Err(Error::format(
-            path,
-            format!(
-                "compressed data inflates past the {} bytes the header declares (including a byte skip of {skip})",
-                skip + needed
-            ),
-        )),
-    }
+    )
 }
