@@ -5,7 +5,8 @@ use std::time::Instant;
 use glam::DVec3;
 
 use crate::cpu::oracle::Oracle;
-use crate::cpu::sweep::Sweeper;
+use crate::cpu::sums::Sums;
+use crate::cpu::sweep::{Accum, Sweeper, Walk};
 use crate::directions::DirectionSet;
 use crate::error::Result;
 use crate::field::Field;
@@ -21,18 +22,85 @@ pub fn spread_pairs(count: usize) -> Vec<DVec3> {
     (0..count).map(|i| pairs[i * pairs.len() / count]).collect()
 }
 
-/// Mean wall seconds per sweep over the given direction pairs.
+/// The 3 axis directions and the 4 body diagonals: the sweeps whose lines are straightest and
+/// most staircase-like, timed apart because they cost differently.
+pub fn axis_pairs() -> Vec<DVec3> {
+    vec![DVec3::X, DVec3::Y, DVec3::Z]
+}
+
+/// See [`axis_pairs`].
+pub fn diagonal_pairs() -> Vec<DVec3> {
+    vec![
+        DVec3::new(1.0, 1.0, 1.0),
+        DVec3::new(1.0, -1.0, 1.0),
+        DVec3::new(-1.0, 1.0, 1.0),
+        DVec3::new(1.0, 1.0, -1.0),
+    ]
+}
+
+/// Mean wall seconds per sweep over the given direction pairs, with the fastest walk.
 pub fn seconds_per_sweep(field: &Field, params: &Params, pairs: &[DVec3]) -> Result<f64> {
+    seconds_per_sweep_with(field, params, pairs, Walk::best())
+}
+
+/// Mean wall seconds per sweep over the given direction pairs, with `walk`.
+pub fn seconds_per_sweep_with(
+    field: &Field,
+    params: &Params,
+    pairs: &[DVec3],
+    walk: Walk,
+) -> Result<f64> {
     let resolved = params.resolve(field.spacing)?;
-    let sweeper = Sweeper::new(field, &resolved);
-    let mut accum = vec![[0.0f64; 2]; field.len()];
-    // One untimed sweep warms the caches and the thread pool.
-    sweeper.sweep(pairs[0], &mut accum);
+    let sweeper = Sweeper::with_walk(field, &resolved, walk);
+    let mut sums = Sums::new(field.dims);
+    // One untimed sweep per dominant axis warms the caches and the thread pool and makes the
+    // y-first copy that sweeps along x use.
+    for w in [DVec3::X, DVec3::Y, DVec3::Z, pairs[0]] {
+        sweeper.sweep(w, &mut sums);
+    }
     let start = Instant::now();
     for &w in pairs {
-        sweeper.sweep(w, &mut accum);
+        sweeper.sweep(w, &mut sums);
     }
     Ok(start.elapsed().as_secs_f64() / pairs.len() as f64)
+}
+
+/// Wall seconds of the streaming reference: one parallel pass that reads every voxel's rank and
+/// normal and read-modify-writes its two accumulators, the memory traffic a sweep cannot avoid.
+/// A sweep's time as a multiple of it means the same on any machine. Best of `reps` passes.
+pub fn streaming_seconds(field: &Field, reps: usize) -> f64 {
+    use crate::field::Ranks;
+    let mut accum: Vec<Accum> = vec![[0.0; 2]; field.len()];
+    let pass = |accum: &mut [Accum]| {
+        let start = Instant::now();
+        match &field.ranks {
+            Ranks::U8(r) => stream(r, &field.normals, accum),
+            Ranks::U16(r) => stream(r, &field.normals, accum),
+            Ranks::U32(r) => stream(r, &field.normals, accum),
+        }
+        start.elapsed().as_secs_f64()
+    };
+    pass(&mut accum);
+    let best = (0..reps.max(1))
+        .map(|_| pass(&mut accum))
+        .fold(f64::INFINITY, f64::min);
+    std::hint::black_box(&accum);
+    best
+}
+
+fn stream<R: Copy + Into<u32> + Sync>(ranks: &[R], normals: &[[f32; 3]], accum: &mut [Accum]) {
+    use rayon::prelude::*;
+    const CHUNK: usize = 1 << 14;
+    accum
+        .par_chunks_mut(CHUNK)
+        .zip(ranks.par_chunks(CHUNK))
+        .zip(normals.par_chunks(CHUNK))
+        .for_each(|((accum, ranks), normals)| {
+            for ((a, &r), n) in accum.iter_mut().zip(ranks).zip(normals) {
+                a[0] += Into::<u32>::into(r) as f64 * n[0] as f64;
+                a[1] += n[1] as f64 + n[2] as f64;
+            }
+        });
 }
 
 /// Wall seconds per voxel-direction of the brute-force oracle, measured on `voxels` voxels spread

@@ -2,8 +2,11 @@
 //! `render`), and the brute-force `oracle` that checks the sweep without being shaped like it.
 
 pub mod finalize;
+mod lanes;
+pub mod lockstep;
 pub mod oracle;
 pub mod render;
+pub mod sums;
 pub mod sweep;
 
 use crate::directions::DirectionSet;
@@ -19,11 +22,11 @@ pub fn light(
     progress: &mut dyn FnMut(usize, usize),
 ) -> Vec<f32> {
     let sweeper = sweep::Sweeper::new(field, resolved);
-    let mut accum = vec![[0.0f64; 2]; field.len()];
+    let mut sums = sums::Sums::new(field.dims);
     let total = directions.pairs().len();
     for (i, &w) in directions.pairs().iter().enumerate() {
-        sweeper.sweep(w, &mut accum);
+        sweeper.sweep(w, &mut sums);
         progress(i + 1, total);
     }
-    finalize::finalize(&accum)
+    finalize::finalize(&sums.into_plain())
 }

@@ -27,32 +27,165 @@ use rayon::prelude::*;
 
 use glam::DVec3;
 
+use std::sync::OnceLock;
+
+use super::lockstep::{self, Isa, Layout};
+use super::sums::{Order, Sums, YFirst};
 use crate::field::{Field, Ranks, SKIP_NORMAL};
 use crate::heuristic::{quantize_normal, StepTest};
 use crate::lines::LineSet;
 use crate::params::{Occlusion, Resolved};
 
+/// How the CPU walks the lines of a sweep. Every walk gives the same sums, bit for bit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Walk {
+    /// One line at a time with the stack below: the baseline, kept to test and time against.
+    Scalar,
+    /// [`lockstep::LANES`] adjacent lines at a time (see [`super::lockstep`]).
+    Lockstep(Isa),
+}
+
+impl Walk {
+    /// The fastest walk this CPU supports (detected at run time).
+    pub fn best() -> Walk {
+        Walk::Lockstep(Isa::detect())
+    }
+
+    /// Every walk this CPU can run.
+    pub fn supported() -> Vec<Walk> {
+        [
+            Walk::Scalar,
+            Walk::Lockstep(Isa::Portable),
+            Walk::Lockstep(Isa::Avx2),
+        ]
+        .into_iter()
+        .filter(|w| match w {
+            Walk::Scalar => true,
+            Walk::Lockstep(isa) => isa.is_supported(),
+        })
+        .collect()
+    }
+}
+
+impl std::fmt::Display for Walk {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        match self {
+            Walk::Scalar => f.write_str("scalar"),
+            Walk::Lockstep(isa) => write!(f, "lockstep-{}", isa.name()),
+        }
+    }
+}
+
+impl std::str::FromStr for Walk {
+    type Err = crate::error::Error;
+
+    /// The names [`Walk`]'s `Display` writes: `scalar`, `lockstep-portable`, `lockstep-avx2`.
+    fn from_str(s: &str) -> crate::error::Result<Walk> {
+        match s {
+            "scalar" => Ok(Walk::Scalar),
+            "lockstep-portable" => Ok(Walk::Lockstep(Isa::Portable)),
+            "lockstep-avx2" => Ok(Walk::Lockstep(Isa::Avx2)),
+            _ => Err(crate::error::Error::InvalidParameter(format!(
+                "unknown CPU walk {s:?}: expected scalar, lockstep-portable or lockstep-avx2"
+            ))),
+        }
+    }
+}
+
 /// Runs single sweeps on the CPU (one direction pair each) over a prepared field.
 pub struct Sweeper<'a> {
     field: &'a Field,
     resolved: &'a Resolved,
+    walk: Walk,
+    /// The field with y fastest, made on the first lockstep sweep along x.
+    y_first: OnceLock<YFirst>,
 }
 
 impl<'a> Sweeper<'a> {
+    /// Sweeps with the fastest walk this CPU supports.
     pub fn new(field: &'a Field, resolved: &'a Resolved) -> Self {
-        Sweeper { field, resolved }
+        Sweeper::with_walk(field, resolved, Walk::best())
     }
 
-    /// Adds the sweep of the pair ±w into `accum` (Σ L·c, Σ L_max·c per voxel).
-    pub fn sweep(&self, w: DVec3, accum: &mut [Accum]) {
+    /// Sweeps with `walk`; a lockstep walk this CPU lacks falls back to the portable one.
+    pub fn with_walk(field: &'a Field, resolved: &'a Resolved, walk: Walk) -> Self {
+        let walk = match walk {
+            Walk::Lockstep(isa) if !isa.is_supported() => Walk::Lockstep(Isa::Portable),
+            w => w,
+        };
+        Sweeper {
+            field,
+            resolved,
+            walk,
+            y_first: OnceLock::new(),
+        }
+    }
+
+    /// The walk this sweeper uses.
+    pub fn walk(&self) -> Walk {
+        self.walk
+    }
+
+    /// Adds the sweep of the pair ±w into `sums` (Σ L·c, Σ L_max·c per voxel).
+    pub fn sweep(&self, w: DVec3, sums: &mut Sums) {
         let field = self.field;
         let lines = field.lines(w);
         let mut consts = SweepConsts::new(&lines, self.resolved);
         consts.floor = field.floor;
-        match &field.ranks {
-            Ranks::U8(r) => sweep(&consts, r, field, accum),
-            Ranks::U16(r) => sweep(&consts, r, field, accum),
-            Ranks::U32(r) => sweep(&consts, r, field, accum),
+        let isa = match self.walk {
+            Walk::Lockstep(isa) if lockstep::fits(&consts) => isa,
+            _ => {
+                let accum = sums.in_order(Order::Plain);
+                return match &field.ranks {
+                    Ranks::U8(r) => sweep(&consts, r, field, accum),
+                    Ranks::U16(r) => sweep(&consts, r, field, accum),
+                    Ranks::U32(r) => sweep(&consts, r, field, accum),
+                };
+            }
+        };
+        let [nx, ny, _] = field.dims;
+        // Along x, adjacent lanes are lines with adjacent y keys: adjacent in memory only in the
+        // y-first copy.
+        let y_first = lines.axis == 0 && ny > 1;
+        let (ranks, normals, base_index, strides, order);
+        let y_base: Vec<i64>;
+        if y_first {
+            let copy = self.y_first.get_or_init(|| YFirst::new(field));
+            let plane = (nx * ny) as i64;
+            y_base = (0..lines.base_index.len())
+                .map(|t| {
+                    t as i64 * ny as i64
+                        + lines.offsets[0][t] as i64
+                        + lines.offsets[1][t] as i64 * plane
+                })
+                .collect();
+            (ranks, normals, base_index) = (&copy.ranks, &copy.normals[..], &y_base[..]);
+            (strides, order) = ([1, plane], Order::YFirst);
+        } else {
+            (ranks, normals, base_index) =
+                (&field.ranks, &field.normals[..], &lines.base_index[..]);
+            (strides, order) = (lines.strides, Order::Plain);
+        }
+        let accum = sums.in_order(order);
+        macro_rules! run {
+            ($r:expr) => {
+                lockstep::sweep(
+                    &consts,
+                    Layout {
+                        ranks: $r,
+                        normals,
+                        base_index,
+                        strides,
+                    },
+                    accum,
+                    isa,
+                )
+            };
+        }
+        match ranks {
+            Ranks::U8(r) => run!(r),
+            Ranks::U16(r) => run!(r),
+            Ranks::U32(r) => run!(r),
         }
     }
 }
@@ -73,7 +206,7 @@ pub struct SweepConsts<'a> {
     pub floor: u32,
     /// For each t and k in 1..=K: the fixed-point displacement from line voxel t to t + k when
     /// it passes the distance test (the same for every line of the sweep), at t·K + k − 1.
-    near: Vec<Option<[i32; 3]>>,
+    pub(crate) near: Vec<Option<[i32; 3]>>,
 }
 
 impl<'a> SweepConsts<'a> {
@@ -126,7 +259,7 @@ pub fn sweep<R: Rank>(consts: &SweepConsts, ranks: &[R], field: &Field, accum: &
 }
 
 /// A raw pointer to the accumulators, shared by the line workers.
-struct SharedAccum(*mut Accum);
+pub(crate) struct SharedAccum(pub(crate) *mut Accum);
 // SAFETY: the lines of one LineSet are disjoint (each voxel lies on exactly one line, tested in
 // `lines::tests` for every direction count on odd sizes), so no two workers touch one element.
 unsafe impl Sync for SharedAccum {}

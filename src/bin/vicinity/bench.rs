@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 use serde_json::json;
+use vicinity::cpu::sweep::Walk;
 use vicinity::{Params, Radius, Volume};
 
 use crate::args::{parse_edge, Failure};
@@ -20,10 +21,14 @@ pub struct BenchArgs {
     /// Largest synthetic phantom edge (128 and this are timed).
     #[arg(long, default_value_t = 256, value_parser = parse_edge)]
     size: usize,
+    /// CPU walks to time side by side (default: every one this CPU supports; the first listed
+    /// is the baseline for the speed-up column).
+    #[arg(long, value_delimiter = ',')]
+    walks: Vec<Walk>,
     /// Voxels sampled for the brute-force oracle's rate.
     #[arg(long, default_value_t = 2000)]
     oracle_voxels: usize,
-    /// Print one JSON object instead of the table.
+    /// Print one JSON object instead of the tables.
     #[arg(long)]
     json: bool,
 }
@@ -49,13 +54,22 @@ pub struct GpuBenchArgs {
 }
 
 pub fn bench(args: BenchArgs) -> Result<(), Failure> {
-    use vicinity::bench::{oracle_seconds_per_update, seconds_per_sweep, spread_pairs};
+    use vicinity::bench::{
+        axis_pairs, diagonal_pairs, oracle_seconds_per_update, seconds_per_sweep_with,
+        spread_pairs, streaming_seconds,
+    };
     use vicinity::field::Field;
     let pairs = spread_pairs(args.sweeps.max(1));
     let params = |r: f64| Params {
         radius: Radius::Voxels(r),
         ..Params::default()
     };
+    let walks = if args.walks.is_empty() {
+        Walk::supported()
+    } else {
+        args.walks.clone()
+    };
+    let best = Walk::best();
     let mut volumes: Vec<(String, Volume)> = vec![
         ("phantom 128³".into(), vicinity::synthetic::phantom(128)),
         (
@@ -67,44 +81,54 @@ pub fn bench(args: BenchArgs) -> Result<(), Failure> {
         Ok(v) => volumes.insert(1, (args.cthead.display().to_string(), v)),
         Err(e) => note!("skipping cthead: {e}"),
     }
-    let mut rows = Vec::new();
+    let threads = rayon::current_num_threads();
     if !args.json {
         out!(
-            "CPU sweep, {} threads, r in voxel widths, {} sweeps timed per row (directions spread over the 2562-sphere)",
-            rayon::current_num_threads(),
+            "CPU sweep, {threads} threads, r in voxel widths; ms per sweep (one direction pair) over {} directions spread over the 2562-sphere, the 3 axes and the 4 body diagonals; `stream` is one pass reading every voxel's rank and normal and updating its two sums ({threads} threads)",
             pairs.len()
         );
-        out!(
-            "| volume | dims | ms/sweep r=100 | updates/s | ms/sweep r=8 | ms/sweep r=200 | r200/r8 | 1281 sweeps (s) |"
-        );
-        out!("|---|---|---|---|---|---|---|---|");
+        out!("| volume | dims | walk | stream ms | spread r=100 | × stream | axes | diagonals | speed-up vs {} |", walks[0]);
+        out!("|---|---|---|---|---|---|---|---|---|");
     }
+    let mut rows = Vec::new();
+    let mut radii = Vec::new();
     for (name, volume) in &volumes {
         let field = Field::new(volume)?;
-        let n = volume.len() as f64;
-        let t100 = seconds_per_sweep(&field, &params(100.0), &pairs)?;
-        let t8 = seconds_per_sweep(&field, &params(8.0), &pairs)?;
-        let t200 = seconds_per_sweep(&field, &params(200.0), &pairs)?;
         let d = volume.dims();
+        let stream = streaming_seconds(&field, 5);
+        let mut baseline = None;
+        for &walk in &walks {
+            let time =
+                |pairs: &[glam::DVec3]| seconds_per_sweep_with(&field, &params(100.0), pairs, walk);
+            let (spread, axes, diagonals) = (
+                time(&pairs)?,
+                time(&axis_pairs())?,
+                time(&diagonal_pairs())?,
+            );
+            let speedup = baseline.get_or_insert(spread).to_owned() / spread;
+            if !args.json {
+                out!(
+                    "| {name} | {}×{}×{} | {walk} | {:.1} | {:.1} | {:.2} | {:.1} | {:.1} | {speedup:.2} |",
+                    d[0], d[1], d[2], stream * 1e3, spread * 1e3, spread / stream, axes * 1e3, diagonals * 1e3
+                );
+            }
+            rows.push(json!({"volume": name, "dims": d, "walk": walk.to_string(),
+                "stream_seconds": stream, "seconds_per_sweep_r100": spread, "of_stream": spread / stream,
+                "axes_seconds": axes, "diagonals_seconds": diagonals, "speedup": speedup,
+                "updates_per_second": 2.0 * volume.len() as f64 / spread}));
+        }
+        // Independence of r, with the fastest walk.
+        let t8 = seconds_per_sweep_with(&field, &params(8.0), &pairs, best)?;
+        let t200 = seconds_per_sweep_with(&field, &params(200.0), &pairs, best)?;
+        radii.push(json!({"volume": name, "walk": best.to_string(), "seconds_r8": t8, "seconds_r200": t200, "ratio_r200_r8": t200 / t8}));
         if !args.json {
-            out!(
-                "| {name} | {}×{}×{} | {:.1} | {:.3e} | {:.1} | {:.1} | {:.2} | {:.1} |",
-                d[0],
-                d[1],
-                d[2],
-                t100 * 1e3,
-                2.0 * n / t100,
+            note!(
+                "{name}, {best}: r = 8: {:.1} ms, r = 200: {:.1} ms per sweep: r200/r8 = {:.2}",
                 t8 * 1e3,
                 t200 * 1e3,
-                t200 / t8,
-                t100 * 1281.0
+                t200 / t8
             );
         }
-        rows.push(
-            json!({"volume": name, "dims": d, "seconds_per_sweep_r100": t100,
-            "updates_per_second": 2.0 * n / t100, "seconds_per_sweep_r8": t8,
-            "seconds_per_sweep_r200": t200, "ratio_r200_r8": t200 / t8}),
-        );
     }
     // Speed-up over the oracle, on the 128³ phantom.
     let (name, volume) = &volumes[0];
@@ -112,12 +136,13 @@ pub fn bench(args: BenchArgs) -> Result<(), Failure> {
     let dirs = vicinity::DirectionSet::from_pairs(&pairs)?;
     let mut speedups = Vec::new();
     for r in [32.0, 100.0] {
-        let sweep = seconds_per_sweep(&field, &params(r), &pairs)? / (2.0 * volume.len() as f64);
+        let sweep =
+            seconds_per_sweep_with(&field, &params(r), &pairs, best)? / (2.0 * volume.len() as f64);
         let oracle =
             oracle_seconds_per_update(volume, &field, &params(r), &dirs, args.oracle_voxels)?;
         if !args.json {
             out!(
-                "sweep vs brute-force oracle on {name}, r = {r}: {:.2} ns vs {:.1} ns per voxel-direction: {:.0}× faster",
+                "sweep ({best}) vs brute-force oracle on {name}, r = {r}: {:.2} ns vs {:.1} ns per voxel-direction: {:.0}× faster",
                 sweep * 1e9,
                 oracle * 1e9,
                 oracle / sweep
@@ -128,7 +153,7 @@ pub fn bench(args: BenchArgs) -> Result<(), Failure> {
     if args.json {
         out!(
             "{}",
-            json!({"threads": rayon::current_num_threads(), "rows": rows, "oracle": speedups})
+            json!({"threads": threads, "best_walk": best.to_string(), "rows": rows, "radius": radii, "oracle": speedups})
         );
     }
     Ok(())

@@ -1,0 +1,970 @@
+//! The CPU sweep in SIMD lockstep (§3.3.2): [`LANES`] adjacent lines of a sweep walked together,
+//! one lane per line. It computes exactly what the line-by-line walk of [`super::sweep`] does,
+//! bit for bit; that walk stays as the baseline it is tested and timed against.
+//!
+//! ## Why lockstep works
+//! The lines of a sweep are translates of one base line, so the lines with consecutive keys along
+//! the first other axis have, at every step t of the dominant axis, voxels that differ by that
+//! axis's stride: consecutive in memory when it is x. A group of them is walked with one t for all
+//! lanes; each lane keeps its own t range (where its line is inside the grid or crop box).
+//!
+//! ## Why a range-maximum search instead of the stack
+//! The walk's chain is a per-line stack whose pops depend on the data: it cannot run in lanes.
+//! The same question, "the first v past the heuristic window with ρ(v) ≥ ρ(u), within R steps",
+//! is answered by a sparse table of range maxima over the group's ranks (level j holds the maximum
+//! over 2ʲ consecutive steps, per lane), queried the same way in every lane with gathers:
+//!
+//! 1. the K window voxels are tested as masks (rank, then the exact integer step test);
+//! 2. lanes the window leaves open check the whole remaining range with two table reads: most
+//!    (a voxel facing open space) end here, unblocked;
+//! 3. the rest find the first blocker by an exponential then binary search over the levels:
+//!    O(log d) reads for a blocker d steps away, whatever R is.
+//!
+//! Both senses are resolved at each step from the one table (a block of 2ʲ steps ending at p is
+//! the block starting at p − 2ʲ + 1), so the table is built once per group and sweep pair. Its
+//! levels stop at ⌊log₂(R − K)⌋, so its size and cost grow with log R only and stay in L2.
+
+use rayon::prelude::*;
+
+#[cfg(target_arch = "x86_64")]
+use super::lanes::Avx2;
+use super::lanes::{prefetch, Portable, Simd};
+use super::sweep::{Accum, Rank, SharedAccum, SweepConsts};
+use crate::field::{SKIP_NORMAL, SKIP_NORMAL_ABOVE};
+use crate::heuristic::quantize_normal;
+use crate::params::Occlusion;
+
+/// Lines walked together by one group (two AVX2 vectors of 32-bit lanes: two independent chains
+/// of gathers in flight).
+pub const LANES: usize = 16;
+const W: usize = LANES;
+
+type Lane<T> = [T; W];
+
+/// The instruction set a lockstep sweep runs with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Isa {
+    /// Plain Rust that the compiler may vectorise for the build target; runs anywhere.
+    Portable,
+    /// x86-64 AVX2: the same code compiled for AVX2, with hardware gathers for the table reads.
+    Avx2,
+}
+
+impl Isa {
+    /// The fastest instruction set this CPU has (detected at run time).
+    pub fn detect() -> Isa {
+        if Isa::Avx2.is_supported() {
+            Isa::Avx2
+        } else {
+            Isa::Portable
+        }
+    }
+
+    /// Whether this CPU can run it.
+    pub fn is_supported(self) -> bool {
+        match self {
+            Isa::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
+            #[cfg(not(target_arch = "x86_64"))]
+            Isa::Avx2 => false,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Isa::Portable => "portable",
+            Isa::Avx2 => "avx2",
+        }
+    }
+}
+
+/// Longest line the lockstep walk takes: positions and table offsets are 32-bit lane values, and
+/// ⌊log₂⌋ is taken through f32. Longer lines (a grid over 16 M voxels along one axis) go through
+/// the line-by-line walk.
+pub const MAX_LINE: usize = 1 << 22;
+
+/// Whether the lockstep walk can take the lines of `consts`.
+pub fn fits(consts: &SweepConsts) -> bool {
+    consts.lines.base_index.len() <= MAX_LINE
+}
+
+/// Where a sweep's voxels are: the rank and normal arrays, and the linear index of each line
+/// voxel as `base_index[t]` + key_b·strides[0] + key_c·strides[1]. The plain layout is the
+/// volume's (x fastest, the tables of [`crate::lines::LineSet`]); for sweeps along x, the
+/// sweeper passes a copy with y fastest, so adjacent lanes are adjacent in memory there too.
+pub struct Layout<'a, R> {
+    pub ranks: &'a [R],
+    pub normals: &'a [[f32; 3]],
+    pub base_index: &'a [i64],
+    pub strides: [i64; 2],
+}
+
+/// Adds one sweep (ω and −ω) into `accum` (in `layout`'s order), in parallel over groups of
+/// lines. `isa` must be supported by this CPU ([`Isa::is_supported`]); the caller checks
+/// [`fits`].
+pub fn sweep<R: Rank>(consts: &SweepConsts, layout: Layout<R>, accum: &mut [Accum], isa: Isa) {
+    assert!(isa.is_supported() && fits(consts));
+    assert!(accum.len() == layout.normals.len() && layout.ranks.len() == accum.len());
+    let x = Ctx::new(consts, layout);
+    let target = SharedAccum(accum.as_mut_ptr());
+    let groups = x.per_row * consts.lines.key_count[1];
+    let contiguous = x.stride == 1;
+    (0..groups).into_par_iter().with_min_len(4).for_each_init(
+        Scratch::default,
+        |scratch, g| match (isa, contiguous) {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: AVX2 was detected above (`is_supported`).
+            (Isa::Avx2, true) => unsafe { group_avx2::<R, true>(&x, g, scratch, &target) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as above.
+            (Isa::Avx2, false) => unsafe { group_avx2::<R, false>(&x, g, scratch, &target) },
+            (_, true) => group::<R, Portable, true>(&x, g, scratch, &target),
+            (_, false) => group::<R, Portable, false>(&x, g, scratch, &target),
+        },
+    );
+}
+
+/// Bytes of scratch each worker thread holds for a sweep of these lines (the range-max table).
+pub fn scratch_bytes(consts: &SweepConsts) -> usize {
+    let x = Levels::new(consts);
+    (x.levels + 1) * consts.lines.base_index.len() * W * 4
+}
+
+/// The reach, window and table depth of one sweep, in steps.
+struct Levels {
+    /// R, capped at the line length (nothing further is ever read).
+    reach: i32,
+    /// K, the heuristic window's extent (the search starts K + 1 steps away).
+    lag: i32,
+    /// min(K, R): window voxels tested one by one.
+    window: i32,
+    /// Highest table level: ⌊log₂(R − K)⌋ (0 when nothing lies beyond the window).
+    levels: usize,
+}
+
+impl Levels {
+    fn new(consts: &SweepConsts) -> Levels {
+        let n_a = consts.lines.base_index.len();
+        let reach = consts.reach.min(n_a) as i32;
+        // K ≤ MAX_WINDOW; it is also the stride of the `near` table, so it is not capped.
+        let lag = consts.lag as i32;
+        let span = (reach - lag).max(1) as u32;
+        Levels {
+            reach,
+            lag,
+            window: lag.min(reach),
+            levels: span.ilog2() as usize,
+        }
+    }
+}
+
+/// What every group of one sweep shares.
+struct Ctx<'a, R> {
+    c: &'a SweepConsts<'a>,
+    ranks: &'a [R],
+    normals: &'a [[f32; 3]],
+    base_index: &'a [i64],
+    strides: [i64; 2],
+    omega: [f64; 3],
+    steps: Levels,
+    /// Groups per key of the second other axis.
+    per_row: usize,
+    /// Linear-index distance between adjacent lanes.
+    stride: i64,
+    tangent: i32,
+}
+
+impl<'a, R: Rank> Ctx<'a, R> {
+    fn new(c: &'a SweepConsts<'a>, layout: Layout<'a, R>) -> Self {
+        let o = c.lines.omega;
+        Ctx {
+            c,
+            ranks: layout.ranks,
+            normals: layout.normals,
+            base_index: layout.base_index,
+            strides: layout.strides,
+            omega: [o.x, o.y, o.z],
+            steps: Levels::new(c),
+            per_row: c.lines.key_count[0].div_ceil(W),
+            stride: layout.strides[0],
+            tangent: c.step_test.map_or(0, |t| t.tangent),
+        }
+    }
+}
+
+/// [`group`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn group_avx2<R: Rank, const CONTIGUOUS: bool>(
+    x: &Ctx<R>,
+    g: usize,
+    scratch: &mut Scratch,
+    target: &SharedAccum,
+) {
+    group::<R, Avx2, CONTIGUOUS>(x, g, scratch, target)
+}
+
+/// The W lanes of a group as two registers of eight.
+struct X<S: Simd>([S::R; 2]);
+
+impl<S: Simd> Clone for X<S> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<S: Simd> Copy for X<S> {}
+
+impl<S: Simd> X<S> {
+    #[inline(always)]
+    fn splat(v: i32) -> Self {
+        X([S::splat(v); 2])
+    }
+    #[inline(always)]
+    fn load(a: &Lane<i32>) -> Self {
+        let (lo, hi) = a.split_at(8);
+        X([
+            S::load(lo.try_into().unwrap()),
+            S::load(hi.try_into().unwrap()),
+        ])
+    }
+    #[inline(always)]
+    fn store(self) -> Lane<i32> {
+        let mut out = [0; W];
+        out[..8].copy_from_slice(&S::store(self.0[0]));
+        out[8..].copy_from_slice(&S::store(self.0[1]));
+        out
+    }
+    #[inline(always)]
+    fn zip(self, o: Self, f: impl Fn(S::R, S::R) -> S::R) -> Self {
+        X([f(self.0[0], o.0[0]), f(self.0[1], o.0[1])])
+    }
+    #[inline(always)]
+    fn map(self, f: impl Fn(S::R) -> S::R) -> Self {
+        X([f(self.0[0]), f(self.0[1])])
+    }
+    #[inline(always)]
+    fn add(self, o: Self) -> Self {
+        self.zip(o, S::add)
+    }
+    #[inline(always)]
+    fn sub(self, o: Self) -> Self {
+        self.zip(o, S::sub)
+    }
+    #[inline(always)]
+    fn mul(self, o: Self) -> Self {
+        self.zip(o, S::mul)
+    }
+    #[inline(always)]
+    fn and(self, o: Self) -> Self {
+        self.zip(o, S::and)
+    }
+    /// self & !o.
+    #[inline(always)]
+    fn and_not(self, o: Self) -> Self {
+        self.zip(o, S::and_not)
+    }
+    #[inline(always)]
+    fn not(self) -> Self {
+        X::splat(-1).and_not(self)
+    }
+    #[inline(always)]
+    fn min(self, o: Self) -> Self {
+        self.zip(o, S::min)
+    }
+    #[inline(always)]
+    fn max(self, o: Self) -> Self {
+        self.zip(o, S::max)
+    }
+    #[inline(always)]
+    fn gt(self, o: Self) -> Self {
+        self.zip(o, S::gt)
+    }
+    #[inline(always)]
+    fn eq(self, o: Self) -> Self {
+        self.zip(o, S::eq)
+    }
+    /// Lanes where self ≥ o as ranks (unsigned).
+    #[inline(always)]
+    fn ge_rank(self, o: Self) -> Self {
+        self.zip(o, S::ge_unsigned)
+    }
+    #[inline(always)]
+    fn select(self, a: Self, b: Self) -> Self {
+        X([
+            S::select(self.0[0], a.0[0], b.0[0]),
+            S::select(self.0[1], a.0[1], b.0[1]),
+        ])
+    }
+    #[inline(always)]
+    fn any(self) -> bool {
+        S::any(S::or(self.0[0], self.0[1]))
+    }
+    #[inline(always)]
+    fn gather(table: &[i32], index: Self) -> Self {
+        index.map(|i| S::gather(table, i))
+    }
+}
+
+/// A mask of W lanes from bools.
+#[inline(always)]
+fn mask<S: Simd>(b: &Lane<bool>) -> X<S> {
+    X::load(&b.map(|b| -(b as i32)))
+}
+
+/// The lanes of one group: each line's walked t range (empty lanes have start = end = 0) and the
+/// t range where it is inside the whole grid (what L_max measures to).
+struct Lanes {
+    start: Lane<i32>,
+    end: Lane<i32>,
+    span_start: Lane<i32>,
+    span_end: Lane<i32>,
+    /// Linear-index offset of lane 0 (add `base_index[t]`).
+    shift: i64,
+    /// The t range that some lane walks, and the one that every lane walks.
+    any: [i32; 2],
+    all: [i32; 2],
+}
+
+impl Lanes {
+    fn new<R>(x: &Ctx<R>, g: usize) -> Option<Lanes> {
+        let lines = x.c.lines;
+        let i1 = g / x.per_row;
+        let i0 = (g % x.per_row) * W;
+        let lanes = (lines.key_count[0] - i0).min(W);
+        let [s1, e1] = lines.key_ranges[1][i1];
+        let [t1, u1] = lines.spans[1][i1];
+        let mut out = Lanes {
+            start: [0; W],
+            end: [0; W],
+            span_start: [0; W],
+            span_end: [0; W],
+            shift: (lines.key_min[0] + i0 as i32) as i64 * x.strides[0]
+                + (lines.key_min[1] + i1 as i32) as i64 * x.strides[1],
+            any: [i32::MAX, i32::MIN],
+            all: [i32::MIN, i32::MAX],
+        };
+        for l in 0..W {
+            let (s, e) = if l < lanes {
+                let [s0, e0] = lines.key_ranges[0][i0 + l];
+                let [t0, u0] = lines.spans[0][i0 + l];
+                out.span_start[l] = t0.max(t1) as i32;
+                out.span_end[l] = u0.min(u1) as i32;
+                (s0.max(s1) as i32, e0.min(e1) as i32)
+            } else {
+                (0, 0)
+            };
+            if s < e {
+                out.start[l] = s;
+                out.end[l] = e;
+                out.any = [out.any[0].min(s), out.any[1].max(e)];
+            }
+            out.all = [out.all[0].max(s), out.all[1].min(e)];
+        }
+        (out.any[0] < out.any[1]).then_some(out)
+    }
+
+    #[inline(always)]
+    fn active(&self, t: i32) -> Lane<bool> {
+        std::array::from_fn(|l| self.start[l] <= t && t < self.end[l])
+    }
+
+    #[inline(always)]
+    fn all_active(&self, t: i32) -> bool {
+        self.all[0] <= t && t < self.all[1]
+    }
+}
+
+/// Per-worker buffers, reused from group to group: the group's voxels copied in t-major order
+/// with the lanes contiguous, whatever the sweep's dominant axis.
+#[derive(Default)]
+pub(crate) struct Scratch {
+    /// The range-max table; level 0 is the ranks.
+    table: Vec<i32>,
+    normals: Vec<[f32; 3]>,
+    /// Weights (ω, −ω) of each voxel.
+    weights: Vec<[f64; 2]>,
+    /// Steps to each voxel's blocker in the two senses (0: none within R).
+    blockers: [Vec<i32>; 2],
+    /// Voxels the window left open whose range past it holds a blocker, per sense.
+    queues: [Queue; 2],
+    /// The group's terms of this sweep, added to the accumulators at the end.
+    sums: Vec<Accum>,
+}
+
+/// Searches still to run: for each, the range [near, far] past the window (relative steps, in
+/// the order the sense walks), the voxel's rank and its place t·W + lane in the group.
+#[derive(Default)]
+struct Queue {
+    near: Vec<i32>,
+    far: Vec<i32>,
+    rank: Vec<i32>,
+    slot: Vec<i32>,
+}
+
+impl Queue {
+    fn clear(&mut self) {
+        self.near.clear();
+        self.far.clear();
+        self.rank.clear();
+        self.slot.clear();
+    }
+}
+
+/// Walks one group: copies its voxels in, builds its range-max table, resolves both senses of
+/// every voxel, and adds the terms to the accumulators.
+#[inline(always)]
+fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
+    x: &Ctx<R>,
+    g: usize,
+    scratch: &mut Scratch,
+    target: &SharedAccum,
+) {
+    let Some(lanes) = Lanes::new(x, g) else {
+        return;
+    };
+    let n_t = (lanes.any[1] - lanes.any[0]) as usize;
+    let levels = x.steps.levels.min(n_t.ilog2() as usize);
+    let size = (levels + 1) * n_t * W;
+    let Scratch {
+        table,
+        normals,
+        weights,
+        blockers,
+        queues,
+        sums,
+    } = scratch;
+    if table.len() < size {
+        table.resize(size, 0);
+    }
+    let voxels = n_t * W;
+    if normals.len() < voxels {
+        normals.resize(voxels, SKIP_NORMAL);
+        weights.resize(voxels, [0.0; 2]);
+        blockers.iter_mut().for_each(|b| b.resize(voxels, 0));
+        sums.resize(voxels, [0.0; 2]);
+    }
+    let table = &mut table[..size];
+    let normals = &mut normals[..voxels];
+    load::<R, CONTIGUOUS>(x, &lanes, table, normals, target);
+    build_levels(table, n_t, levels);
+    let rows = Rows { table, n_t };
+    let bounds = Bounds {
+        start: X::load(&lanes.start),
+        end: X::load(&lanes.end),
+    };
+    queues.iter_mut().for_each(Queue::clear);
+    let [forward, reverse] = blockers;
+    for t in lanes.any[0]..lanes.any[1] {
+        let r = (t - lanes.any[0]) as usize * W;
+        let rows_at = r..r + W;
+        classify::<R, S>(
+            x,
+            &bounds,
+            lanes.any[0],
+            &rows,
+            t,
+            normals[rows_at.clone()].try_into().unwrap(),
+            (&mut weights[rows_at.clone()]).try_into().unwrap(),
+            [
+                (&mut forward[rows_at.clone()]).try_into().unwrap(),
+                (&mut reverse[rows_at]).try_into().unwrap(),
+            ],
+            queues,
+        );
+    }
+    let top = x.steps.levels.min(levels) as i32;
+    search::<S, false>(&rows, &queues[0], &mut forward[..voxels], top);
+    search::<S, true>(&rows, &queues[1], &mut reverse[..voxels], top);
+    for t in lanes.any[0]..lanes.any[1] {
+        let r = (t - lanes.any[0]) as usize * W;
+        terms(
+            x,
+            &lanes,
+            t,
+            &weights[r..r + W],
+            [&forward[r..r + W], &reverse[r..r + W]],
+            &mut sums[r..r + W],
+        );
+    }
+    store::<R, CONTIGUOUS>(x, &lanes, &sums[..voxels], target);
+}
+
+/// Steps ahead that [`load`] prefetches along contiguous rows.
+const PREFETCH_AHEAD: i32 = 4;
+
+/// Copies the group's ranks (as u32 bits) into level 0 of the table and its normals into
+/// `normals`, t-major with the lanes contiguous. Where a lane has no voxel the rank is 0 (never
+/// read as one: every read is bounded by the lane's own range) and the normal [`SKIP_NORMAL`]
+/// (no light needed). Contiguous lanes are copied a row of W at a time; strided ones a line at a
+/// time, which walks memory in order along the dominant axis x.
+#[inline(always)]
+fn load<R: Rank, const CONTIGUOUS: bool>(
+    x: &Ctx<R>,
+    lanes: &Lanes,
+    table: &mut [i32],
+    normals: &mut [[f32; 3]],
+    target: &SharedAccum,
+) {
+    let base_index = x.base_index;
+    let [t0, t1] = lanes.any;
+    if CONTIGUOUS {
+        for t in t0..t1 {
+            let r = (t - t0) as usize * W;
+            let (row, nrow) = (&mut table[r..r + W], &mut normals[r..r + W]);
+            let base = base_index[t as usize] + lanes.shift;
+            // The rows ahead, sums included, for the walk and the store after this loop (the
+            // group's voxels, under 30 bytes each, stay in L2 until then): each step lands in a
+            // new row or plane, which the hardware prefetcher does not follow.
+            let ahead = (t + PREFETCH_AHEAD).min(t1 - 1);
+            let i = (base_index[ahead as usize] + lanes.shift).max(0) as usize;
+            prefetch(x.ranks.as_ptr().wrapping_add(i));
+            let ahead_normals = x.normals.as_ptr().wrapping_add(i) as *const u8;
+            let ahead_sums = target.0.wrapping_add(i) as *const u8;
+            for line in (0..W * 16).step_by(64) {
+                prefetch(ahead_sums.wrapping_add(line));
+                if line < W * 12 {
+                    prefetch(ahead_normals.wrapping_add(line));
+                }
+            }
+            if lanes.all_active(t) {
+                let b = base as usize;
+                for (out, &rank) in row.iter_mut().zip(&x.ranks[b..b + W]) {
+                    *out = Into::<u32>::into(rank) as i32;
+                }
+                nrow.copy_from_slice(&x.normals[b..b + W]);
+            } else {
+                let active = lanes.active(t);
+                for l in 0..W {
+                    let i = (base + l as i64) as usize;
+                    row[l] = if active[l] {
+                        Into::<u32>::into(x.ranks[i]) as i32
+                    } else {
+                        0
+                    };
+                    nrow[l] = if active[l] { x.normals[i] } else { SKIP_NORMAL };
+                }
+            }
+        }
+    } else {
+        let n = (t1 - t0) as usize * W;
+        table[..n].fill(0);
+        normals.fill(SKIP_NORMAL);
+        for l in 0..W {
+            let shift = lanes.shift + l as i64 * x.stride;
+            for t in lanes.start[l]..lanes.end[l] {
+                let i = (base_index[t as usize] + shift) as usize;
+                let r = (t - t0) as usize * W + l;
+                table[r] = Into::<u32>::into(x.ranks[i]) as i32;
+                normals[r] = x.normals[i];
+            }
+        }
+    }
+}
+
+/// Adds the group's terms into the accumulators, in the layout [`load`] read them in.
+#[inline(always)]
+fn store<R: Rank, const CONTIGUOUS: bool>(
+    x: &Ctx<R>,
+    lanes: &Lanes,
+    sums: &[Accum],
+    target: &SharedAccum,
+) {
+    let base_index = x.base_index;
+    let [t0, t1] = lanes.any;
+    // SAFETY (both blocks): each voxel written lies on lane l's line, and each line belongs to
+    // this group only (see `SharedAccum`). Adding +0.0 (a lane that needed nothing) changes no
+    // sum: sums are +0.0 or positive.
+    if CONTIGUOUS {
+        for t in t0..t1 {
+            let r = (t - t0) as usize * W;
+            let base = base_index[t as usize] + lanes.shift;
+            if lanes.all_active(t) {
+                let out = unsafe { std::slice::from_raw_parts_mut(target.0.add(base as usize), W) };
+                for (a, s) in out.iter_mut().zip(&sums[r..r + W]) {
+                    a[0] += s[0];
+                    a[1] += s[1];
+                }
+            } else {
+                let active = lanes.active(t);
+                for l in 0..W {
+                    if active[l] {
+                        let a = unsafe { &mut *target.0.add((base + l as i64) as usize) };
+                        a[0] += sums[r + l][0];
+                        a[1] += sums[r + l][1];
+                    }
+                }
+            }
+        }
+    } else {
+        for l in 0..W {
+            let shift = lanes.shift + l as i64 * x.stride;
+            for t in lanes.start[l]..lanes.end[l] {
+                let a = unsafe { &mut *target.0.add((base_index[t as usize] + shift) as usize) };
+                let s = sums[(t - t0) as usize * W + l];
+                a[0] += s[0];
+                a[1] += s[1];
+            }
+        }
+    }
+}
+
+/// Level j of the table holds the maximum of level j − 1 over [p, p + 2ʲ), where that block lies
+/// inside [0, n_t) (elsewhere it is stale and never read).
+#[inline(always)]
+fn build_levels(table: &mut [i32], n_t: usize, levels: usize) {
+    for j in 1..=levels {
+        let half = (1 << (j - 1)) * W;
+        let valid = (n_t + 1 - (1 << j)) * W;
+        let (below, this) = table.split_at_mut(j * n_t * W);
+        let below = &below[(j - 1) * n_t * W..];
+        for (i, out) in this[..valid].iter_mut().enumerate() {
+            *out = (below[i] as u32).max(below[i + half] as u32) as i32;
+        }
+    }
+}
+
+/// The range-max table of one group.
+struct Rows<'a> {
+    table: &'a [i32],
+    n_t: usize,
+}
+
+impl Rows<'_> {
+    /// Level-0 row at relative step `r`: the ranks of every lane.
+    #[inline(always)]
+    fn ranks<S: Simd>(&self, r: usize) -> X<S> {
+        X::load(self.table[r * W..r * W + W].try_into().unwrap())
+    }
+}
+
+/// A group's lane ranges, in registers.
+struct Bounds<S: Simd> {
+    start: X<S>,
+    end: X<S>,
+}
+
+/// Step t of every lane: forms the weights, resolves what the heuristic window decides, and
+/// queues the rest. `blockers` gets the window's blocker (or 0) in each sense.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn classify<R: Rank, S: Simd>(
+    x: &Ctx<R>,
+    bounds: &Bounds<S>,
+    t0: i32,
+    rows: &Rows,
+    t: i32,
+    n: &Lane<[f32; 3]>,
+    weights: &mut Lane<[f64; 2]>,
+    blockers: [&mut Lane<i32>; 2],
+    queues: &mut [Queue; 2],
+) {
+    // Weights in the two senses, as the line walk forms them: (c, 0) or (0, −c) for c = N·ω,
+    // (1, 1) when flat, (0, 0) when not needed.
+    let [ox, oy, oz] = x.omega;
+    let mut tested = [false; W];
+    let mut q = [[0i32; W]; 3];
+    let heuristic = x.c.step_test.is_some();
+    for l in 0..W {
+        let v = n[l];
+        let skip = v[0] > SKIP_NORMAL_ABOVE;
+        let flat = v[0] == 0.0 && v[1] == 0.0 && v[2] == 0.0;
+        let c = v[0] as f64 * ox + v[1] as f64 * oy + v[2] as f64 * oz;
+        let (f, r) = (c.max(0.0), (-c).max(0.0));
+        weights[l] = [
+            if skip {
+                0.0
+            } else if flat {
+                1.0
+            } else {
+                f
+            },
+            if skip {
+                0.0
+            } else if flat {
+                1.0
+            } else {
+                r
+            },
+        ];
+        tested[l] = heuristic & !skip & !flat;
+        let nq = quantize_normal(v);
+        for b in 0..3 {
+            q[b][l] = nq[b];
+        }
+    }
+    let need_f: Lane<bool> = std::array::from_fn(|l| weights[l][0] > 0.0);
+    let need_r: Lane<bool> = std::array::from_fn(|l| weights[l][1] > 0.0);
+    let [forward, reverse] = blockers;
+    if !need_f.iter().chain(&need_r).any(|&b| b) {
+        *forward = [0; W];
+        *reverse = [0; W];
+        return;
+    }
+    let u = Voxel {
+        t,
+        rank: rows.ranks((t - t0) as usize),
+        normal: q.map(|c| X::load(&c)),
+        tested: mask(&tested),
+    };
+    let [qf, qr] = queues;
+    *forward = window::<R, S, false>(x, bounds, t0, rows, &u, mask(&need_f), qf);
+    *reverse = window::<R, S, true>(x, bounds, t0, rows, &u, mask(&need_r), qr);
+}
+
+/// The terms of each sense at step t, exactly as the line walk adds them:
+/// Σ = (0 + L·w_ω) + L·w_−ω.
+#[inline(always)]
+fn terms<R>(
+    x: &Ctx<R>,
+    lanes: &Lanes,
+    t: i32,
+    weights: &[[f64; 2]],
+    blockers: [&[i32]; 2],
+    out: &mut [Accum],
+) {
+    let step = x.c.lines.step;
+    let radius = x.c.radius;
+    let binary = x.c.occlusion == Occlusion::Binary;
+    let term = |blocker: i32, ahead: i32, w: f64| -> [f64; 2] {
+        let light_max = if binary {
+            1.0
+        } else {
+            radius.min(ahead as f64 * step)
+        };
+        let blocked = if binary { 0.0 } else { blocker as f64 * step };
+        let light = if blocker > 0 { blocked } else { light_max };
+        let on = w > 0.0;
+        [
+            if on { light * w } else { 0.0 },
+            if on { light_max * w } else { 0.0 },
+        ]
+    };
+    for l in 0..W {
+        let f = term(blockers[0][l], lanes.span_end[l] - 1 - t, weights[l][0]);
+        let r = term(blockers[1][l], t - lanes.span_start[l], weights[l][1]);
+        out[l] = [f[0] + r[0], f[1] + r[1]];
+    }
+}
+
+/// The voxels of one step: their t, ranks, fixed-point normals and where the step test applies.
+struct Voxel<S: Simd> {
+    t: i32,
+    rank: X<S>,
+    normal: [X<S>; 3],
+    tested: X<S>,
+}
+
+/// The heuristic window of each lane in one sense (ω when `REVERSE` is false: toward higher t):
+/// returns the steps to the blocker it finds, or 0; lanes it leaves open with a range past it
+/// go to `queue`. Lanes not in `need` get 0.
+#[inline(always)]
+fn window<R: Rank, S: Simd, const REVERSE: bool>(
+    x: &Ctx<R>,
+    bounds: &Bounds<S>,
+    t0: i32,
+    rows: &Rows,
+    u: &Voxel<S>,
+    need: X<S>,
+    queue: &mut Queue,
+) -> Lane<i32> {
+    let zero = X::splat(0);
+    if !need.any() {
+        return [0; W];
+    }
+    let t = u.t;
+    let n_t = rows.n_t as i32;
+    let Levels {
+        reach, lag, window, ..
+    } = x.steps;
+    let mut blocker = zero;
+    for k in (1..=window).rev() {
+        let v = if REVERSE { t - k } else { t + k };
+        if v < t0 || v - t0 >= n_t {
+            continue;
+        }
+        let vv = X::splat(v);
+        let inside = if REVERSE {
+            bounds.start.gt(vv).not()
+        } else {
+            bounds.end.gt(vv)
+        };
+        let mut hit = need
+            .and(inside)
+            .and(rows.ranks::<S>((v - t0) as usize).ge_rank(u.rank));
+        // Displacements are symmetric: the pair is looked up by its lower t.
+        let near = x.c.step_test.and_then(|_| {
+            let low = if REVERSE { v } else { t };
+            x.c.near[low as usize * lag as usize + k as usize - 1]
+        });
+        if let Some(d) = near {
+            let [n0, n1, n2] = u.normal;
+            let dot = n0
+                .mul(X::splat(d[0]))
+                .add(n1.mul(X::splat(d[1])))
+                .add(n2.mul(X::splat(d[2])));
+            let excused = u.tested.and_not(dot.map(S::abs).gt(X::splat(x.tangent)));
+            hit = hit.and_not(excused);
+        }
+        blocker = hit.select(X::splat(k), blocker);
+    }
+    // The range past the window, from its near end to its far end, relative to t0.
+    let (near, far) = if REVERSE {
+        (X::splat(t - lag - 1), X::splat(t - reach).max(bounds.start))
+    } else {
+        (
+            X::splat(t + lag + 1),
+            X::splat(t + reach).min(bounds.end.sub(X::splat(1))),
+        )
+    };
+    let empty = if REVERSE { far.gt(near) } else { near.gt(far) };
+    let pending = need.and(blocker.eq(zero)).and_not(empty);
+    let mut bits = S::bits(pending.0[0]) | S::bits(pending.0[1]) << 8;
+    if bits != 0 {
+        let (near, far, rank) = (near.store(), far.store(), u.rank.store());
+        let slot = (t - t0) * W as i32;
+        while bits != 0 {
+            let l = bits.trailing_zeros() as usize;
+            bits &= bits - 1;
+            queue.near.push(near[l] - t0);
+            queue.far.push(far[l] - t0);
+            queue.rank.push(rank[l]);
+            queue.slot.push(slot + l as i32);
+        }
+    }
+    blocker.store()
+}
+
+/// Runs the queued searches of one sense, W at a time: each lane takes the next search as soon
+/// as its own is done, so lanes stay busy whatever distance each search covers. A search first
+/// checks its whole range with two table reads (most that find nothing end there), then grows
+/// blocks of 2ʲ from the near end while they hold only lower ranks, and narrows down within the
+/// first block that does not: O(log d) reads for a blocker d steps away. Writes the steps to
+/// each blocker into `out` at its slot (slots of searches that find none keep their 0).
+#[inline(always)]
+fn search<S: Simd, const REVERSE: bool>(rows: &Rows, queue: &Queue, out: &mut [i32], top: i32) {
+    if queue.slot.is_empty() {
+        return;
+    }
+    let table = rows.table;
+    let plane = (rows.n_t * W) as i32;
+    let at = |level: i32, p: i32, lane: i32| (level * plane + p * W as i32 + lane) as usize;
+    // Lane state: the search's position (the first step not yet known to be lower), its far end,
+    // rank, slot, block level and whether its blocks still grow; `live` marks lanes in use.
+    let mut pos = [0i32; W];
+    let mut far = [0i32; W];
+    let mut rank = [0i32; W];
+    let mut slot = [0i32; W];
+    let mut level = [0i32; W];
+    let mut growing = [0i32; W];
+    let mut live = [0i32; W];
+    let mut next = 0;
+    // Takes queued searches into lane l until one needs the walk (or none is left).
+    let take = |l: usize,
+                next: &mut usize,
+                pos: &mut Lane<i32>,
+                far: &mut Lane<i32>,
+                rank: &mut Lane<i32>,
+                slot: &mut Lane<i32>,
+                level: &mut Lane<i32>,
+                growing: &mut Lane<i32>,
+                live: &mut Lane<i32>| {
+        while *next < queue.slot.len() {
+            let i = *next;
+            *next += 1;
+            let (a, b, s) = (queue.near[i], queue.far[i], queue.slot[i]);
+            let lane = s % W as i32;
+            let (lo, hi) = if REVERSE { (b, a) } else { (a, b) };
+            let j = (hi - lo + 1).ilog2() as i32;
+            let m =
+                (table[at(j, lo, lane)] as u32).max(table[at(j, hi - (1 << j) + 1, lane)] as u32);
+            if m >= queue.rank[i] as u32 {
+                pos[l] = a;
+                far[l] = b;
+                rank[l] = queue.rank[i];
+                slot[l] = s;
+                level[l] = 0;
+                growing[l] = -1;
+                live[l] = -1;
+                return;
+            }
+        }
+        live[l] = 0;
+    };
+    for l in 0..W {
+        take(
+            l,
+            &mut next,
+            &mut pos,
+            &mut far,
+            &mut rank,
+            &mut slot,
+            &mut level,
+            &mut growing,
+            &mut live,
+        );
+    }
+    let one = X::<S>::splat(1);
+    let zero = X::<S>::splat(0);
+    let width = X::<S>::splat(W as i32);
+    let planes = X::<S>::splat(plane);
+    let mask15 = X::<S>::splat(W as i32 - 1);
+    loop {
+        let active = X::<S>::load(&live);
+        if !active.any() {
+            break;
+        }
+        let (p, f, u, lv, grow_on) = (
+            X::<S>::load(&pos),
+            X::<S>::load(&far),
+            X::<S>::load(&rank),
+            X::<S>::load(&level),
+            X::<S>::load(&growing),
+        );
+        let lane = X::<S>::load(&slot).and(mask15);
+        let size = one.zip(lv, S::shl);
+        let (block, inside) = if REVERSE {
+            let block = p.sub(size).add(one);
+            (block, f.gt(block).not())
+        } else {
+            (p, p.add(size).sub(one).gt(f).not())
+        };
+        let inside = active.and(inside);
+        let index = lv.mul(planes).add(block.mul(width)).add(lane);
+        let m = X::gather(table, inside.select(index, zero));
+        let pass = inside.and_not(m.ge_rank(u));
+        let moved = if REVERSE { p.sub(size) } else { p.add(size) };
+        let p = pass.select(moved, p);
+        let grow = active.and(grow_on).and(pass);
+        let shrink = active.and_not(grow);
+        let done = shrink.and(lv.eq(zero));
+        let lv = grow.select(
+            lv.add(one).min(X::splat(top)),
+            shrink.and_not(done).select(lv.sub(one), lv),
+        );
+        pos = p.store();
+        level = lv.store();
+        growing = grow_on.and_not(shrink).store();
+        let mut bits = S::bits(done.0[0]) | S::bits(done.0[1]) << 8;
+        while bits != 0 {
+            let l = bits.trailing_zeros() as usize;
+            bits &= bits - 1;
+            let t = slot[l] / W as i32;
+            out[slot[l] as usize] = (pos[l] - t).abs();
+            take(
+                l,
+                &mut next,
+                &mut pos,
+                &mut far,
+                &mut rank,
+                &mut slot,
+                &mut level,
+                &mut growing,
+                &mut live,
+            );
+        }
+    }
+}
