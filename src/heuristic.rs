@@ -148,14 +148,22 @@ impl StepTest {
 }
 
 /// Fixed-point normal: round_ties_even(N·2¹⁴), exact from the stored f32 normal.
-///
-/// Adding and subtracting 1.5·2²³ rounds an f32 of magnitude below 2²² to the nearest integer,
-/// ties to even, in the default rounding mode: the same result as `round_ties_even` (and WGSL's
-/// `round`), without the libm call that x86-64 makes for it when SSE4.1 is not assumed.
 #[inline]
 pub fn quantize_normal(n: [f32; 3]) -> [i32; 3] {
+    n.map(quantize)
+}
+
+/// round_ties_even(x·2¹⁴) for |x| ≤ 1 (any |x| below 2⁸ works).
+///
+/// Adding 1.5·2²³ rounds an f32 of magnitude below 2²² to the nearest integer, ties to even, in
+/// the default rounding mode: the same result as `round_ties_even` (and WGSL's `round`), without
+/// the libm call that x86-64 makes for it when SSE4.1 is not assumed. The sum's bits are then
+/// those of 1.5·2²³ plus the integer, so no float-to-int conversion is needed either (Rust's
+/// saturating `as` keeps a loop of them from vectorising).
+#[inline(always)]
+pub fn quantize(x: f32) -> i32 {
     const MAGIC: f32 = 12_582_912.0; // 1.5 · 2²³
-    n.map(|x| ((x * ONE as f32 + MAGIC) - MAGIC) as i32)
+    (x * ONE as f32 + MAGIC).to_bits() as i32 - MAGIC.to_bits() as i32
 }
 
 #[cfg(test)]

@@ -31,7 +31,7 @@ use super::lanes::Avx2;
 use super::lanes::{prefetch, Portable, Simd};
 use super::sweep::{Accum, Rank, SharedAccum, SweepConsts};
 use crate::field::{SKIP_NORMAL, SKIP_NORMAL_ABOVE};
-use crate::heuristic::quantize_normal;
+use crate::heuristic::quantize;
 use crate::params::Occlusion;
 
 /// Lines walked together by one group (two AVX2 vectors of 32-bit lanes: two independent chains
@@ -309,12 +309,6 @@ impl<S: Simd> X<S> {
     }
 }
 
-/// A mask of W lanes from bools.
-#[inline(always)]
-fn mask<S: Simd>(b: &Lane<bool>) -> X<S> {
-    X::load(&b.map(|b| -(b as i32)))
-}
-
 /// The lanes of one group: each line's walked t range (empty lanes have start = end = 0) and the
 /// t range where it is inside the whole grid (what L_max measures to).
 struct Lanes {
@@ -384,7 +378,8 @@ impl Lanes {
 pub(crate) struct Scratch {
     /// The range-max table; level 0 is the ranks.
     table: Vec<i32>,
-    normals: Vec<[f32; 3]>,
+    /// Per step, the normals' x, y and z components of the W lanes.
+    normals: Vec<Normals>,
     /// Weights (ω, −ω) of each voxel.
     weights: Vec<[f64; 2]>,
     /// Steps to each voxel's blocker in the two senses (0: none within R).
@@ -441,14 +436,16 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
         table.resize(size, 0);
     }
     let voxels = n_t * W;
-    if normals.len() < voxels {
-        normals.resize(voxels, SKIP_NORMAL);
+    if normals.len() < n_t {
+        normals.resize(n_t, SKIP_ROW);
+    }
+    if weights.len() < voxels {
         weights.resize(voxels, [0.0; 2]);
         blockers.iter_mut().for_each(|b| b.resize(voxels, 0));
         sums.resize(voxels, [0.0; 2]);
     }
     let table = &mut table[..size];
-    let normals = &mut normals[..voxels];
+    let normals = &mut normals[..n_t];
     load::<R, CONTIGUOUS>(x, &lanes, table, normals, target);
     build_levels(table, n_t, levels);
     let rows = Rows { table, n_t };
@@ -467,7 +464,7 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
             lanes.any[0],
             &rows,
             t,
-            normals[rows_at.clone()].try_into().unwrap(),
+            &normals[(t - lanes.any[0]) as usize],
             (&mut weights[rows_at.clone()]).try_into().unwrap(),
             [
                 (&mut forward[rows_at.clone()]).try_into().unwrap(),
@@ -493,6 +490,19 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
     store::<R, CONTIGUOUS>(x, &lanes, &sums[..voxels], target);
 }
 
+/// Steps past the heuristic window that are tested directly before a search is queued.
+const EXTRA: i32 = 4;
+
+/// The normals of one step, a component at a time.
+type Normals = [Lane<f32>; 3];
+
+/// The normals of a step where no lane has a voxel: [`SKIP_NORMAL`], needing no light.
+const SKIP_ROW: Normals = [
+    [SKIP_NORMAL[0]; W],
+    [SKIP_NORMAL[1]; W],
+    [SKIP_NORMAL[2]; W],
+];
+
 /// Steps ahead that [`load`] prefetches along contiguous rows.
 const PREFETCH_AHEAD: i32 = 4;
 
@@ -506,7 +516,7 @@ fn load<R: Rank, const CONTIGUOUS: bool>(
     x: &Ctx<R>,
     lanes: &Lanes,
     table: &mut [i32],
-    normals: &mut [[f32; 3]],
+    normals: &mut [Normals],
     target: &SharedAccum,
 ) {
     let base_index = x.base_index;
@@ -514,7 +524,7 @@ fn load<R: Rank, const CONTIGUOUS: bool>(
     if CONTIGUOUS {
         for t in t0..t1 {
             let r = (t - t0) as usize * W;
-            let (row, nrow) = (&mut table[r..r + W], &mut normals[r..r + W]);
+            let (row, nrow) = (&mut table[r..r + W], &mut normals[(t - t0) as usize]);
             let base = base_index[t as usize] + lanes.shift;
             // The rows ahead, sums included, for the walk and the store after this loop (the
             // group's voxels, under 30 bytes each, stay in L2 until then): each step lands in a
@@ -535,7 +545,11 @@ fn load<R: Rank, const CONTIGUOUS: bool>(
                 for (out, &rank) in row.iter_mut().zip(&x.ranks[b..b + W]) {
                     *out = Into::<u32>::into(rank) as i32;
                 }
-                nrow.copy_from_slice(&x.normals[b..b + W]);
+                for (l, n) in x.normals[b..b + W].iter().enumerate() {
+                    for c in 0..3 {
+                        nrow[c][l] = n[c];
+                    }
+                }
             } else {
                 let active = lanes.active(t);
                 for l in 0..W {
@@ -545,21 +559,26 @@ fn load<R: Rank, const CONTIGUOUS: bool>(
                     } else {
                         0
                     };
-                    nrow[l] = if active[l] { x.normals[i] } else { SKIP_NORMAL };
+                    let n = if active[l] { x.normals[i] } else { SKIP_NORMAL };
+                    for c in 0..3 {
+                        nrow[c][l] = n[c];
+                    }
                 }
             }
         }
     } else {
         let n = (t1 - t0) as usize * W;
         table[..n].fill(0);
-        normals.fill(SKIP_NORMAL);
+        normals.fill(SKIP_ROW);
         for l in 0..W {
             let shift = lanes.shift + l as i64 * x.stride;
             for t in lanes.start[l]..lanes.end[l] {
                 let i = (base_index[t as usize] + shift) as usize;
-                let r = (t - t0) as usize * W + l;
-                table[r] = Into::<u32>::into(x.ranks[i]) as i32;
-                normals[r] = x.normals[i];
+                let r = (t - t0) as usize;
+                table[r * W + l] = Into::<u32>::into(x.ranks[i]) as i32;
+                for (out, &n) in normals[r].iter_mut().zip(&x.normals[i]) {
+                    out[l] = n;
+                }
             }
         }
     }
@@ -657,7 +676,7 @@ fn classify<R: Rank, S: Simd>(
     t0: i32,
     rows: &Rows,
     t: i32,
-    n: &Lane<[f32; 3]>,
+    n: &Normals,
     weights: &mut Lane<[f64; 2]>,
     blockers: [&mut Lane<i32>; 2],
     queues: &mut [Queue; 2],
@@ -665,41 +684,35 @@ fn classify<R: Rank, S: Simd>(
     // Weights in the two senses, as the line walk forms them: (c, 0) or (0, −c) for c = N·ω,
     // (1, 1) when flat, (0, 0) when not needed.
     let [ox, oy, oz] = x.omega;
-    let mut tested = [false; W];
-    let mut q = [[0i32; W]; 3];
     let heuristic = x.c.step_test.is_some();
+    let mut tested = [0i32; W];
+    let mut need = [[0i32; W]; 2];
+    let mut q = [[0i32; W]; 3];
+    // Branch-free, so that the loop vectorises.
     for l in 0..W {
-        let v = n[l];
-        let skip = v[0] > SKIP_NORMAL_ABOVE;
-        let flat = v[0] == 0.0 && v[1] == 0.0 && v[2] == 0.0;
-        let c = v[0] as f64 * ox + v[1] as f64 * oy + v[2] as f64 * oz;
-        let (f, r) = (c.max(0.0), (-c).max(0.0));
-        weights[l] = [
+        let (a, b, c) = (n[0][l], n[1][l], n[2][l]);
+        let skip = a > SKIP_NORMAL_ABOVE;
+        let flat = (a == 0.0) & (b == 0.0) & (c == 0.0);
+        let cos = a as f64 * ox + b as f64 * oy + c as f64 * oz;
+        let w = [cos.max(0.0), (-cos).max(0.0)].map(|w| {
             if skip {
                 0.0
             } else if flat {
                 1.0
             } else {
-                f
-            },
-            if skip {
-                0.0
-            } else if flat {
-                1.0
-            } else {
-                r
-            },
-        ];
-        tested[l] = heuristic & !skip & !flat;
-        let nq = quantize_normal(v);
-        for b in 0..3 {
-            q[b][l] = nq[b];
-        }
+                w
+            }
+        });
+        weights[l] = w;
+        need[0][l] = -((w[0] > 0.0) as i32);
+        need[1][l] = -((w[1] > 0.0) as i32);
+        tested[l] = -((heuristic & !skip & !flat) as i32);
+        q[0][l] = quantize(a);
+        q[1][l] = quantize(b);
+        q[2][l] = quantize(c);
     }
-    let need_f: Lane<bool> = std::array::from_fn(|l| weights[l][0] > 0.0);
-    let need_r: Lane<bool> = std::array::from_fn(|l| weights[l][1] > 0.0);
     let [forward, reverse] = blockers;
-    if !need_f.iter().chain(&need_r).any(|&b| b) {
+    if need[0].iter().chain(&need[1]).all(|&m| m == 0) {
         *forward = [0; W];
         *reverse = [0; W];
         return;
@@ -708,11 +721,11 @@ fn classify<R: Rank, S: Simd>(
         t,
         rank: rows.ranks((t - t0) as usize),
         normal: q.map(|c| X::load(&c)),
-        tested: mask(&tested),
+        tested: X::load(&tested),
     };
     let [qf, qr] = queues;
-    *forward = window::<R, S, false>(x, bounds, t0, rows, &u, mask(&need_f), qf);
-    *reverse = window::<R, S, true>(x, bounds, t0, rows, &u, mask(&need_r), qr);
+    *forward = window::<R, S, false>(x, bounds, t0, rows, &u, X::load(&need[0]), qf);
+    *reverse = window::<R, S, true>(x, bounds, t0, rows, &u, X::load(&need[1]), qr);
 }
 
 /// The terms of each sense at step t, exactly as the line walk adds them:
@@ -780,8 +793,11 @@ fn window<R: Rank, S: Simd, const REVERSE: bool>(
     let Levels {
         reach, lag, window, ..
     } = x.steps;
+    // The window's voxels and the EXTRA after it are tested one by one: each is a row load, and
+    // most blockers past the window lie just past it, so fewer searches are queued.
+    let direct = (lag + EXTRA).min(reach).max(window);
     let mut blocker = zero;
-    for k in (1..=window).rev() {
+    for k in (1..=direct).rev() {
         let v = if REVERSE { t - k } else { t + k };
         if v < t0 || v - t0 >= n_t {
             continue;
@@ -796,7 +812,7 @@ fn window<R: Rank, S: Simd, const REVERSE: bool>(
             .and(inside)
             .and(rows.ranks::<S>((v - t0) as usize).ge_rank(u.rank));
         // Displacements are symmetric: the pair is looked up by its lower t.
-        let near = x.c.step_test.and_then(|_| {
+        let near = x.c.step_test.filter(|_| k <= lag).and_then(|_| {
             let low = if REVERSE { v } else { t };
             x.c.near[low as usize * lag as usize + k as usize - 1]
         });
@@ -811,12 +827,13 @@ fn window<R: Rank, S: Simd, const REVERSE: bool>(
         }
         blocker = hit.select(X::splat(k), blocker);
     }
-    // The range past the window, from its near end to its far end, relative to t0.
+    // The range past those, from its near end to its far end, relative to t0.
+    let first = lag.max(direct) + 1;
     let (near, far) = if REVERSE {
-        (X::splat(t - lag - 1), X::splat(t - reach).max(bounds.start))
+        (X::splat(t - first), X::splat(t - reach).max(bounds.start))
     } else {
         (
-            X::splat(t + lag + 1),
+            X::splat(t + first),
             X::splat(t + reach).min(bounds.end.sub(X::splat(1))),
         )
     };
