@@ -247,7 +247,10 @@ impl Engine {
             }
         };
         let start = Instant::now();
-        check_memory(memory_needed(volume, params), available_memory())?;
+        check_memory(
+            memory_needed_on(volume, params, self.backend),
+            available_memory(),
+        )?;
         let prepared = Prepared::new(volume, params)?;
         let mut stats = RunStats {
             backend: self.backend,
@@ -348,13 +351,24 @@ impl Engine {
 
 /// Bytes of host memory a run over `volume` needs at its peak, besides the volume itself: ranks
 /// (1, 2 or 4 bytes), normals (12), the two f64 sums (16), Ẽ (4), the needed flags of a subset
-/// run (1), one more copy of the samples while ranks are made, and 64 MiB for everything else.
-/// (Measured: 34 B per voxel in all for a 256³ u8 volume on the CPU, where this says 40.)
+/// run (1), one more copy of the samples while ranks are made, and 64 MiB for everything else;
+/// on the CPU also the y-first copy of ranks and normals that sweeps along x walk
+/// ([`crate::cpu::sums::YFirst`]). `params.backend` says which: `auto` counts the CPU's.
 pub fn memory_needed(volume: &Volume, params: &Params) -> u64 {
+    memory_needed_on(volume, params, params.backend)
+}
+
+/// As [`memory_needed`], for a run on `backend`.
+pub fn memory_needed_on(volume: &Volume, params: &Params, backend: Backend) -> u64 {
     let sample = volume.samples().scalar_type().size() as u64;
     let rank = sample.min(4);
     let subset = matches!(params.needed, Needed::Values(_)) as u64;
-    (volume.len() as u64) * (sample + rank + 12 + 16 + 4 + subset) + (64 << 20)
+    let y_first = if backend == Backend::Gpu {
+        0
+    } else {
+        rank + 12
+    };
+    (volume.len() as u64) * (sample + rank + 12 + 16 + 4 + subset + y_first) + (64 << 20)
 }
 
 /// Memory this process can still take: Linux's MemAvailable, lowered to what a cgroup (v2)

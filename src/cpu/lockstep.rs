@@ -491,7 +491,7 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
 }
 
 /// Steps past the heuristic window that are tested directly before a search is queued.
-const EXTRA: i32 = 4;
+const EXTRA: i32 = 8;
 
 /// The normals of one step, a component at a time.
 type Normals = [Lane<f32>; 3];

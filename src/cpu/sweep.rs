@@ -1,5 +1,9 @@
-//! The CPU sweep (§3.3.2): one call of `sweep_line` per discrete line, in parallel over lines,
-//! shaped like the GPU kernel `shaders/sweep.wgsl` (one invocation per line and sense).
+//! The CPU sweep (§3.3.2): [`Sweeper`] runs one sweep with a [`Walk`]. The default is the
+//! lockstep walk of [`super::lockstep`] (16 lines at a time in SIMD lanes); this module holds the
+//! line-by-line walk it replaced, kept as the baseline it is tested against bit for bit
+//! (`tests/walks.rs`) and timed against (`vicinity bench`): one call of `sweep_line` per
+//! discrete line, in parallel over lines, shaped like the GPU kernel `shaders/sweep.wgsl` (one
+//! invocation per line and sense).
 //!
 //! ## The walk
 //! A line's voxels are numbered p = 0..m in the sense being served. The blocker of u = p is the
