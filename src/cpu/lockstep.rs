@@ -8,21 +8,31 @@
 //! axis's stride: consecutive in memory when it is x. A group of them is walked with one t for all
 //! lanes; each lane keeps its own t range (where its line is inside the grid or crop box).
 //!
+//! Sweeps along x read a copy of ranks and normals with y fastest ([`super::sums`]), so lanes
+//! are adjacent in memory in every sweep. Each group copies its voxels into t-major rows of W
+//! lanes (prefetching the rows ahead: each step lands in a new row or plane, which the hardware
+//! prefetcher does not follow), works on those, and adds its terms back at the end.
+//!
 //! ## Why a range-maximum search instead of the stack
 //! The walk's chain is a per-line stack whose pops depend on the data: it cannot run in lanes.
 //! The same question, "the first v past the heuristic window with ρ(v) ≥ ρ(u), within R steps",
 //! is answered by a sparse table of range maxima over the group's ranks (level j holds the maximum
-//! over 2ʲ consecutive steps, per lane), queried the same way in every lane with gathers:
+//! over 2ʲ consecutive steps, per lane). Per step, for all lanes at once:
 //!
-//! 1. the K window voxels are tested as masks (rank, then the exact integer step test);
-//! 2. lanes the window leaves open check the whole remaining range with two table reads: most
-//!    (a voxel facing open space) end here, unblocked;
-//! 3. the rest find the first blocker by an exponential then binary search over the levels:
-//!    O(log d) reads for a blocker d steps away, whatever R is.
+//! 1. the K window voxels and `EXTRA` (8) more are tested as masks (rank, then within the window
+//!    the exact integer step test): each is one row load, and most blockers lie that near;
+//! 2. lanes still open with a range left within R are queued.
 //!
-//! Both senses are resolved at each step from the one table (a block of 2ʲ steps ending at p is
-//! the block starting at p − 2ʲ + 1), so the table is built once per group and sweep pair. Its
-//! levels stop at ⌊log₂(R − K)⌋, so its size and cost grow with log R only and stay in L2.
+//! Then the group's queue is searched W at a time, each lane taking the next search as soon as
+//! its own ends (searches take 1 to 2·log₂ R reads, so lanes in plain lockstep would mostly wait):
+//! the whole range is checked with two table reads (most that find nothing end there), then
+//! blocks of 2ʲ grow from the near end while they hold only lower ranks and narrow down inside the
+//! first that does not: O(log d) reads for a blocker d steps away. That is the part of the cost
+//! that grows with r (see the README's Performance section).
+//!
+//! Both senses are resolved from the one table (a block of 2ʲ steps ending at p is the block
+//! starting at p − 2ʲ + 1), so it is built once per group and sweep pair. Its levels stop at
+//! ⌊log₂(R − K)⌋. The terms are then formed and added exactly as the line walk adds them.
 
 use rayon::prelude::*;
 
@@ -34,9 +44,10 @@ use crate::field::{SKIP_NORMAL, SKIP_NORMAL_ABOVE};
 use crate::heuristic::quantize;
 use crate::params::Occlusion;
 
-/// Lines walked together by one group (two AVX2 vectors of 32-bit lanes: two independent chains
-/// of gathers in flight).
-pub const LANES: usize = 16;
+/// Lines walked together by one group: four AVX2 registers of 32-bit lanes, so four independent
+/// chains of gathers are in flight (measured 5–15% faster than 16 lanes and than 64 on the 2-core
+/// dev VM, where its table of 32 lanes still fits in L2).
+pub const LANES: usize = 32;
 const W: usize = LANES;
 
 type Lane<T> = [T; W];
@@ -90,7 +101,7 @@ pub fn fits(consts: &SweepConsts) -> bool {
 }
 
 /// Where a sweep's voxels are: the rank and normal arrays, and the linear index of each line
-/// voxel as `base_index[t]` + key_b·strides[0] + key_c·strides[1]. The plain layout is the
+/// voxel as `base_index[t] + key_b·strides[0] + key_c·strides[1]`. The plain layout is the
 /// volume's (x fastest, the tables of [`crate::lines::LineSet`]); for sweeps along x, the
 /// sweeper passes a copy with y fastest, so adjacent lanes are adjacent in memory there too.
 pub struct Layout<'a, R> {
@@ -208,8 +219,11 @@ unsafe fn group_avx2<R: Rank, const CONTIGUOUS: bool>(
     group::<R, Avx2, CONTIGUOUS>(x, g, scratch, target)
 }
 
-/// The W lanes of a group as two registers of eight.
-struct X<S: Simd>([S::R; 2]);
+/// Registers of eight lanes in a group.
+const REGS: usize = W / 8;
+
+/// The W lanes of a group as W / 8 registers of eight.
+struct X<S: Simd>([S::R; REGS]);
 
 impl<S: Simd> Clone for X<S> {
     fn clone(&self) -> Self {
@@ -221,30 +235,34 @@ impl<S: Simd> Copy for X<S> {}
 impl<S: Simd> X<S> {
     #[inline(always)]
     fn splat(v: i32) -> Self {
-        X([S::splat(v); 2])
+        X([S::splat(v); REGS])
     }
     #[inline(always)]
     fn load(a: &Lane<i32>) -> Self {
-        let (lo, hi) = a.split_at(8);
-        X([
-            S::load(lo.try_into().unwrap()),
-            S::load(hi.try_into().unwrap()),
-        ])
+        X(std::array::from_fn(|r| {
+            S::load(a[r * 8..r * 8 + 8].try_into().unwrap())
+        }))
     }
     #[inline(always)]
     fn store(self) -> Lane<i32> {
         let mut out = [0; W];
-        out[..8].copy_from_slice(&S::store(self.0[0]));
-        out[8..].copy_from_slice(&S::store(self.0[1]));
+        for r in 0..REGS {
+            out[r * 8..r * 8 + 8].copy_from_slice(&S::store(self.0[r]));
+        }
         out
     }
     #[inline(always)]
     fn zip(self, o: Self, f: impl Fn(S::R, S::R) -> S::R) -> Self {
-        X([f(self.0[0], o.0[0]), f(self.0[1], o.0[1])])
+        X(std::array::from_fn(|r| f(self.0[r], o.0[r])))
     }
     #[inline(always)]
     fn map(self, f: impl Fn(S::R) -> S::R) -> Self {
-        X([f(self.0[0]), f(self.0[1])])
+        X(std::array::from_fn(|r| f(self.0[r])))
+    }
+    /// One bit per lane.
+    #[inline(always)]
+    fn bits(self) -> u64 {
+        (0..REGS).fold(0, |b, r| b | (S::bits(self.0[r]) as u64) << (8 * r))
     }
     #[inline(always)]
     fn add(self, o: Self) -> Self {
@@ -294,14 +312,13 @@ impl<S: Simd> X<S> {
     }
     #[inline(always)]
     fn select(self, a: Self, b: Self) -> Self {
-        X([
-            S::select(self.0[0], a.0[0], b.0[0]),
-            S::select(self.0[1], a.0[1], b.0[1]),
-        ])
+        X(std::array::from_fn(|r| {
+            S::select(self.0[r], a.0[r], b.0[r])
+        }))
     }
     #[inline(always)]
     fn any(self) -> bool {
-        S::any(S::or(self.0[0], self.0[1]))
+        S::any(self.0[1..].iter().fold(self.0[0], |a, &b| S::or(a, b)))
     }
     #[inline(always)]
     fn gather(table: &[i32], index: Self) -> Self {
@@ -839,7 +856,7 @@ fn window<R: Rank, S: Simd, const REVERSE: bool>(
     };
     let empty = if REVERSE { far.gt(near) } else { near.gt(far) };
     let pending = need.and(blocker.eq(zero)).and_not(empty);
-    let mut bits = S::bits(pending.0[0]) | S::bits(pending.0[1]) << 8;
+    let mut bits = pending.bits();
     if bits != 0 {
         let (near, far, rank) = (near.store(), far.store(), u.rank.store());
         let slot = (t - t0) * W as i32;
@@ -965,7 +982,7 @@ fn search<S: Simd, const REVERSE: bool>(rows: &Rows, queue: &Queue, out: &mut [i
         pos = p.store();
         level = lv.store();
         growing = grow_on.and_not(shrink).store();
-        let mut bits = S::bits(done.0[0]) | S::bits(done.0[1]) << 8;
+        let mut bits = done.bits();
         while bits != 0 {
             let l = bits.trailing_zeros() as usize;
             bits &= bits - 1;
