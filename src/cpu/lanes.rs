@@ -42,14 +42,19 @@ pub(crate) trait Simd: Copy {
 #[derive(Clone, Copy)]
 pub(crate) struct Portable;
 
+/// Portable operations on (a, b), lane by lane.
 macro_rules! lanewise {
-    ($a:expr, $b:expr, |$x:ident, $y:ident| $e:expr) => {{
-        let (a, b) = ($a, $b);
-        std::array::from_fn(|l| {
-            let ($x, $y) = (a[l], b[l]);
-            $e
-        })
-    }};
+    ($($name:ident => |$x:ident, $y:ident| $e:expr),* $(,)?) => {
+        $(
+            #[inline(always)]
+            fn $name(a: Self::R, b: Self::R) -> Self::R {
+                std::array::from_fn(|l| {
+                    let ($x, $y) = (a[l], b[l]);
+                    $e
+                })
+            }
+        )*
+    };
 }
 
 const fn mask(b: bool) -> i32 {
@@ -62,6 +67,19 @@ const fn mask(b: bool) -> i32 {
 
 impl Simd for Portable {
     type R = [i32; 8];
+    lanewise! {
+        add => |x, y| x.wrapping_add(y),
+        sub => |x, y| x.wrapping_sub(y),
+        mul => |x, y| x.wrapping_mul(y),
+        and => |x, y| x & y,
+        or => |x, y| x | y,
+        and_not => |x, y| x & !y,
+        min => |x, y| x.min(y),
+        max => |x, y| x.max(y),
+        gt => |x, y| mask(x > y),
+        eq => |x, y| mask(x == y),
+        ge_unsigned => |x, y| mask(x as u32 >= y as u32),
+    }
     #[inline(always)]
     fn splat(x: i32) -> Self::R {
         [x; 8]
@@ -75,52 +93,8 @@ impl Simd for Portable {
         r
     }
     #[inline(always)]
-    fn add(a: Self::R, b: Self::R) -> Self::R {
-        lanewise!(a, b, |x, y| x.wrapping_add(y))
-    }
-    #[inline(always)]
-    fn sub(a: Self::R, b: Self::R) -> Self::R {
-        lanewise!(a, b, |x, y| x.wrapping_sub(y))
-    }
-    #[inline(always)]
-    fn mul(a: Self::R, b: Self::R) -> Self::R {
-        lanewise!(a, b, |x, y| x.wrapping_mul(y))
-    }
-    #[inline(always)]
-    fn and(a: Self::R, b: Self::R) -> Self::R {
-        lanewise!(a, b, |x, y| x & y)
-    }
-    #[inline(always)]
-    fn or(a: Self::R, b: Self::R) -> Self::R {
-        lanewise!(a, b, |x, y| x | y)
-    }
-    #[inline(always)]
-    fn and_not(a: Self::R, b: Self::R) -> Self::R {
-        lanewise!(a, b, |x, y| x & !y)
-    }
-    #[inline(always)]
-    fn min(a: Self::R, b: Self::R) -> Self::R {
-        lanewise!(a, b, |x, y| x.min(y))
-    }
-    #[inline(always)]
-    fn max(a: Self::R, b: Self::R) -> Self::R {
-        lanewise!(a, b, |x, y| x.max(y))
-    }
-    #[inline(always)]
     fn abs(a: Self::R) -> Self::R {
         a.map(i32::wrapping_abs)
-    }
-    #[inline(always)]
-    fn gt(a: Self::R, b: Self::R) -> Self::R {
-        lanewise!(a, b, |x, y| mask(x > y))
-    }
-    #[inline(always)]
-    fn eq(a: Self::R, b: Self::R) -> Self::R {
-        lanewise!(a, b, |x, y| mask(x == y))
-    }
-    #[inline(always)]
-    fn ge_unsigned(a: Self::R, b: Self::R) -> Self::R {
-        lanewise!(a, b, |x, y| mask(x as u32 >= y as u32))
     }
     #[inline(always)]
     fn select(m: Self::R, a: Self::R, b: Self::R) -> Self::R {
@@ -128,7 +102,7 @@ impl Simd for Portable {
     }
     #[inline(always)]
     fn shl(a: Self::R, n: Self::R) -> Self::R {
-        lanewise!(a, n, |x, y| x << (y as u32 & 31))
+        std::array::from_fn(|l| a[l] << (n[l] as u32 & 31))
     }
     #[inline(always)]
     fn any(m: Self::R) -> bool {
@@ -171,11 +145,35 @@ mod avx2 {
     #[derive(Clone, Copy)]
     pub(crate) struct Avx2;
 
+    /// Operations that are one intrinsic of (a, b).
+    macro_rules! binary {
+        ($($name:ident => $intrinsic:ident),* $(,)?) => {
+            $(
+                #[inline(always)]
+                fn $name(a: Self::R, b: Self::R) -> Self::R {
+                    // SAFETY: see below.
+                    unsafe { $intrinsic(a, b) }
+                }
+            )*
+        };
+    }
+
     // SAFETY (every block below): AVX2 is present, because these methods only run inside
     // functions compiled with `target_feature(enable = "avx2")` after run-time detection (see
     // the module docs); the loads and stores touch exactly the 8 lanes of the arrays passed.
     impl Simd for Avx2 {
         type R = __m256i;
+        binary! {
+            add => _mm256_add_epi32,
+            sub => _mm256_sub_epi32,
+            mul => _mm256_mullo_epi32,
+            and => _mm256_and_si256,
+            or => _mm256_or_si256,
+            min => _mm256_min_epi32,
+            max => _mm256_max_epi32,
+            gt => _mm256_cmpgt_epi32,
+            eq => _mm256_cmpeq_epi32,
+        }
         #[inline(always)]
         fn splat(x: i32) -> Self::R {
             unsafe { _mm256_set1_epi32(x) }
@@ -191,48 +189,12 @@ mod avx2 {
             out
         }
         #[inline(always)]
-        fn add(a: Self::R, b: Self::R) -> Self::R {
-            unsafe { _mm256_add_epi32(a, b) }
-        }
-        #[inline(always)]
-        fn sub(a: Self::R, b: Self::R) -> Self::R {
-            unsafe { _mm256_sub_epi32(a, b) }
-        }
-        #[inline(always)]
-        fn mul(a: Self::R, b: Self::R) -> Self::R {
-            unsafe { _mm256_mullo_epi32(a, b) }
-        }
-        #[inline(always)]
-        fn and(a: Self::R, b: Self::R) -> Self::R {
-            unsafe { _mm256_and_si256(a, b) }
-        }
-        #[inline(always)]
-        fn or(a: Self::R, b: Self::R) -> Self::R {
-            unsafe { _mm256_or_si256(a, b) }
-        }
-        #[inline(always)]
         fn and_not(a: Self::R, b: Self::R) -> Self::R {
             unsafe { _mm256_andnot_si256(b, a) }
         }
         #[inline(always)]
-        fn min(a: Self::R, b: Self::R) -> Self::R {
-            unsafe { _mm256_min_epi32(a, b) }
-        }
-        #[inline(always)]
-        fn max(a: Self::R, b: Self::R) -> Self::R {
-            unsafe { _mm256_max_epi32(a, b) }
-        }
-        #[inline(always)]
         fn abs(a: Self::R) -> Self::R {
             unsafe { _mm256_abs_epi32(a) }
-        }
-        #[inline(always)]
-        fn gt(a: Self::R, b: Self::R) -> Self::R {
-            unsafe { _mm256_cmpgt_epi32(a, b) }
-        }
-        #[inline(always)]
-        fn eq(a: Self::R, b: Self::R) -> Self::R {
-            unsafe { _mm256_cmpeq_epi32(a, b) }
         }
         #[inline(always)]
         fn ge_unsigned(a: Self::R, b: Self::R) -> Self::R {

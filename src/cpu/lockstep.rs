@@ -219,6 +219,20 @@ unsafe fn group_avx2<R: Rank, const CONTIGUOUS: bool>(
     group::<R, Avx2, CONTIGUOUS>(x, g, scratch, target)
 }
 
+/// Two-operand lane operations of [`X`], each applying one [`Simd`] operation register by
+/// register.
+macro_rules! lane_ops {
+    ($($(#[$doc:meta])* $name:ident => $op:path),* $(,)?) => {
+        $(
+            $(#[$doc])*
+            #[inline(always)]
+            fn $name(self, o: Self) -> Self {
+                self.zip(o, $op)
+            }
+        )*
+    };
+}
+
 /// Registers of eight lanes in a group.
 const REGS: usize = W / 8;
 
@@ -264,51 +278,23 @@ impl<S: Simd> X<S> {
     fn bits(self) -> u64 {
         (0..REGS).fold(0, |b, r| b | (S::bits(self.0[r]) as u64) << (8 * r))
     }
-    #[inline(always)]
-    fn add(self, o: Self) -> Self {
-        self.zip(o, S::add)
-    }
-    #[inline(always)]
-    fn sub(self, o: Self) -> Self {
-        self.zip(o, S::sub)
-    }
-    #[inline(always)]
-    fn mul(self, o: Self) -> Self {
-        self.zip(o, S::mul)
-    }
-    #[inline(always)]
-    fn and(self, o: Self) -> Self {
-        self.zip(o, S::and)
-    }
-    /// self & !o.
-    #[inline(always)]
-    fn and_not(self, o: Self) -> Self {
-        self.zip(o, S::and_not)
+    lane_ops! {
+        add => S::add,
+        sub => S::sub,
+        mul => S::mul,
+        and => S::and,
+        /// self & !o.
+        and_not => S::and_not,
+        min => S::min,
+        max => S::max,
+        gt => S::gt,
+        eq => S::eq,
+        /// Lanes where self ≥ o as ranks (unsigned).
+        ge_rank => S::ge_unsigned,
     }
     #[inline(always)]
     fn not(self) -> Self {
         X::splat(-1).and_not(self)
-    }
-    #[inline(always)]
-    fn min(self, o: Self) -> Self {
-        self.zip(o, S::min)
-    }
-    #[inline(always)]
-    fn max(self, o: Self) -> Self {
-        self.zip(o, S::max)
-    }
-    #[inline(always)]
-    fn gt(self, o: Self) -> Self {
-        self.zip(o, S::gt)
-    }
-    #[inline(always)]
-    fn eq(self, o: Self) -> Self {
-        self.zip(o, S::eq)
-    }
-    /// Lanes where self ≥ o as ranks (unsigned).
-    #[inline(always)]
-    fn ge_rank(self, o: Self) -> Self {
-        self.zip(o, S::ge_unsigned)
     }
     #[inline(always)]
     fn select(self, a: Self, b: Self) -> Self {
@@ -885,80 +871,29 @@ fn search<S: Simd, const REVERSE: bool>(rows: &Rows, queue: &Queue, out: &mut [i
     }
     let table = rows.table;
     let plane = (rows.n_t * W) as i32;
-    let at = |level: i32, p: i32, lane: i32| (level * plane + p * W as i32 + lane) as usize;
-    // Lane state: the search's position (the first step not yet known to be lower), its far end,
-    // rank, slot, block level and whether its blocks still grow; `live` marks lanes in use.
-    let mut pos = [0i32; W];
-    let mut far = [0i32; W];
-    let mut rank = [0i32; W];
-    let mut slot = [0i32; W];
-    let mut level = [0i32; W];
-    let mut growing = [0i32; W];
-    let mut live = [0i32; W];
+    let mut lanes = Searches::default();
     let mut next = 0;
-    // Takes queued searches into lane l until one needs the walk (or none is left).
-    let take = |l: usize,
-                next: &mut usize,
-                pos: &mut Lane<i32>,
-                far: &mut Lane<i32>,
-                rank: &mut Lane<i32>,
-                slot: &mut Lane<i32>,
-                level: &mut Lane<i32>,
-                growing: &mut Lane<i32>,
-                live: &mut Lane<i32>| {
-        while *next < queue.slot.len() {
-            let i = *next;
-            *next += 1;
-            let (a, b, s) = (queue.near[i], queue.far[i], queue.slot[i]);
-            let lane = s % W as i32;
-            let (lo, hi) = if REVERSE { (b, a) } else { (a, b) };
-            let j = (hi - lo + 1).ilog2() as i32;
-            let m =
-                (table[at(j, lo, lane)] as u32).max(table[at(j, hi - (1 << j) + 1, lane)] as u32);
-            if m >= queue.rank[i] as u32 {
-                pos[l] = a;
-                far[l] = b;
-                rank[l] = queue.rank[i];
-                slot[l] = s;
-                level[l] = 0;
-                growing[l] = -1;
-                live[l] = -1;
-                return;
-            }
-        }
-        live[l] = 0;
-    };
     for l in 0..W {
-        take(
-            l,
-            &mut next,
-            &mut pos,
-            &mut far,
-            &mut rank,
-            &mut slot,
-            &mut level,
-            &mut growing,
-            &mut live,
-        );
+        lanes.take::<REVERSE>(l, queue, &mut next, table, plane);
     }
     let one = X::<S>::splat(1);
     let zero = X::<S>::splat(0);
     let width = X::<S>::splat(W as i32);
     let planes = X::<S>::splat(plane);
-    let mask15 = X::<S>::splat(W as i32 - 1);
+    let lane_bits = X::<S>::splat(W as i32 - 1);
     loop {
-        let active = X::<S>::load(&live);
+        let active = X::<S>::load(&lanes.live);
         if !active.any() {
             break;
         }
         let (p, f, u, lv, grow_on) = (
-            X::<S>::load(&pos),
-            X::<S>::load(&far),
-            X::<S>::load(&rank),
-            X::<S>::load(&level),
-            X::<S>::load(&growing),
+            X::<S>::load(&lanes.pos),
+            X::<S>::load(&lanes.far),
+            X::<S>::load(&lanes.rank),
+            X::<S>::load(&lanes.level),
+            X::<S>::load(&lanes.growing),
         );
-        let lane = X::<S>::load(&slot).and(mask15);
+        let lane = X::<S>::load(&lanes.slot).and(lane_bits);
         let size = one.zip(lv, S::shl);
         let (block, inside) = if REVERSE {
             let block = p.sub(size).add(one);
@@ -979,26 +914,80 @@ fn search<S: Simd, const REVERSE: bool>(rows: &Rows, queue: &Queue, out: &mut [i
             lv.add(one).min(X::splat(top)),
             shrink.and_not(done).select(lv.sub(one), lv),
         );
-        pos = p.store();
-        level = lv.store();
-        growing = grow_on.and_not(shrink).store();
+        lanes.pos = p.store();
+        lanes.level = lv.store();
+        lanes.growing = grow_on.and_not(shrink).store();
         let mut bits = done.bits();
         while bits != 0 {
             let l = bits.trailing_zeros() as usize;
             bits &= bits - 1;
-            let t = slot[l] / W as i32;
-            out[slot[l] as usize] = (pos[l] - t).abs();
-            take(
-                l,
-                &mut next,
-                &mut pos,
-                &mut far,
-                &mut rank,
-                &mut slot,
-                &mut level,
-                &mut growing,
-                &mut live,
-            );
+            let slot = lanes.slot[l];
+            out[slot as usize] = (lanes.pos[l] - slot / W as i32).abs();
+            lanes.take::<REVERSE>(l, queue, &mut next, table, plane);
         }
+    }
+}
+
+/// The searches in the lanes of [`search`]: each one's position (the first step not yet known
+/// to be lower), far end, rank, slot, block level and whether its blocks still grow; `live`
+/// marks the lanes in use.
+struct Searches {
+    pos: Lane<i32>,
+    far: Lane<i32>,
+    rank: Lane<i32>,
+    slot: Lane<i32>,
+    level: Lane<i32>,
+    growing: Lane<i32>,
+    live: Lane<i32>,
+}
+
+impl Default for Searches {
+    fn default() -> Self {
+        Searches {
+            pos: [0; W],
+            far: [0; W],
+            rank: [0; W],
+            slot: [0; W],
+            level: [0; W],
+            growing: [0; W],
+            live: [0; W],
+        }
+    }
+}
+
+impl Searches {
+    /// Takes queued searches (from `next` on) into lane l until one has a blocker to find (the
+    /// others end at the check of their whole range), or none is left.
+    #[inline(always)]
+    fn take<const REVERSE: bool>(
+        &mut self,
+        l: usize,
+        queue: &Queue,
+        next: &mut usize,
+        table: &[i32],
+        plane: i32,
+    ) {
+        let at = |level: i32, p: i32, lane: i32| (level * plane + p * W as i32 + lane) as usize;
+        while *next < queue.slot.len() {
+            let i = *next;
+            *next += 1;
+            let (a, b, s) = (queue.near[i], queue.far[i], queue.slot[i]);
+            let lane = s % W as i32;
+            let (lo, hi) = if REVERSE { (b, a) } else { (a, b) };
+            let j = (hi - lo + 1).ilog2() as i32;
+            let m =
+                (table[at(j, lo, lane)] as u32).max(table[at(j, hi - (1 << j) + 1, lane)] as u32);
+            if m >= queue.rank[i] as u32 {
+                self.pos[l] = a;
+                self.far[l] = b;
+                self.rank[l] = queue.rank[i];
+                self.slot[l] = s;
+                self.level[l] = 0;
+                self.growing[l] = -1;
+                self.live[l] = -1;
+                return;
+            }
+        }
+        self.live[l] = 0;
     }
 }
