@@ -1,5 +1,5 @@
 //! The CPU sweep (§3.3.2): [`Sweeper`] runs one sweep with a [`Walk`]. The default is the
-//! lockstep walk of [`super::lockstep`] (16 lines at a time in SIMD lanes); this module holds the
+//! lockstep walk of [`super::lockstep`] (32 lines at a time in SIMD lanes); this module holds the
 //! line-by-line walk it replaced, kept as the baseline it is tested against bit for bit
 //! (`tests/walks.rs`) and timed against (`vicinity bench`): one call of `sweep_line` per
 //! discrete line, in parallel over lines, shaped like the GPU kernel `shaders/sweep.wgsl` (one
