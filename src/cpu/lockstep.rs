@@ -136,12 +136,6 @@ pub fn sweep<R: Rank>(consts: &SweepConsts, layout: Layout<R>, accum: &mut [Accu
     );
 }
 
-/// Bytes of scratch each worker thread holds for a sweep of these lines (the range-max table).
-pub fn scratch_bytes(consts: &SweepConsts) -> usize {
-    let x = Levels::new(consts);
-    (x.levels + 1) * consts.lines.base_index.len() * W * 4
-}
-
 /// The reach, window and table depth of one sweep, in steps.
 struct Levels {
     /// R, capped at the line length (nothing further is ever read).

@@ -109,11 +109,6 @@ impl YFirst {
             normals: copy(&field.normals, d),
         }
     }
-
-    /// Bytes it takes for a field of `voxels` voxels with ranks of `rank` bytes.
-    pub fn bytes(voxels: usize, rank: usize) -> u64 {
-        voxels as u64 * (rank as u64 + 12)
-    }
 }
 
 #[cfg(test)]
