@@ -294,13 +294,3 @@ fn element_header(b: &[u8], at: usize, explicit: bool, big: bool) -> Option<Elem
         body: at + 12,
     })
 }
-
-#[cfg(test)]
-mod scratch {
-    #[test]
-    fn fz() {
-        let b = std::fs::read("/tmp/fz/slice").unwrap();
-        let r = super::check_lengths(std::path::Path::new("x"), &b, b.len());
-        eprintln!("RESULT {r:?}");
-    }
-}
