@@ -4,8 +4,10 @@
 //! algorithm; masks are lanes of all ones (true) or zeros (false), as AVX2 compares give them.
 //!
 //! The AVX2 methods are `#[inline(always)]` and only ever run inside a function compiled with
-//! `#[target_feature(enable = "avx2")]` (see `lockstep::group_avx2`), so their intrinsics inline
-//! into AVX2 code. That is the invariant their `unsafe` blocks rely on.
+//! `#[target_feature(enable = "avx2")]` or with AVX2 and AVX-512 (see `lockstep::group_avx2` and
+//! `lockstep::group_avx512`), so their intrinsics inline into AVX2 code. That is the invariant
+//! their `unsafe` blocks rely on. Compiled for AVX-512, the same intrinsics get 32 registers and
+//! mask compares; no separate 512-bit implementation is needed for that.
 
 /// Operations on eight 32-bit lanes, held in `Self::R`.
 pub(crate) trait Simd: Copy {

@@ -20,7 +20,8 @@
 //! over 2ʲ consecutive steps, per lane). Per step, for all lanes at once:
 //!
 //! 1. the K window voxels and `EXTRA` (8) more are tested as masks (rank, then within the window
-//!    the exact integer step test): each is one row load, and most blockers lie that near;
+//!    the exact integer step test), nearest first, until every lane has its blocker: each is one
+//!    row load, and most blockers lie that near;
 //! 2. lanes still open with a range left within R are queued.
 //!
 //! Then the group's queue is searched W at a time, each lane taking the next search as soon as
@@ -59,16 +60,18 @@ pub enum Isa {
     Portable,
     /// x86-64 AVX2: the same code compiled for AVX2, with hardware gathers for the table reads.
     Avx2,
+    /// x86-64 AVX-512 (F, VL, BW, DQ): the AVX2 code compiled with AVX-512's 32 registers and
+    /// mask compares.
+    Avx512,
 }
 
 impl Isa {
     /// The fastest instruction set this CPU has (detected at run time).
     pub fn detect() -> Isa {
-        if Isa::Avx2.is_supported() {
-            Isa::Avx2
-        } else {
-            Isa::Portable
-        }
+        [Isa::Avx512, Isa::Avx2]
+            .into_iter()
+            .find(|isa| isa.is_supported())
+            .unwrap_or(Isa::Portable)
     }
 
     /// Whether this CPU can run it.
@@ -77,8 +80,16 @@ impl Isa {
             Isa::Portable => true,
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => {
+                Isa::Avx2.is_supported()
+                    && std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("avx512vl")
+                    && std::arch::is_x86_feature_detected!("avx512bw")
+                    && std::arch::is_x86_feature_detected!("avx512dq")
+            }
             #[cfg(not(target_arch = "x86_64"))]
-            Isa::Avx2 => false,
+            Isa::Avx2 | Isa::Avx512 => false,
         }
     }
 
@@ -86,6 +97,7 @@ impl Isa {
         match self {
             Isa::Portable => "portable",
             Isa::Avx2 => "avx2",
+            Isa::Avx512 => "avx512",
         }
     }
 }
@@ -124,6 +136,12 @@ pub fn sweep<R: Rank>(consts: &SweepConsts, layout: Layout<R>, accum: &mut [Accu
     (0..groups).into_par_iter().with_min_len(4).for_each_init(
         Scratch::default,
         |scratch, g| match (isa, contiguous) {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: AVX-512 F/VL/BW/DQ were detected above (`is_supported`).
+            (Isa::Avx512, true) => unsafe { group_avx512::<R, true>(&x, g, scratch, &target) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as above.
+            (Isa::Avx512, false) => unsafe { group_avx512::<R, false>(&x, g, scratch, &target) },
             #[cfg(target_arch = "x86_64")]
             // SAFETY: AVX2 was detected above (`is_supported`).
             (Isa::Avx2, true) => unsafe { group_avx2::<R, true>(&x, g, scratch, &target) },
@@ -205,6 +223,25 @@ impl<'a, R: Rank> Ctx<'a, R> {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn group_avx2<R: Rank, const CONTIGUOUS: bool>(
+    x: &Ctx<R>,
+    g: usize,
+    scratch: &mut Scratch,
+    target: &SharedAccum,
+) {
+    group::<R, Avx2, CONTIGUOUS>(x, g, scratch, target)
+}
+
+/// [`group`] with the AVX2 lane operations, compiled for AVX-512 (F, VL, BW, DQ): the same
+/// 256-bit operations, but with 32 vector registers instead of 16 (the four registers of each
+/// W-lane value no longer spill in the window and search loops), mask registers for the compares
+/// and one-instruction unsigned compares. Measured about 20% faster than [`group_avx2`] on the
+/// dev VM (README, Performance).
+///
+/// # Safety
+/// The CPU must support AVX-512 F, VL, BW and DQ.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512vl,avx512bw,avx512dq")]
+unsafe fn group_avx512<R: Rank, const CONTIGUOUS: bool>(
     x: &Ctx<R>,
     g: usize,
     scratch: &mut Scratch,
@@ -794,10 +831,13 @@ fn window<R: Rank, S: Simd, const REVERSE: bool>(
     // most blockers past the window lie just past it, so fewer searches are queued.
     let direct = (lag + EXTRA).min(reach).max(window);
     let mut blocker = zero;
-    for k in (1..=direct).rev() {
+    // Nearest first: a lane's blocker is its first hit, and the walk ends once no lane needing
+    // this sense is still open inside its line.
+    let mut open = need;
+    for k in 1..=direct {
         let v = if REVERSE { t - k } else { t + k };
         if v < t0 || v - t0 >= n_t {
-            continue;
+            break;
         }
         let vv = X::splat(v);
         let inside = if REVERSE {
@@ -822,7 +862,12 @@ fn window<R: Rank, S: Simd, const REVERSE: bool>(
             let excused = u.tested.and_not(dot.map(S::abs).gt(X::splat(x.tangent)));
             hit = hit.and_not(excused);
         }
-        blocker = hit.select(X::splat(k), blocker);
+        let first = hit.and(open);
+        blocker = first.select(X::splat(k), blocker);
+        open = open.and(inside).and_not(first);
+        if !open.any() {
+            break;
+        }
     }
     // The range past those, from its near end to its far end, relative to t0.
     let first = lag.max(direct) + 1;

@@ -61,6 +61,7 @@ impl Walk {
             Walk::Scalar,
             Walk::Lockstep(Isa::Portable),
             Walk::Lockstep(Isa::Avx2),
+            Walk::Lockstep(Isa::Avx512),
         ]
         .into_iter()
         .filter(|w| match w {
@@ -83,14 +84,16 @@ impl std::fmt::Display for Walk {
 impl std::str::FromStr for Walk {
     type Err = crate::error::Error;
 
-    /// The names [`Walk`]'s `Display` writes: `scalar`, `lockstep-portable`, `lockstep-avx2`.
+    /// The names [`Walk`]'s `Display` writes: `scalar`, `lockstep-portable`, `lockstep-avx2`,
+    /// `lockstep-avx512`.
     fn from_str(s: &str) -> crate::error::Result<Walk> {
         match s {
             "scalar" => Ok(Walk::Scalar),
             "lockstep-portable" => Ok(Walk::Lockstep(Isa::Portable)),
             "lockstep-avx2" => Ok(Walk::Lockstep(Isa::Avx2)),
+            "lockstep-avx512" => Ok(Walk::Lockstep(Isa::Avx512)),
             _ => Err(crate::error::Error::InvalidParameter(format!(
-                "unknown CPU walk {s:?}: expected scalar, lockstep-portable or lockstep-avx2"
+                "unknown CPU walk {s:?}: expected scalar, lockstep-portable, lockstep-avx2 or lockstep-avx512"
             ))),
         }
     }
