@@ -38,21 +38,33 @@ pub struct LineSet {
     pub strides: [i64; 2],
 }
 
+/// ω in index space: one unit of ω moves δ_a = ω_a / s_a voxels along axis a.
+fn index_delta(omega: DVec3, spacing: [f64; 3]) -> [f64; 3] {
+    [
+        omega.x / spacing[0],
+        omega.y / spacing[1],
+        omega.z / spacing[2],
+    ]
+}
+
+/// The dominant axis of the lines of direction `omega` (either sense) on a grid of `spacing`:
+/// the largest |δ| in index space, ties to the lower axis.
+pub fn dominant_axis(omega: DVec3, spacing: [f64; 3]) -> usize {
+    let delta = index_delta(omega, spacing);
+    let mut axis = 0;
+    for b in 1..3 {
+        if delta[b].abs() > delta[axis].abs() {
+            axis = b;
+        }
+    }
+    axis
+}
+
 impl LineSet {
     /// Builds the line tables for direction `omega` (either sense of the pair) on a grid.
     pub fn new(omega: DVec3, dims: [usize; 3], spacing: [f64; 3]) -> LineSet {
-        let delta = [
-            omega.x / spacing[0],
-            omega.y / spacing[1],
-            omega.z / spacing[2],
-        ];
-        // Dominant axis: largest |δ|, ties to the lower axis.
-        let mut axis = 0;
-        for b in 1..3 {
-            if delta[b].abs() > delta[axis].abs() {
-                axis = b;
-            }
-        }
+        let delta = index_delta(omega, spacing);
+        let axis = dominant_axis(omega, spacing);
         let omega = if delta[axis] < 0.0 { -omega } else { omega };
         let delta = delta.map(|d| if delta[axis] < 0.0 { -d } else { d });
         let others = match axis {

@@ -23,10 +23,22 @@ pub fn light(
 ) -> Vec<f32> {
     let sweeper = sweep::Sweeper::new(field, resolved);
     let mut sums = sums::Sums::new(field.dims);
-    let total = directions.pairs().len();
-    for (i, &w) in directions.pairs().iter().enumerate() {
+    let pairs = sweep_order(directions.pairs(), field);
+    let total = pairs.len();
+    for (i, &w) in pairs.iter().enumerate() {
         sweeper.sweep(w, &mut sums);
         progress(i + 1, total);
     }
     finalize::finalize(&sums.into_plain())
+}
+
+/// The order the CPU sweeps `pairs` in: those along x first, then the others, each in the
+/// direction set's order. Sweeps along x add into the sums held y-first ([`sums::Order`]); grouped
+/// so, the sums change order once, not at about one pair in five (each change is a pass over all
+/// of them: 24 ms on cthead). Every walk sums in this order, so they stay bit-identical; the
+/// order changes only the f64 rounding of the sums (about 1e-16 relative).
+pub fn sweep_order(pairs: &[glam::DVec3], field: &Field) -> Vec<glam::DVec3> {
+    let mut order = pairs.to_vec();
+    order.sort_by_key(|&w| crate::lines::dominant_axis(w, field.spacing) != 0);
+    order
 }

@@ -33,8 +33,15 @@ pub struct Sums {
 impl Sums {
     /// Zero sums for a grid of `dims`.
     pub fn new(dims: [usize; 3]) -> Sums {
+        // Written, not allocated zeroed: zeroed pages are mapped to the shared zero page when
+        // first read, and the first write to each then costs a fault and a TLB shootdown on
+        // every core: making cthead's sums and moving them to y-first order took 395 ms so, and
+        // 72 ms written (dev VM).
+        let n = dims.iter().product();
+        let mut data = Vec::with_capacity(n);
+        data.resize(n, [0.0; 2]);
         Sums {
-            data: vec![[0.0; 2]; dims.iter().product()],
+            data,
             dims,
             order: Order::Plain,
         }
