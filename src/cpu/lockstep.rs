@@ -426,20 +426,39 @@ pub(crate) struct Scratch {
 
 /// Searches still to run: for each, the range [near, far] past the window (relative steps, in
 /// the order the sense walks), the voxel's rank and its place t·W + lane in the group.
+/// The entries are sized once per group for every voxel (`reset`), so a push is one store.
 #[derive(Default)]
 struct Queue {
-    near: Vec<i32>,
-    far: Vec<i32>,
-    rank: Vec<i32>,
-    slot: Vec<i32>,
+    entries: Vec<Search>,
+    len: usize,
+}
+
+/// One queued search: near, far, rank, slot.
+#[derive(Clone, Copy, Default)]
+struct Search {
+    near: i32,
+    far: i32,
+    rank: i32,
+    slot: i32,
 }
 
 impl Queue {
-    fn clear(&mut self) {
-        self.near.clear();
-        self.far.clear();
-        self.rank.clear();
-        self.slot.clear();
+    /// Empties the queue and makes room for a search per voxel of a group of `voxels`.
+    fn reset(&mut self, voxels: usize) {
+        if self.entries.len() < voxels {
+            self.entries.resize(voxels, Search::default());
+        }
+        self.len = 0;
+    }
+
+    #[inline(always)]
+    fn push(&mut self, search: Search) {
+        self.entries[self.len] = search;
+        self.len += 1;
+    }
+
+    fn searches(&self) -> &[Search] {
+        &self.entries[..self.len]
     }
 }
 
@@ -487,7 +506,7 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
         start: X::load(&lanes.start),
         end: X::load(&lanes.end),
     };
-    queues.iter_mut().for_each(Queue::clear);
+    queues.iter_mut().for_each(|q| q.reset(voxels));
     let [forward, reverse] = blockers;
     for t in lanes.any[0]..lanes.any[1] {
         let r = (t - lanes.any[0]) as usize * W;
@@ -888,10 +907,12 @@ fn window<R: Rank, S: Simd, const REVERSE: bool>(
         while bits != 0 {
             let l = bits.trailing_zeros() as usize;
             bits &= bits - 1;
-            queue.near.push(near[l] - t0);
-            queue.far.push(far[l] - t0);
-            queue.rank.push(rank[l]);
-            queue.slot.push(slot + l as i32);
+            queue.push(Search {
+                near: near[l] - t0,
+                far: far[l] - t0,
+                rank: rank[l],
+                slot: slot + l as i32,
+            });
         }
     }
     blocker.store()
@@ -905,7 +926,8 @@ fn window<R: Rank, S: Simd, const REVERSE: bool>(
 /// each blocker into `out` at its slot (slots of searches that find none keep their 0).
 #[inline(always)]
 fn search<S: Simd, const REVERSE: bool>(rows: &Rows, queue: &Queue, out: &mut [i32], top: i32) {
-    if queue.slot.is_empty() {
+    let queue = queue.searches();
+    if queue.is_empty() {
         return;
     }
     let table = rows.table;
@@ -1001,25 +1023,29 @@ impl Searches {
     fn take<const REVERSE: bool>(
         &mut self,
         l: usize,
-        queue: &Queue,
+        queue: &[Search],
         next: &mut usize,
         table: &[i32],
         plane: i32,
     ) {
         let at = |level: i32, p: i32, lane: i32| (level * plane + p * W as i32 + lane) as usize;
-        while *next < queue.slot.len() {
-            let i = *next;
+        while let Some(&Search {
+            near: a,
+            far: b,
+            rank,
+            slot: s,
+        }) = queue.get(*next)
+        {
             *next += 1;
-            let (a, b, s) = (queue.near[i], queue.far[i], queue.slot[i]);
             let lane = s % W as i32;
             let (lo, hi) = if REVERSE { (b, a) } else { (a, b) };
             let j = (hi - lo + 1).ilog2() as i32;
             let m =
                 (table[at(j, lo, lane)] as u32).max(table[at(j, hi - (1 << j) + 1, lane)] as u32);
-            if m >= queue.rank[i] as u32 {
+            if m >= rank as u32 {
                 self.pos[l] = a;
                 self.far[l] = b;
-                self.rank[l] = queue.rank[i];
+                self.rank[l] = rank;
                 self.slot[l] = s;
                 self.level[l] = 0;
                 self.growing[l] = -1;
