@@ -58,8 +58,10 @@ pub fn seconds_per_sweep_with(
     for w in [DVec3::X, DVec3::Y, DVec3::Z, pairs[0]] {
         sweeper.sweep(w, &mut sums);
     }
+    // In the order a run sweeps them: the sums change order once per list, as once per run.
+    let pairs = crate::cpu::sweep_order(pairs, field);
     let start = Instant::now();
-    for &w in pairs {
+    for &w in &pairs {
         sweeper.sweep(w, &mut sums);
     }
     Ok(start.elapsed().as_secs_f64() / pairs.len() as f64)

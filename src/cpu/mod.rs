@@ -42,3 +42,23 @@ pub fn sweep_order(pairs: &[glam::DVec3], field: &Field) -> Vec<glam::DVec3> {
     order.sort_by_key(|&w| crate::lines::dominant_axis(w, field.spacing) != 0);
     order
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lines::LineSet;
+
+    #[test]
+    fn sweeps_along_x_come_first_each_group_in_the_sets_order() {
+        let directions = DirectionSet::icosphere(642).unwrap();
+        // Anisotropic, so the dominant axis in index space differs from the physical one.
+        let mut volume = crate::synthetic::phantom(8);
+        volume.geometry.spacing = [0.5, 1.0, 2.0];
+        let field = Field::new(&volume).unwrap();
+        let order = sweep_order(directions.pairs(), &field);
+        let along_x = |w: &glam::DVec3| LineSet::new(*w, field.dims, field.spacing).axis == 0;
+        let (x, rest): (Vec<_>, Vec<_>) = directions.pairs().iter().partition(|w| along_x(w));
+        assert!(!x.is_empty() && !rest.is_empty());
+        assert_eq!(order, [x, rest].concat());
+    }
+}
