@@ -1,20 +1,32 @@
-//! Eight 32-bit lanes, the width of one AVX2 register: the few operations the lockstep sweep
-//! needs, written once for any target (`Portable`, plain arrays the compiler may vectorise) and
-//! once with AVX2 intrinsics (`Avx2`). The sweep is generic over them, so both run the same
-//! algorithm; masks are lanes of all ones (true) or zeros (false), as AVX2 compares give them.
+//! Registers of 32-bit lanes and the few operations the lockstep sweep needs, written three
+//! times: for any target (`Portable`, arrays of eight the compiler may vectorise), with AVX2
+//! intrinsics (`Avx2`, eight lanes) and with AVX-512 intrinsics (`Avx512`, sixteen). The sweep is
+//! generic over them, so all run the same algorithm on a group of [`GROUP`] lanes (four registers
+//! of eight or two of sixteen); masks are lanes of all ones (true) or zeros (false), as AVX2
+//! compares give them.
 //!
-//! The AVX2 methods are `#[inline(always)]` and only ever run inside a function compiled with
-//! `#[target_feature(enable = "avx2")]` or with AVX2 and AVX-512 (see `lockstep::group_avx2` and
-//! `lockstep::group_avx512`), so their intrinsics inline into AVX2 code. That is the invariant
-//! their `unsafe` blocks rely on. Compiled for AVX-512, the same intrinsics get 32 registers and
-//! mask compares; no separate 512-bit implementation is needed for that.
+//! The intrinsic methods are `#[inline(always)]` and only ever run inside a function compiled
+//! with the matching `#[target_feature]` after run-time detection (see `lockstep::group_avx2`
+//! and `lockstep::group_avx512`), so their intrinsics inline into that code. That is the
+//! invariant their `unsafe` blocks rely on.
 
-/// Operations on eight 32-bit lanes, held in `Self::R`.
+/// Lanes of a lockstep group: the registers of [`Simd::Regs`] hold this many together.
+pub(crate) const GROUP: usize = 32;
+
+/// Operations on [`Simd::LANES`] 32-bit lanes, held in `Self::R`.
 pub(crate) trait Simd: Copy {
     type R: Copy;
+    /// Lanes per register.
+    const LANES: usize;
+    /// The registers of one group of [`GROUP`] lanes.
+    type Regs: Copy + AsRef<[Self::R]>;
+    /// The registers of a group, register r being `f(r)`.
+    fn regs(f: impl FnMut(usize) -> Self::R) -> Self::Regs;
     fn splat(x: i32) -> Self::R;
-    fn load(a: &[i32; 8]) -> Self::R;
-    fn store(r: Self::R) -> [i32; 8];
+    /// The first [`Simd::LANES`] values of `a`.
+    fn load(a: &[i32]) -> Self::R;
+    /// Into the first [`Simd::LANES`] values of `out`.
+    fn store(r: Self::R, out: &mut [i32]);
     fn add(a: Self::R, b: Self::R) -> Self::R;
     fn sub(a: Self::R, b: Self::R) -> Self::R;
     fn mul(a: Self::R, b: Self::R) -> Self::R;
@@ -69,6 +81,12 @@ const fn mask(b: bool) -> i32 {
 
 impl Simd for Portable {
     type R = [i32; 8];
+    const LANES: usize = 8;
+    type Regs = [Self::R; GROUP / 8];
+    #[inline(always)]
+    fn regs(f: impl FnMut(usize) -> Self::R) -> Self::Regs {
+        std::array::from_fn(f)
+    }
     lanewise! {
         add => |x, y| x.wrapping_add(y),
         sub => |x, y| x.wrapping_sub(y),
@@ -87,12 +105,12 @@ impl Simd for Portable {
         [x; 8]
     }
     #[inline(always)]
-    fn load(a: &[i32; 8]) -> Self::R {
-        *a
+    fn load(a: &[i32]) -> Self::R {
+        a[..8].try_into().unwrap()
     }
     #[inline(always)]
-    fn store(r: Self::R) -> [i32; 8] {
-        r
+    fn store(r: Self::R, out: &mut [i32]) {
+        out[..8].copy_from_slice(&r);
     }
     #[inline(always)]
     fn abs(a: Self::R) -> Self::R {
@@ -142,7 +160,7 @@ pub(crate) use avx2::Avx2;
 mod avx2 {
     use std::arch::x86_64::*;
 
-    use super::Simd;
+    use super::{Simd, GROUP};
 
     #[derive(Clone, Copy)]
     pub(crate) struct Avx2;
@@ -165,6 +183,12 @@ mod avx2 {
     // the module docs); the loads and stores touch exactly the 8 lanes of the arrays passed.
     impl Simd for Avx2 {
         type R = __m256i;
+        const LANES: usize = 8;
+        type Regs = [Self::R; GROUP / 8];
+        #[inline(always)]
+        fn regs(f: impl FnMut(usize) -> Self::R) -> Self::Regs {
+            std::array::from_fn(f)
+        }
         binary! {
             add => _mm256_add_epi32,
             sub => _mm256_sub_epi32,
@@ -181,14 +205,14 @@ mod avx2 {
             unsafe { _mm256_set1_epi32(x) }
         }
         #[inline(always)]
-        fn load(a: &[i32; 8]) -> Self::R {
+        fn load(a: &[i32]) -> Self::R {
+            let a = &a[..8];
             unsafe { _mm256_loadu_si256(a.as_ptr() as *const __m256i) }
         }
         #[inline(always)]
-        fn store(r: Self::R) -> [i32; 8] {
-            let mut out = [0i32; 8];
+        fn store(r: Self::R, out: &mut [i32]) {
+            let out = &mut out[..8];
             unsafe { _mm256_storeu_si256(out.as_mut_ptr() as *mut __m256i, r) };
-            out
         }
         #[inline(always)]
         fn and_not(a: Self::R, b: Self::R) -> Self::R {
@@ -230,6 +254,119 @@ mod avx2 {
     }
 }
 
+#[cfg(target_arch = "x86_64")]
+pub(crate) use avx512::Avx512;
+
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use std::arch::x86_64::*;
+
+    use super::{Simd, GROUP};
+
+    /// Sixteen lanes in one AVX-512 register; masks are lanes of all ones or zeros, as for AVX2,
+    /// made from and turned back into mask registers (AVX-512 DQ), which the compiler folds.
+    #[derive(Clone, Copy)]
+    pub(crate) struct Avx512;
+
+    /// Operations that are one intrinsic of (a, b).
+    macro_rules! binary {
+        ($($name:ident => $intrinsic:ident),* $(,)?) => {
+            $(
+                #[inline(always)]
+                fn $name(a: Self::R, b: Self::R) -> Self::R {
+                    // SAFETY: see below.
+                    unsafe { $intrinsic(a, b) }
+                }
+            )*
+        };
+    }
+
+    /// Compares that give a mask register, as a vector mask.
+    macro_rules! compare {
+        ($($name:ident => $intrinsic:ident),* $(,)?) => {
+            $(
+                #[inline(always)]
+                fn $name(a: Self::R, b: Self::R) -> Self::R {
+                    // SAFETY: see below.
+                    unsafe { _mm512_movm_epi32($intrinsic(a, b)) }
+                }
+            )*
+        };
+    }
+
+    // SAFETY (every block below): AVX-512 F and DQ are present, because these methods only run
+    // inside functions compiled with `target_feature(enable = "avx512f,…")` after run-time
+    // detection (see `lockstep::group_avx512`); loads and stores touch exactly 16 lanes of the
+    // slices passed (checked by slicing).
+    impl Simd for Avx512 {
+        type R = __m512i;
+        const LANES: usize = 16;
+        type Regs = [Self::R; GROUP / 16];
+        #[inline(always)]
+        fn regs(f: impl FnMut(usize) -> Self::R) -> Self::Regs {
+            std::array::from_fn(f)
+        }
+        binary! {
+            add => _mm512_add_epi32,
+            sub => _mm512_sub_epi32,
+            mul => _mm512_mullo_epi32,
+            and => _mm512_and_si512,
+            or => _mm512_or_si512,
+            min => _mm512_min_epi32,
+            max => _mm512_max_epi32,
+            shl => _mm512_sllv_epi32,
+        }
+        compare! {
+            gt => _mm512_cmpgt_epi32_mask,
+            eq => _mm512_cmpeq_epi32_mask,
+            ge_unsigned => _mm512_cmpge_epu32_mask,
+        }
+        #[inline(always)]
+        fn splat(x: i32) -> Self::R {
+            unsafe { _mm512_set1_epi32(x) }
+        }
+        #[inline(always)]
+        fn load(a: &[i32]) -> Self::R {
+            let a = &a[..16];
+            unsafe { _mm512_loadu_si512(a.as_ptr() as *const __m512i) }
+        }
+        #[inline(always)]
+        fn store(r: Self::R, out: &mut [i32]) {
+            let out = &mut out[..16];
+            unsafe { _mm512_storeu_si512(out.as_mut_ptr() as *mut __m512i, r) };
+        }
+        #[inline(always)]
+        fn and_not(a: Self::R, b: Self::R) -> Self::R {
+            unsafe { _mm512_andnot_si512(b, a) }
+        }
+        #[inline(always)]
+        fn abs(a: Self::R) -> Self::R {
+            unsafe { _mm512_abs_epi32(a) }
+        }
+        #[inline(always)]
+        fn select(m: Self::R, a: Self::R, b: Self::R) -> Self::R {
+            unsafe { _mm512_mask_blend_epi32(_mm512_movepi32_mask(m), b, a) }
+        }
+        #[inline(always)]
+        fn any(m: Self::R) -> bool {
+            unsafe { _mm512_movepi32_mask(m) != 0 }
+        }
+        #[inline(always)]
+        fn bits(m: Self::R) -> u32 {
+            unsafe { _mm512_movepi32_mask(m) as u32 }
+        }
+        #[inline(always)]
+        fn gather(table: &[i32], index: Self::R) -> Self::R {
+            let last = (table.len() - 1).min(i32::MAX as usize) as i32;
+            // SAFETY: as above; the clamp keeps every read inside `table`.
+            unsafe {
+                let i = _mm512_min_epu32(index, _mm512_set1_epi32(last));
+                _mm512_i32gather_epi32::<4>(i, table.as_ptr())
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -239,65 +376,141 @@ mod tests {
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn avx2_lanes_match_portable_lanes() {
-        if !std::arch::is_x86_feature_detected!("avx2") {
+        if !crate::cpu::lockstep::Isa::Avx2.is_supported() {
             return;
         }
         // SAFETY: AVX2 was detected just above.
         unsafe { check_avx2() }
     }
 
+    /// Every AVX-512 operation gives what the portable one does on each half of its 16 lanes.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx512_lanes_match_portable_lanes() {
+        if !crate::cpu::lockstep::Isa::Avx512.is_supported() {
+            eprintln!("no AVX-512 on this CPU: its lanes are not checked here");
+            return;
+        }
+        // SAFETY: AVX-512 F/VL/BW/DQ were detected just above.
+        unsafe { check_avx512() }
+    }
+
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn check_avx2() {
+        check::<Avx2>()
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,avx512f,avx512vl,avx512bw,avx512dq")]
+    unsafe fn check_avx512() {
+        check::<Avx512>()
+    }
+
+    /// The first `A::LANES` of 16 values.
+    fn stored<A: Simd>(r: A::R) -> Vec<i32> {
+        let mut out = [0; 16];
+        A::store(r, &mut out);
+        out[..A::LANES].to_vec()
+    }
+
+    /// A portable operation on each eight of 16 values, the first `lanes` of them kept.
+    fn halves(lanes: usize, f: impl Fn(usize) -> [i32; 8]) -> Vec<i32> {
+        [f(0), f(1)].concat()[..lanes].to_vec()
+    }
+
+    #[inline(always)]
+    fn check<A: Simd>() {
         type P = Portable;
-        type A = Avx2;
         let values = [0, 1, -1, 7, i32::MIN, i32::MAX, 1 << 20, -(1 << 20)];
-        let a: [i32; 8] = values;
-        let mut b = values;
-        b.rotate_left(3);
-        let n = [0, 1, 2, 5, 31, 3, 4, 30];
+        let rotated = |k: usize| {
+            let mut v = values;
+            v.rotate_left(k);
+            v
+        };
+        let a: [i32; 16] = [values, rotated(5)].concat().try_into().unwrap();
+        let b: [i32; 16] = [rotated(3), rotated(1)].concat().try_into().unwrap();
+        let n = [0, 1, 2, 5, 31, 3, 4, 30, 7, 0, 31, 16, 1, 9, 2, 8];
+        let index = [
+            0,
+            5,
+            99,
+            100,
+            -1,
+            50,
+            7,
+            1 << 30,
+            98,
+            1,
+            2,
+            3,
+            101,
+            -7,
+            64,
+            33,
+        ];
+        let eight =
+            |v: &[i32; 16], h: usize| -> [i32; 8] { v[h * 8..h * 8 + 8].try_into().unwrap() };
         let (va, vb, vn) = (A::load(&a), A::load(&b), A::load(&n));
         let table: Vec<i32> = (0..100).map(|i| i * 3 - 7).collect();
-        let index = [0, 5, 99, 100, -1, 50, 7, 1 << 30];
-        let pairs: [(&str, [i32; 8], [i32; 8]); 15] = [
-            ("add", A::store(A::add(va, vb)), P::add(a, b)),
-            ("sub", A::store(A::sub(va, vb)), P::sub(a, b)),
-            ("mul", A::store(A::mul(va, vb)), P::mul(a, b)),
-            ("and", A::store(A::and(va, vb)), P::and(a, b)),
-            ("or", A::store(A::or(va, vb)), P::or(a, b)),
-            ("and_not", A::store(A::and_not(va, vb)), P::and_not(a, b)),
-            ("min", A::store(A::min(va, vb)), P::min(a, b)),
-            ("max", A::store(A::max(va, vb)), P::max(a, b)),
-            ("abs", A::store(A::abs(va)), P::abs(a)),
-            ("gt", A::store(A::gt(va, vb)), P::gt(a, b)),
-            ("eq", A::store(A::eq(va, va)), P::eq(a, a)),
+        let l = A::LANES;
+        let p2 =
+            |f: fn([i32; 8], [i32; 8]) -> [i32; 8]| halves(l, |h| f(eight(&a, h), eight(&b, h)));
+        let pairs: [(&str, Vec<i32>, Vec<i32>); 15] = [
+            ("add", stored::<A>(A::add(va, vb)), p2(P::add)),
+            ("sub", stored::<A>(A::sub(va, vb)), p2(P::sub)),
+            ("mul", stored::<A>(A::mul(va, vb)), p2(P::mul)),
+            ("and", stored::<A>(A::and(va, vb)), p2(P::and)),
+            ("or", stored::<A>(A::or(va, vb)), p2(P::or)),
+            ("and_not", stored::<A>(A::and_not(va, vb)), p2(P::and_not)),
+            ("min", stored::<A>(A::min(va, vb)), p2(P::min)),
+            ("max", stored::<A>(A::max(va, vb)), p2(P::max)),
+            (
+                "abs",
+                stored::<A>(A::abs(va)),
+                halves(l, |h| P::abs(eight(&a, h))),
+            ),
+            ("gt", stored::<A>(A::gt(va, vb)), p2(P::gt)),
+            (
+                "eq",
+                stored::<A>(A::eq(va, va)),
+                halves(l, |h| P::eq(eight(&a, h), eight(&a, h))),
+            ),
             (
                 "ge_unsigned",
-                A::store(A::ge_unsigned(va, vb)),
-                P::ge_unsigned(a, b),
+                stored::<A>(A::ge_unsigned(va, vb)),
+                p2(P::ge_unsigned),
             ),
             (
                 "select",
-                A::store(A::select(A::gt(va, vb), va, vb)),
-                P::select(P::gt(a, b), a, b),
+                stored::<A>(A::select(A::gt(va, vb), va, vb)),
+                p2(|a, b| P::select(P::gt(a, b), a, b)),
             ),
-            ("shl", A::store(A::shl(va, vn)), P::shl(a, n)),
+            (
+                "shl",
+                stored::<A>(A::shl(va, vn)),
+                halves(l, |h| P::shl(eight(&a, h), eight(&n, h))),
+            ),
             (
                 "gather",
-                A::store(A::gather(&table, A::load(&index))),
-                P::gather(&table, index),
+                stored::<A>(A::gather(&table, A::load(&index))),
+                halves(l, |h| P::gather(&table, eight(&index, h))),
             ),
         ];
         for (name, got, want) in pairs {
             assert_eq!(got, want, "{name}");
         }
-        assert_eq!(A::any(va), P::any(a));
-        let m = P::gt(a, b);
-        assert_eq!(A::bits(A::load(&m)), P::bits(m));
-        assert_eq!(
-            P::bits(m),
-            (0..8).filter(|&l| a[l] > b[l]).map(|l| 1 << l).sum()
-        );
-        assert!(!A::any(A::splat(0)) && !P::any(P::splat(0)));
+        assert!(A::any(va) && !A::any(A::splat(0)) && !P::any(P::splat(0)));
+        let m = A::gt(va, vb);
+        let want: u32 = (0..l).filter(|&i| a[i] > b[i]).map(|i| 1 << i).sum();
+        assert_eq!(A::bits(m), want);
+        assert_eq!(P::bits(P::gt(eight(&a, 0), eight(&b, 0))), want & 0xff);
+        // One lane set, in each position: `any` and `bits` see it.
+        for i in 0..l {
+            let mut one = [0; 16];
+            one[i] = -1;
+            assert!(A::any(A::load(&one)));
+            assert_eq!(A::bits(A::load(&one)), 1 << i);
+        }
     }
 }

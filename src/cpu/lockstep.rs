@@ -37,18 +37,18 @@
 
 use rayon::prelude::*;
 
-#[cfg(target_arch = "x86_64")]
-use super::lanes::Avx2;
 use super::lanes::{prefetch, Portable, Simd};
+#[cfg(target_arch = "x86_64")]
+use super::lanes::{Avx2, Avx512};
 use super::sweep::{Accum, Rank, SharedAccum, SweepConsts};
 use crate::field::{SKIP_NORMAL, SKIP_NORMAL_ABOVE};
 use crate::heuristic::quantize;
 use crate::params::Occlusion;
 
-/// Lines walked together by one group: four AVX2 registers of 32-bit lanes, so four independent
-/// chains of gathers are in flight (measured 5–15% faster than 16 lanes and than 64 on the 2-core
-/// dev VM, where its table of 32 lanes still fits in L2).
-pub const LANES: usize = 32;
+/// Lines walked together by one group: four AVX2 registers of 32-bit lanes (two of AVX-512), so
+/// several independent chains of gathers are in flight. Measured on the 2-core dev VM: 5–15%
+/// faster than 16 lanes and than 64 with AVX2, and 16 and 64 were slower again with AVX-512.
+pub const LANES: usize = super::lanes::GROUP;
 const W: usize = LANES;
 
 type Lane<T> = [T; W];
@@ -60,8 +60,7 @@ pub enum Isa {
     Portable,
     /// x86-64 AVX2: the same code compiled for AVX2, with hardware gathers for the table reads.
     Avx2,
-    /// x86-64 AVX-512 (F, VL, BW, DQ): the AVX2 code compiled with AVX-512's 32 registers and
-    /// mask compares.
+    /// x86-64 AVX-512 (F, VL, BW, DQ): 16 lanes a register, 32 registers, mask compares.
     Avx512,
 }
 
@@ -231,11 +230,11 @@ unsafe fn group_avx2<R: Rank, const CONTIGUOUS: bool>(
     group::<R, Avx2, CONTIGUOUS>(x, g, scratch, target)
 }
 
-/// [`group`] with the AVX2 lane operations, compiled for AVX-512 (F, VL, BW, DQ): the same
-/// 256-bit operations, but with 32 vector registers instead of 16 (the four registers of each
-/// W-lane value no longer spill in the window and search loops), mask registers for the compares
-/// and one-instruction unsigned compares. Measured about 20% faster than [`group_avx2`] on the
-/// dev VM (README, Performance).
+/// [`group`] with 16-lane AVX-512 registers (F, VL, BW, DQ): two registers per group instead of
+/// four, 32 of them instead of 16 (nothing spills in the window and search loops), mask
+/// registers for the compares, one-instruction unsigned compares. On the dev VM, 20% faster
+/// than [`group_avx2`] from the registers alone (the AVX2 code compiled for AVX-512) and 10–12%
+/// more from the 16-lane width (README, Performance).
 ///
 /// # Safety
 /// The CPU must support AVX-512 F, VL, BW and DQ.
@@ -247,7 +246,7 @@ unsafe fn group_avx512<R: Rank, const CONTIGUOUS: bool>(
     scratch: &mut Scratch,
     target: &SharedAccum,
 ) {
-    group::<R, Avx2, CONTIGUOUS>(x, g, scratch, target)
+    group::<R, Avx512, CONTIGUOUS>(x, g, scratch, target)
 }
 
 /// Two-operand lane operations of [`X`], each applying one [`Simd`] operation register by
@@ -264,11 +263,8 @@ macro_rules! lane_ops {
     };
 }
 
-/// Registers of eight lanes in a group.
-const REGS: usize = W / 8;
-
-/// The W lanes of a group as W / 8 registers of eight.
-struct X<S: Simd>([S::R; REGS]);
+/// The W lanes of a group as W / [`Simd::LANES`] registers.
+struct X<S: Simd>(S::Regs);
 
 impl<S: Simd> Clone for X<S> {
     fn clone(&self) -> Self {
@@ -279,35 +275,38 @@ impl<S: Simd> Copy for X<S> {}
 
 impl<S: Simd> X<S> {
     #[inline(always)]
+    fn reg(&self, r: usize) -> S::R {
+        self.0.as_ref()[r]
+    }
+    #[inline(always)]
     fn splat(v: i32) -> Self {
-        X([S::splat(v); REGS])
+        X(S::regs(|_| S::splat(v)))
     }
     #[inline(always)]
     fn load(a: &Lane<i32>) -> Self {
-        X(std::array::from_fn(|r| {
-            S::load(a[r * 8..r * 8 + 8].try_into().unwrap())
-        }))
+        X(S::regs(|r| S::load(&a[r * S::LANES..])))
     }
     #[inline(always)]
     fn store(self) -> Lane<i32> {
         let mut out = [0; W];
-        for r in 0..REGS {
-            out[r * 8..r * 8 + 8].copy_from_slice(&S::store(self.0[r]));
+        for (r, &reg) in self.0.as_ref().iter().enumerate() {
+            S::store(reg, &mut out[r * S::LANES..]);
         }
         out
     }
     #[inline(always)]
     fn zip(self, o: Self, f: impl Fn(S::R, S::R) -> S::R) -> Self {
-        X(std::array::from_fn(|r| f(self.0[r], o.0[r])))
+        X(S::regs(|r| f(self.reg(r), o.reg(r))))
     }
     #[inline(always)]
     fn map(self, f: impl Fn(S::R) -> S::R) -> Self {
-        X(std::array::from_fn(|r| f(self.0[r])))
+        X(S::regs(|r| f(self.reg(r))))
     }
     /// One bit per lane.
     #[inline(always)]
     fn bits(self) -> u64 {
-        (0..REGS).fold(0, |b, r| b | (S::bits(self.0[r]) as u64) << (8 * r))
+        let regs = self.0.as_ref().iter().enumerate();
+        regs.fold(0, |b, (r, &m)| b | (S::bits(m) as u64) << (S::LANES * r))
     }
     lane_ops! {
         add => S::add,
@@ -329,13 +328,12 @@ impl<S: Simd> X<S> {
     }
     #[inline(always)]
     fn select(self, a: Self, b: Self) -> Self {
-        X(std::array::from_fn(|r| {
-            S::select(self.0[r], a.0[r], b.0[r])
-        }))
+        X(S::regs(|r| S::select(self.reg(r), a.reg(r), b.reg(r))))
     }
     #[inline(always)]
     fn any(self) -> bool {
-        S::any(self.0[1..].iter().fold(self.0[0], |a, &b| S::or(a, b)))
+        let regs = self.0.as_ref();
+        S::any(regs[1..].iter().fold(regs[0], |a, &b| S::or(a, b)))
     }
     #[inline(always)]
     fn gather(table: &[i32], index: Self) -> Self {
