@@ -40,15 +40,17 @@ pub fn diagonal_pairs() -> Vec<DVec3> {
 
 /// Mean wall seconds per sweep over the given direction pairs, with the fastest walk.
 pub fn seconds_per_sweep(field: &Field, params: &Params, pairs: &[DVec3]) -> Result<f64> {
-    seconds_per_sweep_with(field, params, pairs, Walk::best())
+    seconds_per_sweep_with(field, params, pairs, Walk::best(), 1)
 }
 
-/// Mean wall seconds per sweep over the given direction pairs, with `walk`.
+/// Mean wall seconds per sweep over the given direction pairs, with `walk`: the least of
+/// `repeats` timed passes over them (on a shared machine, the least is the one least disturbed).
 pub fn seconds_per_sweep_with(
     field: &Field,
     params: &Params,
     pairs: &[DVec3],
     walk: Walk,
+    repeats: usize,
 ) -> Result<f64> {
     let resolved = params.resolve(field.spacing)?;
     let sweeper = Sweeper::with_walk(field, &resolved, walk);
@@ -60,11 +62,15 @@ pub fn seconds_per_sweep_with(
     }
     // In the order a run sweeps them: the sums change order once per list, as once per run.
     let pairs = crate::cpu::sweep_order(pairs, field);
-    let start = Instant::now();
-    for &w in &pairs {
-        sweeper.sweep(w, &mut sums);
+    let mut best = f64::INFINITY;
+    for _ in 0..repeats.max(1) {
+        let start = Instant::now();
+        for &w in &pairs {
+            sweeper.sweep(w, &mut sums);
+        }
+        best = best.min(start.elapsed().as_secs_f64() / pairs.len() as f64);
     }
-    Ok(start.elapsed().as_secs_f64() / pairs.len() as f64)
+    Ok(best)
 }
 
 /// Wall seconds of the streaming reference: one parallel pass that reads every voxel's rank and

@@ -25,6 +25,9 @@ pub struct BenchArgs {
     /// is the baseline for the speed-up column).
     #[arg(long, value_delimiter = ',')]
     walks: Vec<Walk>,
+    /// Timed passes per figure; the least is reported (the one least disturbed by other load).
+    #[arg(long, default_value_t = 3)]
+    repeat: usize,
     /// Voxels sampled for the brute-force oracle's rate.
     #[arg(long, default_value_t = 2000)]
     oracle_voxels: usize,
@@ -84,7 +87,8 @@ pub fn bench(args: BenchArgs) -> Result<(), Failure> {
     let threads = rayon::current_num_threads();
     if !args.json {
         out!(
-            "CPU sweep, {threads} threads, r in voxel widths; ms per sweep (one direction pair) over {} directions spread over the 2562-sphere, the 3 axes and the 4 body diagonals; `stream` is one pass reading every voxel's rank and normal and updating its two sums ({threads} threads)",
+            "CPU sweep, {threads} threads, r in voxel widths; ms per sweep (one direction pair), the least of {} passes, over {} directions spread over the 2562-sphere, the 3 axes and the 4 body diagonals; `stream` is one pass reading every voxel's rank and normal and updating its two sums ({threads} threads)",
+            args.repeat.max(1),
             pairs.len()
         );
         out!("| volume | dims | walk | stream ms | spread r=100 | × stream | axes | diagonals | speed-up vs {} |", walks[0]);
@@ -98,8 +102,9 @@ pub fn bench(args: BenchArgs) -> Result<(), Failure> {
         let stream = streaming_seconds(&field, 5);
         let mut baseline = None;
         for &walk in &walks {
-            let time =
-                |pairs: &[glam::DVec3]| seconds_per_sweep_with(&field, &params(100.0), pairs, walk);
+            let time = |pairs: &[glam::DVec3]| {
+                seconds_per_sweep_with(&field, &params(100.0), pairs, walk, args.repeat)
+            };
             let (spread, axes, diagonals) = (
                 time(&pairs)?,
                 time(&axis_pairs())?,
@@ -117,9 +122,25 @@ pub fn bench(args: BenchArgs) -> Result<(), Failure> {
                 "axes_seconds": axes, "diagonals_seconds": diagonals, "speedup": speedup,
                 "updates_per_second": 2.0 * volume.len() as f64 / spread}));
         }
-        // Independence of r, with the fastest walk.
-        let t8 = seconds_per_sweep_with(&field, &params(8.0), &pairs, best)?;
-        let t200 = seconds_per_sweep_with(&field, &params(200.0), &pairs, best)?;
+        // Independence of r, with the fastest walk: the two radii alternate, so that a change
+        // in the machine's load falls on both.
+        let (mut t8, mut t200) = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..args.repeat.max(1) {
+            t8 = t8.min(seconds_per_sweep_with(
+                &field,
+                &params(8.0),
+                &pairs,
+                best,
+                1,
+            )?);
+            t200 = t200.min(seconds_per_sweep_with(
+                &field,
+                &params(200.0),
+                &pairs,
+                best,
+                1,
+            )?);
+        }
         radii.push(json!({"volume": name, "walk": best.to_string(), "seconds_r8": t8, "seconds_r200": t200, "ratio_r200_r8": t200 / t8}));
         if !args.json {
             note!(
@@ -136,8 +157,8 @@ pub fn bench(args: BenchArgs) -> Result<(), Failure> {
     let dirs = vicinity::DirectionSet::from_pairs(&pairs)?;
     let mut speedups = Vec::new();
     for r in [32.0, 100.0] {
-        let sweep =
-            seconds_per_sweep_with(&field, &params(r), &pairs, best)? / (2.0 * volume.len() as f64);
+        let sweep = seconds_per_sweep_with(&field, &params(r), &pairs, best, args.repeat)?
+            / (2.0 * volume.len() as f64);
         let oracle =
             oracle_seconds_per_update(volume, &field, &params(r), &dirs, args.oracle_voxels)?;
         if !args.json {
