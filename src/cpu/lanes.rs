@@ -153,6 +153,21 @@ pub(crate) fn prefetch<T>(p: *const T) {
     let _ = p;
 }
 
+/// Operations of the intrinsic implementations that are one intrinsic of (a, b); each use sits
+/// in an impl whose SAFETY comment covers it.
+#[cfg(target_arch = "x86_64")]
+macro_rules! binary {
+    ($($name:ident => $intrinsic:ident),* $(,)?) => {
+        $(
+            #[inline(always)]
+            fn $name(a: Self::R, b: Self::R) -> Self::R {
+                // SAFETY: see the impl this expands in.
+                unsafe { $intrinsic(a, b) }
+            }
+        )*
+    };
+}
+
 #[cfg(target_arch = "x86_64")]
 pub(crate) use avx2::Avx2;
 
@@ -164,19 +179,6 @@ mod avx2 {
 
     #[derive(Clone, Copy)]
     pub(crate) struct Avx2;
-
-    /// Operations that are one intrinsic of (a, b).
-    macro_rules! binary {
-        ($($name:ident => $intrinsic:ident),* $(,)?) => {
-            $(
-                #[inline(always)]
-                fn $name(a: Self::R, b: Self::R) -> Self::R {
-                    // SAFETY: see below.
-                    unsafe { $intrinsic(a, b) }
-                }
-            )*
-        };
-    }
 
     // SAFETY (every block below): AVX2 is present, because these methods only run inside
     // functions compiled with `target_feature(enable = "avx2")` after run-time detection (see
@@ -267,19 +269,6 @@ mod avx512 {
     /// made from and turned back into mask registers (AVX-512 DQ), which the compiler folds.
     #[derive(Clone, Copy)]
     pub(crate) struct Avx512;
-
-    /// Operations that are one intrinsic of (a, b).
-    macro_rules! binary {
-        ($($name:ident => $intrinsic:ident),* $(,)?) => {
-            $(
-                #[inline(always)]
-                fn $name(a: Self::R, b: Self::R) -> Self::R {
-                    // SAFETY: see below.
-                    unsafe { $intrinsic(a, b) }
-                }
-            )*
-        };
-    }
 
     /// Compares that give a mask register, as a vector mask.
     macro_rules! compare {
