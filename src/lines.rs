@@ -50,7 +50,11 @@ fn index_delta(omega: DVec3, spacing: [f64; 3]) -> [f64; 3] {
 /// The dominant axis of the lines of direction `omega` (either sense) on a grid of `spacing`:
 /// the largest |δ| in index space, ties to the lower axis.
 pub fn dominant_axis(omega: DVec3, spacing: [f64; 3]) -> usize {
-    let delta = index_delta(omega, spacing);
+    largest(index_delta(omega, spacing))
+}
+
+/// The axis of the largest |δ|, ties to the lower axis.
+fn largest(delta: [f64; 3]) -> usize {
     let mut axis = 0;
     for b in 1..3 {
         if delta[b].abs() > delta[axis].abs() {
@@ -64,7 +68,7 @@ impl LineSet {
     /// Builds the line tables for direction `omega` (either sense of the pair) on a grid.
     pub fn new(omega: DVec3, dims: [usize; 3], spacing: [f64; 3]) -> LineSet {
         let delta = index_delta(omega, spacing);
-        let axis = dominant_axis(omega, spacing);
+        let axis = largest(delta);
         let omega = if delta[axis] < 0.0 { -omega } else { omega };
         let delta = delta.map(|d| if delta[axis] < 0.0 { -d } else { d });
         let others = match axis {

@@ -35,8 +35,8 @@ impl Sums {
     pub fn new(dims: [usize; 3]) -> Sums {
         // Written, not allocated zeroed: zeroed pages are mapped to the shared zero page when
         // first read, and the first write to each then costs a fault and a TLB shootdown on
-        // every core: making cthead's sums and moving them to y-first order took 395 ms so, and
-        // 72 ms written (dev VM).
+        // every core. Making cthead's sums and moving them to y-first order took 395 ms
+        // allocated zeroed and takes 72 ms written (dev VM).
         let n = dims.iter().product();
         let mut data = Vec::with_capacity(n);
         data.resize(n, [0.0; 2]);

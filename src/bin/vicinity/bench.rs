@@ -124,22 +124,11 @@ pub fn bench(args: BenchArgs) -> Result<(), Failure> {
         }
         // Independence of r, with the fastest walk: the two radii alternate, so that a change
         // in the machine's load falls on both.
+        let once = |r: f64| seconds_per_sweep_with(&field, &params(r), &pairs, best, 1);
         let (mut t8, mut t200) = (f64::INFINITY, f64::INFINITY);
         for _ in 0..args.repeat.max(1) {
-            t8 = t8.min(seconds_per_sweep_with(
-                &field,
-                &params(8.0),
-                &pairs,
-                best,
-                1,
-            )?);
-            t200 = t200.min(seconds_per_sweep_with(
-                &field,
-                &params(200.0),
-                &pairs,
-                best,
-                1,
-            )?);
+            t8 = t8.min(once(8.0)?);
+            t200 = t200.min(once(200.0)?);
         }
         radii.push(json!({"volume": name, "walk": best.to_string(), "seconds_r8": t8, "seconds_r200": t200, "ratio_r200_r8": t200 / t8}));
         if !args.json {
