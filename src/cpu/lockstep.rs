@@ -21,7 +21,9 @@
 //!
 //! 1. the K window voxels and `EXTRA` (8) more are tested as masks (rank, then within the window
 //!    the exact integer step test), nearest first, until every lane has its blocker: each is one
-//!    row load, and most blockers lie that near;
+//!    row load, and most blockers lie that near. A voxel's weight is nonzero in one sense
+//!    only (unless it is flat), so each lane walks the sense it needs and one pass serves both
+//!    (flat voxels walk −ω in a second);
 //! 2. lanes still open with a range left within R are queued.
 //!
 //! Then the group's queue is searched W at a time, each lane taking the next search as soon as
@@ -166,6 +168,11 @@ struct Levels {
 }
 
 impl Levels {
+    /// Steps tested one by one from each voxel: the window and `EXTRA` more, within R.
+    fn direct(&self) -> i32 {
+        (self.lag + EXTRA).min(self.reach).max(self.window)
+    }
+
     fn new(consts: &SweepConsts) -> Levels {
         let n_a = consts.lines.base_index.len();
         let reach = consts.reach.min(n_a) as i32;
@@ -313,6 +320,7 @@ impl<S: Simd> X<S> {
         sub => S::sub,
         mul => S::mul,
         and => S::and,
+        or => S::or,
         /// self & !o.
         and_not => S::and_not,
         min => S::min,
@@ -458,6 +466,28 @@ impl Queue {
     fn searches(&self) -> &[Search] {
         &self.entries[..self.len]
     }
+
+    /// Keeps, in order, the searches whose whole range holds a blocker (a rank at least the
+    /// voxel's), checked with two reads of `table` each; the others find none. Branch-free,
+    /// so that whether each is kept costs no misprediction.
+    fn keep_blocked<const REVERSE: bool>(&mut self, table: &[i32], plane: i32) {
+        let mut kept = 0;
+        for i in 0..self.len {
+            let search = self.entries[i];
+            let lane = search.slot % W as i32;
+            let (lo, hi) = if REVERSE {
+                (search.far, search.near)
+            } else {
+                (search.near, search.far)
+            };
+            let j = (hi - lo + 1).ilog2() as i32;
+            let at = |p: i32| (j * plane + p * W as i32 + lane) as usize;
+            let most = (table[at(lo)] as u32).max(table[at(hi - (1 << j) + 1)] as u32);
+            self.entries[kept] = search;
+            kept += (most >= search.rank as u32) as usize;
+        }
+        self.len = kept;
+    }
 }
 
 /// Walks one group: copies its voxels in, builds its range-max table, resolves both senses of
@@ -503,6 +533,7 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
     let bounds = Bounds {
         start: X::load(&lanes.start),
         end: X::load(&lanes.end),
+        all: lanes.all,
     };
     queues.iter_mut().for_each(|q| q.reset(voxels));
     let [forward, reverse] = blockers;
@@ -525,20 +556,34 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
         );
     }
     let top = x.steps.levels.min(levels) as i32;
-    search::<S, false>(&rows, &queues[0], &mut forward[..voxels], top);
-    search::<S, true>(&rows, &queues[1], &mut reverse[..voxels], top);
+    let [ahead, behind] = queues;
+    search::<S, false>(&rows, ahead, &mut forward[..voxels], top);
+    search::<S, true>(&rows, behind, &mut reverse[..voxels], top);
+    // Contiguous lanes add each step's terms to the accumulators as they are formed; strided
+    // ones keep them and add them a line at a time, in memory order.
     for t in lanes.any[0]..lanes.any[1] {
         let r = (t - lanes.any[0]) as usize * W;
+        let mut row = [[0.0; 2]; W];
         terms(
             x,
             &lanes,
             t,
-            &weights[r..r + W],
-            [&forward[r..r + W], &reverse[r..r + W]],
-            &mut sums[r..r + W],
+            weights[r..r + W].try_into().unwrap(),
+            [
+                forward[r..r + W].try_into().unwrap(),
+                reverse[r..r + W].try_into().unwrap(),
+            ],
+            &mut row,
         );
+        if CONTIGUOUS {
+            add_row(x, &lanes, t, &row, target);
+        } else {
+            sums[r..r + W].copy_from_slice(&row);
+        }
     }
-    store::<R, CONTIGUOUS>(x, &lanes, &sums[..voxels], target);
+    if !CONTIGUOUS {
+        add_lines(x, &lanes, &sums[..voxels], target);
+    }
 }
 
 /// Steps past the heuristic window that are tested directly before a search is queued.
@@ -582,15 +627,9 @@ fn load<R: Rank, const CONTIGUOUS: bool>(
             // new row or plane, which the hardware prefetcher does not follow.
             let ahead = (t + PREFETCH_AHEAD).min(t1 - 1);
             let i = (base_index[ahead as usize] + lanes.shift).max(0) as usize;
-            prefetch(x.ranks.as_ptr().wrapping_add(i));
-            let ahead_normals = x.normals.as_ptr().wrapping_add(i) as *const u8;
-            let ahead_sums = target.0.wrapping_add(i) as *const u8;
-            for line in (0..W * 16).step_by(64) {
-                prefetch(ahead_sums.wrapping_add(line));
-                if line < W * 12 {
-                    prefetch(ahead_normals.wrapping_add(line));
-                }
-            }
+            prefetch_lines(x.ranks.as_ptr().wrapping_add(i), W);
+            prefetch_lines(x.normals.as_ptr().wrapping_add(i), W);
+            prefetch_lines(target.0.wrapping_add(i), W);
             if lanes.all_active(t) {
                 let b = base as usize;
                 for (out, &rank) in row.iter_mut().zip(&x.ranks[b..b + W]) {
@@ -635,49 +674,56 @@ fn load<R: Rank, const CONTIGUOUS: bool>(
     }
 }
 
-/// Adds the group's terms into the accumulators, in the layout [`load`] read them in.
+/// Prefetches every cache line of `count` values from `p` (a row of lanes is seldom aligned to
+/// a line, so it spans one line more than its size in lines).
 #[inline(always)]
-fn store<R: Rank, const CONTIGUOUS: bool>(
-    x: &Ctx<R>,
-    lanes: &Lanes,
-    sums: &[Accum],
-    target: &SharedAccum,
-) {
-    let base_index = x.base_index;
-    let [t0, t1] = lanes.any;
+fn prefetch_lines<T>(p: *const T, count: usize) {
+    const LINE: usize = 64;
+    let offset = p as usize % LINE;
+    let first = p.cast::<u8>().wrapping_sub(offset);
+    for line in (0..offset + count * std::mem::size_of::<T>()).step_by(LINE) {
+        prefetch(first.wrapping_add(line));
+    }
+}
+
+/// Adds the terms of contiguous row t into the accumulators.
+#[inline(always)]
+fn add_row<R: Rank>(x: &Ctx<R>, lanes: &Lanes, t: i32, row: &Lane<Accum>, target: &SharedAccum) {
+    let base = x.base_index[t as usize] + lanes.shift;
     // SAFETY (both blocks): each voxel written lies on lane l's line, and each line belongs to
     // this group only (see `SharedAccum`). Adding +0.0 (a lane that needed nothing) changes no
     // sum: sums are +0.0 or positive.
-    if CONTIGUOUS {
-        for t in t0..t1 {
-            let r = (t - t0) as usize * W;
-            let base = base_index[t as usize] + lanes.shift;
-            if lanes.all_active(t) {
-                let out = unsafe { std::slice::from_raw_parts_mut(target.0.add(base as usize), W) };
-                for (a, s) in out.iter_mut().zip(&sums[r..r + W]) {
-                    a[0] += s[0];
-                    a[1] += s[1];
-                }
-            } else {
-                let active = lanes.active(t);
-                for l in 0..W {
-                    if active[l] {
-                        let a = unsafe { &mut *target.0.add((base + l as i64) as usize) };
-                        a[0] += sums[r + l][0];
-                        a[1] += sums[r + l][1];
-                    }
-                }
-            }
+    if lanes.all_active(t) {
+        let out = unsafe { std::slice::from_raw_parts_mut(target.0.add(base as usize), W) };
+        for (a, s) in out.iter_mut().zip(row) {
+            a[0] += s[0];
+            a[1] += s[1];
         }
     } else {
+        let active = lanes.active(t);
         for l in 0..W {
-            let shift = lanes.shift + l as i64 * x.stride;
-            for t in lanes.start[l]..lanes.end[l] {
-                let a = unsafe { &mut *target.0.add((base_index[t as usize] + shift) as usize) };
-                let s = sums[(t - t0) as usize * W + l];
-                a[0] += s[0];
-                a[1] += s[1];
+            if active[l] {
+                let a = unsafe { &mut *target.0.add((base + l as i64) as usize) };
+                a[0] += row[l][0];
+                a[1] += row[l][1];
             }
+        }
+    }
+}
+
+/// Adds the group's terms (t-major) into the accumulators a line at a time, for lanes that are
+/// not adjacent in memory.
+#[inline(always)]
+fn add_lines<R: Rank>(x: &Ctx<R>, lanes: &Lanes, sums: &[Accum], target: &SharedAccum) {
+    let t0 = lanes.any[0];
+    for l in 0..W {
+        let shift = lanes.shift + l as i64 * x.stride;
+        for t in lanes.start[l]..lanes.end[l] {
+            // SAFETY: as in `add_row`.
+            let a = unsafe { &mut *target.0.add((x.base_index[t as usize] + shift) as usize) };
+            let s = sums[(t - t0) as usize * W + l];
+            a[0] += s[0];
+            a[1] += s[1];
         }
     }
 }
@@ -715,6 +761,8 @@ impl Rows<'_> {
 struct Bounds<S: Simd> {
     start: X<S>,
     end: X<S>,
+    /// The t range that every lane walks ([`Lanes::all`]).
+    all: [i32; 2],
 }
 
 /// Step t of every lane: forms the weights, resolves what the heuristic window decides, and
@@ -774,9 +822,32 @@ fn classify<R: Rank, S: Simd>(
         normal: q.map(|c| X::load(&c)),
         tested: X::load(&tested),
     };
-    let [qf, qr] = queues;
-    *forward = window::<R, S, false>(x, bounds, t0, rows, &u, X::load(&need[0]), qf);
-    *reverse = window::<R, S, true>(x, bounds, t0, rows, &u, X::load(&need[1]), qr);
+    // One pass walks each lane in the sense its weight needs (ω where it needs ω); flat voxels,
+    // which need both, walk −ω in a second pass.
+    let (ahead, behind) = (X::<S>::load(&need[0]), X::<S>::load(&need[1]));
+    let direct = x.steps.direct();
+    let interior = bounds.all[0] <= t - direct && t + direct < bounds.all[1];
+    // (A macro, not a closure: closures do not inherit the caller's target features, so the
+    // intrinsics would not inline.)
+    macro_rules! walk {
+        ($need:expr, $ahead:expr) => {
+            X::load(&if interior {
+                window::<R, S, true>(x, bounds, t0, rows, &u, $need, $ahead, queues)
+            } else {
+                window::<R, S, false>(x, bounds, t0, rows, &u, $need, $ahead, queues)
+            })
+        };
+    }
+    let found = walk!(ahead.or(behind), ahead);
+    let zero = X::splat(0);
+    *forward = ahead.select(found, zero).store();
+    let both = ahead.and(behind);
+    let found = if both.any() {
+        both.select(walk!(both, zero), found)
+    } else {
+        found
+    };
+    *reverse = ahead.and_not(both).select(zero, found).store();
 }
 
 /// The terms of each sense at step t, exactly as the line walk adds them:
@@ -786,9 +857,9 @@ fn terms<R>(
     x: &Ctx<R>,
     lanes: &Lanes,
     t: i32,
-    weights: &[[f64; 2]],
-    blockers: [&[i32]; 2],
-    out: &mut [Accum],
+    weights: &Lane<[f64; 2]>,
+    blockers: [&Lane<i32>; 2],
+    out: &mut Lane<Accum>,
 ) {
     let step = x.c.lines.step;
     let radius = x.c.radius;
@@ -822,18 +893,24 @@ struct Voxel<S: Simd> {
     tested: X<S>,
 }
 
-/// The heuristic window of each lane in one sense (ω when `REVERSE` is false: toward higher t):
-/// returns the steps to the blocker it finds, or 0; lanes it leaves open with a range past it
-/// go to `queue`. Lanes not in `need` get 0.
+/// The heuristic window of each lane in `need`, toward higher t where `ahead` is set (the ω
+/// sense) and toward lower t elsewhere: returns the steps to the blocker it finds, or 0; lanes
+/// it leaves open with a range past it go to the queue of their sense. The window's voxels and
+/// the `EXTRA` after it are tested one by one, nearest first: each is a row load, and most
+/// blockers past the window lie just past it, so fewer searches are queued; the walk ends once
+/// no lane is still open inside its line. Where `INTERIOR`, every lane's line covers the steps
+/// tested.
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn window<R: Rank, S: Simd, const REVERSE: bool>(
+fn window<R: Rank, S: Simd, const INTERIOR: bool>(
     x: &Ctx<R>,
     bounds: &Bounds<S>,
     t0: i32,
     rows: &Rows,
     u: &Voxel<S>,
     need: X<S>,
-    queue: &mut Queue,
+    ahead: X<S>,
+    queues: &mut [Queue; 2],
 ) -> Lane<i32> {
     let zero = X::splat(0);
     if !need.any() {
@@ -841,71 +918,100 @@ fn window<R: Rank, S: Simd, const REVERSE: bool>(
     }
     let t = u.t;
     let n_t = rows.n_t as i32;
-    let Levels {
-        reach, lag, window, ..
-    } = x.steps;
-    // The window's voxels and the EXTRA after it are tested one by one: each is a row load, and
-    // most blockers past the window lie just past it, so fewer searches are queued.
-    let direct = (lag + EXTRA).min(reach).max(window);
+    let Levels { reach, lag, .. } = x.steps;
+    let direct = x.steps.direct();
+    let all = X::splat(-1);
     let mut blocker = zero;
-    // Nearest first: a lane's blocker is its first hit, and the walk ends once no lane needing
-    // this sense is still open inside its line.
     let mut open = need;
     for k in 1..=direct {
-        let v = if REVERSE { t - k } else { t + k };
-        if v < t0 || v - t0 >= n_t {
+        let (vf, vr) = (t + k, t - k);
+        let (in_f, in_r) = (INTERIOR || vf - t0 < n_t, INTERIOR || vr >= t0);
+        if !in_f && !in_r {
             break;
         }
-        let vv = X::splat(v);
-        let inside = if REVERSE {
-            bounds.start.gt(vv).not()
+        // Outside the group's steps no lane is inside its line; within `INTERIOR` windows every
+        // lane is.
+        let (rank_f, inside_f) = if in_f {
+            let rank = rows.ranks::<S>((vf - t0) as usize);
+            (
+                rank,
+                if INTERIOR {
+                    all
+                } else {
+                    bounds.end.gt(X::splat(vf))
+                },
+            )
         } else {
-            bounds.end.gt(vv)
+            (zero, zero)
         };
-        let mut hit = need
+        let (rank_r, inside_r) = if in_r {
+            let rank = rows.ranks::<S>((vr - t0) as usize);
+            (
+                rank,
+                if INTERIOR {
+                    all
+                } else {
+                    bounds.start.gt(X::splat(vr)).not()
+                },
+            )
+        } else {
+            (zero, zero)
+        };
+        let inside = if INTERIOR {
+            all
+        } else {
+            ahead.select(inside_f, inside_r)
+        };
+        let mut hit = open
             .and(inside)
-            .and(rows.ranks::<S>((v - t0) as usize).ge_rank(u.rank));
-        // Displacements are symmetric: the pair is looked up by its lower t.
-        let near = x.c.step_test.filter(|_| k <= lag).and_then(|_| {
-            let low = if REVERSE { v } else { t };
-            x.c.near[low as usize * lag as usize + k as usize - 1]
-        });
-        if let Some(d) = near {
-            let [n0, n1, n2] = u.normal;
-            let dot = n0
-                .mul(X::splat(d[0]))
-                .add(n1.mul(X::splat(d[1])))
-                .add(n2.mul(X::splat(d[2])));
-            let excused = u.tested.and_not(dot.map(S::abs).gt(X::splat(x.tangent)));
-            hit = hit.and_not(excused);
+            .and(ahead.select(rank_f, rank_r).ge_rank(u.rank));
+        if x.c.step_test.is_some() && k <= lag {
+            // Displacements are symmetric: the pair is looked up by its lower t.
+            let at = |low: i32| x.c.near[low as usize * lag as usize + k as usize - 1];
+            let df = if in_f { at(t) } else { None };
+            let dr = if in_r { at(vr) } else { None };
+            if df.is_some() || dr.is_some() {
+                let has = |d: Option<[i32; 3]>| X::splat(-(d.is_some() as i32));
+                let (df, dr, has) = (
+                    df.unwrap_or_default(),
+                    dr.unwrap_or_default(),
+                    ahead.select(has(df), has(dr)),
+                );
+                let d = |c: usize| ahead.select(X::splat(df[c]), X::splat(dr[c]));
+                let [n0, n1, n2] = u.normal;
+                let dot = n0.mul(d(0)).add(n1.mul(d(1))).add(n2.mul(d(2)));
+                let excused = u
+                    .tested
+                    .and(has)
+                    .and_not(dot.map(S::abs).gt(X::splat(x.tangent)));
+                hit = hit.and_not(excused);
+            }
         }
-        let first = hit.and(open);
-        blocker = first.select(X::splat(k), blocker);
-        open = open.and(inside).and_not(first);
+        blocker = hit.select(X::splat(k), blocker);
+        open = if INTERIOR { open } else { open.and(inside) }.and_not(hit);
         if !open.any() {
             break;
         }
     }
     // The range past those, from its near end to its far end, relative to t0.
     let first = lag.max(direct) + 1;
-    let (near, far) = if REVERSE {
-        (X::splat(t - first), X::splat(t - reach).max(bounds.start))
-    } else {
-        (
-            X::splat(t + first),
-            X::splat(t + reach).min(bounds.end.sub(X::splat(1))),
-        )
-    };
-    let empty = if REVERSE { far.gt(near) } else { near.gt(far) };
+    let (near_f, far_f) = (
+        X::splat(t + first),
+        X::splat(t + reach).min(bounds.end.sub(X::splat(1))),
+    );
+    let (near_r, far_r) = (X::splat(t - first), X::splat(t - reach).max(bounds.start));
+    let empty = ahead.select(near_f.gt(far_f), far_r.gt(near_r));
     let pending = need.and(blocker.eq(zero)).and_not(empty);
     let mut bits = pending.bits();
     if bits != 0 {
-        let (near, far, rank) = (near.store(), far.store(), u.rank.store());
+        let near = ahead.select(near_f, near_r).store();
+        let far = ahead.select(far_f, far_r).store();
+        let (rank, sense) = (u.rank.store(), ahead.bits());
         let slot = (t - t0) * W as i32;
         while bits != 0 {
             let l = bits.trailing_zeros() as usize;
             bits &= bits - 1;
-            queue.push(Search {
+            queues[(sense >> l & 1 == 0) as usize].push(Search {
                 near: near[l] - t0,
                 far: far[l] - t0,
                 rank: rank[l],
@@ -923,17 +1029,18 @@ fn window<R: Rank, S: Simd, const REVERSE: bool>(
 /// first block that does not: O(log d) reads for a blocker d steps away. Writes the steps to
 /// each blocker into `out` at its slot (slots of searches that find none keep their 0).
 #[inline(always)]
-fn search<S: Simd, const REVERSE: bool>(rows: &Rows, queue: &Queue, out: &mut [i32], top: i32) {
+fn search<S: Simd, const REVERSE: bool>(rows: &Rows, queue: &mut Queue, out: &mut [i32], top: i32) {
+    let table = rows.table;
+    let plane = (rows.n_t * W) as i32;
+    queue.keep_blocked::<REVERSE>(table, plane);
     let queue = queue.searches();
     if queue.is_empty() {
         return;
     }
-    let table = rows.table;
-    let plane = (rows.n_t * W) as i32;
     let mut lanes = Searches::default();
     let mut next = 0;
     for l in 0..W {
-        lanes.take::<REVERSE>(l, queue, &mut next, table, plane);
+        lanes.take(l, queue, &mut next);
     }
     let one = X::<S>::splat(1);
     let zero = X::<S>::splat(0);
@@ -982,7 +1089,7 @@ fn search<S: Simd, const REVERSE: bool>(rows: &Rows, queue: &Queue, out: &mut [i
             bits &= bits - 1;
             let slot = lanes.slot[l];
             out[slot as usize] = (lanes.pos[l] - slot / W as i32).abs();
-            lanes.take::<REVERSE>(l, queue, &mut next, table, plane);
+            lanes.take(l, queue, &mut next);
         }
     }
 }
@@ -1015,42 +1122,26 @@ impl Default for Searches {
 }
 
 impl Searches {
-    /// Takes queued searches (from `next` on) into lane l until one has a blocker to find (the
-    /// others end at the check of their whole range), or none is left.
+    /// Takes the next queued search (if any is left) into lane l.
     #[inline(always)]
-    fn take<const REVERSE: bool>(
-        &mut self,
-        l: usize,
-        queue: &[Search],
-        next: &mut usize,
-        table: &[i32],
-        plane: i32,
-    ) {
-        let at = |level: i32, p: i32, lane: i32| (level * plane + p * W as i32 + lane) as usize;
-        while let Some(&Search {
-            near: a,
-            far: b,
+    fn take(&mut self, l: usize, queue: &[Search], next: &mut usize) {
+        let Some(&Search {
+            near,
+            far,
             rank,
-            slot: s,
+            slot,
         }) = queue.get(*next)
-        {
-            *next += 1;
-            let lane = s % W as i32;
-            let (lo, hi) = if REVERSE { (b, a) } else { (a, b) };
-            let j = (hi - lo + 1).ilog2() as i32;
-            let m =
-                (table[at(j, lo, lane)] as u32).max(table[at(j, hi - (1 << j) + 1, lane)] as u32);
-            if m >= rank as u32 {
-                self.pos[l] = a;
-                self.far[l] = b;
-                self.rank[l] = rank;
-                self.slot[l] = s;
-                self.level[l] = 0;
-                self.growing[l] = -1;
-                self.live[l] = -1;
-                return;
-            }
-        }
-        self.live[l] = 0;
+        else {
+            self.live[l] = 0;
+            return;
+        };
+        *next += 1;
+        self.pos[l] = near;
+        self.far[l] = far;
+        self.rank[l] = rank;
+        self.slot[l] = slot;
+        self.level[l] = 0;
+        self.growing[l] = -1;
+        self.live[l] = -1;
     }
 }
