@@ -51,6 +51,21 @@ pub(crate) trait Simd: Copy {
     fn bits(mask: Self::R) -> u32;
     /// table[min(index, len − 1)] per lane (indices as unsigned).
     fn gather(table: &[i32], index: Self::R) -> Self::R;
+    /// Writes the lanes of `values` where the mask is set, in lane order, to the front of
+    /// `out` (which must hold [`Simd::LANES`] values: the rest of them are left unspecified)
+    /// and returns how many there are.
+    #[inline(always)]
+    fn compress(mask: Self::R, values: Self::R, out: &mut [i32]) -> usize {
+        let mut all = [0; 16];
+        Self::store(values, &mut all);
+        let (mut bits, mut n) = (Self::bits(mask), 0);
+        while bits != 0 {
+            out[n] = all[bits.trailing_zeros() as usize];
+            bits &= bits - 1;
+            n += 1;
+        }
+        n
+    }
 }
 
 #[derive(Clone, Copy)]
@@ -353,6 +368,17 @@ mod avx512 {
                 _mm512_i32gather_epi32::<4>(i, table.as_ptr())
             }
         }
+        #[inline(always)]
+        fn compress(mask: Self::R, values: Self::R, out: &mut [i32]) -> usize {
+            let out = &mut out[..16];
+            // SAFETY: as above; the store writes the 16 values of `out`.
+            unsafe {
+                let m = _mm512_movepi32_mask(mask);
+                let packed = _mm512_maskz_compress_epi32(m, values);
+                _mm512_storeu_si512(out.as_mut_ptr() as *mut __m512i, packed);
+                m.count_ones() as usize
+            }
+        }
     }
 }
 
@@ -500,6 +526,16 @@ mod tests {
             one[i] = -1;
             assert!(A::any(A::load(&one)));
             assert_eq!(A::bits(A::load(&one)), 1 << i);
+        }
+        // `compress` keeps the masked lanes in order, for every mask of the first eight lanes
+        // (and the other lanes' bits set alternately).
+        for pattern in 0..256u32 {
+            let bits = pattern | if pattern % 2 == 0 { 0xaa00 } else { 0x5500 };
+            let mask: [i32; 16] = std::array::from_fn(|i| -((bits >> i & 1) as i32));
+            let want: Vec<i32> = (0..l).filter(|&i| mask[i] != 0).map(|i| a[i]).collect();
+            let mut out = [i32::MIN; 16];
+            let n = A::compress(A::load(&mask), va, &mut out);
+            assert_eq!(out[..n], want[..], "compress {bits:#x}");
         }
     }
 }

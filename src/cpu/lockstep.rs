@@ -55,6 +55,17 @@ const W: usize = LANES;
 
 type Lane<T> = [T; W];
 
+/// Lane l holds l.
+const LANE_INDEX: Lane<i32> = {
+    let mut index = [0; W];
+    let mut l = 0;
+    while l < W {
+        index[l] = l as i32;
+        l += 1;
+    }
+    index
+};
+
 /// The instruction set a lockstep sweep runs with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Isa {
@@ -171,6 +182,11 @@ impl Levels {
     /// Steps tested one by one from each voxel: the window and `EXTRA` more, within R.
     fn direct(&self) -> i32 {
         (self.lag + EXTRA).min(self.reach).max(self.window)
+    }
+
+    /// Where a search past those starts, in steps from the voxel.
+    fn first(&self) -> i32 {
+        self.lag.max(self.direct()) + 1
     }
 
     fn new(consts: &SweepConsts) -> Levels {
@@ -430,16 +446,19 @@ pub(crate) struct Scratch {
     sums: Vec<Accum>,
 }
 
-/// Searches still to run: for each, the range [near, far] past the window (relative steps, in
-/// the order the sense walks), the voxel's rank and its place t·W + lane in the group.
-/// The entries are sized once per group for every voxel (`reset`), so a push is one store.
+/// Searches still to run, each queued as its voxel's place t·W + lane in the group (relative
+/// t): its rank and its range past the window follow from that ([`Queue::keep_blocked`]).
+/// The slots are sized once per group for every voxel (`reset`), so a push is one store.
 #[derive(Default)]
 struct Queue {
-    entries: Vec<Search>,
+    slots: Vec<i32>,
     len: usize,
+    /// The searches [`Queue::keep_blocked`] kept.
+    kept: Vec<Search>,
 }
 
-/// One queued search: near, far, rank, slot.
+/// One search: its range [near, far] past the window (relative steps, in the order the sense
+/// walks), the voxel's rank and its slot.
 #[derive(Clone, Copy, Default)]
 struct Search {
     near: i32,
@@ -448,45 +467,67 @@ struct Search {
     slot: i32,
 }
 
+/// What a queued slot's search range follows from: the group's lane ranges, and how far from
+/// the voxel a search starts and ends.
+struct Reach<'a> {
+    lanes: &'a Lanes,
+    first: i32,
+    reach: i32,
+}
+
 impl Queue {
     /// Empties the queue and makes room for a search per voxel of a group of `voxels`.
     fn reset(&mut self, voxels: usize) {
-        if self.entries.len() < voxels {
-            self.entries.resize(voxels, Search::default());
+        // A push writes a whole register of slots (see `push`).
+        if self.slots.len() < voxels + W {
+            self.slots.resize(voxels + W, 0);
+            self.kept.resize(voxels, Search::default());
         }
         self.len = 0;
     }
 
+    /// Queues the lanes of `slots` where `mask` is set.
     #[inline(always)]
-    fn push(&mut self, search: Search) {
-        self.entries[self.len] = search;
-        self.len += 1;
+    fn push<S: Simd>(&mut self, mask: S::R, slots: S::R) {
+        self.len += S::compress(mask, slots, &mut self.slots[self.len..]);
     }
 
-    fn searches(&self) -> &[Search] {
-        &self.entries[..self.len]
-    }
-
-    /// Keeps, in order, the searches whose whole range holds a blocker (a rank at least the
-    /// voxel's), checked with two reads of `table` each; the others find none. Branch-free,
-    /// so that whether each is kept costs no misprediction.
-    fn keep_blocked<const REVERSE: bool>(&mut self, table: &[i32], plane: i32) {
+    /// Forms the queued searches and keeps, in order, those whose whole range holds a blocker (a
+    /// rank at least the voxel's), checked with two reads of `table` each; the others find
+    /// none. Branch-free, so that whether each is kept costs no misprediction.
+    #[inline(always)]
+    fn keep_blocked<const REVERSE: bool>(
+        &mut self,
+        table: &[i32],
+        plane: i32,
+        at: &Reach,
+    ) -> &[Search] {
+        let t0 = at.lanes.any[0];
         let mut kept = 0;
         for i in 0..self.len {
-            let search = self.entries[i];
-            let lane = search.slot % W as i32;
-            let (lo, hi) = if REVERSE {
-                (search.far, search.near)
+            let slot = self.slots[i];
+            let (t, lane) = (slot / W as i32, slot % W as i32);
+            let (near, far) = if REVERSE {
+                let start = at.lanes.start[lane as usize] - t0;
+                (t - at.first, (t - at.reach).max(start))
             } else {
-                (search.near, search.far)
+                let end = at.lanes.end[lane as usize] - t0;
+                (t + at.first, (t + at.reach).min(end - 1))
             };
+            let (lo, hi) = if REVERSE { (far, near) } else { (near, far) };
             let j = (hi - lo + 1).ilog2() as i32;
-            let at = |p: i32| (j * plane + p * W as i32 + lane) as usize;
-            let most = (table[at(lo)] as u32).max(table[at(hi - (1 << j) + 1)] as u32);
-            self.entries[kept] = search;
-            kept += (most >= search.rank as u32) as usize;
+            let index = |p: i32| (j * plane + p * W as i32 + lane) as usize;
+            let most = (table[index(lo)] as u32).max(table[index(hi - (1 << j) + 1)] as u32);
+            let rank = table[slot as usize];
+            self.kept[kept] = Search {
+                near,
+                far,
+                rank,
+                slot,
+            };
+            kept += (most >= rank as u32) as usize;
         }
-        self.len = kept;
+        &self.kept[..kept]
     }
 }
 
@@ -557,8 +598,13 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
     }
     let top = x.steps.levels.min(levels) as i32;
     let [ahead, behind] = queues;
-    search::<S, false>(&rows, ahead, &mut forward[..voxels], top);
-    search::<S, true>(&rows, behind, &mut reverse[..voxels], top);
+    let at = Reach {
+        lanes: &lanes,
+        first: x.steps.first(),
+        reach: x.steps.reach,
+    };
+    search::<S, false>(&rows, ahead, &at, &mut forward[..voxels], top);
+    search::<S, true>(&rows, behind, &at, &mut reverse[..voxels], top);
     // Contiguous lanes add each step's terms to the accumulators as they are formed; strided
     // ones keep them and add them a line at a time, in memory order.
     for t in lanes.any[0]..lanes.any[1] {
@@ -994,7 +1040,7 @@ fn window<R: Rank, S: Simd, const INTERIOR: bool>(
         }
     }
     // The range past those, from its near end to its far end, relative to t0.
-    let first = lag.max(direct) + 1;
+    let first = x.steps.first();
     let (near_f, far_f) = (
         X::splat(t + first),
         X::splat(t + reach).min(bounds.end.sub(X::splat(1))),
@@ -1002,21 +1048,13 @@ fn window<R: Rank, S: Simd, const INTERIOR: bool>(
     let (near_r, far_r) = (X::splat(t - first), X::splat(t - reach).max(bounds.start));
     let empty = ahead.select(near_f.gt(far_f), far_r.gt(near_r));
     let pending = need.and(blocker.eq(zero)).and_not(empty);
-    let mut bits = pending.bits();
-    if bits != 0 {
-        let near = ahead.select(near_f, near_r).store();
-        let far = ahead.select(far_f, far_r).store();
-        let (rank, sense) = (u.rank.store(), ahead.bits());
-        let slot = (t - t0) * W as i32;
-        while bits != 0 {
-            let l = bits.trailing_zeros() as usize;
-            bits &= bits - 1;
-            queues[(sense >> l & 1 == 0) as usize].push(Search {
-                near: near[l] - t0,
-                far: far[l] - t0,
-                rank: rank[l],
-                slot: slot + l as i32,
-            });
+    if pending.any() {
+        let slots = X::<S>::splat((t - t0) * W as i32).add(X::load(&LANE_INDEX));
+        let [qf, qr] = queues;
+        for r in 0..W / S::LANES {
+            let (p, a) = (pending.reg(r), ahead.reg(r));
+            qf.push::<S>(S::and(p, a), slots.reg(r));
+            qr.push::<S>(S::and_not(p, a), slots.reg(r));
         }
     }
     blocker.store()
@@ -1029,11 +1067,16 @@ fn window<R: Rank, S: Simd, const INTERIOR: bool>(
 /// first block that does not: O(log d) reads for a blocker d steps away. Writes the steps to
 /// each blocker into `out` at its slot (slots of searches that find none keep their 0).
 #[inline(always)]
-fn search<S: Simd, const REVERSE: bool>(rows: &Rows, queue: &mut Queue, out: &mut [i32], top: i32) {
+fn search<S: Simd, const REVERSE: bool>(
+    rows: &Rows,
+    queue: &mut Queue,
+    at: &Reach,
+    out: &mut [i32],
+    top: i32,
+) {
     let table = rows.table;
     let plane = (rows.n_t * W) as i32;
-    queue.keep_blocked::<REVERSE>(table, plane);
-    let queue = queue.searches();
+    let queue = queue.keep_blocked::<REVERSE>(table, plane, at);
     if queue.is_empty() {
         return;
     }
