@@ -569,7 +569,7 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
     let table = &mut table[..size];
     let normals = &mut normals[..n_t];
     load::<R, CONTIGUOUS>(x, &lanes, table, normals, target);
-    build_levels(table, n_t, levels);
+    // The window reads level 0 only; the levels above are built once it has queued searches.
     let rows = Rows { table, n_t };
     let bounds = Bounds {
         start: X::load(&lanes.start),
@@ -596,15 +596,19 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
             queues,
         );
     }
-    let top = x.steps.levels.min(levels) as i32;
-    let [ahead, behind] = queues;
-    let at = Reach {
-        lanes: &lanes,
-        first: x.steps.first(),
-        reach: x.steps.reach,
-    };
-    search::<S, false>(&rows, ahead, &at, &mut forward[..voxels], top);
-    search::<S, true>(&rows, behind, &at, &mut reverse[..voxels], top);
+    if queues.iter().any(|q| q.len > 0) {
+        build_levels(table, n_t, levels);
+        let rows = Rows { table, n_t };
+        let top = x.steps.levels.min(levels) as i32;
+        let [ahead, behind] = queues;
+        let at = Reach {
+            lanes: &lanes,
+            first: x.steps.first(),
+            reach: x.steps.reach,
+        };
+        search::<S, false>(&rows, ahead, &at, &mut forward[..voxels], top);
+        search::<S, true>(&rows, behind, &at, &mut reverse[..voxels], top);
+    }
     // Contiguous lanes add each step's terms to the accumulators as they are formed; strided
     // ones keep them and add them a line at a time, in memory order.
     for t in lanes.any[0]..lanes.any[1] {
