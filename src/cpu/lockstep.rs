@@ -981,35 +981,29 @@ fn window<R: Rank, S: Simd, const INTERIOR: bool>(
         }
         // Outside the group's steps no lane is inside its line; within `INTERIOR` windows every
         // lane is.
-        let (rank_f, inside_f) = if in_f {
-            let rank = rows.ranks::<S>((vf - t0) as usize);
-            (
-                rank,
-                if INTERIOR {
-                    all
-                } else {
-                    bounds.end.gt(X::splat(vf))
-                },
-            )
+        let rank_f = if in_f {
+            rows.ranks((vf - t0) as usize)
         } else {
-            (zero, zero)
+            zero
         };
-        let (rank_r, inside_r) = if in_r {
-            let rank = rows.ranks::<S>((vr - t0) as usize);
-            (
-                rank,
-                if INTERIOR {
-                    all
-                } else {
-                    bounds.start.gt(X::splat(vr)).not()
-                },
-            )
+        let rank_r = if in_r {
+            rows.ranks((vr - t0) as usize)
         } else {
-            (zero, zero)
+            zero
         };
         let inside = if INTERIOR {
             all
         } else {
+            let inside_f = if in_f {
+                bounds.end.gt(X::splat(vf))
+            } else {
+                zero
+            };
+            let inside_r = if in_r {
+                bounds.start.gt(X::splat(vr)).not()
+            } else {
+                zero
+            };
             ahead.select(inside_f, inside_r)
         };
         let mut hit = open
