@@ -568,7 +568,7 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
     }
     let table = &mut table[..size];
     let normals = &mut normals[..n_t];
-    load::<R, CONTIGUOUS>(x, &lanes, table, normals, target);
+    load::<R, CONTIGUOUS>(x, &lanes, table, normals);
     // The window reads level 0 only; the levels above are built once it has queued searches.
     let rows = Rows { table, n_t };
     let bounds = Bounds {
@@ -626,6 +626,10 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
             &mut row,
         );
         if CONTIGUOUS {
+            // The sums a few rows on (see `load`).
+            let ahead = (t + PREFETCH_AHEAD).min(lanes.any[1] - 1);
+            let i = (x.base_index[ahead as usize] + lanes.shift).max(0) as usize;
+            prefetch_lines(target.0.wrapping_add(i), W);
             add_row(x, &lanes, t, &row, target);
         } else {
             sums[r..r + W].copy_from_slice(&row);
@@ -649,7 +653,7 @@ const SKIP_ROW: Normals = [
     [SKIP_NORMAL[2]; W],
 ];
 
-/// Steps ahead that [`load`] prefetches along contiguous rows.
+/// Steps ahead that [`load`] and the adding of the terms prefetch along contiguous rows.
 const PREFETCH_AHEAD: i32 = 4;
 
 /// Copies the group's ranks (as u32 bits) into level 0 of the table and its normals into
@@ -663,7 +667,6 @@ fn load<R: Rank, const CONTIGUOUS: bool>(
     lanes: &Lanes,
     table: &mut [i32],
     normals: &mut [Normals],
-    target: &SharedAccum,
 ) {
     let base_index = x.base_index;
     let [t0, t1] = lanes.any;
@@ -672,14 +675,13 @@ fn load<R: Rank, const CONTIGUOUS: bool>(
             let r = (t - t0) as usize * W;
             let (row, nrow) = (&mut table[r..r + W], &mut normals[(t - t0) as usize]);
             let base = base_index[t as usize] + lanes.shift;
-            // The rows ahead, sums included, for the walk and the store after this loop (the
-            // group's voxels, under 30 bytes each, stay in L2 until then): each step lands in a
-            // new row or plane, which the hardware prefetcher does not follow.
+            // The rows ahead: each step lands in a new row or plane, which the hardware
+            // prefetcher does not follow. (The sums are prefetched as the terms are added: a
+            // core has only so many line fills in flight, and this loop does little else.)
             let ahead = (t + PREFETCH_AHEAD).min(t1 - 1);
             let i = (base_index[ahead as usize] + lanes.shift).max(0) as usize;
             prefetch_lines(x.ranks.as_ptr().wrapping_add(i), W);
             prefetch_lines(x.normals.as_ptr().wrapping_add(i), W);
-            prefetch_lines(target.0.wrapping_add(i), W);
             if lanes.all_active(t) {
                 let b = base as usize;
                 for (out, &rank) in row.iter_mut().zip(&x.ranks[b..b + W]) {
