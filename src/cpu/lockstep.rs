@@ -422,6 +422,14 @@ impl Lanes {
         std::array::from_fn(|l| self.start[l] <= t && t < self.end[l])
     }
 
+    /// The linear index of lane 0's voxel [`PREFETCH_AHEAD`] steps after t (at most the last
+    /// step): the row to prefetch at step t.
+    #[inline(always)]
+    fn ahead<R>(&self, x: &Ctx<R>, t: i32) -> usize {
+        let ahead = (t + PREFETCH_AHEAD).min(self.any[1] - 1);
+        (x.base_index[ahead as usize] + self.shift).max(0) as usize
+    }
+
     #[inline(always)]
     fn all_active(&self, t: i32) -> bool {
         self.all[0] <= t && t < self.all[1]
@@ -467,14 +475,6 @@ struct Search {
     slot: i32,
 }
 
-/// What a queued slot's search range follows from: the group's lane ranges, and how far from
-/// the voxel a search starts and ends.
-struct Reach<'a> {
-    lanes: &'a Lanes,
-    first: i32,
-    reach: i32,
-}
-
 impl Queue {
     /// Empties the queue and makes room for a search per voxel of a group of `voxels`.
     fn reset(&mut self, voxels: usize) {
@@ -500,19 +500,20 @@ impl Queue {
         &mut self,
         table: &[i32],
         plane: i32,
-        at: &Reach,
+        lanes: &Lanes,
+        steps: &Levels,
     ) -> &[Search] {
-        let t0 = at.lanes.any[0];
+        let (t0, first, reach) = (lanes.any[0], steps.first(), steps.reach);
         let mut kept = 0;
         for i in 0..self.len {
             let slot = self.slots[i];
             let (t, lane) = (slot / W as i32, slot % W as i32);
             let (near, far) = if REVERSE {
-                let start = at.lanes.start[lane as usize] - t0;
-                (t - at.first, (t - at.reach).max(start))
+                let start = lanes.start[lane as usize] - t0;
+                (t - first, (t - reach).max(start))
             } else {
-                let end = at.lanes.end[lane as usize] - t0;
-                (t + at.first, (t + at.reach).min(end - 1))
+                let end = lanes.end[lane as usize] - t0;
+                (t + first, (t + reach).min(end - 1))
             };
             let (lo, hi) = if REVERSE { (far, near) } else { (near, far) };
             let j = (hi - lo + 1).ilog2() as i32;
@@ -601,13 +602,9 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
         let rows = Rows { table, n_t };
         let top = x.steps.levels.min(levels) as i32;
         let [ahead, behind] = queues;
-        let at = Reach {
-            lanes: &lanes,
-            first: x.steps.first(),
-            reach: x.steps.reach,
-        };
-        search::<S, false>(&rows, ahead, &at, &mut forward[..voxels], top);
-        search::<S, true>(&rows, behind, &at, &mut reverse[..voxels], top);
+        let at = (&lanes, &x.steps);
+        search::<S, false>(&rows, ahead, at, &mut forward[..voxels], top);
+        search::<S, true>(&rows, behind, at, &mut reverse[..voxels], top);
     }
     // Contiguous lanes add each step's terms to the accumulators as they are formed; strided
     // ones keep them and add them a line at a time, in memory order.
@@ -627,9 +624,7 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
         );
         if CONTIGUOUS {
             // The sums a few rows on (see `load`).
-            let ahead = (t + PREFETCH_AHEAD).min(lanes.any[1] - 1);
-            let i = (x.base_index[ahead as usize] + lanes.shift).max(0) as usize;
-            prefetch_lines(target.0.wrapping_add(i), W);
+            prefetch_lines(target.0.wrapping_add(lanes.ahead(x, t)), W);
             add_row(x, &lanes, t, &row, target);
         } else {
             sums[r..r + W].copy_from_slice(&row);
@@ -678,8 +673,7 @@ fn load<R: Rank, const CONTIGUOUS: bool>(
             // The rows ahead: each step lands in a new row or plane, which the hardware
             // prefetcher does not follow. (The sums are prefetched as the terms are added: a
             // core has only so many line fills in flight, and this loop does little else.)
-            let ahead = (t + PREFETCH_AHEAD).min(t1 - 1);
-            let i = (base_index[ahead as usize] + lanes.shift).max(0) as usize;
+            let i = lanes.ahead(x, t);
             prefetch_lines(x.ranks.as_ptr().wrapping_add(i), W);
             prefetch_lines(x.normals.as_ptr().wrapping_add(i), W);
             if lanes.all_active(t) {
@@ -1070,13 +1064,13 @@ fn window<R: Rank, S: Simd, const INTERIOR: bool>(
 fn search<S: Simd, const REVERSE: bool>(
     rows: &Rows,
     queue: &mut Queue,
-    at: &Reach,
+    (lanes, steps): (&Lanes, &Levels),
     out: &mut [i32],
     top: i32,
 ) {
     let table = rows.table;
     let plane = (rows.n_t * W) as i32;
-    let queue = queue.keep_blocked::<REVERSE>(table, plane, at);
+    let queue = queue.keep_blocked::<REVERSE>(table, plane, lanes, steps);
     if queue.is_empty() {
         return;
     }
