@@ -197,8 +197,14 @@ pub struct Geometry {
     pub origin: [f64; 3],
     /// Unit world direction of each index axis (`axes[0]` is the direction of increasing i).
     pub axes: [[f64; 3]; 3],
-    /// The NRRD `space` name of the world frame (e.g. `left-posterior-superior`), if known.
+    /// The NRRD `space` name of the world frame (e.g. `left-posterior-superior`). None: not
+    /// declared, which every reader here and ITK take as left-posterior-superior (see
+    /// [`crate::io::geometry_in`]).
     pub space: Option<String>,
+    /// NIfTI's qform and sform codes, as a NIfTI input declared them (what its world frame is:
+    /// 0 none, 1 scanner, 2 aligned, 3 Talairach, 4 MNI152, 5 template), so that a NIfTI output
+    /// says the same. None: not from a NIfTI file (written as scanner, 1 and 1).
+    pub nifti_codes: Option<[i16; 2]>,
 }
 
 /// Spacings and coordinates outside [1e-30, 1e30] are refused on output: every format we write
@@ -209,8 +215,9 @@ pub const GEOMETRY_RANGE: [f64; 2] = [1e-30, 1e30];
 impl Geometry {
     /// Refuses a geometry no format can carry: spacing outside [`GEOMETRY_RANGE`] or not
     /// finite, an origin coordinate not finite or beyond it, an axis not finite or not of unit
-    /// length (within 0.1%: DICOM orientations are stored to few digits). Public fields let any
-    /// value in; writers call this first.
+    /// length, or axes not orthogonal (a sheared grid, which ITK refuses: both within 0.1%, as
+    /// DICOM orientations are stored to few digits). Public fields let any value in; writers
+    /// call this first.
     pub fn validate(&self) -> Result<()> {
         let [lo, hi] = GEOMETRY_RANGE;
         let bad = |m: String| Err(Error::InvalidVolume(m));
@@ -238,6 +245,15 @@ impl Geometry {
                 return bad(format!("axis {i} {a:?} must be a finite unit vector"));
             }
         }
+        for (i, j) in [(0, 1), (0, 2), (1, 2)] {
+            let (a, b) = (self.axes[i], self.axes[j]);
+            let cos = a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+            if cos.abs() > 1e-3 {
+                return bad(format!(
+                    "axes {i} and {j} are not orthogonal (cosine {cos:.4}): a sheared grid, which ITK and Slicer cannot place"
+                ));
+            }
+        }
         Ok(())
     }
 }
@@ -249,6 +265,7 @@ impl Default for Geometry {
             origin: [0.0; 3],
             axes: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
             space: None,
+            nifti_codes: None,
         }
     }
 }

@@ -72,11 +72,12 @@ fn compute_writes_a_light_volume_aligned_with_its_input_and_reports_json() {
 #[test]
 fn built_in_default_and_raw_input_and_physical_radius() {
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("default.nrrd.gz");
+    let out = dir.path().join("default.nrrd");
     let o = vicinity(&[
         "compute",
         "-o",
         out.to_str().unwrap(),
+        "--gzip",
         "--directions",
         "12",
         "--quiet",

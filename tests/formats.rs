@@ -24,6 +24,7 @@ fn exact_geometry() -> Geometry {
         origin: [-10.5, 20.25, 3.0],
         axes: [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]],
         space: Some("left-posterior-superior".into()),
+        nifti_codes: None,
     }
 }
 
@@ -35,6 +36,7 @@ fn rotated_geometry() -> Geometry {
         origin: [-10.1, 20.3, 3.7],
         axes: [[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]],
         space: Some("right-anterior-superior".into()),
+        nifti_codes: None,
     }
 }
 
@@ -64,18 +66,13 @@ fn assert_same_place(a: &Geometry, b: &Geometry, tol: f64, what: &str) {
 }
 
 const OUTPUTS: [&str; 7] = [
-    "v.nrrd",
-    "v.nrrd.gz",
-    "v.nii",
-    "v.nii.gz",
-    "v.mha",
-    "v.mhd",
-    "v-z.mha",
+    "v.nrrd", "v-z.nrrd", "v.nii", "v.nii.gz", "v.mha", "v.mhd", "v-z.mha",
 ];
 
 fn write_as(dir: &Path, name: &str, v: &Volume) -> PathBuf {
     let p = dir.join(name);
-    // "-z" names ask for compression where the extension cannot (MetaImage's zlib).
+    // "-z" names ask for compression where the extension cannot (NRRD's gzip encoding,
+    // MetaImage's zlib).
     io::write(&p, v, name.contains("-z")).unwrap();
     p
 }

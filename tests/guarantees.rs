@@ -395,13 +395,14 @@ fn an_interrupt_during_the_write_leaves_no_temporary_file() {
     std::fs::write(&raw, bytes).unwrap();
     let outdir = dir.path().join("out");
     std::fs::create_dir(&outdir).unwrap();
-    let out = outdir.join("o.nrrd.gz");
+    let out = outdir.join("o.nrrd");
     let mut child = Command::new(env!("CARGO_BIN_EXE_vicinity"))
         .args([
             "compute",
             raw.to_str().unwrap(),
             "-o",
             out.to_str().unwrap(),
+            "--gzip",
         ])
         .args(["--raw-dims", "256,256,256", "--raw-type", "u8"])
         .args(QUICK)

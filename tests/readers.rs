@@ -23,6 +23,7 @@ fn geometry() -> Geometry {
         origin: [-10.5, 20.25, 3.0],
         axes: [[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]],
         space: Some("left-posterior-superior".into()),
+        nifti_codes: None,
     }
 }
 

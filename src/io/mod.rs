@@ -85,10 +85,18 @@ impl Format {
         ))
     }
 
-    /// The format an output path asks for, by its extension.
+    /// The format an output path asks for, by its extension. Every name we write opens by
+    /// that name in ITK/SimpleITK (and 3D Slicer), nibabel and teem/pynrrd, so a name they
+    /// would not open as what we write is refused: `.nrrd.gz` (a gzip-wrapped NRRD no NRRD
+    /// reader opens; gzip goes inside a `.nrrd` with `--gzip`).
     pub fn for_output(path: &Path) -> Result<Format> {
         let name = path.to_string_lossy().to_ascii_lowercase();
-        if name.ends_with(".nrrd") || name.ends_with(".nrrd.gz") {
+        if name.ends_with(".nrrd.gz") {
+            Err(Error::format(
+                path,
+                "ITK, Slicer and teem do not open a gzip-wrapped NRRD: name it .nrrd and add --gzip (gzip encoding inside the NRRD)",
+            ))
+        } else if name.ends_with(".nrrd") {
             Ok(Format::Nrrd)
         } else if name.ends_with(".nii") || name.ends_with(".nii.gz") {
             Ok(Format::Nifti)
@@ -97,9 +105,28 @@ impl Format {
         } else {
             Err(Error::format(
                 path,
-                "unknown output format: name it .nrrd, .nrrd.gz, .nii, .nii.gz, .mha or .mhd",
+                "unknown output format: name it .nrrd, .nii, .nii.gz, .mha or .mhd",
             ))
         }
+    }
+
+    /// As [`Format::for_output`], with whether the data is gzip-compressed: for NRRD (gzip
+    /// encoding) and MetaImage (`CompressedData`) when `gzip` asks; for NIfTI exactly when the
+    /// name ends `.nii.gz` (ITK and nibabel open a `.nii` as uncompressed), so `.nii` with
+    /// `gzip` is refused.
+    pub fn for_output_gzip(path: &Path, gzip: bool) -> Result<(Format, bool)> {
+        let format = Format::for_output(path)?;
+        if format != Format::Nifti {
+            return Ok((format, gzip));
+        }
+        let gz = path.to_string_lossy().to_ascii_lowercase().ends_with(".gz");
+        if gzip && !gz {
+            return Err(Error::format(
+                path,
+                "a gzip-compressed NIfTI must be named .nii.gz (ITK and nibabel read a .nii as uncompressed)",
+            ));
+        }
+        Ok((format, gz))
     }
 }
 
@@ -201,10 +228,15 @@ pub(crate) fn check_writable(
         .map_err(|e| Error::format(path, format!("not written: {e}")))
 }
 
-/// What can be checked of an output before computing it: the format its name gives, sizes that
-/// format can hold (NIfTI-1: 32767 per axis), and that every file it writes can be created.
-pub fn check_output(path: &Path, dims: [usize; 3], gzip: bool) -> Result<()> {
-    if Format::for_output(path)? == Format::Nifti {
+/// What can be checked of an output before computing it: the format its name gives (with
+/// `gzip`, see [`Format::for_output_gzip`]), sizes that format can hold (NIfTI-1: 32767 per
+/// axis), a geometry every format can carry ([`Geometry::validate`]), and that every file it
+/// writes can be created.
+pub fn check_output(path: &Path, dims: [usize; 3], geometry: &Geometry, gzip: bool) -> Result<()> {
+    geometry
+        .validate()
+        .map_err(|e| Error::format(path, format!("not written: {e}")))?;
+    if Format::for_output_gzip(path, gzip)?.0 == Format::Nifti {
         if let Some(d) = dims.iter().find(|&&d| d > i16::MAX as usize) {
             return Err(Error::format(
                 path,
@@ -221,9 +253,8 @@ pub fn check_output(path: &Path, dims: [usize; 3], gzip: bool) -> Result<()> {
 /// Every file [`write`] creates or replaces for `path`: the file itself and, for a MetaImage
 /// `.mhd`, its data file.
 pub fn output_files(path: &Path, gzip: bool) -> Vec<PathBuf> {
-    let gz = gzip || path.to_string_lossy().to_ascii_lowercase().ends_with(".gz");
     let mut files = vec![path.to_path_buf()];
-    files.extend(metaimage::data_file(path, gz));
+    files.extend(metaimage::data_file(path, gzip));
     files
 }
 
@@ -279,11 +310,11 @@ fn read_dicom(path: &Path, _: &ReadOptions) -> Result<Volume> {
     ))
 }
 
-/// Writes a volume in the format its extension names (see [`Format::for_output`]), with its
-/// geometry; `.gz` names (and `gzip`) compress NRRD and NIfTI, `gzip` compresses MetaImage.
+/// Writes a volume in the format its extension names, with its geometry: `gzip` compresses
+/// NRRD and MetaImage data, a `.nii.gz` name NIfTI (see [`Format::for_output_gzip`]).
 pub fn write(path: &Path, volume: &Volume, gzip: bool) -> Result<()> {
-    let gz = gzip || path.to_string_lossy().to_ascii_lowercase().ends_with(".gz");
-    match Format::for_output(path)? {
+    let (format, gz) = Format::for_output_gzip(path, gzip)?;
+    match format {
         Format::Nrrd => nrrd::write_volume(path, volume, gz, false),
         Format::Nifti => nifti::write(path, volume, gz),
         Format::MetaImage => metaimage::write(path, volume, gz),
@@ -318,22 +349,26 @@ pub(crate) fn choose_frame(path: &Path, frames: usize, chosen: Option<usize>) ->
 }
 
 /// Where each index axis points, as three letters of R/L, A/P, S/I (the axis' largest
-/// component, after nibabel's `aff2axcodes`), for geometry in a known anatomical frame.
-pub fn orientation_code(g: &Geometry) -> Option<String> {
-    frame_signs(g.space.as_deref()?)?;
+/// component, after nibabel's `aff2axcodes`); geometry in no anatomical frame is taken as LPS
+/// (see [`geometry_in`]).
+pub fn orientation_code(g: &Geometry) -> String {
     let ras = geometry_in(g, nifti::SPACE);
     let letters = [['R', 'L'], ['A', 'P'], ['S', 'I']];
-    Some(
-        ras.axes
-            .iter()
-            .map(|a| {
-                let c = (0..3)
-                    .max_by(|&x, &y| a[x].abs().total_cmp(&a[y].abs()))
-                    .expect("three components");
-                letters[c][usize::from(a[c] < 0.0)]
-            })
-            .collect(),
-    )
+    ras.axes
+        .iter()
+        .map(|a| {
+            let c = (0..3)
+                .max_by(|&x, &y| a[x].abs().total_cmp(&a[y].abs()))
+                .expect("three components");
+            letters[c][usize::from(a[c] < 0.0)]
+        })
+        .collect()
+}
+
+/// Whether `space` names an anatomical frame (RAS, LAS, LPS): any other, or none, is taken as
+/// LPS (see [`geometry_in`]).
+pub fn is_anatomical(space: Option<&str>) -> bool {
+    space.and_then(frame_signs).is_some()
 }
 
 /// Bytes of one frame of `count` samples of `size` bytes, and of the frames up to and including
@@ -387,16 +422,22 @@ fn frame_signs(space: &str) -> Option<[f64; 3]> {
     })
 }
 
-/// The same placement expressed in the world frame `space` (RAS, LAS or LPS). Geometry in
-/// another named frame, or in none, is taken as already being in `space`.
+/// The same placement expressed in the world frame `space` (RAS, LAS or LPS). Geometry in no
+/// declared frame, or in one without anatomical letters (NRRD `scanner-xyz`, `3D-right-handed`),
+/// is taken as left-posterior-superior, as ITK takes it (a NRRD with `space dimension: 3` only,
+/// a MetaImage, a NIfTI with neither qform nor sform): so a NIfTI written from it lands where
+/// ITK, Slicer and ParaView show the input.
 pub fn geometry_in(g: &Geometry, space: &str) -> Geometry {
     let mut out = g.clone();
     let to = frame_signs(space).expect("a known target frame");
-    if let Some(from) = g.space.as_deref().and_then(frame_signs) {
-        let f: [f64; 3] = std::array::from_fn(|c| from[c] * to[c]);
-        out.origin = std::array::from_fn(|c| g.origin[c] * f[c]);
-        out.axes = g.axes.map(|v| std::array::from_fn(|c| v[c] * f[c]));
-    }
+    let from = g
+        .space
+        .as_deref()
+        .and_then(frame_signs)
+        .unwrap_or([-1.0, -1.0, 1.0]);
+    let f: [f64; 3] = std::array::from_fn(|c| from[c] * to[c]);
+    out.origin = std::array::from_fn(|c| g.origin[c] * f[c]);
+    out.axes = g.axes.map(|v| std::array::from_fn(|c| v[c] * f[c]));
     out.space = Some(space.to_string());
     out
 }

@@ -23,6 +23,8 @@ struct Header {
     quatern: [f64; 3],
     qoffset: [f64; 3],
     srow: [[f64; 4]; 3],
+    /// The spatial unit's code (xyzt_units & 7): 0 unknown, 1 m, 2 mm, 3 µm.
+    space_units: u8,
     single_file: bool,
 }
 
@@ -190,24 +192,21 @@ pub fn read_bytes(path: &Path, raw: Vec<u8>, options: &ReadOptions) -> Result<Vo
     };
     let mut samples =
         Samples::from_bytes(ty, &bytes, h.big_endian).map_err(|e| bad(e.to_string()))?;
-    // scl_slope = 0 means "no scaling" (NIfTI-1 §scl_slope).
-    if h.scl_slope != 0.0 && !(h.scl_slope == 1.0 && h.scl_inter == 0.0) {
-        if !(h.scl_slope.is_finite() && h.scl_inter.is_finite()) {
-            return Err(bad(format!(
-                "scl_slope {} / scl_inter {} are not finite",
-                h.scl_slope, h.scl_inter
-            )));
-        }
-        samples = Samples::F64(
-            samples
-                .to_f64()
-                .iter()
-                .map(|v| v * h.scl_slope + h.scl_inter)
-                .collect(),
-        );
+    if let Some((slope, inter)) = scaling(&h) {
+        samples = Samples::F64(samples.to_f64().iter().map(|v| v * slope + inter).collect());
     }
     let geometry = geometry(path, &h)?;
     Volume::new(dims, samples, geometry).map_err(|e| bad(e.to_string()))
+}
+
+/// The scaling `scl_slope · x + scl_inter` to apply, if any. A slope of 0 means none (NIfTI-1),
+/// and so does one that is not finite, as nifti1_io and nibabel read it (nifti1_io stores a
+/// non-finite field as 0); an intercept that is not finite is 0 (nifti1_io, ITK). ITK differs in
+/// one case: with slope 0 and an intercept, it adds the intercept.
+fn scaling(h: &Header) -> Option<(f64, f64)> {
+    let (slope, inter) = (h.scl_slope, h.scl_inter);
+    let inter = if inter.is_finite() { inter } else { 0.0 };
+    (slope.is_finite() && slope != 0.0 && !(slope == 1.0 && inter == 0.0)).then_some((slope, inter))
 }
 
 fn image_path(hdr: &Path) -> Result<PathBuf> {
@@ -274,6 +273,7 @@ fn parse_header(path: &Path, b: &[u8]) -> Result<Header> {
             srow: std::array::from_fn(|row| {
                 std::array::from_fn(|c| r.f32(280 + 16 * row + 4 * c) as f64)
             }),
+            space_units: b[123] & 7,
             single_file,
         })
     } else {
@@ -298,6 +298,7 @@ fn parse_header(path: &Path, b: &[u8]) -> Result<Header> {
             quatern: std::array::from_fn(|i| r.f64(352 + 8 * i)),
             qoffset: std::array::from_fn(|i| r.f64(376 + 8 * i)),
             srow: std::array::from_fn(|row| std::array::from_fn(|c| r.f64(400 + 32 * row + 8 * c))),
+            space_units: (r.i32(500) & 7) as u8,
             single_file,
         })
     }
@@ -330,65 +331,175 @@ impl Reader<'_> {
     getter!(f64, f64);
 }
 
-/// Spacing from pixdim; orientation from the sform when its code is set, else the qform.
+/// A voxel-to-world matrix in NIfTI's RAS frame: rows of (linear part | offset).
+type Affine = [[f64; 4]; 3];
+
+/// Where the grid lies, chosen from the qform and sform as ITK chooses (`itkNiftiImageIO`,
+/// `SetImageIOOrientationFromNIfTI`): neither set, the identity in LPS at the origin; else the
+/// sform where it is a rotation with scaling (no shear) and either there is no qform, its code
+/// is scanner (1), or it matches the qform; else the qform; a sheared sform without a qform is
+/// refused. Spacing is pixdim (as ITK: a scale in the sform that disagrees is left out), and
+/// lengths are converted to mm from `xyzt_units` (metres and microns; unknown is mm).
 fn geometry(path: &Path, h: &Header) -> Result<Geometry> {
-    let mut g = Geometry::default();
-    for i in 0..3 {
-        let s = h.pixdim[i + 1].abs();
-        g.spacing[i] = if s.is_finite() && s > 0.0 { s } else { 1.0 };
-    }
-    if h.sform_code > 0 {
-        for axis in 0..3 {
-            let col = [h.srow[0][axis], h.srow[1][axis], h.srow[2][axis]];
-            let len = (col[0] * col[0] + col[1] * col[1] + col[2] * col[2]).sqrt();
-            if !(len.is_finite() && len > 0.0) {
-                return Err(Error::format(
-                    path,
-                    format!("sform column {axis} has no length"),
-                ));
-            }
-            // pixdim holds the same spacing without the rounding of a square root of float32
-            // products: prefer it where the two agree to float32 precision.
-            let pixdim = h.pixdim[axis + 1].abs();
-            g.spacing[axis] = if (pixdim - len).abs() <= 1e-6 * len {
+    let scale = match h.space_units {
+        1 => 1000.0,
+        3 => 0.001,
+        _ => 1.0,
+    };
+    let matrix = if h.qform_code == 0 && h.sform_code == 0 {
+        None
+    } else {
+        Some(chosen_form(path, h)?)
+    };
+    let mut g = Geometry {
+        nifti_codes: Some([
+            h.qform_code.clamp(0, i16::MAX as i32) as i16,
+            h.sform_code.clamp(0, i16::MAX as i32) as i16,
+        ]),
+        ..Geometry::default()
+    };
+    for axis in 0..3 {
+        let pixdim = h.pixdim[axis + 1].abs();
+        let column = matrix.map_or(0.0, |m| length(column(&m, axis)));
+        g.spacing[axis] = scale
+            * if pixdim.is_finite() && pixdim > 0.0 {
                 pixdim
+            } else if column.is_finite() && column > 0.0 {
+                column
             } else {
-                len
+                1.0
             };
-            g.axes[axis] = col.map(|x| x / len);
+    }
+    match matrix {
+        // ITK's reading of a NIfTI with no transform (nifti1_io's "method 1" has no frame).
+        None => g.space = Some(super::metaimage::SPACE.into()),
+        Some(m) => {
+            for axis in 0..3 {
+                let c = column(&m, axis);
+                let len = length(c);
+                if !(len.is_finite() && len > 0.0) {
+                    return Err(Error::format(
+                        path,
+                        format!("the chosen transform's column {axis} has no length"),
+                    ));
+                }
+                g.axes[axis] = c.map(|x| x / len);
+            }
+            g.origin = [m[0][3], m[1][3], m[2][3]].map(|x| x * scale);
+            g.space = Some(SPACE.into());
         }
-        g.origin = [h.srow[0][3], h.srow[1][3], h.srow[2][3]];
-        g.space = Some("right-anterior-superior".into());
-    } else if h.qform_code > 0 {
-        let [b, c, d] = h.quatern;
-        let a = (1.0 - (b * b + c * c + d * d)).max(0.0).sqrt();
-        let rot = [
-            [
-                a * a + b * b - c * c - d * d,
-                2.0 * (b * c - a * d),
-                2.0 * (b * d + a * c),
-            ],
-            [
-                2.0 * (b * c + a * d),
-                a * a + c * c - b * b - d * d,
-                2.0 * (c * d - a * b),
-            ],
-            [
-                2.0 * (b * d - a * c),
-                2.0 * (c * d + a * b),
-                a * a + d * d - c * c - b * b,
-            ],
-        ];
-        let qfac = if h.pixdim[0] < 0.0 { -1.0 } else { 1.0 };
-        // Axis i is column i of the rotation; the third is flipped when qfac = −1.
-        g.axes = std::array::from_fn(|axis| {
-            let sign = if axis == 2 { qfac } else { 1.0 };
-            rot.map(|row| row[axis] * sign)
-        });
-        g.origin = h.qoffset;
-        g.space = Some("right-anterior-superior".into());
     }
     Ok(g)
+}
+
+fn column(m: &Affine, axis: usize) -> [f64; 3] {
+    [m[0][axis], m[1][axis], m[2][axis]]
+}
+
+fn length(v: [f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+/// The sform or the qform, whichever ITK uses (see [`geometry`]); at least one code is set.
+fn chosen_form(path: &Path, h: &Header) -> Result<Affine> {
+    let q = qform(h);
+    let s = if h.sform_code > 0 {
+        h.srow
+    } else {
+        [[0.0; 4]; 3]
+    };
+    let close = |tol_linear: f64, tol_offset: f64| {
+        (0..3).all(|r| (0..3).all(|c| (s[r][c] - q[r][c]).abs() <= tol_linear))
+            && (0..3).map(|r| (s[r][3] - q[r][3]).abs()).sum::<f64>() <= tol_offset
+    };
+    let mut use_sform = h.sform_code > 0 && close(1e-5, 1e-7);
+    if !use_sform && h.sform_code > 0 && rigid(&s) {
+        use_sform = h.qform_code <= 0 || h.sform_code == 1 || same_placement(&s, &q);
+    }
+    if use_sform {
+        Ok(s)
+    } else if h.qform_code > 0 {
+        Ok(q)
+    } else {
+        Err(Error::format(
+            path,
+            "the sform is sheared or singular (not a rotation with spacing) and there is no qform: \
+             its axes are not orthonormal, which no output format (nor ITK) can carry",
+        ))
+    }
+}
+
+/// Whether a matrix is invertible and its columns, normalised, are orthonormal to 1e-4 (ITK's
+/// test for an sform it can use).
+fn rigid(m: &Affine) -> bool {
+    let cols: [[f64; 3]; 3] = std::array::from_fn(|a| column(m, a));
+    if cols
+        .iter()
+        .any(|&c| !(length(c).is_finite() && length(c) > 0.0))
+    {
+        return false;
+    }
+    let unit = cols.map(|c| c.map(|x| x / length(c)));
+    let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    (0..3).all(|i| (0..3).all(|j| (dot(unit[i], unit[j]) - f64::from(i == j)).abs() <= 1e-4))
+}
+
+/// Whether two matrices place the grid alike: the same axes, scales and offset to 1e-4.
+fn same_placement(a: &Affine, b: &Affine) -> bool {
+    (0..3).all(|axis| {
+        let (ca, cb) = (column(a, axis), column(b, axis));
+        let (la, lb) = (length(ca), length(cb));
+        (la - lb).abs() <= 1e-4 && (0..3).all(|r| (ca[r] / la - cb[r] / lb).abs() <= 1e-4)
+    }) && (0..3).all(|r| (a[r][3] - b[r][3]).abs() <= 1e-4)
+}
+
+/// The qform's matrix (nifti1_io's `nifti_quatern_to_mat44`; without a qform code, its
+/// spacing-only matrix, which ITK compares the sform with).
+fn qform(h: &Header) -> Affine {
+    let d = |i: usize| {
+        let p = h.pixdim[i];
+        if p > 0.0 {
+            p
+        } else {
+            1.0
+        }
+    };
+    if h.qform_code <= 0 {
+        return [
+            [d(1), 0.0, 0.0, 0.0],
+            [0.0, d(2), 0.0, 0.0],
+            [0.0, 0.0, d(3), 0.0],
+        ];
+    }
+    let [b, c, dq] = h.quatern;
+    let a = (1.0 - (b * b + c * c + dq * dq)).max(0.0).sqrt();
+    let rot = [
+        [
+            a * a + b * b - c * c - dq * dq,
+            2.0 * (b * c - a * dq),
+            2.0 * (b * dq + a * c),
+        ],
+        [
+            2.0 * (b * c + a * dq),
+            a * a + c * c - b * b - dq * dq,
+            2.0 * (c * dq - a * b),
+        ],
+        [
+            2.0 * (b * dq - a * c),
+            2.0 * (c * dq + a * b),
+            a * a + dq * dq - c * c - b * b,
+        ],
+    ];
+    let qfac = if h.pixdim[0] < 0.0 { -1.0 } else { 1.0 };
+    let scale = [d(1), d(2), d(3) * qfac];
+    std::array::from_fn(|r| {
+        [
+            rot[r][0] * scale[0],
+            rot[r][1] * scale[1],
+            rot[r][2] * scale[2],
+            h.qoffset[r],
+        ]
+    })
 }
 
 fn datatype_code(t: ScalarType) -> i16 {
@@ -408,11 +519,19 @@ fn datatype_code(t: ScalarType) -> i16 {
 pub const SPACE: &str = "right-anterior-superior";
 
 /// Writes a volume as a single-file NIfTI-1 (`.nii`, gzip-compressed for `.nii.gz`), its geometry
-/// in the RAS frame as both an sform (code 1, scanner) and, when the axes are orthonormal, a
-/// qform. NIfTI-1 stores geometry as float32: spacing, origin and axes round to 24 bits.
+/// in the RAS frame as both an sform and, when the axes are orthonormal, a qform, with the
+/// codes a NIfTI input declared ([`Geometry::nifti_codes`]; else 1, scanner). A NIfTI input with
+/// neither form is written with neither again, so that every reader places the output as it
+/// placed the input (ITK and nibabel differ there). NIfTI-1 stores geometry as float32:
+/// spacing, origin and axes round to 24 bits.
 pub fn write(path: &Path, volume: &Volume, gzip: bool) -> Result<()> {
     super::check_writable(path, volume.dims(), volume.len(), &volume.geometry)?;
     let g = super::geometry_in(&volume.geometry, SPACE);
+    let [qform_code, sform_code] = match volume.geometry.nifti_codes {
+        Some([0, 0]) if without_transform(&volume.geometry) => [0, 0],
+        Some([q, s]) if q > 0 || s > 0 => [q, s],
+        _ => [1, 1],
+    };
     let dims = volume.dims();
     let ty = volume.samples().scalar_type();
     let mut h = vec![0u8; 352];
@@ -435,6 +554,12 @@ pub fn write(path: &Path, volume: &Volume, gzip: bool) -> Result<()> {
     put(70, &datatype_code(ty).to_le_bytes());
     put(72, &((ty.size() * 8) as i16).to_le_bytes());
     let (quatern, qfac) = quaternion(&g.axes).unzip();
+    // Without a qform the sform must say where the grid is.
+    let sform_code = if quatern.is_none() && sform_code == 0 {
+        qform_code.max(1)
+    } else {
+        sform_code
+    };
     let pixdim = [
         qfac.unwrap_or(1.0),
         g.spacing[0],
@@ -453,8 +578,8 @@ pub fn write(path: &Path, volume: &Volume, gzip: bool) -> Result<()> {
     put(123, &[2]); // xyzt_units: millimetres
     let descrip = b"vicinity";
     put(148, descrip);
-    if let Some(q) = quatern {
-        put(252, &1i16.to_le_bytes());
+    if let (Some(q), true) = (quatern, qform_code > 0) {
+        put(252, &qform_code.to_le_bytes());
         for (i, v) in q.iter().enumerate() {
             put(256 + 4 * i, &(*v as f32).to_le_bytes());
         }
@@ -462,8 +587,8 @@ pub fn write(path: &Path, volume: &Volume, gzip: bool) -> Result<()> {
             put(268 + 4 * i, &(*v as f32).to_le_bytes());
         }
     }
-    put(254, &1i16.to_le_bytes());
-    for row in 0..3 {
+    put(254, &sform_code.to_le_bytes());
+    for row in (0..3).filter(|_| sform_code > 0) {
         let srow = [
             g.axes[0][row] * g.spacing[0],
             g.axes[1][row] * g.spacing[1],
@@ -488,6 +613,13 @@ pub fn write(path: &Path, volume: &Volume, gzip: bool) -> Result<()> {
         }
         Ok(())
     })
+}
+
+/// Whether `g` is what a NIfTI with neither qform nor sform places (ITK: the identity in LPS at
+/// the origin), so that one can be written for it.
+fn without_transform(g: &Geometry) -> bool {
+    let lps = super::geometry_in(g, super::metaimage::SPACE);
+    lps.origin == [0.0; 3] && lps.axes == Geometry::default().axes
 }
 
 /// The qform quaternion (b, c, d) and qfac of the axes, when they are orthonormal

@@ -14,7 +14,7 @@ pub struct ComputeArgs {
     /// of DICOM slices, or a headerless file with --raw-dims and --raw-type.
     input: Option<PathBuf>,
     /// Output light volume, float32 with the input's geometry, in the format its name gives:
-    /// .nrrd, .nrrd.gz, .nii, .nii.gz, .mha or .mhd.
+    /// .nrrd, .nii, .nii.gz, .mha or .mhd.
     #[arg(short, long)]
     output: PathBuf,
     #[command(flatten)]
@@ -23,7 +23,8 @@ pub struct ComputeArgs {
     needed: NeededArgs,
     #[command(flatten)]
     engine: EngineArgs,
-    /// Compress the output with gzip.
+    /// Compress the output's data with gzip (NRRD, MetaImage; a NIfTI is compressed by its
+    /// .nii.gz name).
     #[arg(long)]
     gzip: bool,
     /// Print one JSON object describing the run on stdout.
@@ -51,13 +52,13 @@ fn progress_bar(quiet: bool) -> Option<indicatif::ProgressBar> {
 
 pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
     // Refuse an unknown output name before spending the run.
-    vicinity::io::Format::for_output(&args.output)?;
+    vicinity::io::Format::for_output_gzip(&args.output, args.gzip)?;
     let (volume, input_name, sources) =
         read_input_with_sources(&args.input, &args.select, &args.raw)?;
     // No output file may be one of the files just read (the header, a data file, a slice).
     let outputs = vicinity::io::output_files(&args.output, args.gzip);
     vicinity::io::check_not_input(&outputs, &sources)?;
-    vicinity::io::check_output(&args.output, volume.dims(), args.gzip)?;
+    vicinity::io::check_output(&args.output, volume.dims(), &volume.geometry, args.gzip)?;
     let params = args.engine.params(args.needed.needed()?);
     let with_origin = |e: vicinity::Error| match &args.input {
         Some(p) => e.with_origin(p),

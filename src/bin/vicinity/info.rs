@@ -1,4 +1,5 @@
-//! `vicinity info`: what a volume file or DICOM directory holds.
+//! `vicinity info`: what a volume file or DICOM directory holds; `vicinity convert`: the same
+//! volume in another format.
 
 use std::path::{Path, PathBuf};
 
@@ -6,7 +7,7 @@ use clap::Args;
 use serde_json::json;
 use vicinity::Volume;
 
-use crate::args::{Failure, SelectArgs};
+use crate::args::{read_input_with_sources, Failure, RawArgs, SelectArgs};
 
 #[derive(Args)]
 pub struct InfoArgs {
@@ -65,12 +66,14 @@ pub fn info(args: InfoArgs) -> Result<(), Failure> {
                 a[0], a[1], a[2]
             ));
         }
+        let assumed = if vicinity::io::is_anatomical(g.space.as_deref()) {
+            ""
+        } else {
+            ", taken as left-posterior-superior as ITK does"
+        };
         lines.push(format!(
-            "space: {}{}",
+            "space: {}{assumed} (index axes point {code})",
             g.space.as_deref().unwrap_or("none declared"),
-            code.as_deref()
-                .map(|c| format!(" (index axes point {c})"))
-                .unwrap_or_default()
         ));
         if let Some((lo, hi)) = range {
             lines.push(format!("range: {lo} .. {hi}"));
@@ -90,6 +93,35 @@ pub fn info(args: InfoArgs) -> Result<(), Failure> {
     } else {
         out!("{}", lines.join("\n"));
     }
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct ConvertArgs {
+    /// A volume file (NRRD, NIfTI, MetaImage), a directory of DICOM slices, or a headerless file
+    /// with --raw-dims and --raw-type.
+    input: PathBuf,
+    /// The file to write: .nrrd, .nii, .nii.gz, .mha or .mhd.
+    #[arg(short, long)]
+    output: PathBuf,
+    #[command(flatten)]
+    select: SelectArgs,
+    #[command(flatten)]
+    raw: RawArgs,
+    /// Compress the output's data with gzip (NRRD, MetaImage; a NIfTI is compressed by its
+    /// .nii.gz name).
+    #[arg(long)]
+    gzip: bool,
+}
+
+pub fn convert(args: ConvertArgs) -> Result<(), Failure> {
+    vicinity::io::Format::for_output_gzip(&args.output, args.gzip)?;
+    let input = Some(args.input.clone());
+    let (volume, _, sources) = read_input_with_sources(&input, &args.select, &args.raw)?;
+    let outputs = vicinity::io::output_files(&args.output, args.gzip);
+    vicinity::io::check_not_input(&outputs, &sources)?;
+    vicinity::io::check_output(&args.output, volume.dims(), &volume.geometry, args.gzip)?;
+    vicinity::io::write(&args.output, &volume, args.gzip)?;
     Ok(())
 }
 

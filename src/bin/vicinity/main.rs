@@ -46,6 +46,9 @@ enum Command {
     /// Describe a volume file or DICOM directory: format, sizes, type, spacing, orientation,
     /// value range (and for DICOM, the series found).
     Info(info::InfoArgs),
+    /// Write INPUT in the format OUTPUT's name gives, samples and geometry unchanged (as ITK,
+    /// Slicer and nibabel read them), e.g. a DICOM series or NRRD to NIfTI.
+    Convert(info::ConvertArgs),
     /// Time the CPU sweep (per sweep, r-independence, speed-up over the brute-force oracle).
     Bench(bench::BenchArgs),
     /// Time the GPU backend against the CPU and a device-to-device copy (see scripts/gpu-bench.sh).
@@ -92,6 +95,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Compute(args) => compute::compute(*args),
         Command::Info(args) => info::info(args),
+        Command::Convert(args) => info::convert(args),
         Command::Bench(args) => bench::bench(args),
         Command::GpuBench(args) => bench::gpu_bench(args),
         Command::Render(args) => render::render(*args),

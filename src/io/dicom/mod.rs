@@ -240,6 +240,7 @@ impl Directory {
             origin: slices[0].position,
             axes: [row, col, normal],
             space: Some(SPACE.into()),
+            nifti_codes: None,
         };
         let summary = SeriesSummary {
             uid,

@@ -86,6 +86,10 @@ struct Header {
     space_origin: Option<Vec<f64>>,
     space: Option<String>,
     space_dimension: Option<usize>,
+    /// Per axis: `axis mins`, `axis maxs` (NaN: not given), and whether `centers` says node.
+    axis_mins: Option<Vec<f64>>,
+    axis_maxs: Option<Vec<f64>>,
+    node_centered: Option<Vec<bool>>,
     data_file: Option<String>,
     line_skip: usize,
     byte_skip: i64,
@@ -325,6 +329,21 @@ fn parse_header(path: &Path, bytes: &[u8]) -> Result<(Header, Option<usize>)> {
                         .ok_or_else(|| field("not numbers"))?,
                 )
             }
+            "axis mins" | "axismins" | "axis maxs" | "axismaxs" => {
+                let v = value
+                    .split_whitespace()
+                    .map(parse_f64)
+                    .collect::<Option<Vec<_>>>()
+                    .ok_or_else(|| field("not numbers"))?;
+                if key.to_ascii_lowercase().contains("min") {
+                    h.axis_mins = Some(v);
+                } else {
+                    h.axis_maxs = Some(v);
+                }
+            }
+            "centers" | "centerings" => {
+                h.node_centered = Some(value.split_whitespace().map(|c| c == "node").collect())
+            }
             "space directions" => {
                 h.space_directions = Some(
                     value
@@ -488,6 +507,29 @@ fn geometry(path: &Path, h: &Header, axes: &[usize]) -> Result<Geometry> {
         for (i, x) in o.iter().take(3).enumerate() {
             g.origin[i] = *x;
         }
+    } else if h.space_directions.is_none() {
+        for (d, &a) in axes.iter().enumerate() {
+            g.origin[d] = axis_origin(h, a).unwrap_or(0.0);
+        }
     }
     Ok(g)
+}
+
+/// Where the first sample of axis `a` lies from its `axis mins`, as teem's `nrrdOriginCalculate`
+/// gives it and ITK reads it: the min for node-centred samples, half a spacing past it for
+/// cell-centred ones (the default), the spacing from `spacings` or else from `axis maxs`.
+fn axis_origin(h: &Header, a: usize) -> Option<f64> {
+    let get = |v: &Option<Vec<f64>>| v.as_ref()?.get(a).copied().filter(|x| x.is_finite());
+    let min = get(&h.axis_mins)?;
+    let node = h
+        .node_centered
+        .as_ref()
+        .and_then(|c| c.get(a).copied())
+        .unwrap_or(false);
+    if node {
+        return Some(min);
+    }
+    let size = h.sizes.as_ref()?.get(a).copied()? as f64;
+    let spacing = get(&h.spacings).or_else(|| Some((get(&h.axis_maxs)? - min) / size))?;
+    Some(min + spacing / 2.0)
 }
