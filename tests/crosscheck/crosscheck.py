@@ -1,0 +1,347 @@
+#!/usr/bin/env python3
+"""Cross-checks vicinity's readers and writers against the readers our users open results with.
+
+For every input (the bundled volumes, the DICOM series, and edge cases made here with nibabel,
+pynrrd and SimpleITK) and every output format vicinity writes, the output is read back with
+SimpleITK (the ITK that 3D Slicer and ParaView users see), nibabel (NIfTI) and pynrrd (NRRD),
+and compared with the input as those libraries read it: size, spacing, origin, direction and
+every value. Names vicinity must refuse are checked to be refused.
+
+    crosscheck.py VICINITY WORK_DIR DATA_DIR [SHARED_DATA_DIR]
+
+DATA_DIR is the project's data/ (the volumes committed with it); SHARED_DATA_DIR, where present,
+adds the benchmark-only CT head and the whole 48-slice DICOM series.
+
+Prints the table (input x output x reader) and exits 1 if any row fails.
+"""
+
+import gzip
+import os
+import subprocess
+import sys
+
+import nibabel as nib
+import nrrd
+import numpy as np
+import SimpleITK as sitk
+
+sitk.ProcessObject_SetGlobalWarningDisplay(False)
+
+VICINITY, WORK, DATA = sys.argv[1:4]
+SHARED = sys.argv[4] if len(sys.argv) > 4 else None
+os.makedirs(WORK, exist_ok=True)
+
+# Output formats: file name, extra flags.
+OUTPUTS = [
+    ("o.nrrd", []),
+    ("o-gzip.nrrd", ["--gzip"]),
+    ("o.nii", []),
+    ("o.nii.gz", []),
+    ("o.mha", []),
+    ("o-gzip.mhd", ["--gzip"]),
+]
+
+# ITK's world frame is LPS; NIfTI's is RAS: x and y change sign.
+FLIP = np.diag([-1.0, -1.0, 1.0])
+
+rows = []  # (input, output, reader, "ok" or the failure)
+
+
+def run(args):
+    return subprocess.run([VICINITY] + args, capture_output=True, text=True)
+
+
+def itk_read(path):
+    if os.path.isdir(path):
+        reader = sitk.ImageSeriesReader()
+        reader.SetFileNames(reader.GetGDCMSeriesFileNames(path))
+        return reader.Execute()
+    return sitk.ReadImage(path)
+
+
+def itk_place(image):
+    """Spacing, origin and direction (columns = index axes) in LPS, from an ITK image."""
+    direction = np.array(image.GetDirection()).reshape(3, 3)
+    return np.array(image.GetSpacing()), np.array(image.GetOrigin()), direction
+
+
+def itk_values(image):
+    """Samples as float64, x fastest in memory order: index [z, y, x]."""
+    return sitk.GetArrayFromImage(image).astype(np.float64)
+
+
+def compare_place(want, got, tol_mm):
+    """Where two placements differ (None when they agree): float32 headers round to 24 bits."""
+    (s0, o0, d0), (s1, o1, d1) = want, got
+    if not np.allclose(s0, s1, rtol=2e-6, atol=0):
+        return f"spacing {np.round(s1, 6).tolist()} != {np.round(s0, 6).tolist()}"
+    if not np.allclose(d0, d1, rtol=0, atol=2e-6):
+        return f"direction {np.round(d1, 5).ravel().tolist()} != {np.round(d0, 5).ravel().tolist()}"
+    if not np.allclose(o0, o1, rtol=1e-6, atol=tol_mm):
+        return f"origin {np.round(o1, 4).tolist()} != {np.round(o0, 4).tolist()}"
+    return None
+
+
+def record(name, output, reader, problem):
+    rows.append((name, output, reader, "ok" if problem is None else problem))
+
+
+def nib_place_lps(img):
+    """nibabel's affine as LPS spacing, origin and direction."""
+    a = img.affine
+    lin = FLIP @ a[:3, :3]
+    spacing = np.linalg.norm(lin, axis=0)
+    return spacing, FLIP @ a[:3, 3], lin / spacing
+
+
+def nrrd_place_lps(header):
+    """pynrrd's header as LPS spacing, origin and direction (no space: LPS, as ITK)."""
+    space = header.get("space", "left-posterior-superior")
+    signs = {
+        "right-anterior-superior": [-1, -1, 1],
+        "RAS": [-1, -1, 1],
+        "left-anterior-superior": [1, -1, 1],
+        "LAS": [1, -1, 1],
+    }.get(space, [1, 1, 1])
+    lin = np.diag(signs) @ np.array(header["space directions"], dtype=float).T
+    spacing = np.linalg.norm(lin, axis=0)
+    origin = np.diag(signs) @ np.array(header.get("space origin", [0, 0, 0]), dtype=float)
+    return spacing, origin, lin / spacing
+
+
+def check_input(name, path, extra=()):
+    """Converts `path` to every output format and compares each with the input."""
+    want_img = itk_read(path)
+    want = itk_place(want_img)
+    want_values = itk_values(want_img)
+    # Float32 geometry (NIfTI-1) keeps 24 bits: 1e-4 mm at 100s of mm.
+    tol = 1e-4 + 2e-7 * np.abs(want[1]).max()
+    nib_in = None
+    if str(path).endswith((".nii", ".nii.gz")):
+        header = nib.load(path).header
+        if header["qform_code"] == 0 and header["sform_code"] == 0:
+            nib_in = nib.load(path)
+    for out_name, flags in OUTPUTS:
+        out = os.path.join(WORK, f"{name}-{out_name}")
+        done = run(["convert", str(path), "-o", out] + list(extra) + flags)
+        if done.returncode != 0:
+            record(name, out_name, "vicinity", f"convert failed: {done.stderr.strip()}")
+            continue
+        try:
+            got_img = sitk.ReadImage(out)
+        except RuntimeError as e:
+            record(name, out_name, "SimpleITK", f"cannot read: {str(e).strip().splitlines()[-1]}")
+            continue
+        problem = None
+        if got_img.GetSize() != want_img.GetSize():
+            problem = f"size {got_img.GetSize()} != {want_img.GetSize()}"
+        problem = problem or compare_place(want, itk_place(got_img), tol)
+        if problem is None and not np.array_equal(itk_values(got_img), want_values):
+            problem = "values differ"
+        record(name, out_name, "SimpleITK", problem)
+        if out_name.endswith((".nii", ".nii.gz")):
+            check_nibabel(name, out_name, out, want, want_values, nib_in, tol)
+        if out_name.endswith(".nrrd"):
+            check_pynrrd(name, out_name, out, want, want_values, tol)
+
+
+def check_nibabel(name, out_name, out, want, want_values, nib_in, tol):
+    if out_name.endswith(".gz"):
+        with open(out, "rb") as f:
+            if f.read(2) != b"\x1f\x8b":
+                record(name, out_name, "nibabel", "a .nii.gz that is not gzip")
+                return
+    img = nib.load(out)
+    got = nib_place_lps(img)
+    # nibabel places a NIfTI with neither qform nor sform its own way (Analyze's centred
+    # affine): the output must then match the input as nibabel reads it. Elsewhere nibabel
+    # agrees with ITK on what we write, though not always on the input (it ignores xyzt_units
+    # and uses a sheared sform as it is).
+    if nib_in is not None:
+        want = nib_place_lps(nib_in)
+    problem = compare_place(want, got, tol)
+    if problem is None:
+        # nibabel's array is indexed [x, y, z].
+        values = np.asarray(img.dataobj, dtype=np.float64).transpose(2, 1, 0)
+        if not np.array_equal(values, want_values):
+            problem = "values differ"
+    record(name, out_name, "nibabel", problem)
+
+
+def check_pynrrd(name, out_name, out, want, want_values, tol):
+    data, header = nrrd.read(out)
+    problem = compare_place(want, nrrd_place_lps(header), tol)
+    if problem is None and not np.array_equal(
+        data.astype(np.float64).transpose(2, 1, 0), want_values
+    ):
+        problem = "values differ"
+    record(name, out_name, "pynrrd", problem)
+
+
+def check_light(name, path):
+    """A computed light volume carries the input's placement in every format, and the same
+    values in each."""
+    want = itk_place(itk_read(path))
+    tol = 1e-4 + 2e-7 * np.abs(want[1]).max()
+    first = None
+    for out_name in ["light.nrrd", "light.nii.gz", "light.mha"]:
+        out = os.path.join(WORK, f"{name}-{out_name}")
+        done = run(["compute", str(path), "-o", out, "--directions", "12", "--radius", "4",
+                    "-q", "--backend", "cpu"])
+        if done.returncode != 0:
+            record(name, out_name, "vicinity", f"compute failed: {done.stderr.strip()}")
+            continue
+        img = sitk.ReadImage(out)
+        problem = compare_place(want, itk_place(img), tol)
+        values = itk_values(img)
+        if problem is None and first is not None and not np.array_equal(values, first):
+            problem = "light values differ between formats"
+        first = values if first is None else first
+        record(name, out_name, "SimpleITK", problem)
+
+
+def check_refused(name, args, why):
+    done = run(args)
+    ok = done.returncode == 2 and done.stderr.count("\n") == 1
+    record(name, " ".join(args[3:]), "vicinity", None if ok else
+           f"not refused with one line and exit 2 ({why}): rc {done.returncode} {done.stderr!r}")
+
+
+# ---------------------------------------------------------------- edge cases made here
+
+def made(name):
+    return os.path.join(WORK, "in-" + name)
+
+
+def make_inputs():
+    rng = np.random.default_rng(7)
+    a = rng.integers(-1000, 3000, size=(5, 6, 7)).astype(np.int16)  # [x, y, z]
+    cases = {}
+
+    def nrrd_case(key, header):
+        p = made(key + ".nrrd")
+        nrrd.write(p, a, header)
+        cases[key] = p
+
+    nrrd_case("nrrd-no-space", {"spacings": [0.5, 0.75, 2.0]})
+    nrrd_case("nrrd-space-dimension", {"space dimension": 3,
+                                       "space directions": np.diag([0.5, 0.75, 2.0]),
+                                       "space origin": [10.0, -20.0, 30.0]})
+    nrrd_case("nrrd-scanner-xyz", {"space": "scanner-xyz",
+                                   "space directions": np.diag([0.5, 0.75, 2.0]),
+                                   "space origin": [10.0, -20.0, 30.0]})
+    c, s = 0.6, 0.8
+    nrrd_case("nrrd-ras-oblique", {"space": "right-anterior-superior",
+                                   "space directions": np.array([[0.5 * c, 0.5 * s, 0],
+                                                                 [-0.75 * s, 0.75 * c, 0],
+                                                                 [0, 0, 2.0]]),
+                                   "space origin": [10.0, -20.0, 30.0]})
+    nrrd_case("nrrd-axis-mins", {"spacings": [0.5, 0.75, 2.0], "axis mins": [10.0, -20.0, 30.0]})
+    nrrd_case("nrrd-axis-mins-node", {"spacings": [0.5, 0.75, 2.0],
+                                      "axis mins": [10.0, -20.0, 30.0],
+                                      "centers": ["node", "node", "node"]})
+
+    aff = np.array([[0.5 * c, -0.75 * s, 0, 10.0],
+                    [0.5 * s, 0.75 * c, 0, -20.0],
+                    [0, 0, 2.0, 30.0],
+                    [0, 0, 0, 1]])
+
+    def nifti_case(key, build):
+        img = nib.Nifti1Image(a, None)
+        build(img)
+        p = made(key + ".nii")
+        nib.save(img, p)
+        cases[key] = p
+
+    def method1(img):
+        img.header["pixdim"][1:4] = [0.5, 0.75, 2.0]
+        img.header.set_qform(None, code=0)
+        img.header.set_sform(None, code=0)
+
+    nifti_case("nifti-no-transform", method1)
+    nifti_case("nifti-qform-only", lambda i: (i.set_qform(aff, code=2), i.set_sform(None, code=0)))
+    nifti_case("nifti-mni-sform", lambda i: (i.set_qform(aff, code=1), i.set_sform(aff, code=4)))
+    sheared = aff.copy()
+    sheared[0, 1] += 0.3
+    nifti_case("nifti-sheared-sform", lambda i: (i.set_qform(aff, code=1),
+                                                 i.set_sform(sheared, code=1)))
+
+    # Refused (no orthonormal placement at all): not among the inputs converted.
+    img = nib.Nifti1Image(a, None)
+    img.set_qform(None, code=0)
+    img.set_sform(sheared, code=1)
+    nib.save(img, made("nifti-sheared-no-qform.nii"))
+
+    def units(u):
+        def build(img):
+            img.set_sform(aff, code=1)
+            img.set_qform(aff, code=1)
+            img.header.set_xyzt_units(u)
+        return build
+
+    nifti_case("nifti-microns", units("micron"))
+    nifti_case("nifti-metres", units("meter"))
+
+    def nan_slope(img):
+        img.set_sform(aff, code=1)
+        img.header.set_zooms((0.5, 0.75, 2.0))
+        img.header["scl_slope"] = np.nan
+        img.header["scl_inter"] = 0
+    nifti_case("nifti-nan-slope", nan_slope)
+
+    # MetaImage with an oblique direction, written by SimpleITK.
+    image = sitk.GetImageFromArray(a.transpose(2, 1, 0).copy())
+    image.SetSpacing([0.5, 0.75, 2.0])
+    image.SetOrigin([10.0, -20.0, 30.0])
+    image.SetDirection([c, -s, 0, s, c, 0, 0, 0, 1])
+    cases["mha-oblique"] = made("oblique.mha")
+    sitk.WriteImage(image, cases["mha-oblique"])
+    return cases
+
+
+def main():
+    inputs = {
+        "headsq": os.path.join(DATA, "headsq.nrrd"),
+        "tooth": os.path.join(DATA, "tooth", "tooth.nhdr"),
+        "engine": os.path.join(DATA, "engine.nii.gz"),
+        "stroke-t1": os.path.join(DATA, "stroke-t1.nii.gz"),
+        "stent": os.path.join(DATA, "stent.nrrd"),
+        "lidc2-chest": os.path.join(DATA, "lidc2-chest.nrrd"),
+        "dicom-4-slices": os.path.join(DATA, "dicom-head-phantom"),
+    }
+    if SHARED:
+        inputs["cthead"] = os.path.join(SHARED, "cthead.nrrd")
+        inputs["dicom-48-slices"] = os.path.join(SHARED, "dicom-head-phantom")
+    missing = [k for k, p in inputs.items() if not os.path.exists(p)]
+    for k in missing:
+        print(f"skipped {k}: {inputs[k]} is absent")
+        del inputs[k]
+    inputs.update(make_inputs())
+    for name, path in inputs.items():
+        check_input(name, path)
+    for name in ["headsq", "engine", "nrrd-no-space", "nifti-no-transform", "mha-oblique"]:
+        if name in inputs:
+            check_light(name, inputs[name])
+    src = inputs["nrrd-no-space"]
+    check_refused("names", [VICINITY, "convert", src, "-o", os.path.join(WORK, "x.nrrd.gz")],
+                  "a gzip-wrapped NRRD opens nowhere")
+    check_refused("names", [VICINITY, "convert", src, "-o", os.path.join(WORK, "x.nii"), "--gzip"],
+                  "gzip under .nii")
+    check_refused("names", [VICINITY, "convert", made("nifti-sheared-no-qform.nii"),
+                            "-o", os.path.join(WORK, "x.nrrd")], "a sheared sform without a qform")
+    # A .nii.gz is whole-file gzip (gunzip -t).
+    with gzip.open(os.path.join(WORK, "headsq-o.nii.gz")) as f:
+        f.read()
+
+    width = max(len(r[0]) for r in rows)
+    print(f"| {'input':<{width}} | output | reader | result |")
+    print(f"|{'-' * (width + 2)}|---|---|---|")
+    for r in rows:
+        print(f"| {r[0]:<{width}} | {r[1]} | {r[2]} | {r[3]} |")
+    failed = [r for r in rows if r[3] != "ok"]
+    print(f"{len(rows) - len(failed)} of {len(rows)} rows line up; {len(failed)} fail")
+    sys.exit(1 if failed else 0)
+
+
+if __name__ == "__main__":
+    main()
