@@ -138,7 +138,8 @@ fn bad_input_exits_2_with_one_line_and_no_output() {
     let raw = dir.path().join("short.raw");
     std::fs::write(&raw, [0u8; 10]).unwrap();
     let headsq = data("headsq.nrrd");
-    // A DICOM series with one slice cut short, and one whose slices belong to two series.
+    // A DICOM series with one slice cut short, and one whose slices belong to two series of two
+    // (a volume beside single images would be read without a choice).
     let cut = dir.path().join("cut-series");
     let mixed = dir.path().join("mixed-series");
     for d in [&cut, &mixed] {
@@ -149,13 +150,15 @@ fn bad_input_exits_2_with_one_line_and_no_output() {
     }
     let slice = std::fs::read(cut.join("I490")).unwrap();
     std::fs::write(cut.join("I490"), &slice[..slice.len() / 2]).unwrap();
-    let mut other = std::fs::read(mixed.join("I500")).unwrap();
-    let at = other
-        .windows(20)
-        .position(|w| w == b"23067202722091553970")
-        .unwrap();
-    other[at + 19] = b'1';
-    std::fs::write(mixed.join("I500"), other).unwrap();
+    for f in ["I490", "I500"] {
+        let mut other = std::fs::read(mixed.join(f)).unwrap();
+        let at = other
+            .windows(20)
+            .position(|w| w == b"23067202722091553970")
+            .unwrap();
+        other[at + 19] = b'1';
+        std::fs::write(mixed.join(f), other).unwrap();
+    }
     let mha = dir.path().join("short.mha");
     std::fs::write(
         &mha,

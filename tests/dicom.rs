@@ -114,8 +114,14 @@ fn malformed_dicom_series_are_refused_naming_the_slice() {
         (
             "uneven spacing",
             "I500",
+            Box::new(|b| patch(b, b"-115.5\\-1.85\\743.21", b"-115.5\\-1.85\\743.71")),
+            "uneven slice spacing: 1.5000 mm from I490 to I500, the series steps 1.0000 mm",
+        ),
+        (
+            "a gap",
+            "I500",
             Box::new(|b| patch(b, b"-115.5\\-1.85\\743.21", b"-115.5\\-1.85\\745.21")),
-            "uneven slice spacing",
+            "2 slices missing: 3.0000 mm from I490 to I500",
         ),
         (
             "gantry tilt",
@@ -159,12 +165,6 @@ fn malformed_dicom_series_are_refused_naming_the_slice() {
             }),
             "is 512×256",
         ),
-        (
-            "two series",
-            "I500",
-            Box::new(move |b| patch(b, uid_tail, b"23067202722091553971")),
-            "ReadOptions.series",
-        ),
     ];
     for (what, file, edit, needle) in cases {
         let dir = edited_series(file, edit);
@@ -174,14 +174,24 @@ fn malformed_dicom_series_are_refused_naming_the_slice() {
         assert!(matches!(err, Error::Format { .. }), "{what}: {err:?}");
         assert!(!msg.contains('\n'), "{what}: {msg}");
     }
-    // With two series, --series picks one; an unknown UID lists those found.
+    // With two series of more than one slice, --series picks one; an unknown UID lists those
+    // found. Beside a single image, the one volume is read without a choice.
     let dir = edited_series("I500", |b| patch(b, uid_tail, b"23067202722091553971"));
-    assert!(io::dicom::read_series(dir.path(), None).is_err());
+    let (v, s) = io::dicom::read_series(dir.path(), None).unwrap();
+    assert_eq!((v.dims(), s.slices), ([512, 512, 3], 3));
+    let mut b = std::fs::read(dir.path().join("I490")).unwrap();
+    patch(&mut b, uid_tail, b"23067202722091553971");
+    std::fs::write(dir.path().join("I490"), b).unwrap();
+    let err = io::read(dir.path()).unwrap_err().to_string();
+    assert!(
+        err.contains("ReadOptions.series") && err.contains("2 slices"),
+        "{err}"
+    );
     let (list, _) = io::dicom::list_series(dir.path()).unwrap();
     assert_eq!(list.iter().map(|s| s.slices).sum::<usize>(), 4);
-    let chosen = list.iter().find(|s| s.slices == 3).unwrap().uid.clone();
+    let chosen = list[0].uid.clone();
     let (v, s) = io::dicom::read_series(dir.path(), Some(&chosen)).unwrap();
-    assert_eq!((v.dims(), s.slices), ([512, 512, 3], 3));
+    assert_eq!((v.dims(), s.slices), ([512, 512, 2], 2));
     let err = io::dicom::read_series(dir.path(), Some("1.2.3")).unwrap_err();
     assert!(err.to_string().contains("no series 1.2.3"), "{err}");
     // A directory without DICOM files, and a single slice given as a file.
@@ -242,4 +252,66 @@ fn slices_claiming_huge_sizes_are_refused_before_allocating() {
         err.contains("truncated") && err.contains("32768×32768"),
         "{err}"
     );
+}
+
+/// A study export: the CT series beside a structured report (no image), a secondary capture
+/// (no position), a localizer in its own series, and a compressed single image in another
+/// series. The objects that are not slices are skipped and counted by kind, the compressed
+/// image is not read (its series is not chosen), and the CT is read without `--series`.
+#[test]
+fn a_study_export_reads_as_its_ct_series() {
+    use dicom_core::VR;
+    use dicom_dictionary_std::tags;
+    let uid_tail = b"23067202722091553970";
+    let dir = edited_series("I500", |b| {
+        patch(b, b"1.2.840.10008.1.2.1\0", b"1.2.840.10008.1.2.5\0");
+        patch(b, uid_tail, b"23067202722091553979");
+    });
+    let derived = |name: &str, edit: &dyn Fn(&mut dicom_object::DefaultDicomObject)| {
+        let mut obj = dicom_object::open_file(phantom_dir().join("I470")).unwrap();
+        edit(&mut obj);
+        obj.write_to_file(dir.path().join(name)).unwrap();
+    };
+    derived("SR0001", &|o| {
+        o.remove_element(tags::ROWS);
+        o.remove_element(tags::PIXEL_DATA);
+        o.put_str(tags::MODALITY, VR::CS, "SR");
+    });
+    derived("SC0001", &|o| {
+        o.remove_element(tags::IMAGE_POSITION_PATIENT);
+        o.put_str(tags::SERIES_INSTANCE_UID, VR::UI, "1.2.826.0.1.3680043.2.1");
+    });
+    derived("SCOUT01", &|o| {
+        o.put_str(tags::IMAGE_TYPE, VR::CS, "ORIGINAL\\PRIMARY\\LOCALIZER");
+        o.put_str(tags::IMAGE_ORIENTATION_PATIENT, VR::DS, "1\\0\\0\\0\\0\\-1");
+    });
+    let (v, s) = io::dicom::read_series(dir.path(), None).unwrap();
+    assert_eq!((v.dims(), s.slices), ([512, 512, 3], 3));
+    let directory = io::dicom::Directory::scan(dir.path()).unwrap();
+    let others: Vec<(&str, usize)> = directory.others.iter().map(|(k, n)| (*k, *n)).collect();
+    assert_eq!(
+        others,
+        [
+            ("images without a position (secondary captures)", 1),
+            ("localizers (scouts)", 1),
+            (
+                "objects without an image (reports, RT, presentation states)",
+                1
+            ),
+        ]
+    );
+    // The compressed image's own series is refused by name when it is the one chosen.
+    let list = directory.series();
+    let single = list.iter().find(|s| s.slices == 1).unwrap().uid.clone();
+    let err = io::dicom::read_series(dir.path(), Some(&single)).unwrap_err();
+    assert!(err.to_string().contains("I500"), "{err}");
+    // A folder of non-image objects only, and one holding only a DICOMDIR, say what they hold.
+    let junk = tempfile::tempdir().unwrap();
+    std::fs::copy(dir.path().join("SR0001"), junk.path().join("SR0001")).unwrap();
+    let err = io::read(junk.path()).unwrap_err().to_string();
+    assert!(err.contains("only 1 objects without an image"), "{err}");
+    let index = tempfile::tempdir().unwrap();
+    std::fs::copy(phantom_dir().join("I470"), index.path().join("DICOMDIR")).unwrap();
+    let err = io::read(index.path()).unwrap_err().to_string();
+    assert!(err.contains("DICOMDIR"), "{err}");
 }

@@ -25,9 +25,15 @@ pub fn info(args: InfoArgs) -> Result<(), Failure> {
     let path = &args.input;
     let format = Format::detect(path)?;
     let mut series_json = serde_json::Value::Null;
+    let mut skipped_json = serde_json::Value::Null;
     let mut lines: Vec<String> = vec![format!("file: {}", path.display())];
     let volume = if format == Format::Dicom {
-        dicom_listing(path, &args, &mut lines, &mut series_json)?
+        dicom_listing(
+            path,
+            &args,
+            &mut lines,
+            [&mut series_json, &mut skipped_json],
+        )?
     } else {
         lines.push(format!("format: {}", format.name()));
         Some(vicinity::io::read_with(path, &args.select.options())?)
@@ -36,6 +42,7 @@ pub fn info(args: InfoArgs) -> Result<(), Failure> {
         "file": path.display().to_string(),
         "format": format.name(),
         "series": series_json,
+        "skipped": skipped_json,
     });
     if let Some(volume) = volume {
         let g = &volume.geometry;
@@ -131,7 +138,7 @@ fn dicom_listing(
     path: &Path,
     args: &InfoArgs,
     lines: &mut Vec<String>,
-    series_json: &mut serde_json::Value,
+    [series_json, skipped_json]: [&mut serde_json::Value; 2],
 ) -> Result<Option<Volume>, Failure> {
     let directory = vicinity::io::dicom::Directory::scan(path)?;
     let (series, skipped) = (directory.series(), directory.skipped);
@@ -144,6 +151,10 @@ fn dicom_listing(
             String::new()
         }
     ));
+    for (kind, n) in &directory.others {
+        lines.push(format!("skipped {n} DICOM {kind}"));
+    }
+    *skipped_json = json!(directory.others);
     for s in &series {
         lines.push(format!(
             "series {}: {} slices of {}×{}, {} {:?}",
@@ -155,7 +166,8 @@ fn dicom_listing(
         .map(|s| json!({"uid": s.uid, "slices": s.slices, "size": s.size,
             "modality": s.modality, "description": s.description}))
         .collect::<Vec<_>>());
-    if series.len() > 1 && args.select.series.is_none() {
+    let volumes = series.iter().filter(|s| s.slices > 1).count();
+    if series.len() > 1 && volumes != 1 && args.select.series.is_none() {
         lines.push("choose one with --series UID to describe its volume".into());
         return Ok(None);
     }
@@ -168,7 +180,7 @@ fn dicom_listing(
     path: &Path,
     _: &InfoArgs,
     _: &mut Vec<String>,
-    _: &mut serde_json::Value,
+    _: [&mut serde_json::Value; 2],
 ) -> Result<Option<Volume>, Failure> {
     Ok(Some(vicinity::io::read(path)?))
 }

@@ -62,17 +62,24 @@ pub(super) fn check_lengths(path: &Path, bytes: &[u8], total: usize) -> Result<O
         "1.2.840.10008.1.2" => (false, false),
         "1.2.840.10008.1.2.1" => (true, false),
         "1.2.840.10008.1.2.2" => (true, true),
+        // Encapsulated (JPEG, RLE, …): the data set is explicit VR little endian up to the
+        // pixels, whose fragments are not elements. Such a slice is refused when its series is
+        // read (see `Directory::read`); its header is read so that it can be listed and skipped.
+        s if s != DEFLATED => return lie_in(path, bytes, total, at, true, false, true, true),
         "" => {
             return Err(Error::format(
                 path,
                 "has no TransferSyntaxUID in its file meta group",
             ))
         }
-        // Refused here, before dicom-rs would decode (and allocate for) a data set we cannot use.
+        // Refused here, before dicom-rs would inflate (and allocate for) a data set we cannot use.
         _ => return Err(compressed_syntax(path, &syntax)),
     };
-    lie_in(path, bytes, total, at, explicit, big, true)
+    lie_in(path, bytes, total, at, explicit, big, true, false)
 }
+
+/// Deflated explicit VR little endian: the whole data set is compressed.
+const DEFLATED: &str = "1.2.840.10008.1.2.1.99";
 
 /// The error for an element at `at` declaring `len` bytes past the end of a `total`-byte file.
 fn lie(path: &Path, total: usize, at: usize, len: u64, tag: (u16, u16)) -> Error {
@@ -89,7 +96,10 @@ fn lie(path: &Path, total: usize, at: usize, len: u64, tag: (u16, u16)) -> Error
 
 /// Walks a data set from `at` in the given encoding, refusing a length that runs past the end
 /// of the file (`total` bytes, of which `bytes` were read). With `branch`, an element that
-/// dicom-rs could read two ways is checked both ways. Returns where the last PixelData ends.
+/// dicom-rs could read two ways is checked both ways. With `encapsulated`, the walk ends at a
+/// PixelData of undefined length (compressed fragments follow). Returns where the last
+/// PixelData ends.
+#[allow(clippy::too_many_arguments)]
 fn lie_in(
     path: &Path,
     bytes: &[u8],
@@ -98,6 +108,7 @@ fn lie_in(
     explicit: bool,
     big: bool,
     branch: bool,
+    encapsulated: bool,
 ) -> Result<Option<usize>> {
     // Entered regions of implicit VR little endian: an explicit-VR UN of undefined length holds
     // its content so, up to its sequence delimiter. Each entry counts the undefined-length
@@ -117,6 +128,9 @@ fn lie_in(
             }
         }
         if h.len == u32::MAX {
+            if encapsulated && h.tag == (0x7FE0, 0x0010) {
+                return Ok(None);
+            }
             if h.tag.0 != 0xFFFE {
                 if explicit && h.vr == Some(*b"UN") {
                     regions.push((0, explicit, big));
@@ -159,6 +173,7 @@ fn lie_in(
                 explicit,
                 big,
                 false,
+                encapsulated,
             )?;
         }
         let enters = h.vr == Some(*b"SQ") || h.tag == (0xFFFE, 0xE000) || (ambiguous && branch);

@@ -1,11 +1,16 @@
 //! DICOM series: a directory of single-frame slices, parsed with dicom-rs (`dicom-object`).
 //!
-//! One series is read, chosen by SeriesInstanceUID; its slices are ordered by
+//! A directory scan keeps the image slices only: objects without an image (structured reports,
+//! RT objects, presentation states: no Rows), images without a position (secondary captures),
+//! localizers (scouts), multi-frame and colour images are skipped and counted by kind, so a study
+//! export that holds them beside its CT reads as the CT. One series is read: chosen by
+//! SeriesInstanceUID, or the only one, or the only one of more than one slice; its slices are
+//! ordered by
 //! ImagePositionPatient along the slice normal (the cross product of the two
 //! ImageOrientationPatient directions), the slice spacing comes from those positions, and
 //! RescaleSlope/RescaleIntercept are applied (Hounsfield units for CT). Uneven spacing, gantry
 //! tilt (positions that do not advance along the normal), slices of different sizes or
-//! orientations and compressed pixel data are refused with the file named. The geometry is in
+//! orientations and compressed pixel data (in the series read) are refused with the file named. The geometry is in
 //! DICOM's patient frame, left-posterior-superior.
 
 use std::collections::BTreeMap;
@@ -60,6 +65,15 @@ struct Slice {
     slope: f64,
     intercept: f64,
     thickness: Option<f64>,
+    /// Its transfer syntax UID: only native ones are read (checked for the series chosen).
+    syntax: String,
+}
+
+/// What a DICOM file of a directory holds.
+enum Found {
+    Slice(Box<Slice>),
+    /// Not an image slice of a volume: the kind, as `vicinity info` counts them.
+    Other(&'static str),
 }
 
 /// The DICOM slices of one directory, each header read once: list its series, then read one.
@@ -68,6 +82,8 @@ pub struct Directory {
     slices: Vec<Slice>,
     /// Files that were not DICOM (no "DICM" magic, or DICOMDIR).
     pub skipped: usize,
+    /// DICOM files that are not image slices, by kind (see [`Directory::scan`]).
+    pub others: BTreeMap<&'static str, usize>,
 }
 
 /// The series in `dir`, in UID order, with the number of files that were not DICOM.
@@ -83,14 +99,10 @@ pub fn read_series(dir: &Path, series: Option<&str>) -> Result<(Volume, SeriesSu
 }
 
 impl Directory {
-    /// Reads the header of every DICOM file in `dir`.
+    /// Reads the header of every DICOM file in `dir`, keeping the image slices; the others are
+    /// counted by kind in [`Directory::others`].
     pub fn scan(dir: &Path) -> Result<Directory> {
-        let (slices, skipped) = scan(dir)?;
-        Ok(Directory {
-            path: dir.to_path_buf(),
-            slices,
-            skipped,
-        })
+        scan(dir)
     }
 
     /// The series found, in UID order.
@@ -130,9 +142,17 @@ impl Directory {
                 .collect::<Vec<_>>()
                 .join(", ")
         };
+        // Without a choice, the only series, or the only one that is a volume (more than one
+        // slice) beside single images.
+        let volumes: Vec<&str> = uids
+            .iter()
+            .filter(|(_, &n)| n > 1)
+            .map(|(u, _)| *u)
+            .collect();
         let uid = match series {
             Some(want) if uids.contains_key(want) => want.to_string(),
             Some(want) => return Err(bad(format!("no series {want}; found {}", listing()))),
+            None if uids.len() > 1 && volumes.len() == 1 => volumes[0].to_string(),
             None if uids.len() > 1 => {
                 return Err(Error::setting(
                     Some(dir),
@@ -147,6 +167,12 @@ impl Directory {
             None => uids.keys().next().expect("scan finds a slice").to_string(),
         };
         let mut slices: Vec<Slice> = all.into_iter().filter(|s| s.series == uid).collect();
+        if let Some(s) = slices
+            .iter()
+            .find(|s| !NATIVE_SYNTAXES.contains(&s.syntax.as_str()))
+        {
+            return Err(compressed_syntax(&s.path, &s.syntax));
+        }
 
         // Every slice must share the first one's grid.
         let first = &slices[0];
@@ -192,6 +218,11 @@ impl Directory {
                 .map(|w| along(&w[1].position) - along(&w[0].position))
                 .collect();
             let mean = steps.iter().sum::<f64>() / steps.len() as f64;
+            // The series' step is the median: a gap or a stray slice moves the mean, and the
+            // error would name a slice next to which nothing is wrong.
+            let mut sorted = steps.clone();
+            sorted.sort_by(f64::total_cmp);
+            let median = sorted[sorted.len() / 2];
             for (w, step) in slices.windows(2).zip(&steps) {
                 if *step <= 1e-6 {
                     return Err(Error::format(
@@ -203,12 +234,21 @@ impl Directory {
                     ));
                 }
                 // Positions are decimal strings of a few digits: allow 1% or 0.01 mm.
-                if (step - mean).abs() > (0.01 * mean).max(0.01) {
+                let tolerance = (0.01 * median).max(0.01);
+                if (step - median).abs() > tolerance {
+                    let times = (step / median).round();
+                    let what = if times >= 2.0 && (step - times * median).abs() <= tolerance {
+                        let n = times as usize - 1;
+                        format!("{n} slice{} missing", if n == 1 { "" } else { "s" })
+                    } else {
+                        "uneven slice spacing".into()
+                    };
                     return Err(Error::format(
                         &w[1].path,
                         format!(
-                            "uneven slice spacing: {step:.4} mm after {}, the series averages {mean:.4} mm",
-                            name(&w[0].path)
+                            "{what}: {step:.4} mm from {} to {}, the series steps {median:.4} mm",
+                            name(&w[0].path),
+                            name(&w[1].path)
                         ),
                     ));
                 }
@@ -255,7 +295,7 @@ impl Directory {
 }
 
 /// The DICOM slices of `dir` (files with the DICM magic; others are counted and skipped).
-fn scan(dir: &Path) -> Result<(Vec<Slice>, usize)> {
+fn scan(dir: &Path) -> Result<Directory> {
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     let mut paths: Vec<PathBuf> = Vec::new();
     for entry in entries {
@@ -267,21 +307,46 @@ fn scan(dir: &Path) -> Result<(Vec<Slice>, usize)> {
     }
     paths.sort();
     let mut slices = Vec::new();
-    let mut skipped = 0;
+    let (mut skipped, mut dicomdir) = (0, false);
+    let mut others: BTreeMap<&'static str, usize> = BTreeMap::new();
     for path in paths {
-        if !has_dicm_magic(&path)? || path.file_name().is_some_and(|n| n == "DICOMDIR") {
+        if path.file_name().is_some_and(|n| n == "DICOMDIR") {
+            dicomdir = true;
             skipped += 1;
             continue;
         }
-        slices.push(slice_header(&path)?);
+        if !has_dicm_magic(&path)? {
+            skipped += 1;
+            continue;
+        }
+        match slice_header(&path)? {
+            Found::Slice(s) => slices.push(*s),
+            Found::Other(kind) => *others.entry(kind).or_default() += 1,
+        }
     }
     if slices.is_empty() {
-        return Err(Error::format(
-            dir,
-            format!("holds no DICOM files (no \"DICM\" at byte 128 in any of its {skipped} files)"),
-        ));
+        let found = if !others.is_empty() {
+            format!(
+                "holds no image slices of a volume: only {}",
+                others
+                    .iter()
+                    .map(|(k, n)| format!("{n} {k}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        } else if dicomdir {
+            "holds a DICOMDIR index but no slices: give the folder its records point to (the one holding the image files)".to_string()
+        } else {
+            format!("holds no DICOM files (no \"DICM\" at byte 128 in any of its {skipped} files)")
+        };
+        return Err(Error::format(dir, found));
     }
-    Ok((slices, skipped))
+    Ok(Directory {
+        path: dir.to_path_buf(),
+        slices,
+        skipped,
+        others,
+    })
 }
 
 fn has_dicm_magic(path: &Path) -> Result<bool> {
@@ -354,16 +419,13 @@ fn chain(e: &dyn std::error::Error) -> String {
 ///
 /// Long (about 140 lines) on purpose: one read per DICOM attribute, in a flat list that is
 /// easier to check against the standard than helpers would be.
-fn slice_header(path: &Path) -> Result<Slice> {
+fn slice_header(path: &Path) -> Result<Found> {
     let obj = open(path, true)?;
     let syntax = obj
         .meta()
         .transfer_syntax()
         .trim_end_matches(['\0', ' '])
         .to_string();
-    if !NATIVE_SYNTAXES.contains(&syntax.as_str()) {
-        return Err(compressed_syntax(path, &syntax));
-    }
     let missing = |tag: &str| Error::format(path, format!("has no {tag}"));
     let bad = |tag: &str, why: String| Error::format(path, format!("{tag}: {why}"));
     let text = |tag, name: &str| -> Result<Option<String>> {
@@ -400,22 +462,30 @@ fn slice_header(path: &Path) -> Result<Slice> {
         }
     };
 
+    // Objects that are not slices of a volume, skipped (not refused): a study export holds them.
+    let is_present = |tag| matches!(obj.element_opt(tag), Ok(Some(_)));
+    if !is_present(tags::ROWS) {
+        return Ok(Found::Other(
+            "objects without an image (reports, RT, presentation states)",
+        ));
+    }
+    if !is_present(tags::IMAGE_POSITION_PATIENT) || !is_present(tags::IMAGE_ORIENTATION_PATIENT) {
+        return Ok(Found::Other(
+            "images without a position (secondary captures)",
+        ));
+    }
+    let image_type = text(tags::IMAGE_TYPE, "ImageType")?.unwrap_or_default();
+    if image_type.to_ascii_uppercase().contains("LOCALIZER") {
+        return Ok(Found::Other("localizers (scouts)"));
+    }
+    if uint(tags::NUMBER_OF_FRAMES, "NumberOfFrames")?.unwrap_or(1) != 1 {
+        return Ok(Found::Other("multi-frame images"));
+    }
+    if uint(tags::SAMPLES_PER_PIXEL, "SamplesPerPixel")?.unwrap_or(1) != 1 {
+        return Ok(Found::Other("colour images"));
+    }
     let series = text(tags::SERIES_INSTANCE_UID, "SeriesInstanceUID")?
         .ok_or_else(|| missing("SeriesInstanceUID"))?;
-    let frames = uint(tags::NUMBER_OF_FRAMES, "NumberOfFrames")?.unwrap_or(1);
-    if frames != 1 {
-        return Err(bad(
-            "NumberOfFrames",
-            format!("{frames}: multi-frame DICOM is not supported"),
-        ));
-    }
-    let samples = uint(tags::SAMPLES_PER_PIXEL, "SamplesPerPixel")?.unwrap_or(1);
-    if samples != 1 {
-        return Err(bad(
-            "SamplesPerPixel",
-            format!("{samples}: only greyscale images are read"),
-        ));
-    }
     let rows = uint(tags::ROWS, "Rows")?.ok_or_else(|| missing("Rows"))?;
     let columns = uint(tags::COLUMNS, "Columns")?.ok_or_else(|| missing("Columns"))?;
     if rows == 0 || columns == 0 {
@@ -475,7 +545,7 @@ fn slice_header(path: &Path) -> Result<Slice> {
         .ok()
         .flatten()
         .map(|v| v[0]);
-    Ok(Slice {
+    Ok(Found::Slice(Box::new(Slice {
         path: path.to_path_buf(),
         series,
         description: text(tags::SERIES_DESCRIPTION, "SeriesDescription")?.unwrap_or_default(),
@@ -490,7 +560,8 @@ fn slice_header(path: &Path) -> Result<Slice> {
         slope,
         intercept,
         thickness,
-    })
+        syntax,
+    })))
 }
 
 fn name(p: &Path) -> String {
