@@ -136,10 +136,10 @@ fn malformed_dicom_series_are_refused_naming_the_slice() {
             "duplicate",
         ),
         (
-            "compressed",
+            "claims compression",
             "I480",
             Box::new(|b| patch(b, b"1.2.840.10008.1.2.1\0", b"1.2.840.10008.1.2.5\0")),
-            "compressed transfer syntax",
+            "I480: PixelData is not encapsulated under a compressed transfer syntax",
         ),
         (
             "truncated",
@@ -314,4 +314,73 @@ fn a_study_export_reads_as_its_ct_series() {
     std::fs::copy(phantom_dir().join("I470"), index.path().join("DICOMDIR")).unwrap();
     let err = io::read(index.path()).unwrap_err().to_string();
     assert!(err.contains("DICOMDIR"), "{err}");
+}
+
+/// Compressed series (`data/dicom-compressed`, made by GDCM from a crop of the phantom): RLE, JPEG
+/// lossless and JPEG 2000 lossless read voxel for voxel as the uncompressed crop, with its
+/// geometry; JPEG baseline (lossy, from an 8-bit copy) within one grey level of it (the
+/// cross-check finds SimpleITK's decoder within one level of ours too: JPEG allows decoders
+/// that much); JPEG-LS is refused naming the syntax.
+#[test]
+fn compressed_series_read_as_the_uncompressed_one() {
+    let dir = data("dicom-compressed");
+    let native = io::read(&dir.join("native")).unwrap();
+    assert_eq!(native.dims(), [64, 64, 4]);
+    for kind in ["rle", "jpeg-lossless", "jpeg2000"] {
+        let v = io::read(&dir.join(kind)).unwrap();
+        assert_eq!(v.samples(), native.samples(), "{kind}");
+        assert_eq!(v.geometry, native.geometry, "{kind}");
+    }
+    let native8 = io::read(&dir.join("native8")).unwrap().samples().to_f64();
+    let baseline = io::read(&dir.join("jpeg-baseline"))
+        .unwrap()
+        .samples()
+        .to_f64();
+    let worst = native8
+        .iter()
+        .zip(&baseline)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        worst <= 1.0,
+        "JPEG baseline {worst} grey levels from its source"
+    );
+    let err = io::read(&dir.join("jpeg-ls")).unwrap_err().to_string();
+    assert!(
+        err.contains("1.2.840.10008.1.2.4.80") && err.contains("I470"),
+        "{err}"
+    );
+}
+
+/// Mutations anywhere in compressed slices (headers, fragment items, the compressed streams the
+/// RLE, JPEG and JPEG 2000 decoders take) are read or refused, never a panic.
+#[test]
+fn mutated_compressed_slices_never_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut rng = Rng(23);
+    for kind in ["rle", "jpeg-lossless", "jpeg2000", "jpeg-baseline"] {
+        let base = std::fs::read(data("dicom-compressed").join(kind).join("I470")).unwrap();
+        for _ in 0..150 {
+            let mut b = base.clone();
+            for _ in 0..rng.int(1, 4) {
+                // Most mutations land in the pixels, which sit at the end of the file.
+                let at = if rng.chance(0.8) {
+                    rng.int(b.len() - 4000, b.len() - 1)
+                } else {
+                    rng.int(128, b.len() - 1)
+                };
+                match rng.int(0, 2) {
+                    0 => b[at] = rng.next_u64() as u8,
+                    1 => {
+                        b.remove(at);
+                    }
+                    _ => b.insert(at, rng.next_u64() as u8),
+                }
+            }
+            std::fs::write(dir.path().join("slice"), &b).unwrap();
+            if let Err(e) = io::read(dir.path()) {
+                assert!(!e.to_string().contains('\n'), "{kind}: {e}");
+            }
+        }
+    }
 }

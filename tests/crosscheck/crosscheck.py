@@ -109,8 +109,9 @@ def nrrd_place_lps(header):
     return spacing, origin, lin / spacing
 
 
-def check_input(name, path, extra=()):
-    """Converts `path` to every output format and compares each with the input."""
+def check_input(name, path, extra=(), value_tol=0.0):
+    """Converts `path` to every output format and compares each with the input (values exactly,
+    or within `value_tol` where the input is lossy-compressed and decoders may differ)."""
     want_img = itk_read(path)
     want = itk_place(want_img)
     want_values = itk_values(want_img)
@@ -136,9 +137,13 @@ def check_input(name, path, extra=()):
         if got_img.GetSize() != want_img.GetSize():
             problem = f"size {got_img.GetSize()} != {want_img.GetSize()}"
         problem = problem or compare_place(want, itk_place(got_img), tol)
-        if problem is None and not np.array_equal(itk_values(got_img), want_values):
-            problem = "values differ"
+        if problem is None:
+            worst = np.abs(itk_values(got_img) - want_values).max()
+            if worst > value_tol:
+                problem = f"values differ by up to {worst}"
         record(name, out_name, "SimpleITK", problem)
+        if value_tol > 0:
+            continue  # the other readers read our file as SimpleITK does (checked elsewhere)
         if out_name.endswith((".nii", ".nii.gz")):
             check_nibabel(name, out_name, out, want, want_values, nib_in, tol)
         if out_name.endswith(".nrrd"):
@@ -198,6 +203,19 @@ def check_light(name, path):
             problem = "light values differ between formats"
         first = values if first is None else first
         record(name, out_name, "SimpleITK", problem)
+
+
+def check_compressed(kind, source, value_tol):
+    """A compressed series, read by us, equals the uncompressed one as SimpleITK reads it."""
+    out = os.path.join(WORK, f"dicom-{kind}-vs-uncompressed.nrrd")
+    done = run(["convert", os.path.join(DATA, "dicom-compressed", kind), "-o", out])
+    if done.returncode != 0:
+        record(f"dicom-{kind}", "vs uncompressed", "vicinity", done.stderr.strip())
+        return
+    want = itk_values(itk_read(os.path.join(DATA, "dicom-compressed", source)))
+    worst = np.abs(itk_values(sitk.ReadImage(out)) - want).max()
+    record(f"dicom-{kind}", f"vs {source} (SimpleITK)", "SimpleITK",
+           None if worst <= value_tol else f"differs by up to {worst}")
 
 
 def check_refused(name, args, why):
@@ -319,6 +337,13 @@ def main():
     inputs.update(make_inputs())
     for name, path in inputs.items():
         check_input(name, path)
+    # Compressed DICOM (data/dicom-compressed, made by make_compressed.py with GDCM): read as
+    # SimpleITK reads it, and as the uncompressed series. JPEG baseline is lossy: conforming
+    # decoders may differ by one level (the IDCT's rounding).
+    for kind, source, tol in [("rle", "native", 0), ("jpeg-lossless", "native", 0),
+                              ("jpeg2000", "native", 0), ("jpeg-baseline", "native8", 1)]:
+        check_input(f"dicom-{kind}", os.path.join(DATA, "dicom-compressed", kind), value_tol=tol)
+        check_compressed(kind, source, tol)
     for name in ["headsq", "engine", "nrrd-no-space", "nifti-no-transform", "mha-oblique"]:
         if name in inputs:
             check_light(name, inputs[name])
@@ -329,6 +354,8 @@ def main():
                   "gzip under .nii")
     check_refused("names", [VICINITY, "convert", made("nifti-sheared-no-qform.nii"),
                             "-o", os.path.join(WORK, "x.nrrd")], "a sheared sform without a qform")
+    check_refused("names", [VICINITY, "convert", os.path.join(DATA, "dicom-compressed", "jpeg-ls"),
+                            "-o", os.path.join(WORK, "x.nrrd")], "JPEG-LS is not decoded")
     # A .nii.gz is whole-file gzip (gunzip -t).
     with gzip.open(os.path.join(WORK, "headsq-o.nii.gz")) as f:
         f.read()

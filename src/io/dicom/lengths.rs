@@ -129,7 +129,7 @@ fn lie_in(
         }
         if h.len == u32::MAX {
             if encapsulated && h.tag == (0x7FE0, 0x0010) {
-                return Ok(None);
+                return fragments(path, bytes, total, h.body);
             }
             if h.tag.0 != 0xFFFE {
                 if explicit && h.vr == Some(*b"UN") {
@@ -186,6 +186,31 @@ fn lie_in(
         };
     }
     Ok(pixel_end)
+}
+
+/// Walks the items of encapsulated pixel data from `at` (the offset table, then one item per
+/// fragment), refusing a length that runs past the end of the file, to the sequence delimiter:
+/// where the pixels end (None where the walk leaves the bytes read).
+fn fragments(path: &Path, bytes: &[u8], total: usize, mut at: usize) -> Result<Option<usize>> {
+    while at + 8 <= bytes.len() {
+        let tag = (read_u16(bytes, at, false), read_u16(bytes, at + 2, false));
+        let len = read_u32(bytes, at + 4, false);
+        match tag {
+            (0xFFFE, 0xE0DD) => return Ok(Some(at + 8)),
+            (0xFFFE, 0xE000) if len as usize <= total - (at + 8) => at += 8 + len as usize,
+            (0xFFFE, 0xE000) => return Err(lie(path, total, at, len.into(), tag)),
+            _ => {
+                return Err(Error::format(
+                    path,
+                    format!(
+                        "corrupt compressed PixelData: ({:04X},{:04X}) at byte {at} where a fragment item belongs",
+                        tag.0, tag.1
+                    ),
+                ))
+            }
+        }
+    }
+    Ok(None)
 }
 
 /// An element header as dicom-rs decodes it.

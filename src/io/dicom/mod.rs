@@ -22,6 +22,7 @@ use dicom_object::{DefaultDicomObject, OpenFileOptions};
 use crate::error::{Error, Result, Setting, SETTING};
 use crate::volume::{checked_voxel_count, Geometry, Volume};
 
+mod codecs;
 mod lengths;
 mod pixels;
 use lengths::check_lengths;
@@ -35,6 +36,19 @@ const NATIVE_SYNTAXES: [&str; 3] = [
     "1.2.840.10008.1.2",
     "1.2.840.10008.1.2.1",
     "1.2.840.10008.1.2.2",
+];
+
+/// Compressed transfer syntaxes whose pixels are decoded ([`codecs`], pure Rust): RLE
+/// lossless, JPEG baseline, extended, lossless (process 14 and its first-order selection),
+/// JPEG 2000 lossless and lossy.
+const DECODED_SYNTAXES: [&str; 7] = [
+    "1.2.840.10008.1.2.5",
+    "1.2.840.10008.1.2.4.50",
+    "1.2.840.10008.1.2.4.51",
+    "1.2.840.10008.1.2.4.57",
+    "1.2.840.10008.1.2.4.70",
+    "1.2.840.10008.1.2.4.90",
+    "1.2.840.10008.1.2.4.91",
 ];
 
 /// One series found in a directory.
@@ -65,8 +79,15 @@ struct Slice {
     slope: f64,
     intercept: f64,
     thickness: Option<f64>,
-    /// Its transfer syntax UID: only native ones are read (checked for the series chosen).
+    /// Its transfer syntax UID: native, or one of [`DECODED_SYNTAXES`] (checked for the
+    /// series chosen).
     syntax: String,
+}
+
+impl Slice {
+    fn is_native(&self) -> bool {
+        NATIVE_SYNTAXES.contains(&self.syntax.as_str())
+    }
 }
 
 /// What a DICOM file of a directory holds.
@@ -169,7 +190,7 @@ impl Directory {
         let mut slices: Vec<Slice> = all.into_iter().filter(|s| s.series == uid).collect();
         if let Some(s) = slices
             .iter()
-            .find(|s| !NATIVE_SYNTAXES.contains(&s.syntax.as_str()))
+            .find(|s| !s.is_native() && !DECODED_SYNTAXES.contains(&s.syntax.as_str()))
         {
             return Err(compressed_syntax(&s.path, &s.syntax));
         }
@@ -399,7 +420,7 @@ fn compressed_syntax(path: &Path, syntax: &str) -> Error {
     Error::format(
         path,
         format!(
-            "compressed transfer syntax {syntax} is not supported; decompress first (e.g. gdcmconv --raw or dcmdjpeg)"
+            "transfer syntax {syntax} is not supported (JPEG-LS, deflate and others; RLE, JPEG and JPEG 2000 are read): decompress first (e.g. gdcmconv --raw)"
         ),
     )
 }

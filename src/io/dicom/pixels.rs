@@ -1,9 +1,13 @@
-//! A series' pixels: each slice's PixelData as stored, sign-extended from BitsStored, then
-//! RescaleSlope/RescaleIntercept (Hounsfield units for CT).
+//! A series' pixels: each slice's PixelData as stored (or, when compressed, decoded by
+//! [`super::codecs`]: RLE, JPEG baseline, extended and lossless, JPEG 2000), sign-extended
+//! from BitsStored, then RescaleSlope/RescaleIntercept (Hounsfield units for CT).
 
 use dicom_dictionary_std::tags;
 
 use super::{open, Slice};
+
+/// A data element of a slice as dicom-object holds it.
+type DicomElement = dicom_object::mem::InMemElement<dicom_dictionary_std::StandardDataDictionary>;
 use crate::error::{Error, Result};
 use crate::volume::Samples;
 
@@ -43,12 +47,24 @@ pub(super) fn read_pixels(s: &Slice, per_slice: usize, out: &mut Vec<i64>) -> Re
     let element = obj
         .element(tags::PIXEL_DATA)
         .map_err(|_| Error::format(&s.path, "has no PixelData"))?;
-    let value = element.value().primitive().ok_or_else(|| {
-        Error::format(
-            &s.path,
-            "PixelData is encapsulated (compressed): not supported",
-        )
-    })?;
+    let decoded;
+    let value = match (s.is_native(), element.value().primitive()) {
+        (true, Some(value)) => value,
+        (false, None) => {
+            decoded = decode(s, element, per_slice)?;
+            &decoded
+        }
+        (native, _) => {
+            return Err(Error::format(
+                &s.path,
+                if native {
+                    "PixelData is encapsulated (compressed) under an uncompressed transfer syntax"
+                } else {
+                    "PixelData is not encapsulated under a compressed transfer syntax"
+                },
+            ))
+        }
+    };
     let bits = u32::from(s.bits_stored);
     let mask: i64 = (1i64 << bits) - 1;
     let extend = |v: i64| {
@@ -63,6 +79,13 @@ pub(super) fn read_pixels(s: &Slice, per_slice: usize, out: &mut Vec<i64>) -> Re
     let before = out.len();
     match (s.bits_allocated, value) {
         (8, P::U8(v)) => out.extend(v.iter().take(per_slice).map(|&x| extend(x as i64))),
+        // 8-bit samples in an OW value: two a word, the first in its low byte.
+        (8, P::U16(v)) => out.extend(
+            v.iter()
+                .flat_map(|w| w.to_le_bytes())
+                .take(per_slice)
+                .map(|x| extend(x as i64)),
+        ),
         (16, P::U16(v)) => out.extend(v.iter().take(per_slice).map(|&x| extend(x as i64))),
         (16, P::I16(v)) => out.extend(v.iter().take(per_slice).map(|&x| extend(x as u16 as i64))),
         (16, P::U8(v)) => out.extend(
@@ -97,6 +120,28 @@ pub(super) fn read_pixels(s: &Slice, per_slice: usize, out: &mut Vec<i64>) -> Re
     Ok(())
 }
 
+/// Most a compressed slice may expand: RLE reaches 64:1 and lossless JPEG 16:1 on 16-bit
+/// samples; a file claiming more pixels than this is refused before the decoder allocates them.
+const MAX_RATIO: u64 = 1024;
+
+/// The pixels of an encapsulated (compressed) slice, decoded (see [`super::codecs`]), as stored
+/// values of BitsAllocated bits in little-endian bytes.
+fn decode(
+    s: &Slice,
+    element: &DicomElement,
+    per_slice: usize,
+) -> Result<dicom_core::PrimitiveValue> {
+    let fragments = element
+        .value()
+        .fragments()
+        .ok_or_else(|| Error::format(&s.path, "PixelData is neither native nor encapsulated"))?;
+    // A single frame: all its fragments, in order, are one stream.
+    let stream: Vec<u8> = fragments.concat();
+    let bytes = super::codecs::decode(&s.path, &s.syntax, &stream, s.size, s.bits_allocated)?;
+    debug_assert!(bytes.len() == per_slice * usize::from(s.bits_allocated / 8));
+    Ok(dicom_core::PrimitiveValue::U8(bytes.into()))
+}
+
 /// Each slice's file must be able to hold its `size` pixels before 8 bytes a voxel are reserved
 /// for them (a 500 KB slice claiming 32768² rows and columns asked for 8 GiB).
 pub(super) fn check_fit(slices: &[Slice], [columns, rows]: [usize; 2]) -> Result<()> {
@@ -106,6 +151,18 @@ pub(super) fn check_fit(slices: &[Slice], [columns, rows]: [usize; 2]) -> Result
         let len = std::fs::metadata(&s.path)
             .map_err(|e| Error::io(&s.path, e))?
             .len();
+        if !s.is_native() {
+            if pixels > len.saturating_mul(MAX_RATIO) {
+                return Err(Error::format(
+                    &s.path,
+                    format!(
+                        "claims {columns}×{rows} pixels of {} bits from {len} compressed bytes: more than {MAX_RATIO}:1",
+                        s.bits_allocated
+                    ),
+                ));
+            }
+            continue;
+        }
         if len < pixels {
             return Err(Error::format(
                 &s.path,
