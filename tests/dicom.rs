@@ -384,3 +384,98 @@ fn mutated_compressed_slices_never_panic() {
         }
     }
 }
+
+/// Slices without the 128-byte preamble are read as the others (SimpleITK reads them): one that
+/// starts with its file meta group, and one that starts with "DICM".
+#[test]
+fn slices_without_a_preamble_are_read() {
+    let whole = io::read(&phantom_dir()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    for (f, cut) in [("I470", 0), ("I480", 128), ("I490", 132), ("I500", 0)] {
+        let b = std::fs::read(phantom_dir().join(f)).unwrap();
+        std::fs::write(dir.path().join(f), &b[cut..]).unwrap();
+    }
+    let v = io::read(dir.path()).unwrap();
+    assert_eq!(v.samples(), whole.samples());
+    assert_eq!(v.geometry, whole.geometry);
+}
+
+/// A folder holding only a DICOMDIR, its slices in subfolders (as CDs and PACS exports are laid
+/// out): the files its records reference are read. A reference out of the folder is refused.
+#[test]
+fn a_dicomdir_is_followed_to_its_slices() {
+    use dicom_core::value::DataSetSequence;
+    use dicom_core::{DataElement, VR};
+    use dicom_dictionary_std::tags;
+    use dicom_object::meta::FileMetaTableBuilder;
+    use dicom_object::InMemDicomObject;
+    let dir = tempfile::tempdir().unwrap();
+    let images = dir.path().join("DICOM").join("ST1");
+    std::fs::create_dir_all(&images).unwrap();
+    let names = ["IM1", "IM2", "IM3", "IM4"];
+    for (name, f) in names.iter().zip(["I470", "I480", "I490", "I500"]) {
+        std::fs::copy(phantom_dir().join(f), images.join(name)).unwrap();
+    }
+    let write_index = |ids: &[&str]| {
+        let mut records = vec![InMemDicomObject::from_element_iter([DataElement::new(
+            tags::DIRECTORY_RECORD_TYPE,
+            VR::CS,
+            "SERIES",
+        )])];
+        for id in ids {
+            records.push(InMemDicomObject::from_element_iter([
+                DataElement::new(tags::DIRECTORY_RECORD_TYPE, VR::CS, "IMAGE"),
+                DataElement::new(tags::REFERENCED_FILE_ID, VR::CS, *id),
+            ]));
+        }
+        let index = InMemDicomObject::from_element_iter([DataElement::new(
+            tags::DIRECTORY_RECORD_SEQUENCE,
+            VR::SQ,
+            DataSetSequence::from(records),
+        )]);
+        index
+            .with_meta(
+                FileMetaTableBuilder::new()
+                    .media_storage_sop_class_uid("1.2.840.10008.1.3.10")
+                    .media_storage_sop_instance_uid("1.2.826.0.1.3680043.2.2")
+                    .transfer_syntax("1.2.840.10008.1.2.1"),
+            )
+            .unwrap()
+            .write_to_file(dir.path().join("DICOMDIR"))
+            .unwrap();
+    };
+    write_index(&[
+        "DICOM\\ST1\\IM1",
+        "DICOM\\ST1\\IM2",
+        "DICOM\\ST1\\IM3",
+        "DICOM\\ST1\\IM4",
+    ]);
+    let v = io::read(dir.path()).unwrap();
+    let whole = io::read(&phantom_dir()).unwrap();
+    assert_eq!(v.samples(), whole.samples());
+    write_index(&["..\\ELSEWHERE\\IM1"]);
+    let err = io::read(dir.path()).unwrap_err().to_string();
+    assert!(
+        err.contains("DICOMDIR") && err.contains("below its folder"),
+        "{err}"
+    );
+}
+
+/// An element after compressed pixels that declares more bytes than the file holds is refused
+/// before dicom-rs allocates them (the length pre-check walks on past the fragments; found by
+/// `scripts/fuzz.sh`: a mutated JPEG 2000 slice asked for 3.6 GB).
+#[test]
+fn a_lie_after_compressed_pixels_is_refused_before_allocating() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut b = std::fs::read(data("dicom-compressed").join("jpeg2000").join("I470")).unwrap();
+    // (FFFC,FFFC) OB, declaring 3.75 GiB.
+    b.extend([0xFC, 0xFF, 0xFC, 0xFF, b'O', b'B', 0, 0]);
+    b.extend(0xF000_0000u32.to_le_bytes());
+    b.extend([0u8; 16]);
+    std::fs::write(dir.path().join("I470"), b).unwrap();
+    let err = io::read(dir.path()).unwrap_err().to_string();
+    assert!(
+        err.contains("(FFFC,FFFC)") && err.contains("declares"),
+        "{err}"
+    );
+}

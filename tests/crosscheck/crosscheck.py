@@ -307,6 +307,17 @@ def make_inputs():
         img.header["scl_inter"] = 0
     nifti_case("nifti-nan-slope", nan_slope)
 
+    # A DICOM series two of whose slices lack the 128-byte preamble and "DICM" (each starts
+    # with its file meta group), as some exports write them.
+    series = made("dicom-no-preamble")
+    os.makedirs(series, exist_ok=True)
+    for f in ["I470", "I480", "I490", "I500"]:
+        with open(os.path.join(DATA, "dicom-head-phantom", f), "rb") as src:
+            b = src.read()
+        with open(os.path.join(series, f), "wb") as out:
+            out.write(b[132:] if f in ("I480", "I490") else b)
+    cases["dicom-no-preamble"] = series
+
     # MetaImage with an oblique direction, written by SimpleITK.
     image = sitk.GetImageFromArray(a.transpose(2, 1, 0).copy())
     image.SetSpacing([0.5, 0.75, 2.0])

@@ -129,7 +129,15 @@ fn lie_in(
         }
         if h.len == u32::MAX {
             if encapsulated && h.tag == (0x7FE0, 0x0010) {
-                return fragments(path, bytes, total, h.body);
+                // The fragments, then the walk goes on after them: elements may follow.
+                match fragments(path, bytes, total, h.body)? {
+                    Some(end) => {
+                        pixel_end = Some(end);
+                        at = end;
+                        continue;
+                    }
+                    None => return Ok(pixel_end),
+                }
             }
             if h.tag.0 != 0xFFFE {
                 if explicit && h.vr == Some(*b"UN") {
@@ -190,7 +198,7 @@ fn lie_in(
 
 /// Walks the items of encapsulated pixel data from `at` (the offset table, then one item per
 /// fragment), refusing a length that runs past the end of the file, to the sequence delimiter:
-/// where the pixels end (None where the walk leaves the bytes read).
+/// where it ends (None where the walk leaves the bytes read).
 fn fragments(path: &Path, bytes: &[u8], total: usize, mut at: usize) -> Result<Option<usize>> {
     while at + 8 <= bytes.len() {
         let tag = (read_u16(bytes, at, false), read_u16(bytes, at + 2, false));

@@ -327,12 +327,18 @@ fn scan(dir: &Path) -> Result<Directory> {
         }
     }
     paths.sort();
+    // A DICOMDIR index and no slices beside it (they are in its subfolders): the files it
+    // references.
+    let index = dir.join("DICOMDIR");
+    let dicomdir = paths.contains(&index);
+    if dicomdir && paths.len() == 1 {
+        paths = referenced_files(&index)?;
+    }
     let mut slices = Vec::new();
-    let (mut skipped, mut dicomdir) = (0, false);
+    let mut skipped = 0;
     let mut others: BTreeMap<&'static str, usize> = BTreeMap::new();
     for path in paths {
         if path.file_name().is_some_and(|n| n == "DICOMDIR") {
-            dicomdir = true;
             skipped += 1;
             continue;
         }
@@ -356,7 +362,7 @@ fn scan(dir: &Path) -> Result<Directory> {
                     .join(", ")
             )
         } else if dicomdir {
-            "holds a DICOMDIR index but no slices: give the folder its records point to (the one holding the image files)".to_string()
+            "holds a DICOMDIR index whose records reference no image slices".to_string()
         } else {
             format!("holds no DICOM files (no \"DICM\" at byte 128 in any of its {skipped} files)")
         };
@@ -370,11 +376,86 @@ fn scan(dir: &Path) -> Result<Directory> {
     })
 }
 
+/// The files a DICOMDIR's directory records reference (ReferencedFileID: path components
+/// relative to the DICOMDIR's folder), in record order, each once; a reference that leaves the
+/// folder or names no file is refused.
+fn referenced_files(index: &Path) -> Result<Vec<PathBuf>> {
+    let obj = open(index, false)?;
+    let root = index.parent().unwrap_or(Path::new("."));
+    let records = obj
+        .element_opt(tags::DIRECTORY_RECORD_SEQUENCE)
+        .ok()
+        .flatten()
+        .and_then(|e| e.items())
+        .ok_or_else(|| Error::format(index, "has no DirectoryRecordSequence"))?;
+    let (mut files, mut seen) = (Vec::new(), std::collections::HashSet::new());
+    for record in records {
+        let Some(id) = record.element_opt(tags::REFERENCED_FILE_ID).ok().flatten() else {
+            continue; // patient, study and series records reference no file
+        };
+        let parts = id
+            .to_multi_str()
+            .map_err(|e| Error::format(index, format!("ReferencedFileID: {e}")))?;
+        let mut path = root.to_path_buf();
+        for part in parts.iter().map(|p| p.trim_end_matches(['\0', ' ']).trim()) {
+            if part.is_empty() || part == "." || part == ".." || part.contains(['/', '\\']) {
+                return Err(Error::format(
+                    index,
+                    format!("ReferencedFileID {parts:?} does not name a file below its folder"),
+                ));
+            }
+            path.push(part);
+        }
+        if !path.is_file() {
+            return Err(Error::format(
+                index,
+                format!("references {}, which is not there", path.display()),
+            ));
+        }
+        if seen.insert(path.clone()) {
+            files.push(path);
+        }
+    }
+    Ok(files)
+}
+
 fn has_dicm_magic(path: &Path) -> Result<bool> {
     let mut head = [0u8; 132];
     let mut file = std::fs::File::open(path).map_err(|e| crate::io::input_error(path, e))?;
     let got = super::read_up_to(&mut file, &mut head).map_err(|e| Error::io(path, e))?;
-    Ok(got == 132 && &head[128..] == b"DICM")
+    Ok(missing_prefix(&head[..got]).is_some())
+}
+
+/// How many bytes a DICOM file lacks before what dicom-rs reads (a 128-byte preamble, then
+/// "DICM"): 0 for a standard file; 128 for one that starts with "DICM"; 132 for one that starts
+/// with its file meta group, (0002,0000) UL. SimpleITK (GDCM) reads both kinds. None: not a
+/// DICOM file with a file meta group.
+fn missing_prefix(head: &[u8]) -> Option<usize> {
+    if head.len() >= 132 && &head[128..132] == b"DICM" {
+        Some(0)
+    } else if head.starts_with(b"DICM") {
+        Some(128)
+    } else if head.starts_with(&[0x02, 0x00, 0x00, 0x00, b'U', b'L']) {
+        Some(132)
+    } else {
+        None
+    }
+}
+
+/// The first `limit` bytes of `path` as dicom-rs expects them, with the preamble (and magic)
+/// the file lacks put in front, and how many bytes were put there.
+fn read_dicom_prefix(path: &Path, limit: u64) -> Result<(Vec<u8>, usize)> {
+    let bytes = crate::io::read_prefix(path, limit)?;
+    let missing = missing_prefix(&bytes).unwrap_or(0);
+    if missing == 0 {
+        return Ok((bytes, 0));
+    }
+    let mut out = vec![0u8; 128];
+    if missing == 132 {
+        out.extend_from_slice(b"DICM");
+    }
+    out.extend_from_slice(&bytes);
+    Ok((out, missing))
 }
 
 /// The first bytes of a slice read for its header: enough for any header we have seen, so a
@@ -387,8 +468,8 @@ fn open(path: &Path, header_only: bool) -> Result<DefaultDicomObject> {
     let mut bytes = None;
     if total > HEADER_PREFIX {
         // A large file: its header first, then (for the pixels) only as far as they end.
-        let head = crate::io::read_prefix(path, HEADER_PREFIX)?;
-        let pixel_end = check_lengths(path, &head, total as usize)?;
+        let (head, missing) = read_dicom_prefix(path, HEADER_PREFIX)?;
+        let pixel_end = check_lengths(path, &head, total as usize + missing)?;
         if header_only {
             if let Ok(obj) = OpenFileOptions::new()
                 .read_until(tags::PIXEL_DATA)
@@ -397,12 +478,12 @@ fn open(path: &Path, header_only: bool) -> Result<DefaultDicomObject> {
                 return Ok(obj);
             }
         } else if let Some(end) = pixel_end {
-            bytes = Some(crate::io::read_prefix(path, end as u64)?);
+            bytes = Some(read_dicom_prefix(path, end.saturating_sub(missing) as u64)?.0);
         }
     }
     let bytes = match bytes {
         Some(b) => b,
-        None => crate::io::read_file(path)?,
+        None => read_dicom_prefix(path, u64::MAX)?.0,
     };
     check_lengths(path, &bytes, bytes.len())?;
     let options = OpenFileOptions::new();
