@@ -255,8 +255,8 @@ fn slices_claiming_huge_sizes_are_refused_before_allocating() {
 }
 
 /// A study export: the CT series beside a structured report (no image), a secondary capture
-/// (no position), a localizer in its own series, and a compressed single image in another
-/// series. The objects that are not slices are skipped and counted by kind, the compressed
+/// (no position), a localizer in its own series, a scout at another orientation in the CT's
+/// series, and a compressed single image in another series. The objects that are not slices are skipped and counted by kind, the compressed
 /// image is not read (its series is not chosen), and the CT is read without `--series`.
 #[test]
 fn a_study_export_reads_as_its_ct_series() {
@@ -285,6 +285,10 @@ fn a_study_export_reads_as_its_ct_series() {
         o.put_str(tags::IMAGE_TYPE, VR::CS, "ORIGINAL\\PRIMARY\\LOCALIZER");
         o.put_str(tags::IMAGE_ORIENTATION_PATIENT, VR::DS, "1\\0\\0\\0\\0\\-1");
     });
+    // A scout filed in the CT's own series, not typed as a localizer: its orientation differs.
+    derived("SCOUT02", &|o| {
+        o.put_str(tags::IMAGE_ORIENTATION_PATIENT, VR::DS, "0\\1\\0\\0\\0\\-1");
+    });
     let (v, s) = io::dicom::read_series(dir.path(), None).unwrap();
     assert_eq!((v.dims(), s.slices), ([512, 512, 3], 3));
     let directory = io::dicom::Directory::scan(dir.path()).unwrap();
@@ -292,6 +296,10 @@ fn a_study_export_reads_as_its_ct_series() {
     assert_eq!(
         others,
         [
+            (
+                "images at another orientation than their series (scouts)",
+                1
+            ),
             ("images without a position (secondary captures)", 1),
             ("localizers (scouts)", 1),
             (

@@ -333,6 +333,7 @@ def main():
         "headsq": os.path.join(DATA, "headsq.nrrd"),
         "tooth": os.path.join(DATA, "tooth", "tooth.nhdr"),
         "engine": os.path.join(DATA, "engine.nii.gz"),
+        "bonsai": os.path.join(DATA, "bonsai.nii.gz"),
         "stroke-t1": os.path.join(DATA, "stroke-t1.nii.gz"),
         "stent": os.path.join(DATA, "stent.nrrd"),
         "lidc2-chest": os.path.join(DATA, "lidc2-chest.nrrd"),

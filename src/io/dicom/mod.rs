@@ -2,7 +2,8 @@
 //!
 //! A directory scan keeps the image slices only: objects without an image (structured reports,
 //! RT objects, presentation states: no Rows), images without a position (secondary captures),
-//! localizers (scouts), multi-frame and colour images are skipped and counted by kind, so a study
+//! localizers (scouts: ImageType LOCALIZER, or a minority of a series at another orientation),
+//! multi-frame and colour images are skipped and counted by kind, so a study
 //! export that holds them beside its CT reads as the CT. One series is read: chosen by
 //! SeriesInstanceUID, or the only one, or the only one of more than one slice; its slices are
 //! ordered by
@@ -351,6 +352,10 @@ fn scan(dir: &Path) -> Result<Directory> {
             Found::Other(kind) => *others.entry(kind).or_default() += 1,
         }
     }
+    let scouts = drop_other_orientations(&mut slices);
+    if scouts > 0 {
+        *others.entry(OTHER_ORIENTATION).or_default() += scouts;
+    }
     if slices.is_empty() {
         let found = if !others.is_empty() {
             format!(
@@ -374,6 +379,38 @@ fn scan(dir: &Path) -> Result<Directory> {
         skipped,
         others,
     })
+}
+
+/// How [`Directory::others`] counts slices dropped by [`drop_other_orientations`].
+const OTHER_ORIENTATION: &str = "images at another orientation than their series (scouts)";
+
+/// Drops, per series, the slices whose ImageOrientationPatient differs from that of most of the
+/// series (scouts filed in the series they locate): only where most is more than half and at
+/// least two slices, so a series split evenly between orientations is still refused by name
+/// when read. Returns how many were dropped.
+fn drop_other_orientations(slices: &mut Vec<Slice>) -> usize {
+    let before = slices.len();
+    let mut keep = vec![true; before];
+    let series: std::collections::BTreeSet<String> =
+        slices.iter().map(|s| s.series.clone()).collect();
+    for uid in &series {
+        let members: Vec<usize> = (0..before).filter(|&i| &slices[i].series == uid).collect();
+        let alike =
+            |i: usize, j: usize| close(&slices[i].orientation, &slices[j].orientation, 1e-4);
+        let count = |i: usize| members.iter().filter(|&&j| alike(i, j)).count();
+        let Some(&most) = members.iter().max_by_key(|&&i| count(i)) else {
+            continue;
+        };
+        let n = count(most);
+        if n < members.len() && n >= 2 && 2 * n > members.len() {
+            for &i in &members {
+                keep[i] = alike(i, most);
+            }
+        }
+    }
+    let mut flags = keep.into_iter();
+    slices.retain(|_| flags.next().unwrap_or(true));
+    before - slices.len()
 }
 
 /// The files a DICOMDIR's directory records reference (ReferencedFileID: path components
