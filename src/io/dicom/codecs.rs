@@ -1,6 +1,6 @@
 //! Compressed (encapsulated) pixels of one greyscale frame: RLE lossless (our own decoder), JPEG
-//! baseline, extended and lossless (jpeg-decoder) and JPEG 2000 (jpeg2k on openjp2, a Rust port
-//! of OpenJPEG). Each stream's own header is checked against the slice's Rows, Columns and
+//! baseline, extended (8-bit: jpeg-decoder has no 12-bit DCT, and says so) and lossless
+//! (jpeg-decoder), and JPEG 2000 (jpeg2k on openjp2, a Rust port of OpenJPEG). Each stream's own header is checked against the slice's Rows, Columns and
 //! BitsAllocated before anything is decoded, and every copy is bounds-checked: dicom-rs's
 //! adapters for the same decoders index past their buffers on malformed streams (found by the
 //! mutation test in `tests/dicom.rs`), so they are not used.
@@ -98,7 +98,7 @@ fn unpack_bits(segment: &[u8], want: usize) -> Option<Vec<u8>> {
     })
 }
 
-/// JPEG baseline, extended and lossless through jpeg-decoder: one greyscale component of the
+/// JPEG baseline, extended (8-bit) and lossless through jpeg-decoder: one greyscale component of the
 /// slice's size and sample width.
 fn jpeg(
     stream: &[u8],

@@ -40,7 +40,8 @@ const NATIVE_SYNTAXES: [&str; 3] = [
 ];
 
 /// Compressed transfer syntaxes whose pixels are decoded ([`codecs`], pure Rust): RLE
-/// lossless, JPEG baseline, extended, lossless (process 14 and its first-order selection),
+/// lossless, JPEG baseline, extended (8-bit; a 12-bit stream is refused with the decoder's
+/// message), lossless (process 14 and its first-order selection),
 /// JPEG 2000 lossless and lossy.
 const DECODED_SYNTAXES: [&str; 7] = [
     "1.2.840.10008.1.2.5",

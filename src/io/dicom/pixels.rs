@@ -1,5 +1,5 @@
 //! A series' pixels: each slice's PixelData as stored (or, when compressed, decoded by
-//! [`super::codecs`]: RLE, JPEG baseline, extended and lossless, JPEG 2000), sign-extended
+//! [`super::codecs`]: RLE, JPEG baseline, extended (8-bit) and lossless, JPEG 2000), sign-extended
 //! from BitsStored, then RescaleSlope/RescaleIntercept (Hounsfield units for CT).
 
 use dicom_dictionary_std::tags;
