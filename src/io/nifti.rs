@@ -408,11 +408,10 @@ fn chosen_form(path: &Path, h: &Header) -> Result<Affine> {
     } else {
         [[0.0; 4]; 3]
     };
-    let close = |tol_linear: f64, tol_offset: f64| {
-        (0..3).all(|r| (0..3).all(|c| (s[r][c] - q[r][c]).abs() <= tol_linear))
-            && (0..3).map(|r| (s[r][3] - q[r][3]).abs()).sum::<f64>() <= tol_offset
-    };
-    let mut use_sform = h.sform_code > 0 && close(1e-5, 1e-7);
+    // ITK first takes the sform where it equals the qform element for element.
+    let similar = (0..3).all(|r| (0..3).all(|c| (s[r][c] - q[r][c]).abs() <= 1e-5))
+        && (0..3).map(|r| (s[r][3] - q[r][3]).abs()).sum::<f64>() <= 1e-7;
+    let mut use_sform = h.sform_code > 0 && similar;
     if !use_sform && h.sform_code > 0 && rigid(&s) {
         use_sform = h.qform_code <= 0 || h.sform_code == 1 || same_placement(&s, &q);
     }
@@ -433,13 +432,11 @@ fn chosen_form(path: &Path, h: &Header) -> Result<Affine> {
 /// test for an sform it can use).
 fn rigid(m: &Affine) -> bool {
     let cols: [[f64; 3]; 3] = std::array::from_fn(|a| column(m, a));
-    if cols
-        .iter()
-        .any(|&c| !(length(c).is_finite() && length(c) > 0.0))
-    {
+    let lengths = cols.map(length);
+    if lengths.iter().any(|l| !(l.is_finite() && *l > 0.0)) {
         return false;
     }
-    let unit = cols.map(|c| c.map(|x| x / length(c)));
+    let unit: [[f64; 3]; 3] = std::array::from_fn(|a| cols[a].map(|x| x / lengths[a]));
     let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
     (0..3).all(|i| (0..3).all(|j| (dot(unit[i], unit[j]) - f64::from(i == j)).abs() <= 1e-4))
 }

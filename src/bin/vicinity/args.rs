@@ -276,6 +276,20 @@ pub struct RawArgs {
     raw_endian: EndianArg,
 }
 
+/// What is checked of an output once its input is read, before any work: none of its files is
+/// one of `sources` (the files read), and it can hold `volume` (format, sizes, geometry, and
+/// every file it writes can be created; see [`vicinity::io::check_output`]).
+pub fn check_output_before_run(
+    output: &Path,
+    gzip: bool,
+    volume: &Volume,
+    sources: &[PathBuf],
+) -> Result<(), Failure> {
+    vicinity::io::check_not_input(&vicinity::io::output_files(output, gzip), sources)?;
+    vicinity::io::check_output(output, volume.dims(), &volume.geometry, gzip)?;
+    Ok(())
+}
+
 /// Reads INPUT (the built-in CT head when there is none); returns the volume and its name.
 pub fn read_input(
     input: &Option<PathBuf>,

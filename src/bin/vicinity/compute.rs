@@ -6,7 +6,10 @@ use std::path::PathBuf;
 use clap::Args;
 use serde_json::json;
 
-use crate::args::{read_input_with_sources, EngineArgs, Failure, NeededArgs, RawArgs, SelectArgs};
+use crate::args::{
+    check_output_before_run, read_input_with_sources, EngineArgs, Failure, NeededArgs, RawArgs,
+    SelectArgs,
+};
 
 #[derive(Args)]
 pub struct ComputeArgs {
@@ -56,9 +59,7 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
     let (volume, input_name, sources) =
         read_input_with_sources(&args.input, &args.select, &args.raw)?;
     // No output file may be one of the files just read (the header, a data file, a slice).
-    let outputs = vicinity::io::output_files(&args.output, args.gzip);
-    vicinity::io::check_not_input(&outputs, &sources)?;
-    vicinity::io::check_output(&args.output, volume.dims(), &volume.geometry, args.gzip)?;
+    check_output_before_run(&args.output, args.gzip, &volume, &sources)?;
     let params = args.engine.params(args.needed.needed()?);
     let with_origin = |e: vicinity::Error| match &args.input {
         Some(p) => e.with_origin(p),

@@ -7,7 +7,7 @@ use clap::Args;
 use serde_json::json;
 use vicinity::Volume;
 
-use crate::args::{read_input_with_sources, Failure, RawArgs, SelectArgs};
+use crate::args::{check_output_before_run, read_input_with_sources, Failure, RawArgs, SelectArgs};
 
 #[derive(Args)]
 pub struct InfoArgs {
@@ -125,9 +125,7 @@ pub fn convert(args: ConvertArgs) -> Result<(), Failure> {
     vicinity::io::Format::for_output_gzip(&args.output, args.gzip)?;
     let input = Some(args.input.clone());
     let (volume, _, sources) = read_input_with_sources(&input, &args.select, &args.raw)?;
-    let outputs = vicinity::io::output_files(&args.output, args.gzip);
-    vicinity::io::check_not_input(&outputs, &sources)?;
-    vicinity::io::check_output(&args.output, volume.dims(), &volume.geometry, args.gzip)?;
+    check_output_before_run(&args.output, args.gzip, &volume, &sources)?;
     vicinity::io::write(&args.output, &volume, args.gzip)?;
     Ok(())
 }

@@ -90,6 +90,11 @@ impl Slice {
     fn is_native(&self) -> bool {
         NATIVE_SYNTAXES.contains(&self.syntax.as_str())
     }
+
+    /// Whether its pixels can be read: native, or compressed in a syntax we decode.
+    fn is_readable(&self) -> bool {
+        self.is_native() || DECODED_SYNTAXES.contains(&self.syntax.as_str())
+    }
 }
 
 /// What a DICOM file of a directory holds.
@@ -190,10 +195,7 @@ impl Directory {
             None => uids.keys().next().expect("scan finds a slice").to_string(),
         };
         let mut slices: Vec<Slice> = all.into_iter().filter(|s| s.series == uid).collect();
-        if let Some(s) = slices
-            .iter()
-            .find(|s| !s.is_native() && !DECODED_SYNTAXES.contains(&s.syntax.as_str()))
-        {
+        if let Some(s) = slices.iter().find(|s| !s.is_readable()) {
             return Err(compressed_syntax(&s.path, &s.syntax));
         }
 
