@@ -238,6 +238,43 @@ impl Engine {
         options: RunOptions,
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<(LightVolume, RunStats)> {
+        let (values, stats) = self.run_values(volume, params, options, None, progress)?;
+        let light = LightVolume {
+            dims: volume.dims(),
+            geometry: volume.geometry.clone(),
+            values,
+        };
+        Ok((light, stats))
+    }
+
+    /// The light of a brick's core: `volume` is the brick grown by its halo
+    /// ([`crate::brick::halo`]), `placement` says where it sits in the whole grid. The values
+    /// (x fastest over the core) are exactly those of the whole run there (to f32 rounding on
+    /// the GPU, as for a whole run). `stats.dims` is the grown brick's.
+    pub fn run_brick(
+        &self,
+        volume: &Volume,
+        placement: &crate::brick::Placement,
+        params: &Params,
+        options: RunOptions,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<(Vec<f32>, RunStats)> {
+        placement.validate(volume.dims())?;
+        let (values, stats) =
+            self.run_values(volume, params, options, Some(placement), progress)?;
+        let core = crate::brick::copy_box(&values, volume.dims(), placement.core);
+        Ok((core, stats))
+    }
+
+    /// Ẽ of every voxel of `volume` (1 where not computed).
+    fn run_values(
+        &self,
+        volume: &Volume,
+        params: &Params,
+        options: RunOptions,
+        placement: Option<&crate::brick::Placement>,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<(Vec<f32>, RunStats)> {
         let owned;
         let directions = match options.directions {
             Some(d) => d,
@@ -251,7 +288,7 @@ impl Engine {
             memory_needed_on(volume, params, self.backend),
             available_memory(),
         )?;
-        let prepared = Prepared::new(volume, params)?;
+        let prepared = Prepared::new(volume, params, placement)?;
         let mut stats = RunStats {
             backend: self.backend,
             gpu: None,
@@ -290,12 +327,7 @@ impl Engine {
             _ => crate::cpu::light(field, directions, resolved, progress),
         };
         stats.seconds = start.elapsed().as_secs_f64();
-        let light = LightVolume {
-            dims: volume.dims(),
-            geometry: volume.geometry.clone(),
-            values,
-        };
-        Ok((light, stats))
+        Ok((values, stats))
     }
 
     #[cfg(feature = "gpu")]
@@ -325,7 +357,7 @@ impl Engine {
             )
         })?;
         let directions = DirectionSet::icosphere(params.directions)?;
-        let prepared = Prepared::new(volume, params)?;
+        let prepared = Prepared::new(volume, params, None)?;
         let light = crate::gpu::compute_light(
             gpu,
             &prepared.field,
@@ -414,7 +446,11 @@ struct Prepared {
 }
 
 impl Prepared {
-    fn new(volume: &Volume, params: &Params) -> Result<Prepared> {
+    fn new(
+        volume: &Volume,
+        params: &Params,
+        placement: Option<&crate::brick::Placement>,
+    ) -> Result<Prepared> {
         let resolved = params.resolve(volume.spacing())?;
         let mut field = Field::new(volume)?;
         let subset = match &params.needed {
@@ -432,6 +468,9 @@ impl Prepared {
                 Some(stats)
             }
         };
+        if let Some(&placement) = placement {
+            field.place(placement)?;
+        }
         Ok(Prepared {
             field,
             resolved,

@@ -44,6 +44,8 @@ pub struct Field {
     /// Per voxel, whether its light is computed (None: every voxel's); a byte per voxel is
     /// cheaper for the CPU sweep to read than the normal it would otherwise test.
     pub needed: Option<Vec<bool>>,
+    /// A brick's place in the whole grid ([`Field::place`]); None: this grid is the whole one.
+    pub placement: Option<crate::brick::Placement>,
 }
 
 /// The normal that marks a voxel whose light is not needed: no sweep accumulates into it, so it
@@ -68,6 +70,7 @@ impl Field {
             crop: None,
             floor: 0,
             needed: None,
+            placement: None,
         })
     }
 
@@ -188,13 +191,57 @@ impl Field {
         Ok(())
     }
 
+    /// Makes this field a brick of a larger grid (see [`crate::brick`]): its lines become the
+    /// whole grid's, and only the core's voxels are computed (the halo is marked with
+    /// [`SKIP_NORMAL`] and only blocks). Call after [`Field::restrict`], if at all: a subset
+    /// keeps its needed voxels in the core. Every computed voxel gets exactly the whole run's
+    /// value there.
+    pub fn place(&mut self, placement: crate::brick::Placement) -> Result<()> {
+        placement.validate(self.dims)?;
+        let [nx, ny, _] = self.dims;
+        let mut needed = self.needed.take().unwrap_or_else(|| vec![true; self.len()]);
+        needed
+            .par_iter_mut()
+            .zip(self.normals.par_iter_mut())
+            .enumerate()
+            .for_each(|(i, (needed, normal))| {
+                if !placement.in_core([i % nx, (i / nx) % ny, i / (nx * ny)]) {
+                    *needed = false;
+                    *normal = SKIP_NORMAL;
+                }
+            });
+        // No voxel below the lowest needed rank can block a needed one.
+        self.floor = needed
+            .par_iter()
+            .enumerate()
+            .filter(|&(_, &n)| n)
+            .map(|(i, _)| self.ranks.get(i))
+            .min()
+            .unwrap_or(u32::MAX);
+        self.needed = Some(needed);
+        self.placement = Some(placement);
+        Ok(())
+    }
+
     /// The lines a sweep of the pair ±`w` walks: the grid's, cut to the crop box if there is one.
+    /// A brick's are the whole grid's lines cut to the brick (and its crop box), in the brick's
+    /// indices ([`crate::lines::LineSet::rebase`]).
     pub fn lines(&self, w: glam::DVec3) -> crate::lines::LineSet {
-        let lines = crate::lines::LineSet::new(w, self.dims, self.spacing);
-        match self.crop {
-            Some(bounds) => lines.crop(bounds),
-            None => lines,
-        }
+        use crate::lines::LineSet;
+        let Some(p) = self.placement else {
+            let lines = LineSet::new(w, self.dims, self.spacing);
+            return match self.crop {
+                Some(bounds) => lines.crop(bounds),
+                None => lines,
+            };
+        };
+        let local = self
+            .crop
+            .unwrap_or(self.dims.map(|n| [0, n.saturating_sub(1)]));
+        let global = std::array::from_fn(|a| local[a].map(|x| x + p.offset[a]));
+        LineSet::new(w, p.whole, self.spacing)
+            .crop(global)
+            .rebase(p.offset, self.dims)
     }
 }
 

@@ -24,6 +24,7 @@
 //! ```
 
 pub mod bench;
+pub mod brick;
 pub mod cpu;
 pub mod directions;
 pub mod engine;
@@ -42,6 +43,7 @@ pub mod synthetic;
 pub mod tf;
 pub mod volume;
 
+pub use brick::{Brick, Placement};
 pub use directions::DirectionSet;
 pub use engine::{
     available_memory, check_memory, compute, compute_with_directions, compute_with_progress,

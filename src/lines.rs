@@ -36,6 +36,10 @@ pub struct LineSet {
     pub base_index: Vec<i64>,
     /// Linear-index stride of each other axis.
     pub strides: [i64; 2],
+    /// The dominant-axis index of the grid's first voxel: 0, or a brick's offset in the whole
+    /// grid after [`LineSet::rebase`] (t stays the whole grid's; the voxel at t lies at
+    /// t − `t_origin` along the axis in the grid walked).
+    pub t_origin: usize,
 }
 
 /// ω in index space: one unit of ω moves δ_a = ω_a / s_a voxels along axis a.
@@ -121,7 +125,32 @@ impl LineSet {
             key_ranges,
             base_index,
             strides: [stride[others[0]], stride[others[1]]],
+            t_origin: 0,
         }
+    }
+
+    /// The whole grid's lines, already cropped to a sub-grid of size `dims` that starts at
+    /// voxel `offset` of it, re-expressed in the sub-grid's voxel indices: a brick walks exactly
+    /// the whole run's lines, with the same keys, t and spans (so L_max still measures to where a
+    /// line leaves the whole grid). Offsets become sub-grid coordinates of the base line, and
+    /// `base_index` the sub-grid's linear index (meaningless, and never read, at a t outside it).
+    pub fn rebase(mut self, offset: [usize; 3], dims: [usize; 3]) -> LineSet {
+        let stride = [1i64, dims[0] as i64, (dims[0] * dims[1]) as i64];
+        let [b, c] = self.others;
+        for (s, &axis) in self.others.iter().enumerate() {
+            self.offsets[s]
+                .iter_mut()
+                .for_each(|o| *o -= offset[axis] as i32);
+        }
+        let origin = offset[self.axis] as i64;
+        for (t, index) in self.base_index.iter_mut().enumerate() {
+            *index = (t as i64 - origin) * stride[self.axis]
+                + self.offsets[0][t] as i64 * stride[b]
+                + self.offsets[1][t] as i64 * stride[c];
+        }
+        self.strides = [stride[b], stride[c]];
+        self.t_origin = offset[self.axis];
+        self
     }
 
     /// The same lines walked only inside `bounds` (inclusive voxel ranges per axis; a range with

@@ -161,7 +161,7 @@ impl<'a> Sweeper<'a> {
             let plane = (nx * ny) as i64;
             y_base = (0..lines.base_index.len())
                 .map(|t| {
-                    t as i64 * ny as i64
+                    (t as i64 - lines.t_origin as i64) * ny as i64
                         + lines.offsets[0][t] as i64
                         + lines.offsets[1][t] as i64 * plane
                 })
