@@ -12,7 +12,7 @@
 //! - **only the core is computed**: halo voxels block but get no light of their own (their
 //!   normals, cut at the brick's edge, are never used).
 
-use crate::engine::{Engine, RunOptions};
+use crate::engine::{memory_needed_on, Engine, RunOptions};
 use crate::error::{Error, Result};
 use crate::params::Params;
 use crate::volume::{LightVolume, Samples, Volume};
@@ -165,6 +165,18 @@ pub fn compute_bricked(
 ) -> Result<LightVolume> {
     let whole = volume.dims();
     let bricks = Brick::plan(whole, size, halo(params, volume.spacing())?)?;
+    // The largest grown brick must fit (the input and output are held already).
+    let largest = bricks
+        .iter()
+        .map(|b| b.dims().iter().product::<usize>())
+        .max();
+    let per_brick = per_run(
+        volume,
+        params,
+        engine.backend(),
+        largest.unwrap_or(0) as u64,
+    );
+    crate::engine::check_memory(per_brick, crate::engine::available_memory())?;
     let mut values = vec![1f32; volume.len()];
     let count = bricks.len();
     for (i, brick) in bricks.iter().enumerate() {
@@ -179,6 +191,83 @@ pub fn compute_bricked(
         geometry: volume.geometry.clone(),
         values,
     })
+}
+
+/// Peak host memory of a bricked run of `volume` with bricks of `size`: the input and the output
+/// light volume (f32), held throughout, plus the largest grown brick's sub-volume and working
+/// state ([`memory_needed_on`]).
+pub fn bricked_memory(
+    volume: &Volume,
+    params: &Params,
+    backend: crate::params::Backend,
+    size: [usize; 3],
+) -> Result<u64> {
+    let dims = volume.dims();
+    let halo = halo(params, volume.spacing())?;
+    let grown: [usize; 3] = std::array::from_fn(|a| {
+        size[a]
+            .min(dims[a])
+            .saturating_add(halo[a].saturating_mul(2))
+            .min(dims[a])
+    });
+    let sample = volume.samples().scalar_type().size() as u64;
+    let held = volume.len() as u64 * (sample + 4);
+    let voxels = grown.iter().map(|&n| n as u64).product::<u64>();
+    Ok(held + voxels * sample + per_run(volume, params, backend, voxels))
+}
+
+/// [`memory_needed_on`] for a run over `voxels` voxels of `volume`'s type.
+fn per_run(volume: &Volume, params: &Params, backend: crate::params::Backend, voxels: u64) -> u64 {
+    let whole = memory_needed_on(volume, params, backend) - (64 << 20);
+    whole / volume.len() as u64 * voxels + (64 << 20)
+}
+
+/// The brick size for a run of `volume` within `limit` bytes: the whole grid when the whole run
+/// fits, else the largest bricks found by halving the longest brick axis until a bricked run
+/// fits. An error when even one-voxel bricks would not (the input and output alone may not).
+pub fn brick_size_within(
+    volume: &Volume,
+    params: &Params,
+    backend: crate::params::Backend,
+    limit: u64,
+) -> Result<[usize; 3]> {
+    let whole = memory_needed_on(volume, params, backend);
+    if whole + volume.len() as u64 * volume.samples().scalar_type().size() as u64 <= limit {
+        return Ok(volume.dims());
+    }
+    let mut size = volume.dims();
+    loop {
+        let needed = bricked_memory(volume, params, backend, size)?;
+        if needed <= limit {
+            return Ok(size);
+        }
+        let longest = (0..3)
+            .max_by_key(|&a| (size[a], 3 - a))
+            .expect("three axes");
+        if size[longest] == 1 {
+            return Err(Error::InvalidParameter(format!(
+                "a memory limit of {} is too small: the input and the light volume alone take {}, \
+                 and the smallest bricks (halo {:?}) {}",
+                human(limit),
+                human(volume.len() as u64 * (volume.samples().scalar_type().size() as u64 + 4)),
+                halo(params, volume.spacing())?,
+                human(needed)
+            )));
+        }
+        size[longest] = size[longest].div_ceil(2);
+    }
+}
+
+/// Bytes as a short figure with a binary unit.
+pub fn human(bytes: u64) -> String {
+    let units = ["B", "KiB", "MiB", "GiB", "TiB"];
+    let mut value = bytes as f64;
+    let mut unit = 0;
+    while value >= 1024.0 && unit + 1 < units.len() {
+        value /= 1024.0;
+        unit += 1;
+    }
+    format!("{value:.1} {}", units[unit])
 }
 
 /// The voxels of `volume` inside `bounds` (inclusive, in its indices) as a volume of their own,

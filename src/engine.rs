@@ -216,10 +216,15 @@ impl Engine {
     /// non-finite samples), checked without a device: a caller can refuse bad input before
     /// opening one.
     pub fn check(volume: &Volume, params: &Params) -> Result<()> {
+        Engine::check_inputs(volume, params)?;
+        check_memory(memory_needed(volume, params), available_memory())
+    }
+
+    /// [`Engine::check`] without the memory check (a bricked run checks its bricks').
+    pub fn check_inputs(volume: &Volume, params: &Params) -> Result<()> {
         DirectionSet::icosphere(params.directions)?;
         params.resolve(volume.spacing())?;
-        volume.check_finite()?;
-        check_memory(memory_needed(volume, params), available_memory())
+        volume.check_finite()
     }
 
     /// The light volume of `volume` (`params.backend` is not consulted: the engine is the

@@ -747,3 +747,91 @@ fn report_writes_csv_markdown_and_plot() {
         assert!(stderr.contains(needle), "{args:?}: {stderr}");
     }
 }
+
+/// `--memory-limit` that the whole run would exceed computes in bricks (at least 8 here), keeps
+/// the process's peak memory under the limit (as the run reports it from the OS, and as GNU time
+/// measures it where installed) and writes the same light volume, byte for byte, as the whole
+/// run; `--brick` does too.
+#[test]
+fn memory_limit_computes_in_bricks_within_the_limit_and_equals_the_whole_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("phantom.nrrd");
+    vicinity::io::write(&input, &vicinity::synthetic::phantom(160), false).unwrap();
+    let input = input.to_str().unwrap();
+    let out = |name: &str| dir.path().join(name).display().to_string();
+    let common = [
+        "--directions",
+        "12",
+        "--radius",
+        "8",
+        "--backend",
+        "cpu",
+        "--json",
+    ];
+    let run = |extra: &[&str], output: &str| -> serde_json::Value {
+        let mut args = vec!["compute", input, "-o", output];
+        args.extend(common);
+        args.extend(extra);
+        let o = vicinity(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let whole = run(&[], &out("whole.nrrd"));
+    let whole_peak = whole["peak_resident_bytes"].as_u64().unwrap();
+    let limit: u64 = 150 << 20;
+    assert!(
+        whole_peak > limit,
+        "the whole run ({whole_peak} B) must exceed the limit to test it"
+    );
+    let bricked = run(&["--memory-limit", "150MiB"], &out("bricked.nrrd"));
+    assert!(bricked["bricks"].as_u64().unwrap() >= 8, "{bricked}");
+    let peak = bricked["peak_resident_bytes"].as_u64().unwrap();
+    assert!(
+        peak <= limit,
+        "peak {peak} B over the limit {limit} B: {bricked}"
+    );
+    let read = |p: &str| std::fs::read(p).unwrap();
+    assert!(
+        read(&out("whole.nrrd")) == read(&out("bricked.nrrd")),
+        "bricked output differs"
+    );
+    run(&["--brick", "50,70,160"], &out("bricks.nrrd"));
+    assert!(
+        read(&out("whole.nrrd")) == read(&out("bricks.nrrd")),
+        "--brick output differs"
+    );
+    // The OS's own figure, from outside the process.
+    if Path::new("/usr/bin/time").exists() {
+        let mut args = vec!["-f", "%M", env!("CARGO_BIN_EXE_vicinity"), "compute", input];
+        let o_path = out("timed.nrrd");
+        args.extend(["-o", &o_path, "--memory-limit", "150MiB"]);
+        args.extend(common);
+        let o = Command::new("/usr/bin/time").args(&args).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        let kb: u64 = stderr.lines().last().unwrap().trim().parse().unwrap();
+        assert!(kb << 10 <= limit, "GNU time: peak {kb} KiB over the limit");
+    } else {
+        eprintln!("/usr/bin/time is absent: the run's own peak figure was checked only");
+    }
+}
+
+#[test]
+fn a_memory_limit_too_small_or_malformed_is_refused_with_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let output = dir.path().join("light.nrrd");
+    for limit in ["1MiB", "12XB", "-5G", "0"] {
+        let o = vicinity(&[
+            "compute",
+            &data("headsq.nrrd"),
+            "-o",
+            output.to_str().unwrap(),
+            "--memory-limit",
+            limit,
+        ]);
+        assert_eq!(o.status.code(), Some(2), "{limit}");
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(stderr.trim().lines().count(), 1, "{limit}: {stderr}");
+        assert!(!output.exists(), "{limit}");
+    }
+}

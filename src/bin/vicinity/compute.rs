@@ -7,8 +7,8 @@ use clap::Args;
 use serde_json::json;
 
 use crate::args::{
-    check_output_before_run, read_input_with_sources, EngineArgs, Failure, NeededArgs, RawArgs,
-    SelectArgs,
+    check_output_before_run, parse_triple_usize, read_input_with_sources, EngineArgs, Failure,
+    NeededArgs, RawArgs, SelectArgs,
 };
 
 #[derive(Args)]
@@ -38,6 +38,48 @@ pub struct ComputeArgs {
     quiet: bool,
     #[command(flatten)]
     raw: RawArgs,
+    /// Compute brick by brick, bricks of at most X,Y,Z voxels (each read with a halo of r / spacing
+    /// voxels around it); the light volume is the same at every voxel.
+    #[arg(long, value_parser = parse_triple_usize, value_name = "X,Y,Z")]
+    brick: Option<[usize; 3]>,
+    /// Keep the run's memory under this (e.g. 8GiB, 500MiB): when the whole run would not fit,
+    /// it is computed in bricks small enough that it does.
+    #[arg(long, value_parser = parse_bytes, value_name = "SIZE")]
+    memory_limit: Option<u64>,
+}
+
+/// A byte count: a number with an optional unit (B, KiB, MiB, GiB, TiB; K, M, G, T and KB, MB,
+/// GB, TB are taken as the binary units too).
+fn parse_bytes(s: &str) -> Result<u64, String> {
+    let t = s.trim();
+    let split = t
+        .find(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .unwrap_or(t.len());
+    let (number, unit) = t.split_at(split);
+    let shift = match unit.trim().to_ascii_lowercase().as_str() {
+        "" | "b" => 0,
+        "k" | "kb" | "kib" => 10,
+        "m" | "mb" | "mib" => 20,
+        "g" | "gb" | "gib" => 30,
+        "t" | "tb" | "tib" => 40,
+        _ => return Err(format!("{s:?}: expected a size such as 8GiB or 500MiB")),
+    };
+    match number.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v * ((1u64 << shift) as f64) < 1.8e19 => {
+            Ok((v * (1u64 << shift) as f64) as u64)
+        }
+        _ => Err(format!(
+            "{s:?}: expected a positive size such as 8GiB or 500MiB"
+        )),
+    }
+}
+
+/// The process's peak resident memory so far (Linux VmHWM), in bytes.
+fn peak_resident() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb << 10)
 }
 
 fn progress_bar(quiet: bool) -> Option<indicatif::ProgressBar> {
@@ -65,9 +107,25 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
         Some(p) => e.with_origin(p),
         None => e,
     };
+    let brick = match (args.brick, args.memory_limit) {
+        (Some(size), _) => Some(size),
+        (None, Some(limit)) => {
+            let backend = args.engine.backend;
+            let size = vicinity::brick::brick_size_within(&volume, &params, backend, limit)
+                .map_err(with_origin)?;
+            (size != volume.dims()).then_some(size)
+        }
+        (None, None) => None,
+    };
     // Bad input is refused before a device is opened (drivers may print on opening).
-    vicinity::Engine::check(&volume, &params).map_err(with_origin)?;
+    match brick {
+        None => vicinity::Engine::check(&volume, &params).map_err(with_origin)?,
+        Some(_) => vicinity::Engine::check_inputs(&volume, &params).map_err(with_origin)?,
+    }
     let engine = args.engine.engine()?;
+    if let Some(size) = brick {
+        return compute_bricked(&args, &volume, &input_name, &params, engine, size);
+    }
     let bar = progress_bar(args.quiet);
     let mut progress = |done: usize, total: usize| {
         if let Some(bar) = &bar {
@@ -87,6 +145,7 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
     }
     vicinity::io::write(&args.output, &light.into_volume()?, args.gzip)?;
     let rate = stats.voxel_directions_per_second();
+    let peak = peak_resident();
     let subset = stats.subset.as_ref();
     let gpu = stats.gpu.as_ref();
     if args.json {
@@ -115,6 +174,8 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
             "crop_box": subset.map(|s| s.bounds),
             "crop_box_voxels": subset.map(|s| s.box_voxels),
             "lowest_needed_value": subset.and_then(|s| s.lowest),
+            "bricks": 1,
+            "peak_resident_bytes": peak,
         });
         out!("{report}");
     } else if !args.quiet {
@@ -138,6 +199,83 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
                 sub.box_voxels
             );
         }
+    }
+    Ok(())
+}
+
+/// `compute` brick by brick (see [`vicinity::brick`]).
+fn compute_bricked(
+    args: &ComputeArgs,
+    volume: &vicinity::Volume,
+    input_name: &str,
+    params: &vicinity::Params,
+    engine: &vicinity::Engine,
+    size: [usize; 3],
+) -> Result<(), Failure> {
+    use vicinity::brick;
+    let with_origin = |e: vicinity::Error| match &args.input {
+        Some(p) => e.with_origin(p),
+        None => e,
+    };
+    let halo = brick::halo(params, volume.spacing()).map_err(with_origin)?;
+    let bricks = brick::Brick::plan(volume.dims(), size, halo).map_err(with_origin)?;
+    let estimate = brick::bricked_memory(volume, params, engine.backend(), size)?;
+    let bar = progress_bar(args.quiet);
+    let mut progress = |done: usize, total: usize| {
+        if let Some(bar) = &bar {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        }
+    };
+    let start = std::time::Instant::now();
+    let options = vicinity::RunOptions::default();
+    let light = brick::compute_bricked(engine, volume, params, options, size, &mut progress)
+        .map_err(with_origin)?;
+    let seconds = start.elapsed().as_secs_f64();
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    if !args.quiet && !args.json {
+        for w in engine.warnings() {
+            note!("vicinity: warning: {w}");
+        }
+    }
+    vicinity::io::write(&args.output, &light.into_volume()?, args.gzip)?;
+    let peak = peak_resident();
+    if args.json {
+        let report = json!({
+            "input": input_name,
+            "output": args.output.display().to_string(),
+            "backend": engine.backend().name(),
+            "adapter": engine.adapter(),
+            "dims": volume.dims(),
+            "spacing": volume.spacing(),
+            "directions": params.directions,
+            "radius": params.radius.physical(volume.spacing().iter().copied().fold(f64::INFINITY, f64::min)),
+            "occlusion": params.occlusion.name(),
+            "step_heuristic": params.step_heuristic.is_some(),
+            "threads": rayon::current_num_threads(),
+            "seconds": seconds,
+            "warnings": engine.warnings(),
+            "voxels": volume.len(),
+            "bricks": bricks.len(),
+            "brick_size": size,
+            "halo": halo,
+            "memory_estimate_bytes": estimate,
+            "memory_limit_bytes": args.memory_limit,
+            "peak_resident_bytes": peak,
+        });
+        out!("{report}");
+    } else if !args.quiet {
+        let [x, y, z] = volume.dims();
+        note!(
+            "{input_name}: {x}×{y}×{z} voxels in {} bricks of at most {size:?} (halo {halo:?}), {} directions, {} backend: {seconds:.3} s, peak memory {} -> {}",
+            bricks.len(),
+            params.directions,
+            engine.backend(),
+            peak.map_or("unknown".into(), brick::human),
+            args.output.display()
+        );
     }
     Ok(())
 }
