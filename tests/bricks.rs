@@ -162,12 +162,9 @@ fn the_halo_is_r_over_each_spacing_and_one_voxel_less_shows() {
 
 #[test]
 fn cthead_from_shared_data_bricked_equals_the_whole_run() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/cthead.nrrd");
-    if !path.exists() {
-        eprintln!("skipping: {} is absent", path.display());
+    let Some(head) = common::shared_volume("cthead.nrrd") else {
         return;
-    }
-    let head = vicinity::io::read(&path).unwrap();
+    };
     let dirs = DirectionSet::icosphere(12).unwrap();
     let cpu = Engine::cpu();
     for needed in [Needed::All, Needed::Values(vec![[1500.0, 1500.0]])] {

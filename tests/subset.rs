@@ -140,12 +140,9 @@ fn the_real_ct_head_at_skin_and_bone_matches_the_full_run() {
 
 #[test]
 fn cthead_bone_and_skin_from_shared_data_when_present_on_cpu_and_gpu() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/cthead.nrrd");
-    if !path.exists() {
-        eprintln!("skipping: {} is absent", path.display());
+    let Some(head) = common::shared_volume("cthead.nrrd") else {
         return;
-    }
-    let head = vicinity::io::read(&path).unwrap();
+    };
     let dirs = DirectionSet::icosphere(12).unwrap();
     let mut backends = vec![Backend::Cpu];
     if gpu_available() {

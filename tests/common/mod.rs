@@ -155,3 +155,16 @@ pub fn gpu() -> Option<vicinity::gpu::Gpu> {
         }
     }
 }
+
+/// A volume from `../shared/data`, or None (with a message) where that folder lacks it.
+#[allow(dead_code)] // not every test file reads shared data
+pub fn shared_volume(name: &str) -> Option<Volume> {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data")
+        .join(name);
+    if !path.exists() {
+        eprintln!("skipping: {} is absent", path.display());
+        return None;
+    }
+    Some(vicinity::io::read(&path).unwrap())
+}
