@@ -82,6 +82,24 @@ impl DirectionSet {
         DirectionSet { pairs }
     }
 
+    /// Shard `index` of `count` (0-based): the pairs from `index·P/count` up to the next
+    /// shard's first, P pairs in all, so the shards split the set into nearly equal, contiguous
+    /// runs that hold every pair once. Refuses `index ≥ count` and more shards than pairs.
+    pub fn shard(&self, index: usize, count: usize) -> Result<DirectionSet> {
+        let p = self.pairs.len();
+        if count == 0 || index >= count || count > p {
+            return Err(Error::InvalidParameter(format!(
+                "shard {index}/{count}: expected 0 ≤ index < count ≤ {p} (the direction pairs \
+                 of this set; indices start at 0, as Slurm's --array=0-{} gives them)",
+                count.max(1) - 1
+            )));
+        }
+        let at = |i: usize| i * p / count;
+        Ok(DirectionSet {
+            pairs: self.pairs[at(index)..at(index + 1)].to_vec(),
+        })
+    }
+
     /// One direction of each antipodal pair.
     pub fn pairs(&self) -> &[DVec3] {
         &self.pairs

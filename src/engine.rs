@@ -271,6 +271,59 @@ impl Engine {
         Ok((core, stats))
     }
 
+    /// The two sums of every voxel (Σ L·c, Σ L_max·c; x fastest) over the directions of
+    /// `options` (or the icosphere of `params.directions`), before the ratio: a direction shard.
+    /// Sums of shards that split one direction set add up to the whole run's (f64 summation
+    /// order aside: within 1e-12 relative on the CPU); [`crate::cpu::finalize::ratio`] then
+    /// gives Ẽ. Voxels left out by `params.needed` hold (0, 0).
+    pub fn run_sums(
+        &self,
+        volume: &Volume,
+        params: &Params,
+        options: RunOptions,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<(Vec<[f64; 2]>, RunStats)> {
+        let owned;
+        let directions = match options.directions {
+            Some(d) => d,
+            None => {
+                owned = DirectionSet::icosphere(params.directions)?;
+                &owned
+            }
+        };
+        let start = Instant::now();
+        check_memory(
+            memory_needed_on(volume, params, self.backend),
+            available_memory(),
+        )?;
+        let prepared = Prepared::new(volume, params, None)?;
+        let (field, resolved) = (&prepared.field, &prepared.resolved);
+        let sums = match self.gpu_handle() {
+            #[cfg(feature = "gpu")]
+            Some(gpu) => {
+                let gpu_options = crate::gpu::GpuOptions {
+                    ring_depth: options.ring_depth,
+                    ..Default::default()
+                };
+                crate::gpu::compute_sums(gpu, field, directions, resolved, gpu_options, progress)?
+            }
+            _ => crate::cpu::sums_of(field, directions, resolved, progress),
+        };
+        let stats = RunStats {
+            backend: self.backend,
+            gpu: None,
+            dims: volume.dims(),
+            directions: directions.len(),
+            sweeps: directions.pairs().len(),
+            radius: prepared.resolved.radius,
+            radius_voxels: prepared.resolved.radius_voxels(),
+            seconds: start.elapsed().as_secs_f64(),
+            warnings: self.warnings.clone(),
+            subset: prepared.subset.clone(),
+        };
+        Ok((sums, stats))
+    }
+
     /// Ẽ of every voxel of `volume` (1 where not computed).
     fn run_values(
         &self,

@@ -21,6 +21,17 @@ pub fn light(
     resolved: &Resolved,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Vec<f32> {
+    finalize::finalize(&sums_of(field, directions, resolved, progress))
+}
+
+/// The two sums (Σ L·c, Σ L_max·c) of every voxel of `field` over the sweeps of `directions`,
+/// before the ratio: what a direction shard hands on to be added to the others'.
+pub fn sums_of(
+    field: &Field,
+    directions: &DirectionSet,
+    resolved: &Resolved,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Vec<sweep::Accum> {
     let sweeper = sweep::Sweeper::new(field, resolved);
     let mut sums = sums::Sums::new(field.dims);
     let pairs = sweep_order(directions.pairs(), field);
@@ -29,7 +40,7 @@ pub fn light(
         sweeper.sweep(w, &mut sums);
         progress(i + 1, total);
     }
-    finalize::finalize(&sums.into_plain())
+    sums.into_plain()
 }
 
 /// The order the CPU sweeps `pairs` in: those along x first, then the others, each in the

@@ -77,6 +77,33 @@ pub fn compute_light(
     run
 }
 
+/// The two sums of every voxel (Σ L·c, Σ L_max·c, accumulated in f32 on the device) over the
+/// sweeps of `directions`, read back before the ratio: a direction shard's part.
+pub fn compute_sums(
+    gpu: &Gpu,
+    field: &Field,
+    directions: &DirectionSet,
+    resolved: &Resolved,
+    options: GpuOptions,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Vec<[f64; 2]>> {
+    let scopes = device::Scopes::open(gpu);
+    let run = (|| {
+        let sweeps = sweep::Sweeps::new(gpu, field, directions, resolved, options)?;
+        sweeps.run(gpu, progress)?;
+        let mut sums = Vec::with_capacity(field.len());
+        for buffer in &sweeps.accum {
+            let bytes = read_buffer(gpu, buffer, 0, buffer.size())?;
+            let pairs: &[[f32; 2]] = bytemuck::cast_slice(&bytes);
+            sums.extend(pairs.iter().map(|p| p.map(f64::from)));
+        }
+        sums.truncate(field.len());
+        Ok(sums)
+    })();
+    scopes.finish(gpu, "sweep")?;
+    run
+}
+
 /// As [`compute_light`], reading Ẽ back to the host.
 pub fn compute_values(
     gpu: &Gpu,

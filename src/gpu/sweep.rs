@@ -315,7 +315,8 @@ fn upload(
                     gpu,
                     "vicinity.accum",
                     8 * range.len() as u64,
-                    wgpu::BufferUsages::STORAGE,
+                    // COPY_SRC: a direction shard reads its sums back (`gpu::compute_sums`).
+                    wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
                 ),
             ]
         })
