@@ -835,3 +835,147 @@ fn a_memory_limit_too_small_or_malformed_is_refused_with_one_line() {
         assert!(!output.exists(), "{limit}");
     }
 }
+
+/// Light values of a float32 NRRD we wrote (raw data after the header).
+fn nrrd_values(path: &Path) -> Vec<f32> {
+    let light = vicinity::io::read(path).unwrap();
+    (0..light.len())
+        .map(|i| light.samples().get_f64(i) as f32)
+        .collect()
+}
+
+/// Direction shards run as separate processes (in any order, as a job array would) and merged
+/// give the whole run's light volume (f64 sums added in another order: within 1e-6, and the
+/// count of voxels that differ at all is reported); wrong, missing, repeated, truncated and
+/// foreign files are refused with one line and exit 2, and nothing is written.
+#[test]
+fn shards_merge_into_the_whole_run_and_bad_shards_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = |name: &str| dir.path().join(name).display().to_string();
+    let head = data("headsq.nrrd");
+    let common = [
+        "--directions",
+        "162",
+        "--radius",
+        "30",
+        "--backend",
+        "cpu",
+        "-q",
+    ];
+    let run = |args: &[&str]| {
+        let mut all = args.to_vec();
+        all.extend(common);
+        let o = vicinity(&all);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    run(&["compute", &head, "-o", &path("whole.nrrd")]);
+    for i in [3, 0, 2, 1] {
+        let shard = format!("{i}/4");
+        run(&[
+            "compute",
+            &head,
+            "--shard",
+            &shard,
+            "--sums",
+            &path(&format!("s{i}.sums")),
+        ]);
+    }
+    let o = vicinity(&[
+        "merge",
+        &path("s2.sums"),
+        &path("s0.sums"),
+        &path("s3.sums"),
+        &path("s1.sums"),
+        "-o",
+        &path("merged.nrrd"),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let whole = nrrd_values(Path::new(&path("whole.nrrd")));
+    let merged = nrrd_values(Path::new(&path("merged.nrrd")));
+    let differ = whole.iter().zip(&merged).filter(|(a, b)| a != b).count();
+    for (a, b) in whole.iter().zip(&merged) {
+        assert!((a - b).abs() <= 1e-6, "merged {b} vs whole {a}");
+    }
+    eprintln!("{differ} of {} voxels differ at all", whole.len());
+
+    // A shard of another run (another radius), a truncated one, one that is not a sums file.
+    let o = vicinity(&[
+        "compute",
+        &head,
+        "--shard",
+        "0/4",
+        "--sums",
+        &path("other.sums"),
+        "--directions",
+        "162",
+        "--radius",
+        "20",
+        "--backend",
+        "cpu",
+        "-q",
+    ]);
+    assert!(o.status.success());
+    let bytes = std::fs::read(path("s1.sums")).unwrap();
+    std::fs::write(path("short.sums"), &bytes[..bytes.len() - 8]).unwrap();
+    let mut nan = bytes.clone();
+    let at = nan.len() - 8;
+    nan[at..].copy_from_slice(&f64::NAN.to_le_bytes());
+    std::fs::write(path("nan.sums"), &nan).unwrap();
+    let [s0, s1, s2, s3] = ["s0", "s1", "s2", "s3"].map(|s| path(&format!("{s}.sums")));
+    let out = path("bad.nrrd");
+    let cases: [(Vec<String>, &str); 7] = [
+        (vec![s0.clone(), s1.clone(), s2.clone()], "missing: 3"),
+        (
+            vec![s0.clone(), s1.clone(), s1.clone(), s2.clone(), s3.clone()],
+            "each shard once",
+        ),
+        (
+            vec![path("other.sums"), s1.clone(), s2.clone(), s3.clone()],
+            "another set of parameters",
+        ),
+        (
+            vec![s0.clone(), path("short.sums"), s2.clone(), s3.clone()],
+            "truncated",
+        ),
+        (
+            vec![s0.clone(), path("nan.sums"), s2.clone(), s3.clone()],
+            "not negative",
+        ),
+        (
+            vec![s0.clone(), head.clone(), s2.clone(), s3.clone()],
+            "not a vicinity sums file",
+        ),
+        (
+            vec![s0.clone(), s1.clone(), s2.clone(), path("absent.sums")],
+            "absent.sums",
+        ),
+    ];
+    for (files, words) in cases {
+        let mut args: Vec<&str> = vec!["merge"];
+        args.extend(files.iter().map(String::as_str));
+        args.extend(["-o", &out]);
+        let o = vicinity(&args);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{words}: {stderr}");
+        assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+        assert!(stderr.contains(words), "expected {words:?}: {stderr}");
+        assert!(!Path::new(&out).exists());
+    }
+    // No output over a shard (named like a volume here, so only the input check can refuse it),
+    // and no shard index past the count.
+    let named = path("s0.nrrd");
+    std::fs::copy(&s0, &named).unwrap();
+    let o = vicinity(&["merge", &named, &s1, &s2, &s3, "-o", &named]);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(std::fs::read(&named).unwrap(), std::fs::read(&s0).unwrap());
+    let o = vicinity(&[
+        "compute",
+        &head,
+        "--shard",
+        "4/4",
+        "--sums",
+        &path("x.sums"),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(!Path::new(&path("x.sums")).exists());
+}

@@ -9,6 +9,7 @@ pub mod nifti;
 pub mod nrrd;
 mod output;
 pub mod raw;
+pub mod sums;
 
 pub use output::{check_not_input, probe_output, remove_temporaries, write_atomic, write_pair};
 

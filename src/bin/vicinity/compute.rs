@@ -18,8 +18,16 @@ pub struct ComputeArgs {
     input: Option<PathBuf>,
     /// Output light volume, float32 with the input's geometry, in the format its name gives:
     /// .nrrd, .nii, .nii.gz, .mha or .mhd.
-    #[arg(short, long)]
-    output: PathBuf,
+    #[arg(short, long, required_unless_present = "sums", conflicts_with = "sums")]
+    output: Option<PathBuf>,
+    /// Compute only direction shard I of N (I from 0: Slurm's --array=0-7 with
+    /// --shard $SLURM_ARRAY_TASK_ID/8) and write its partial sums to --sums, for
+    /// `vicinity merge`.
+    #[arg(long, value_parser = parse_shard, value_name = "I/N", requires = "sums")]
+    shard: Option<[usize; 2]>,
+    /// Where a shard's partial sums go (see --shard).
+    #[arg(long, value_name = "FILE.sums", requires = "shard")]
+    sums: Option<PathBuf>,
     #[command(flatten)]
     select: SelectArgs,
     #[command(flatten)]
@@ -46,6 +54,13 @@ pub struct ComputeArgs {
     /// it is computed in bricks small enough that it does.
     #[arg(long, value_parser = parse_bytes, value_name = "SIZE")]
     memory_limit: Option<u64>,
+}
+
+/// `I/N`.
+fn parse_shard(s: &str) -> Result<[usize; 2], String> {
+    s.split_once('/')
+        .and_then(|(i, n)| Some([i.trim().parse().ok()?, n.trim().parse().ok()?]))
+        .ok_or_else(|| format!("{s:?}: expected I/N, e.g. 0/8 for the first of 8 shards"))
 }
 
 /// A byte count: a number with an optional unit (B, KiB, MiB, GiB, TiB; K, M, G, T and KB, MB,
@@ -96,12 +111,19 @@ fn progress_bar(quiet: bool) -> Option<indicatif::ProgressBar> {
 }
 
 pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
+    if let (Some(shard), Some(sums)) = (args.shard, args.sums.clone()) {
+        return compute_shard(&args, shard, &sums);
+    }
+    let output = args
+        .output
+        .clone()
+        .expect("clap requires -o without --sums");
     // Refuse an unknown output name before spending the run.
-    vicinity::io::Format::for_output_gzip(&args.output, args.gzip)?;
+    vicinity::io::Format::for_output_gzip(&output, args.gzip)?;
     let (volume, input_name, sources) =
         read_input_with_sources(&args.input, &args.select, &args.raw)?;
     // No output file may be one of the files just read (the header, a data file, a slice).
-    check_output_before_run(&args.output, args.gzip, &volume, &sources)?;
+    check_output_before_run(&output, args.gzip, &volume, &sources)?;
     let params = args.engine.params(args.needed.needed()?);
     let with_origin = |e: vicinity::Error| match &args.input {
         Some(p) => e.with_origin(p),
@@ -124,7 +146,7 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
     }
     let engine = args.engine.engine()?;
     if let Some(size) = brick {
-        return compute_bricked(&args, &volume, &input_name, &params, engine, size);
+        return compute_bricked(&args, &output, &volume, &input_name, &params, engine, size);
     }
     let bar = progress_bar(args.quiet);
     let mut progress = |done: usize, total: usize| {
@@ -143,7 +165,7 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
             note!("vicinity: warning: {w}");
         }
     }
-    vicinity::io::write(&args.output, &light.into_volume()?, args.gzip)?;
+    vicinity::io::write(&output, &light.into_volume()?, args.gzip)?;
     let rate = stats.voxel_directions_per_second();
     let peak = peak_resident();
     let subset = stats.subset.as_ref();
@@ -151,7 +173,7 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
     if args.json {
         let report = json!({
             "input": input_name,
-            "output": args.output.display().to_string(),
+            "output": output.display().to_string(),
             "backend": stats.backend.name(),
             "adapter": gpu.map(|g| &g.adapter),
             "dims": stats.dims,
@@ -188,7 +210,7 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
             stats.radius_voxels,
             stats.backend,
             stats.seconds,
-            args.output.display()
+            output.display()
         );
         if let Some(sub) = subset {
             note!(
@@ -206,6 +228,7 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
 /// `compute` brick by brick (see [`vicinity::brick`]).
 fn compute_bricked(
     args: &ComputeArgs,
+    output: &std::path::Path,
     volume: &vicinity::Volume,
     input_name: &str,
     params: &vicinity::Params,
@@ -240,12 +263,12 @@ fn compute_bricked(
             note!("vicinity: warning: {w}");
         }
     }
-    vicinity::io::write(&args.output, &light.into_volume()?, args.gzip)?;
+    vicinity::io::write(output, &light.into_volume()?, args.gzip)?;
     let peak = peak_resident();
     if args.json {
         let report = json!({
             "input": input_name,
-            "output": args.output.display().to_string(),
+            "output": output.display().to_string(),
             "backend": engine.backend().name(),
             "adapter": engine.adapter(),
             "dims": volume.dims(),
@@ -274,8 +297,135 @@ fn compute_bricked(
             params.directions,
             engine.backend(),
             peak.map_or("unknown".into(), brick::human),
-            args.output.display()
+            output.display()
         );
     }
+    Ok(())
+}
+
+/// `compute --shard I/N --sums FILE`: the partial sums of one direction shard.
+fn compute_shard(
+    args: &ComputeArgs,
+    [index, count]: [usize; 2],
+    path: &std::path::Path,
+) -> Result<(), Failure> {
+    use vicinity::io::sums;
+    if args.brick.is_some() || args.memory_limit.is_some() {
+        return Err(Failure {
+            code: 2,
+            message: "--shard with --brick or --memory-limit is not supported (yet): run the \
+                      shards whole, or the bricks with all directions"
+                .into(),
+        });
+    }
+    let (volume, input_name, sources) =
+        read_input_with_sources(&args.input, &args.select, &args.raw)?;
+    vicinity::io::check_not_input(&[path.to_path_buf()], &sources)?;
+    vicinity::io::probe_output(path)?;
+    let params = args.engine.params(args.needed.needed()?);
+    let with_origin = |e: vicinity::Error| match &args.input {
+        Some(p) => e.with_origin(p),
+        None => e,
+    };
+    vicinity::Engine::check(&volume, &params).map_err(with_origin)?;
+    let set = vicinity::DirectionSet::icosphere(params.directions)?;
+    let shard = set.shard(index, count)?;
+    let resolved = params.resolve(volume.spacing())?;
+    let engine = args.engine.engine()?;
+    let bar = progress_bar(args.quiet);
+    let mut progress = |done: usize, total: usize| {
+        if let Some(bar) = &bar {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        }
+    };
+    let options = vicinity::RunOptions {
+        directions: Some(&shard),
+        ..Default::default()
+    };
+    let (values, stats) = engine
+        .run_sums(&volume, &params, options, &mut progress)
+        .map_err(with_origin)?;
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    let file = sums::ShardSums {
+        dims: volume.dims(),
+        geometry: volume.geometry.clone(),
+        samples: sums::samples_digest(&volume),
+        parameters: format!(
+            "radius {:?}; occlusion {}; step heuristic {:?}; needed {:?}",
+            resolved.radius,
+            params.occlusion.name(),
+            params.step_heuristic,
+            params.needed
+        ),
+        directions: sums::directions_digest(set.pairs()),
+        shard: [index, count],
+        backend: stats.backend.name().to_string(),
+        sums: values,
+    };
+    sums::write(path, &file)?;
+    if args.json {
+        out!(
+            "{}",
+            json!({
+                "input": input_name,
+                "sums": path.display().to_string(),
+                "shard": [index, count],
+                "sweeps": stats.sweeps,
+                "directions": params.directions,
+                "backend": stats.backend.name(),
+                "seconds": stats.seconds,
+            })
+        );
+    } else if !args.quiet {
+        note!(
+            "{input_name}: shard {index}/{count} ({} of {} sweeps), {} backend: {:.3} s -> {}",
+            stats.sweeps,
+            set.pairs().len(),
+            stats.backend,
+            stats.seconds,
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct MergeArgs {
+    /// The sums files of every shard of one run (`compute --shard I/N --sums FILE`), in any
+    /// order.
+    #[arg(required = true)]
+    sums: Vec<PathBuf>,
+    /// Output light volume, in the format its name gives (.nrrd, .nii, .nii.gz, .mha, .mhd).
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Compress the output's data with gzip (NRRD, MetaImage).
+    #[arg(long)]
+    gzip: bool,
+}
+
+/// `vicinity merge`: checks that the shards are those of one run, each once, adds them in shard
+/// order and writes the light volume.
+pub fn merge(args: MergeArgs) -> Result<(), Failure> {
+    use vicinity::io::sums;
+    vicinity::io::Format::for_output_gzip(&args.output, args.gzip)?;
+    let outputs = vicinity::io::output_files(&args.output, args.gzip);
+    vicinity::io::check_not_input(&outputs, &args.sums)?;
+    let shards = args
+        .sums
+        .iter()
+        .map(|p| Ok((p.clone(), sums::read(p)?)))
+        .collect::<vicinity::Result<Vec<_>>>()?;
+    let shards = sums::check_shards(shards)?;
+    let light = sums::merge(&shards);
+    vicinity::io::check_output(&args.output, light.dims, &light.geometry, args.gzip)?;
+    vicinity::io::write(&args.output, &light.into_volume()?, args.gzip)?;
+    note!(
+        "merged {} shards -> {}",
+        shards.len(),
+        args.output.display()
+    );
     Ok(())
 }

@@ -43,6 +43,9 @@ struct Cli {
 enum Command {
     /// Compute the light volume Ẽ of INPUT (the built-in CT head when INPUT is left out).
     Compute(Box<compute::ComputeArgs>),
+    /// Add the partial sums of every direction shard of one run (`compute --shard I/N --sums
+    /// FILE`) and write its light volume.
+    Merge(compute::MergeArgs),
     /// Describe a volume file or DICOM directory: format, sizes, type, spacing, orientation,
     /// value range (and for DICOM, the series found).
     Info(info::InfoArgs),
@@ -94,6 +97,7 @@ fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Compute(args) => compute::compute(*args),
+        Command::Merge(args) => compute::merge(args),
         Command::Info(args) => info::info(args),
         Command::Convert(args) => info::convert(args),
         Command::Bench(args) => bench::bench(args),

@@ -1,0 +1,317 @@
+//! The partial sums of a direction shard (`vicinity compute --shard I/N --sums FILE`), which
+//! `vicinity merge` adds up and finishes. A small format of its own:
+//!
+//! ```text
+//! VICINITY-SUMS 1
+//! dims: 256 256 113
+//! spacing: 1.0 1.0 2.0
+//! origin: 0.0 0.0 0.0
+//! axes: 1.0 0.0 0.0 0.0 1.0 0.0 0.0 0.0 1.0
+//! space: left-posterior-superior          (absent when the input declared none)
+//! nifti codes: 1 1                         (absent unless the input was a NIfTI)
+//! samples: i16 5c2a1f0e9b3d7a64           (type, FNV-1a 64 of the little-endian samples)
+//! parameters: radius 100.0; occlusion partial; step heuristic …; needed All
+//! directions: 642 0f1e2d3c4b5a6978         (count, FNV-1a 64 of the whole set's pairs)
+//! shard: 2/8
+//! backend: cpu
+//!
+//! <2 f64 little-endian per voxel, Σ L·c then Σ L_max·c, x fastest>
+//! ```
+//!
+//! The header is text, one `key: value` per line, ended by an empty line; every number is
+//! written so that it reads back exactly. Shards of one run agree on every line but `shard` and
+//! `backend`; [`check_shards`] refuses any other mix.
+
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::volume::{checked_voxel_count, Geometry, Volume};
+
+const MAGIC: &str = "VICINITY-SUMS 1";
+/// Longest header read before the data.
+const MAX_HEADER: usize = 1 << 16;
+
+/// A shard's sums and what they were computed from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ShardSums {
+    pub dims: [usize; 3],
+    pub geometry: Geometry,
+    /// The sample type and a digest of the samples: shards of one volume.
+    pub samples: String,
+    /// The resolved parameters, as one line.
+    pub parameters: String,
+    /// The whole direction set: its size and a digest of its pairs.
+    pub directions: String,
+    /// This shard: index (from 0) and count.
+    pub shard: [usize; 2],
+    pub backend: String,
+    /// Σ L·c and Σ L_max·c per voxel, x fastest.
+    pub sums: Vec<[f64; 2]>,
+}
+
+/// FNV-1a, 64 bits.
+fn fnv(bytes: impl IntoIterator<Item = u8>) -> u64 {
+    bytes.into_iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+/// The `samples` line for `volume`.
+pub fn samples_digest(volume: &Volume) -> String {
+    let s = volume.samples();
+    format!("{} {:016x}", s.scalar_type().name(), fnv(s.to_bytes(false)))
+}
+
+/// The `directions` line for a direction set of `pairs`.
+pub fn directions_digest(pairs: &[glam::DVec3]) -> String {
+    let bytes = pairs
+        .iter()
+        .flat_map(|p| [p.x, p.y, p.z])
+        .flat_map(|c| c.to_le_bytes());
+    format!("{} {:016x}", 2 * pairs.len(), fnv(bytes))
+}
+
+fn numbers<T: std::fmt::Debug>(values: &[T]) -> String {
+    values
+        .iter()
+        .map(|v| format!("{v:?}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// Writes `shard` to `path` atomically (a temporary beside it, renamed when complete).
+pub fn write(path: &Path, shard: &ShardSums) -> Result<()> {
+    let g = &shard.geometry;
+    let mut header = format!(
+        "{MAGIC}\ndims: {}\nspacing: {}\norigin: {}\naxes: {}\n",
+        numbers(&shard.dims),
+        numbers(&g.spacing),
+        numbers(&g.origin),
+        numbers(&g.axes.concat())
+    );
+    if let Some(space) = &g.space {
+        header += &format!("space: {space}\n");
+    }
+    if let Some(codes) = g.nifti_codes {
+        header += &format!("nifti codes: {}\n", numbers(&codes));
+    }
+    header += &format!(
+        "samples: {}\nparameters: {}\ndirections: {}\nshard: {}/{}\nbackend: {}\n\n",
+        shard.samples,
+        shard.parameters,
+        shard.directions,
+        shard.shard[0],
+        shard.shard[1],
+        shard.backend
+    );
+    crate::io::write_atomic(path, |w| {
+        w.write_all(header.as_bytes())?;
+        let mut data = Vec::with_capacity(shard.sums.len() * 16);
+        for s in &shard.sums {
+            data.extend_from_slice(&s[0].to_le_bytes());
+            data.extend_from_slice(&s[1].to_le_bytes());
+        }
+        w.write_all(&data)
+    })
+}
+
+/// Reads a shard's sums, refusing a file that is not one, a truncated or overlong data part, and
+/// sums that are negative or not finite.
+pub fn read(path: &Path) -> Result<ShardSums> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bad = |m: String| Error::format(path, m);
+    let end = bytes
+        .windows(2)
+        .take(MAX_HEADER)
+        .position(|w| w == b"\n\n")
+        .ok_or_else(|| {
+            bad("not a vicinity sums file (no header ending in an empty line)".into())
+        })?;
+    let header = std::str::from_utf8(&bytes[..end])
+        .map_err(|_| bad("not a vicinity sums file (header is not text)".into()))?;
+    let mut lines = header.lines();
+    if lines.next() != Some(MAGIC) {
+        return Err(bad(format!(
+            "not a vicinity sums file (it does not start with {MAGIC:?})"
+        )));
+    }
+    let mut fields = std::collections::HashMap::new();
+    for line in lines {
+        let (key, value) = line
+            .split_once(": ")
+            .ok_or_else(|| bad(format!("header line {line:?} is not `key: value`")))?;
+        fields.insert(key, value);
+    }
+    let field = |key: &str| {
+        fields
+            .get(key)
+            .copied()
+            .ok_or_else(|| bad(format!("header has no {key:?} line")))
+    };
+    fn parse<T: std::str::FromStr, const N: usize>(s: &str) -> Option<[T; N]> {
+        let parts: Vec<T> = s
+            .split_whitespace()
+            .map(|x| x.parse().ok())
+            .collect::<Option<_>>()?;
+        parts.try_into().ok()
+    }
+    let of = |key: &str, what: &str| bad(format!("header {key:?}: expected {what}"));
+    let dims: [usize; 3] = parse(field("dims")?).ok_or_else(|| of("dims", "three sizes"))?;
+    let n = checked_voxel_count(dims).map_err(|e| bad(e.to_string()))?;
+    let axes: [f64; 9] = parse(field("axes")?).ok_or_else(|| of("axes", "nine numbers"))?;
+    let geometry = Geometry {
+        spacing: parse(field("spacing")?).ok_or_else(|| of("spacing", "three numbers"))?,
+        origin: parse(field("origin")?).ok_or_else(|| of("origin", "three numbers"))?,
+        axes: [0, 1, 2].map(|a| [axes[3 * a], axes[3 * a + 1], axes[3 * a + 2]]),
+        space: fields.get("space").map(|s| s.to_string()),
+        nifti_codes: match fields.get("nifti codes") {
+            Some(s) => Some(parse(s).ok_or_else(|| of("nifti codes", "two codes"))?),
+            None => None,
+        },
+    };
+    geometry.validate().map_err(|e| bad(e.to_string()))?;
+    let shard: [usize; 2] = field("shard")?
+        .split_once('/')
+        .and_then(|(i, n)| Some([i.parse().ok()?, n.parse().ok()?]))
+        .filter(|&[i, n]| i < n)
+        .ok_or_else(|| of("shard", "I/N with 0 ≤ I < N"))?;
+    let data = &bytes[end + 2..];
+    if data.len() != n * 16 {
+        return Err(bad(format!(
+            "holds {} bytes of sums where {}×{}×{} voxels need {} (truncated or not this size)",
+            data.len(),
+            dims[0],
+            dims[1],
+            dims[2],
+            n * 16
+        )));
+    }
+    let mut sums = Vec::with_capacity(n);
+    for (i, chunk) in data.chunks_exact(16).enumerate() {
+        let at = |k: usize| f64::from_le_bytes(chunk[8 * k..8 * k + 8].try_into().unwrap());
+        let s = [at(0), at(1)];
+        if !s.iter().all(|x| x.is_finite() && *x >= 0.0) {
+            return Err(bad(format!(
+                "voxel {i} has sums {s:?}: sums are finite and not negative"
+            )));
+        }
+        sums.push(s);
+    }
+    Ok(ShardSums {
+        dims,
+        geometry,
+        samples: field("samples")?.to_string(),
+        parameters: field("parameters")?.to_string(),
+        directions: field("directions")?.to_string(),
+        shard,
+        backend: field("backend")?.to_string(),
+        sums,
+    })
+}
+
+/// Checks that `shards` (read from `paths`) are the shards of one run, each once and none
+/// missing, and returns them in shard order.
+pub fn check_shards(shards: Vec<(PathBuf, ShardSums)>) -> Result<Vec<(PathBuf, ShardSums)>> {
+    let Some((first_path, first)) = shards.first() else {
+        return Err(Error::InvalidParameter("no sums files given".into()));
+    };
+    let count = first.shard[1];
+    for (path, s) in &shards[1..] {
+        let differs = [
+            ("grid size", s.dims != first.dims),
+            ("geometry", s.geometry != first.geometry),
+            ("volume", s.samples != first.samples),
+            ("set of parameters", s.parameters != first.parameters),
+            ("direction set", s.directions != first.directions),
+            ("shard count", s.shard[1] != count),
+        ];
+        if let Some((what, _)) = differs.iter().find(|(_, d)| *d) {
+            return Err(Error::format(
+                path,
+                format!(
+                    "is not a shard of the same run as {} (another {what})",
+                    first_path.display()
+                ),
+            ));
+        }
+    }
+    let mut slots: Vec<Option<(PathBuf, ShardSums)>> = vec![None; count];
+    for (path, s) in shards {
+        let i = s.shard[0];
+        if let Some((other, _)) = &slots[i] {
+            return Err(Error::format(
+                &path,
+                format!(
+                    "is shard {i}/{count}, as {} is: each shard once",
+                    other.display()
+                ),
+            ));
+        }
+        slots[i] = Some((path, s));
+    }
+    let missing: Vec<String> = (0..count)
+        .filter(|&i| slots[i].is_none())
+        .map(|i| i.to_string())
+        .collect();
+    if !missing.is_empty() {
+        return Err(Error::InvalidParameter(format!(
+            "{} of {count} shards given; missing: {}",
+            count - missing.len(),
+            missing.join(", ")
+        )));
+    }
+    Ok(slots.into_iter().flatten().collect())
+}
+
+/// Adds the sums of `shards` (already checked, in shard order) and takes the ratio: the light
+/// volume of the whole run.
+pub fn merge(shards: &[(PathBuf, ShardSums)]) -> crate::volume::LightVolume {
+    let first = &shards[0].1;
+    let mut total = vec![[0.0f64; 2]; first.sums.len()];
+    for (_, s) in shards {
+        for (t, p) in total.iter_mut().zip(&s.sums) {
+            t[0] += p[0];
+            t[1] += p[1];
+        }
+    }
+    crate::volume::LightVolume {
+        dims: first.dims,
+        geometry: first.geometry.clone(),
+        values: crate::cpu::finalize::finalize(&total),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_shard_reads_back_as_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("part.sums");
+        let shard = ShardSums {
+            dims: [2, 1, 3],
+            geometry: Geometry {
+                spacing: [0.1, 1.0 / 3.0, 2.5],
+                origin: [-120.25, 1e-7, 3.0],
+                axes: [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]],
+                space: Some("right-anterior-superior".into()),
+                nifti_codes: Some([2, 4]),
+            },
+            samples: "i16 0123456789abcdef".into(),
+            parameters: "radius 100.0; occlusion partial".into(),
+            directions: "642 fedcba9876543210".into(),
+            shard: [3, 8],
+            backend: "gpu".into(),
+            sums: (0..6).map(|i| [i as f64 / 7.0, 1e300 * i as f64]).collect(),
+        };
+        write(&path, &shard).unwrap();
+        assert_eq!(read(&path).unwrap(), shard);
+        let plain = ShardSums {
+            geometry: Geometry::default(),
+            ..shard
+        };
+        write(&path, &plain).unwrap();
+        assert_eq!(read(&path).unwrap(), plain);
+    }
+}
