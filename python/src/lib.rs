@@ -1,0 +1,303 @@
+//! `vicinity._native`: the Rust half of the Python package. It takes flat, C-contiguous sample
+//! arrays (x fastest) with their sizes; `vicinity/__init__.py` turns numpy arrays of any dtype
+//! and memory order into those and back. Every call releases the GIL while it computes.
+
+use numpy::{PyArray1, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyMemoryError, PyOSError, PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use vicinity::brick::Placement;
+use vicinity::{
+    Backend, DirectionSet, Engine, Error, Geometry, Needed, Occlusion, Params, Radius, RunOptions,
+    Samples, StepHeuristic, Volume,
+};
+
+/// A library error as the Python exception a caller expects, with the same message.
+fn py_error(e: Error) -> PyErr {
+    let message = e.to_string();
+    match e {
+        Error::OutOfMemory { .. } => PyMemoryError::new_err(message),
+        Error::Io { .. } => PyOSError::new_err(message),
+        Error::Gpu(_) | Error::BackendUnavailable(_) => PyRuntimeError::new_err(message),
+        _ => PyValueError::new_err(message),
+    }
+}
+
+/// The samples of a 1-D contiguous array of one of the eight sample types.
+fn samples(array: &Bound<'_, PyUntypedArray>) -> PyResult<Samples> {
+    macro_rules! take {
+        ($($t:ty => $v:ident),*) => {
+            $(
+                if let Ok(a) = array.cast::<PyArray1<$t>>() {
+                    return Ok(Samples::$v(a.readonly().as_slice()?.to_vec()));
+                }
+            )*
+        };
+    }
+    take!(u8 => U8, i8 => I8, u16 => U16, i16 => I16, u32 => U32, i32 => I32, f32 => F32, f64 => F64);
+    Err(PyValueError::new_err(format!(
+        "unsupported sample type {}: use uint8, int8, uint16, int16, uint32, int32, float32 or float64",
+        array.dtype()
+    )))
+}
+
+fn volume(
+    array: &Bound<'_, PyUntypedArray>,
+    dims: [usize; 3],
+    spacing: [f64; 3],
+) -> PyResult<Volume> {
+    let geometry = Geometry {
+        spacing,
+        ..Geometry::default()
+    };
+    Volume::new(dims, samples(array)?, geometry).map_err(py_error)
+}
+
+/// The run's parameters from the keyword options of `vicinity.compute`.
+fn params(options: &Bound<'_, PyDict>) -> PyResult<Params> {
+    fn get<'py, T: FromPyObjectOwned<'py>>(
+        o: &Bound<'py, PyDict>,
+        key: &str,
+    ) -> PyResult<Option<T>> {
+        match o.get_item(key)? {
+            Some(v) if !v.is_none() => Ok(Some(v.extract().map_err(Into::into)?)),
+            _ => Ok(None),
+        }
+    }
+    let radius = match (
+        get::<f64>(options, "radius")?,
+        get::<f64>(options, "radius_mm")?,
+    ) {
+        (_, Some(mm)) => Radius::Physical(mm),
+        (Some(r), None) => Radius::Voxels(r),
+        (None, None) => Radius::default(),
+    };
+    let occlusion = match get::<String>(options, "occlusion")?.as_deref() {
+        None => Occlusion::default(),
+        Some(name) => name.parse().map_err(py_error)?,
+    };
+    let backend = match get::<String>(options, "backend")?.as_deref() {
+        None => Backend::Auto,
+        Some(name) => name.parse().map_err(py_error)?,
+    };
+    let needed = match get::<Vec<f64>>(options, "iso")? {
+        Some(isos) => Needed::of_views(&[], &isos, &[]),
+        None => Needed::All,
+    };
+    Ok(Params {
+        directions: get(options, "directions")?.unwrap_or(642),
+        radius,
+        occlusion,
+        step_heuristic: get::<bool>(options, "step_heuristic")?
+            .unwrap_or(true)
+            .then(StepHeuristic::default),
+        backend,
+        needed,
+    })
+}
+
+/// A progress callback printing "sweeps i/n" to stderr, or nothing.
+fn progress(on: bool) -> impl FnMut(usize, usize) {
+    move |done, total| {
+        if on {
+            eprint!("\rvicinity: sweeps {done}/{total}");
+            if done == total {
+                eprintln!();
+            }
+        }
+    }
+}
+
+/// Ẽ of every voxel (x fastest) of the volume `samples` (x fastest) of `dims` (x, y, z).
+#[pyfunction]
+fn compute<'py>(
+    py: Python<'py>,
+    samples: &Bound<'py, PyUntypedArray>,
+    dims: [usize; 3],
+    spacing: [f64; 3],
+    options: &Bound<'py, PyDict>,
+    show_progress: bool,
+) -> PyResult<Bound<'py, PyArray1<f32>>> {
+    let volume = volume(samples, dims, spacing)?;
+    let params = params(options)?;
+    let values = py.detach(|| -> vicinity::Result<Vec<f32>> {
+        Engine::check(&volume, &params)?;
+        let engine = Engine::shared(params.backend)?;
+        let (light, _) = engine.run(
+            &volume,
+            &params,
+            RunOptions::default(),
+            &mut progress(show_progress),
+        )?;
+        Ok(light.values)
+    });
+    Ok(PyArray1::from_vec(py, values.map_err(py_error)?))
+}
+
+/// The values of a brick's core (x fastest): `samples` is the brick grown by its halo, at
+/// `offset` in a grid of `whole`; `core` the inclusive ranges, in the brick's own indices, of
+/// the voxels wanted.
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn compute_brick<'py>(
+    py: Python<'py>,
+    samples: &Bound<'py, PyUntypedArray>,
+    dims: [usize; 3],
+    spacing: [f64; 3],
+    offset: [usize; 3],
+    whole: [usize; 3],
+    core: [[usize; 2]; 3],
+    options: &Bound<'py, PyDict>,
+) -> PyResult<Bound<'py, PyArray1<f32>>> {
+    let volume = volume(samples, dims, spacing)?;
+    let params = params(options)?;
+    let placement = Placement {
+        offset,
+        whole,
+        core,
+    };
+    let values = py.detach(|| -> vicinity::Result<Vec<f32>> {
+        Engine::check_inputs(&volume, &params)?;
+        let engine = Engine::shared(params.backend)?;
+        let (values, _) = engine.run_brick(
+            &volume,
+            &placement,
+            &params,
+            RunOptions::default(),
+            &mut |_, _| {},
+        )?;
+        Ok(values)
+    });
+    Ok(PyArray1::from_vec(py, values.map_err(py_error)?))
+}
+
+/// The two sums per voxel (Σ L·c, Σ L_max·c; flat, 2 per voxel) of direction shard `index` of
+/// `count`.
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn shard_sums<'py>(
+    py: Python<'py>,
+    samples: &Bound<'py, PyUntypedArray>,
+    dims: [usize; 3],
+    spacing: [f64; 3],
+    index: usize,
+    count: usize,
+    options: &Bound<'py, PyDict>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let volume = volume(samples, dims, spacing)?;
+    let params = params(options)?;
+    let sums = py.detach(|| -> vicinity::Result<Vec<f64>> {
+        Engine::check(&volume, &params)?;
+        let shard = DirectionSet::icosphere(params.directions)?.shard(index, count)?;
+        let engine = Engine::shared(params.backend)?;
+        let options = RunOptions {
+            directions: Some(&shard),
+            ..Default::default()
+        };
+        let (sums, _) = engine.run_sums(&volume, &params, options, &mut |_, _| {})?;
+        Ok(sums.into_iter().flatten().collect())
+    });
+    Ok(PyArray1::from_vec(py, sums.map_err(py_error)?))
+}
+
+/// Ẽ from summed shards (flat, 2 per voxel).
+#[pyfunction]
+fn finish<'py>(
+    py: Python<'py>,
+    sums: &Bound<'py, PyArray1<f64>>,
+) -> PyResult<Bound<'py, PyArray1<f32>>> {
+    let sums = sums.readonly();
+    let flat = sums.as_slice()?;
+    if flat.len() % 2 != 0 {
+        return Err(PyValueError::new_err(
+            "sums come in pairs: an even length is needed",
+        ));
+    }
+    let values = flat
+        .chunks_exact(2)
+        .map(|p| vicinity::cpu::finalize::ratio([p[0], p[1]]))
+        .collect();
+    Ok(PyArray1::from_vec(py, values))
+}
+
+/// The halo (x, y, z voxels) a brick needs for these options on `spacing`.
+#[pyfunction]
+fn halo(spacing: [f64; 3], options: &Bound<'_, PyDict>) -> PyResult<[usize; 3]> {
+    vicinity::brick::halo(&params(options)?, spacing).map_err(py_error)
+}
+
+fn geometry_dict<'py>(py: Python<'py>, g: &Geometry) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("spacing", g.spacing)?;
+    d.set_item("origin", g.origin)?;
+    d.set_item("axes", g.axes)?;
+    d.set_item("space", g.space.clone())?;
+    Ok(d)
+}
+
+/// Reads a volume file or DICOM folder: (samples flat x fastest, (x, y, z) sizes, geometry).
+#[pyfunction]
+fn read<'py>(
+    py: Python<'py>,
+    path: std::path::PathBuf,
+) -> PyResult<(Bound<'py, PyAny>, [usize; 3], Bound<'py, PyDict>)> {
+    let volume = py.detach(|| vicinity::io::read(&path)).map_err(py_error)?;
+    let dims = volume.dims();
+    let geometry = geometry_dict(py, &volume.geometry)?;
+    let array = match volume.samples().clone() {
+        Samples::U8(v) => PyArray1::from_vec(py, v).into_any(),
+        Samples::I8(v) => PyArray1::from_vec(py, v).into_any(),
+        Samples::U16(v) => PyArray1::from_vec(py, v).into_any(),
+        Samples::I16(v) => PyArray1::from_vec(py, v).into_any(),
+        Samples::U32(v) => PyArray1::from_vec(py, v).into_any(),
+        Samples::I32(v) => PyArray1::from_vec(py, v).into_any(),
+        Samples::F32(v) => PyArray1::from_vec(py, v).into_any(),
+        Samples::F64(v) => PyArray1::from_vec(py, v).into_any(),
+    };
+    Ok((array, dims, geometry))
+}
+
+/// Writes samples (flat, x fastest) of (x, y, z) sizes with a geometry, in the format the name
+/// gives (the same safe, atomic publishing as the command line).
+#[pyfunction]
+#[pyo3(signature = (path, samples, dims, spacing, origin, axes, space, gzip))]
+#[allow(clippy::too_many_arguments)]
+fn write(
+    py: Python<'_>,
+    path: std::path::PathBuf,
+    samples: &Bound<'_, PyUntypedArray>,
+    dims: [usize; 3],
+    spacing: [f64; 3],
+    origin: [f64; 3],
+    axes: [[f64; 3]; 3],
+    space: Option<String>,
+    gzip: bool,
+) -> PyResult<()> {
+    let geometry = Geometry {
+        spacing,
+        origin,
+        axes,
+        space,
+        nifti_codes: None,
+    };
+    let volume = Volume::new(dims, self::samples(samples)?, geometry).map_err(py_error)?;
+    py.detach(|| {
+        vicinity::io::Format::for_output_gzip(&path, gzip)?;
+        vicinity::io::check_output(&path, dims, &volume.geometry, gzip)?;
+        vicinity::io::write(&path, &volume, gzip)
+    })
+    .map_err(py_error)
+}
+
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(compute, m)?)?;
+    m.add_function(wrap_pyfunction!(compute_brick, m)?)?;
+    m.add_function(wrap_pyfunction!(shard_sums, m)?)?;
+    m.add_function(wrap_pyfunction!(finish, m)?)?;
+    m.add_function(wrap_pyfunction!(halo, m)?)?;
+    m.add_function(wrap_pyfunction!(read, m)?)?;
+    m.add_function(wrap_pyfunction!(write, m)?)?;
+    Ok(())
+}

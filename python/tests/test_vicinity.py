@@ -1,0 +1,181 @@
+"""The Python package: the same light volume as the command line, every dtype and memory order,
+errors as exceptions (never a crash), and Dask (bricks and direction shards, on a LocalCluster
+of two worker processes) equal to the in-memory run."""
+
+import os
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import vicinity
+import vicinity.dask
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+HEADSQ = ROOT / "data" / "headsq.nrrd"
+CTHEAD = ROOT.parent / "shared" / "data" / "cthead.nrrd"
+BINARY = pathlib.Path(os.environ.get("VICINITY_BIN", ROOT / "target" / "release" / "vicinity"))
+
+
+def test_compute_equals_the_command_line_on_headsq(tmp_path):
+    assert BINARY.exists(), f"{BINARY}: build it (cargo build --release) or set VICINITY_BIN"
+    out = tmp_path / "light.nrrd"
+    subprocess.run(
+        [BINARY, "compute", HEADSQ, "-o", out, "--directions", "42", "--backend", "cpu", "-q"],
+        check=True,
+    )
+    cli, geometry = vicinity.read(out)
+    head, head_geometry = vicinity.read(HEADSQ)
+    assert geometry["spacing"] == head_geometry["spacing"]
+    light = vicinity.compute(head, spacing=head_geometry["spacing"], directions=42, backend="cpu")
+    assert light.dtype == np.float32 and light.shape == head.shape
+    assert np.array_equal(light.view(np.uint32), cli.view(np.uint32))
+
+
+def _volume(seed=1, shape=(14, 17, 19)):
+    rng = np.random.default_rng(seed)
+    z, y, x = np.meshgrid(*[np.arange(n) for n in shape], indexing="ij")
+    blob = 200 * np.exp(-((x - 9) ** 2 + (y - 8) ** 2 + (z - 7) ** 2) / 30.0)
+    return (blob + rng.integers(0, 20, shape)).astype(np.int32)
+
+
+def test_every_dtype_gives_the_light_of_its_values():
+    v = _volume()
+    want = vicinity.compute(v, directions=12, backend="cpu")
+    for dtype in ["u1", "i1", "u2", "i2", "u4", "i4", "f4", "f8", "i8", "u8", "f2"]:
+        cast = np.clip(v, 0, 120).astype(dtype)
+        reference = vicinity.compute(np.clip(v, 0, 120).astype("f8"), directions=12, backend="cpu")
+        got = vicinity.compute(cast, directions=12, backend="cpu")
+        assert np.array_equal(got, reference), dtype
+    assert want.shape == v.shape
+    flags = v > 100
+    assert np.array_equal(
+        vicinity.compute(flags, directions=12, backend="cpu"),
+        vicinity.compute(flags.astype(np.uint8), directions=12, backend="cpu"),
+    )
+
+
+def test_c_arrays_are_zyx_and_fortran_arrays_xyz():
+    v = _volume()
+    spacing = (0.5, 1.0, 2.0)
+    c = vicinity.compute(v, spacing=spacing, directions=42, backend="cpu")
+    # The same voxels indexed [x, y, z] with x fastest in memory (nibabel's layout).
+    f = np.asfortranarray(v.transpose(2, 1, 0))
+    assert f.flags.f_contiguous and not f.flags.c_contiguous
+    got = vicinity.compute(f, spacing=spacing, directions=42, backend="cpu")
+    assert got.shape == f.shape
+    assert np.array_equal(got, c.transpose(2, 1, 0))
+    # Explicit axes, and a strided view (copied).
+    assert np.array_equal(
+        vicinity.compute(np.ascontiguousarray(f), spacing=spacing, directions=42, backend="cpu", axes="xyz"),
+        got,
+    )
+    view = v[:, ::2, :]
+    assert np.array_equal(
+        vicinity.compute(view, spacing=spacing, directions=42, backend="cpu"),
+        vicinity.compute(np.ascontiguousarray(view), spacing=spacing, directions=42, backend="cpu"),
+    )
+
+
+@pytest.mark.parametrize(
+    "volume, kwargs, words",
+    [
+        (np.zeros((4, 4)), {}, "3 axes"),
+        (np.full((4, 4, 4), np.nan, dtype=np.float32), {}, "NaN"),
+        (np.zeros((4, 4, 4), dtype=np.complex64), {}, "unsupported sample type"),
+        (np.zeros((4, 4, 4)), {"directions": 13}, "icosphere"),
+        (np.zeros((4, 4, 4)), {"radius": -1}, "radius"),
+        (np.zeros((4, 4, 4)), {"occlusion": "heavy"}, "heavy"),
+        (np.zeros((4, 4, 4)), {"spacing": (1, 0, 1)}, "spacing"),
+        (np.array([[[2**60 + 1, 1]]], dtype=np.int64), {}, "exactly"),
+    ],
+)
+def test_bad_input_raises_a_value_error(volume, kwargs, words):
+    kwargs.setdefault("backend", "cpu")
+    with pytest.raises(ValueError, match=words):
+        vicinity.compute(volume, **kwargs)
+
+
+def test_a_bad_input_never_crashes_the_interpreter():
+    # In a child interpreter, so that a crash would show as its exit code.
+    code = (
+        "import numpy as np, vicinity\n"
+        "for v in [np.zeros((0, 3, 3)), np.zeros((1, 1, 1)), np.full((3, 3, 3), np.inf)]:\n"
+        "    try: vicinity.compute(v, backend='cpu', directions=12)\n"
+        "    except ValueError as e: print('refused:', e)\n"
+        "try: vicinity.read('/nonexistent.nrrd')\n"
+        "except OSError as e: print('refused:', e)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.count("refused:") == 3, done.stdout
+
+
+def test_read_and_write_round_trip(tmp_path):
+    head, geometry = vicinity.read(HEADSQ)
+    for name in ["h.nrrd", "h.nii.gz", "h.mha"]:
+        vicinity.write(tmp_path / name, head, geometry)
+        back, g = vicinity.read(tmp_path / name)
+        assert np.array_equal(back, head) and back.dtype == head.dtype, name
+        assert np.allclose(g["spacing"], geometry["spacing"]) and np.allclose(g["origin"], geometry["origin"])
+    with pytest.raises(ValueError, match="unknown output format"):
+        vicinity.write(tmp_path / "h.txt", head, geometry)
+
+
+def _ct():
+    """cthead from ../shared when present (256 × 256 × 113), else a volume of its size."""
+    if CTHEAD.exists():
+        volume, geometry = vicinity.read(CTHEAD)
+        return volume, tuple(geometry["spacing"])
+    return _volume(shape=(113, 256, 256)), (1.0, 1.0, 2.0)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True) as c:
+        with distributed.Client(c) as client:
+            yield client
+
+
+def test_dask_bricks_on_a_local_cluster_equal_the_in_memory_run(cluster):
+    da = pytest.importorskip("dask.array")
+    volume, spacing = _ct()
+    kwargs = dict(spacing=spacing, radius=30, directions=42, backend="cpu")
+    want = vicinity.compute(volume, **kwargs)
+    # Chunks smaller than the halo along y and x, and uneven.
+    lazy = da.from_array(volume, chunks=(60, 100, 90))
+    light = vicinity.dask.compute(lazy, **kwargs)
+    assert light.chunks == lazy.chunks
+    got = light.compute()
+    assert np.array_equal(got.view(np.uint32), want.view(np.uint32))
+
+
+def test_dask_direction_shards_equal_the_in_memory_run(cluster):
+    da = pytest.importorskip("dask.array")
+    volume = _volume(shape=(30, 40, 50))
+    kwargs = dict(spacing=(1.0, 1.0, 1.5), radius=20, directions=162, backend="cpu")
+    want = vicinity.compute(volume, **kwargs)
+    got = vicinity.dask.compute(da.from_array(volume), shards=5, **kwargs).compute()
+    assert np.abs(got - want).max() <= 1e-6
+
+
+def test_the_zarr_example_runs(tmp_path):
+    zarr = pytest.importorskip("zarr")
+    volume = _volume(shape=(24, 30, 36)).astype(np.int16)
+    source = tmp_path / "in.zarr"
+    z = zarr.open_array(str(source), mode="w", shape=volume.shape, chunks=(12, 15, 18), dtype="i2")
+    z[:] = volume
+    example = ROOT / "python" / "examples" / "zarr_light.py"
+    out = tmp_path / "out.zarr"
+    done = subprocess.run(
+        [sys.executable, example, source, out, "--radius", "8", "--directions", "42", "--workers", "2"],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 0, done.stderr
+    got = zarr.open_array(str(out), mode="r")[:]
+    want = vicinity.compute(volume, radius=8, directions=42, backend="cpu")
+    assert np.array_equal(got, want)

@@ -1,0 +1,193 @@
+"""Vicinity shading (A. J. Stewart, IEEE Visualization 2003) for numpy volumes.
+
+``compute`` returns the light volume: for every voxel, the fraction of uniform "cloudy day" light
+that reaches it past the occluders in its vicinity, as float32 in [0, 1].
+
+Axis order. A C-ordered array is indexed ``volume[z, y, x]`` (numpy's usual order, and what
+SimpleITK's ``GetArrayFromImage`` gives); a Fortran-ordered array ``volume[x, y, z]`` (what
+nibabel's ``get_fdata`` gives). Either way x is the fastest axis in memory, and ``spacing`` is
+always ``(sx, sy, sz)``, as SimpleITK's ``GetSpacing()`` and nibabel's ``header.get_zooms()`` give
+it. Pass ``axes="zyx"`` or ``axes="xyz"`` to say which explicitly (any other array is copied).
+The result has the input's shape and order.
+
+Every numeric dtype is accepted: uint8/16/32, int8/16/32, float32 and float64 as they are; bool as
+uint8; float16 as float32; int64/uint64 as float64 when every value converts exactly. NaN or
+infinite samples are refused. Errors are ``ValueError`` (bad input or parameters),
+``MemoryError`` (a run that would not fit), ``RuntimeError`` (no GPU, a GPU failure) and
+``OSError`` (files), with the command line's messages.
+"""
+
+import numpy as np
+
+from . import _native
+
+__all__ = ["compute", "compute_brick", "halo", "read", "write"]
+
+_NATIVE = {np.dtype(t) for t in ("u1", "i1", "u2", "i2", "u4", "i4", "f4", "f8")}
+
+
+def _options(radius, radius_mm, directions, occlusion, step_heuristic, backend, iso):
+    if iso is not None:
+        iso = [float(v) for v in np.atleast_1d(iso)]
+    return {
+        "radius": None if radius is None else float(radius),
+        "radius_mm": None if radius_mm is None else float(radius_mm),
+        "directions": int(directions),
+        "occlusion": str(occlusion),
+        "step_heuristic": bool(step_heuristic),
+        "backend": str(backend),
+        "iso": iso,
+    }
+
+
+def _samples(array):
+    """The array with a sample type the engine reads, converting exactly or refusing."""
+    if array.dtype in _NATIVE:
+        return array
+    if array.dtype == np.bool_:
+        return array.astype(np.uint8)
+    if array.dtype == np.float16:
+        return array.astype(np.float32)
+    if array.dtype.kind in "iu":
+        as_float = array.astype(np.float64)
+        if not np.array_equal(as_float.astype(array.dtype), array):
+            raise ValueError(
+                f"{array.dtype} samples beyond 2**53 cannot be converted exactly; "
+                "rescale them to a 32-bit type"
+            )
+        return as_float
+    raise ValueError(
+        f"unsupported sample type {array.dtype}: use an integer, float or bool array"
+    )
+
+
+def _axes(array, axes):
+    if axes is None:
+        fortran = array.flags.f_contiguous and not array.flags.c_contiguous
+        return "xyz" if fortran else "zyx"
+    if axes not in ("zyx", "xyz"):
+        raise ValueError(f"axes={axes!r}: expected 'zyx' or 'xyz'")
+    return axes
+
+
+def _flat(volume, axes):
+    """(flat samples with x fastest, (nx, ny, nz), axes)."""
+    array = np.asarray(volume)
+    if array.ndim != 3:
+        raise ValueError(f"a volume has 3 axes; this array has {array.ndim} (shape {array.shape})")
+    axes = _axes(array, axes)
+    zyx = array if axes == "zyx" else array.transpose(2, 1, 0)
+    zyx = np.ascontiguousarray(_samples(zyx))
+    nz, ny, nx = zyx.shape
+    return zyx.reshape(-1), (nx, ny, nz), axes
+
+
+def _shaped(flat, dims, axes):
+    nx, ny, nz = dims
+    zyx = flat.reshape(nz, ny, nx)
+    return zyx if axes == "zyx" else zyx.transpose(2, 1, 0)
+
+
+def _spacing(spacing):
+    s = tuple(float(x) for x in spacing)
+    if len(s) != 3:
+        raise ValueError(f"spacing has three values (sx, sy, sz); got {spacing!r}")
+    return s
+
+
+def compute(
+    volume,
+    spacing=(1.0, 1.0, 1.0),
+    radius=100,
+    radius_mm=None,
+    directions=642,
+    occlusion="partial",
+    step_heuristic=True,
+    backend="auto",
+    iso=None,
+    progress=False,
+    axes=None,
+):
+    """The light volume of ``volume`` (float32, the input's shape and order).
+
+    ``radius`` is in voxel widths (the smallest spacing); ``radius_mm``, when given, is in the
+    spacing's units instead. ``directions`` is an icosphere size (12, 42, 162, 642, 2562, 10242).
+    ``occlusion`` is "partial" or "binary". ``backend`` is "auto" (a hardware GPU, else the CPU),
+    "cpu" or "gpu". ``iso`` (a value or a list) computes only the voxels those isosurfaces can
+    show; the others hold 1. The GIL is released while it runs.
+    """
+    flat, dims, axes = _flat(volume, axes)
+    options = _options(radius, radius_mm, directions, occlusion, step_heuristic, backend, iso)
+    light = _native.compute(flat, dims, _spacing(spacing), options, bool(progress))
+    return _shaped(light, dims, axes)
+
+
+def halo(spacing=(1.0, 1.0, 1.0), radius=100, radius_mm=None, axes="zyx"):
+    """Voxels of halo a brick needs per array axis (in ``axes`` order) for these options."""
+    hx, hy, hz = _native.halo(
+        _spacing(spacing), _options(radius, radius_mm, 642, "partial", True, "cpu", None)
+    )
+    return (hz, hy, hx) if axes == "zyx" else (hx, hy, hz)
+
+
+def compute_brick(
+    block,
+    offset,
+    whole,
+    core,
+    spacing=(1.0, 1.0, 1.0),
+    radius=100,
+    radius_mm=None,
+    directions=642,
+    occlusion="partial",
+    step_heuristic=True,
+    backend="auto",
+    iso=None,
+    axes="zyx",
+):
+    """The light of a brick's core, equal to the whole run's there.
+
+    ``block`` is the brick grown by its ``halo`` (clipped to the array), ``offset`` the index of
+    its first voxel in the whole array and ``whole`` the whole array's shape, ``core`` a tuple
+    of slices (in ``block``'s indices) of the voxels wanted; all in ``axes`` order.
+    """
+    flat, dims, _ = _flat(block, axes)
+    order = (2, 1, 0) if axes == "zyx" else (0, 1, 2)
+    core = [core[a].indices(block.shape[a]) for a in range(3)]
+    ranges = [[core[a][0], core[a][1] - 1] for a in order]
+    options = _options(radius, radius_mm, directions, occlusion, step_heuristic, backend, iso)
+    values = _native.compute_brick(
+        flat,
+        dims,
+        _spacing(spacing),
+        tuple(int(offset[a]) for a in order),
+        tuple(int(whole[a]) for a in order),
+        ranges,
+        options,
+    )
+    size = tuple(r[1] + 1 - r[0] for r in ranges)
+    return _shaped(values, size, axes)
+
+
+def read(path, axes="zyx"):
+    """(array, geometry) of a volume file or DICOM folder; geometry has spacing (sx, sy, sz),
+    origin, axes (direction cosines of i, j, k) and space."""
+    flat, dims, geometry = _native.read(str(path))
+    return _shaped(flat, dims, axes), geometry
+
+
+def write(path, array, geometry=None, gzip=False, axes=None):
+    """Writes ``array`` in the format the name of ``path`` gives (.nrrd, .nii, .nii.gz, .mha,
+    .mhd), atomically; ``geometry`` as ``read`` returns it (or spacing only: {"spacing": ...})."""
+    flat, dims, _ = _flat(array, axes)
+    geometry = dict(geometry or {})
+    _native.write(
+        str(path),
+        flat,
+        dims,
+        _spacing(geometry.get("spacing", (1.0, 1.0, 1.0))),
+        tuple(float(x) for x in geometry.get("origin", (0.0, 0.0, 0.0))),
+        [list(map(float, a)) for a in geometry.get("axes", np.eye(3))],
+        geometry.get("space"),
+        bool(gzip),
+    )

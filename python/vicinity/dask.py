@@ -1,0 +1,120 @@
+"""Vicinity shading of Dask arrays, exactly: bricks with halos, and direction shards.
+
+``compute(array, ...)`` treats each chunk as a brick: its task reads the chunk grown by the halo
+(``vicinity.halo``: r / spacing voxels per axis, clipped to the array, no padding) and computes
+the chunk's light, which equals the whole in-memory run there (bit for bit on the CPU). The
+result is a lazy Dask array with the input's chunks. It runs on any scheduler (threads,
+``distributed.LocalCluster``, dask-jobqueue on Slurm, Kubernetes).
+
+This is ``map_overlap``'s pattern (depth = halo, ``boundary="none"``, each block told where it
+sits) written out with ``da.map_blocks`` over slices of the input, so that a chunk smaller than
+the halo needs no rechunking and each task knows its place in the whole array exactly.
+
+With ``shards=N`` and a single chunk (a small volume, many directions), the direction set is cut
+into N shards instead, each a task, and their sums are added by a tree reduction before the one
+division.
+"""
+
+import numpy as np
+
+import vicinity
+
+__all__ = ["compute"]
+
+
+def _brick(block, offset, whole, core, kwargs):
+    return vicinity.compute_brick(block, offset, whole, core, **kwargs)
+
+
+def compute(
+    array,
+    spacing=(1.0, 1.0, 1.0),
+    radius=100,
+    radius_mm=None,
+    directions=642,
+    occlusion="partial",
+    step_heuristic=True,
+    backend="cpu",
+    iso=None,
+    shards=1,
+):
+    """The light volume of the 3-D Dask array ``array`` (indexed [z, y, x]; ``spacing`` is
+    (sx, sy, sz)) as a lazy float32 Dask array with the same chunks."""
+    import dask
+    import dask.array as da
+
+    if array.ndim != 3:
+        raise ValueError(f"a volume has 3 axes; this array has {array.ndim}")
+    kwargs = dict(
+        spacing=spacing,
+        radius=radius,
+        radius_mm=radius_mm,
+        directions=directions,
+        occlusion=occlusion,
+        step_heuristic=step_heuristic,
+        backend=backend,
+        iso=iso,
+    )
+    if shards > 1:
+        return _sharded(array, int(shards), kwargs)
+    depth = vicinity.halo(spacing, radius, radius_mm, axes="zyx")
+    whole = array.shape
+    starts = [np.cumsum((0,) + c[:-1]) for c in array.chunks]
+    rows = []
+    for iz, (z0, nz) in enumerate(zip(starts[0], array.chunks[0])):
+        row = []
+        for iy, (y0, ny) in enumerate(zip(starts[1], array.chunks[1])):
+            line = []
+            for ix, (x0, nx) in enumerate(zip(starts[2], array.chunks[2])):
+                lo = [z0, y0, x0]
+                size = [nz, ny, nx]
+                grown_lo = [max(0, lo[a] - depth[a]) for a in range(3)]
+                grown_hi = [min(whole[a], lo[a] + size[a] + depth[a]) for a in range(3)]
+                grown = array[tuple(slice(grown_lo[a], grown_hi[a]) for a in range(3))]
+                core = tuple(
+                    slice(lo[a] - grown_lo[a], lo[a] - grown_lo[a] + size[a]) for a in range(3)
+                )
+                task = dask.delayed(_brick, pure=True)(grown, tuple(grown_lo), whole, core, kwargs)
+                line.append(da.from_delayed(task, shape=tuple(size), dtype=np.float32))
+            row.append(line)
+        rows.append(row)
+    return da.block(rows)
+
+
+def _sharded(array, count, kwargs):
+    import dask
+    import dask.array as da
+
+    spacing = kwargs["spacing"]
+    options = vicinity._options(
+        kwargs["radius"],
+        kwargs["radius_mm"],
+        kwargs["directions"],
+        kwargs["occlusion"],
+        kwargs["step_heuristic"],
+        kwargs["backend"],
+        kwargs["iso"],
+    )
+
+    def sums(volume, index):
+        flat, dims, _ = vicinity._flat(volume, "zyx")
+        return vicinity._native.shard_sums(
+            flat, dims, vicinity._spacing(spacing), index, count, options
+        )
+
+    def add(a, b):
+        return a + b
+
+    def finish(total, shape):
+        return vicinity._native.finish(total).reshape(shape)
+
+    volume = array.rechunk(array.shape)
+    parts = [dask.delayed(sums, pure=True)(volume, i) for i in range(count)]
+    # A tree reduction: pairs, then pairs of pairs.
+    while len(parts) > 1:
+        parts = [
+            dask.delayed(add, pure=True)(parts[i], parts[i + 1]) if i + 1 < len(parts) else parts[i]
+            for i in range(0, len(parts), 2)
+        ]
+    light = dask.delayed(finish, pure=True)(parts[0], array.shape)
+    return da.from_delayed(light, shape=array.shape, dtype=np.float32)
