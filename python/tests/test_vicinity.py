@@ -179,3 +179,25 @@ def test_the_zarr_example_runs(tmp_path):
     got = zarr.open_array(str(out), mode="r")[:]
     want = vicinity.compute(volume, radius=8, directions=42, backend="cpu")
     assert np.array_equal(got, want)
+
+
+def test_the_gil_is_released_while_computing():
+    # Another Python thread keeps running during the call: with the GIL held it could not run
+    # at all until the call returned.
+    import threading
+
+    volume = _volume(shape=(48, 64, 64))
+    ticks, done = [0], threading.Event()
+
+    def spin():
+        while not done.is_set():
+            ticks[0] += 1
+            done.wait(0.001)
+
+    thread = threading.Thread(target=spin)
+    thread.start()
+    vicinity.compute(volume, directions=162, backend="cpu")
+    during = ticks[0]
+    done.set()
+    thread.join()
+    assert during > 5, f"the other thread ran {during} times during compute"
