@@ -9,6 +9,7 @@
 //! backend: a GPU failure (validation, out of memory, a lost device) is an [`Error::Gpu`], never
 //! a CPU result in its place.
 
+use std::borrow::Cow;
 use std::time::Instant;
 
 use crate::directions::DirectionSet;
@@ -283,21 +284,13 @@ impl Engine {
         options: RunOptions,
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<(Vec<[f64; 2]>, RunStats)> {
-        let owned;
-        let directions = match options.directions {
-            Some(d) => d,
-            None => {
-                owned = DirectionSet::icosphere(params.directions)?;
-                &owned
-            }
-        };
-        let start = Instant::now();
-        check_memory(
-            memory_needed_on(volume, params, self.backend),
-            available_memory(),
-        )?;
-        let prepared = Prepared::new(volume, params, None)?;
-        let (field, resolved) = (&prepared.field, &prepared.resolved);
+        let Started {
+            directions,
+            prepared,
+            start,
+            mut stats,
+        } = self.start(volume, params, &options, None)?;
+        let (field, resolved, directions) = (&prepared.field, &prepared.resolved, &*directions);
         let sums = match self.gpu_handle() {
             #[cfg(feature = "gpu")]
             Some(gpu) => {
@@ -309,18 +302,7 @@ impl Engine {
             }
             _ => crate::cpu::sums_of(field, directions, resolved, progress),
         };
-        let stats = RunStats {
-            backend: self.backend,
-            gpu: None,
-            dims: volume.dims(),
-            directions: directions.len(),
-            sweeps: directions.pairs().len(),
-            radius: prepared.resolved.radius,
-            radius_voxels: prepared.resolved.radius_voxels(),
-            seconds: start.elapsed().as_secs_f64(),
-            warnings: self.warnings.clone(),
-            subset: prepared.subset.clone(),
-        };
+        stats.seconds = start.elapsed().as_secs_f64();
         Ok((sums, stats))
     }
 
@@ -333,33 +315,13 @@ impl Engine {
         placement: Option<&crate::brick::Placement>,
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<(Vec<f32>, RunStats)> {
-        let owned;
-        let directions = match options.directions {
-            Some(d) => d,
-            None => {
-                owned = DirectionSet::icosphere(params.directions)?;
-                &owned
-            }
-        };
-        let start = Instant::now();
-        check_memory(
-            memory_needed_on(volume, params, self.backend),
-            available_memory(),
-        )?;
-        let prepared = Prepared::new(volume, params, placement)?;
-        let mut stats = RunStats {
-            backend: self.backend,
-            gpu: None,
-            dims: volume.dims(),
-            directions: directions.len(),
-            sweeps: directions.pairs().len(),
-            radius: prepared.resolved.radius,
-            radius_voxels: prepared.resolved.radius_voxels(),
-            seconds: 0.0,
-            warnings: self.warnings.clone(),
-            subset: prepared.subset.clone(),
-        };
-        let (field, resolved) = (&prepared.field, &prepared.resolved);
+        let Started {
+            directions,
+            prepared,
+            start,
+            mut stats,
+        } = self.start(volume, params, &options, placement)?;
+        let (field, resolved, directions) = (&prepared.field, &prepared.resolved, &*directions);
         let values = match self.gpu_handle() {
             #[cfg(feature = "gpu")]
             Some(gpu) => {
@@ -386,6 +348,45 @@ impl Engine {
         };
         stats.seconds = start.elapsed().as_secs_f64();
         Ok((values, stats))
+    }
+
+    /// What every run does first: the direction set, the memory check, the prepared field, and
+    /// the statistics so far.
+    fn start<'d>(
+        &self,
+        volume: &Volume,
+        params: &Params,
+        options: &RunOptions<'d>,
+        placement: Option<&crate::brick::Placement>,
+    ) -> Result<Started<'d>> {
+        let directions = match options.directions {
+            Some(d) => Cow::Borrowed(d),
+            None => Cow::Owned(DirectionSet::icosphere(params.directions)?),
+        };
+        let start = Instant::now();
+        check_memory(
+            memory_needed_on(volume, params, self.backend),
+            available_memory(),
+        )?;
+        let prepared = Prepared::new(volume, params, placement)?;
+        let stats = RunStats {
+            backend: self.backend,
+            gpu: None,
+            dims: volume.dims(),
+            directions: directions.len(),
+            sweeps: directions.pairs().len(),
+            radius: prepared.resolved.radius,
+            radius_voxels: prepared.resolved.radius_voxels(),
+            seconds: 0.0,
+            warnings: self.warnings.clone(),
+            subset: prepared.subset.clone(),
+        };
+        Ok(Started {
+            directions,
+            prepared,
+            start,
+            stats,
+        })
     }
 
     #[cfg(feature = "gpu")]
@@ -493,6 +494,14 @@ pub fn check_memory(needed: u64, available: Option<u64>) -> Result<()> {
         Some(available) if needed > available => Err(Error::OutOfMemory { needed, available }),
         _ => Ok(()),
     }
+}
+
+/// A run under way ([`Engine::start`]).
+struct Started<'d> {
+    directions: Cow<'d, DirectionSet>,
+    prepared: Prepared,
+    start: Instant,
+    stats: RunStats,
 }
 
 /// A volume made ready for the sweeps of any backend: parameters resolved, ranks and normals,

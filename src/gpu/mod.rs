@@ -59,20 +59,43 @@ pub fn compute_light(
     options: GpuOptions,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<GpuLight> {
+    run_sweeps(
+        gpu,
+        field,
+        directions,
+        resolved,
+        options,
+        progress,
+        |sweeps, overflowed| {
+            let buffers = finalize::finalize(gpu, sweeps, field.len())?;
+            Ok(GpuLight {
+                buffers,
+                chunk_voxels: sweeps.chunks.voxels,
+                dims: field.dims,
+                overflowed_walks: overflowed,
+                ring_depth: sweeps.ring_depth,
+            })
+        },
+    )
+}
+
+/// Runs every sweep, then `then` on the accumulators (and the count of overflowed walks),
+/// inside error scopes: what they catch explains a failure better than its consequences do.
+fn run_sweeps<T>(
+    gpu: &Gpu,
+    field: &Field,
+    directions: &DirectionSet,
+    resolved: &Resolved,
+    options: GpuOptions,
+    progress: &mut dyn FnMut(usize, usize),
+    then: impl FnOnce(&sweep::Sweeps, u64) -> Result<T>,
+) -> Result<T> {
     let scopes = device::Scopes::open(gpu);
     let run = (|| {
         let sweeps = sweep::Sweeps::new(gpu, field, directions, resolved, options)?;
-        let overflowed_walks = sweeps.run(gpu, progress)?;
-        let buffers = finalize::finalize(gpu, &sweeps, field.len())?;
-        Ok(GpuLight {
-            buffers,
-            chunk_voxels: sweeps.chunks.voxels,
-            dims: field.dims,
-            overflowed_walks,
-            ring_depth: sweeps.ring_depth,
-        })
+        let overflowed = sweeps.run(gpu, progress)?;
+        then(&sweeps, overflowed)
     })();
-    // What the scopes caught explains a failure better than its consequences do.
     scopes.finish(gpu, "sweep")?;
     run
 }
@@ -87,21 +110,23 @@ pub fn compute_sums(
     options: GpuOptions,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Vec<[f64; 2]>> {
-    let scopes = device::Scopes::open(gpu);
-    let run = (|| {
-        let sweeps = sweep::Sweeps::new(gpu, field, directions, resolved, options)?;
-        sweeps.run(gpu, progress)?;
-        let mut sums = Vec::with_capacity(field.len());
-        for buffer in &sweeps.accum {
-            let bytes = read_buffer(gpu, buffer, 0, buffer.size())?;
-            let pairs: &[[f32; 2]] = bytemuck::cast_slice(&bytes);
-            sums.extend(pairs.iter().map(|p| p.map(f64::from)));
-        }
-        sums.truncate(field.len());
-        Ok(sums)
-    })();
-    scopes.finish(gpu, "sweep")?;
-    run
+    run_sweeps(
+        gpu,
+        field,
+        directions,
+        resolved,
+        options,
+        progress,
+        |sweeps, _| {
+            let mut sums = Vec::with_capacity(field.len());
+            for buffer in &sweeps.accum {
+                let bytes = read_buffer(gpu, buffer, 0, buffer.size())?;
+                let pairs: &[[f32; 2]] = bytemuck::cast_slice(&bytes);
+                sums.extend(pairs.iter().map(|p| p.map(f64::from)));
+            }
+            Ok(sums)
+        },
+    )
 }
 
 /// As [`compute_light`], reading Ẽ back to the host.
