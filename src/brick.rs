@@ -12,7 +12,7 @@
 //! - **only the core is computed**: halo voxels block but get no light of their own (their
 //!   normals, cut at the brick's edge, are never used).
 
-use crate::engine::{memory_needed_on, Engine, RunOptions};
+use crate::engine::{memory_needed_for, memory_needed_on, Engine, RunOptions};
 use crate::error::{Error, Result};
 use crate::params::Params;
 use crate::volume::{LightVolume, Samples, Volume};
@@ -170,11 +170,11 @@ pub fn compute_bricked(
         .iter()
         .map(|b| b.dims().iter().product::<usize>())
         .max();
-    let per_brick = per_run(
+    let per_brick = memory_needed_for(
+        largest.unwrap_or(0) as u64,
         volume,
         params,
         engine.backend(),
-        largest.unwrap_or(0) as u64,
     );
     crate::engine::check_memory(per_brick, crate::engine::available_memory())?;
     let mut values = vec![1f32; volume.len()];
@@ -195,7 +195,7 @@ pub fn compute_bricked(
 
 /// Peak host memory of a bricked run of `volume` with bricks of `size`: the input and the output
 /// light volume (f32), held throughout, plus the largest grown brick's sub-volume and working
-/// state ([`memory_needed_on`]).
+/// state ([`memory_needed_for`]).
 pub fn bricked_memory(
     volume: &Volume,
     params: &Params,
@@ -213,13 +213,7 @@ pub fn bricked_memory(
     let sample = volume.samples().scalar_type().size() as u64;
     let held = volume.len() as u64 * (sample + 4);
     let voxels = grown.iter().map(|&n| n as u64).product::<u64>();
-    Ok(held + voxels * sample + per_run(volume, params, backend, voxels))
-}
-
-/// [`memory_needed_on`] for a run over `voxels` voxels of `volume`'s type.
-fn per_run(volume: &Volume, params: &Params, backend: crate::params::Backend, voxels: u64) -> u64 {
-    let whole = memory_needed_on(volume, params, backend) - (64 << 20);
-    whole / volume.len() as u64 * voxels + (64 << 20)
+    Ok(held + voxels * sample + memory_needed_for(voxels, volume, params, backend))
 }
 
 /// The brick size for a run of `volume` within `limit` bytes: the whole grid when the whole run

@@ -451,6 +451,12 @@ pub fn memory_needed(volume: &Volume, params: &Params) -> u64 {
 
 /// As [`memory_needed`], for a run on `backend`.
 pub fn memory_needed_on(volume: &Volume, params: &Params, backend: Backend) -> u64 {
+    memory_needed_for(volume.len() as u64, volume, params, backend)
+}
+
+/// As [`memory_needed_on`], for a run over `voxels` voxels of `volume`'s sample type (a brick's
+/// run, say).
+pub fn memory_needed_for(voxels: u64, volume: &Volume, params: &Params, backend: Backend) -> u64 {
     let sample = volume.samples().scalar_type().size() as u64;
     let rank = sample.min(4);
     let subset = matches!(params.needed, Needed::Values(_)) as u64;
@@ -459,7 +465,7 @@ pub fn memory_needed_on(volume: &Volume, params: &Params, backend: Backend) -> u
     } else {
         rank + 12
     };
-    (volume.len() as u64) * (sample + rank + 12 + 16 + 4 + subset + y_first) + (64 << 20)
+    voxels * (sample + rank + 12 + 16 + 4 + subset + y_first) + (64 << 20)
 }
 
 /// Memory this process can still take: Linux's MemAvailable, lowered to what a cgroup (v2)

@@ -47,7 +47,8 @@ pub use brick::{Brick, Placement};
 pub use directions::DirectionSet;
 pub use engine::{
     available_memory, check_memory, compute, compute_with_directions, compute_with_progress,
-    memory_needed, memory_needed_on, Engine, GpuStats, RunOptions, RunStats, SubsetStats,
+    memory_needed, memory_needed_for, memory_needed_on, Engine, GpuStats, RunOptions, RunStats,
+    SubsetStats,
 };
 pub use error::{Error, GpuError, Result};
 pub use params::{Backend, Occlusion, Params, Radius, Resolved, StepHeuristic};

@@ -321,6 +321,11 @@ impl Volume {
         &self.samples
     }
 
+    /// The samples, taking them out of the volume (no copy).
+    pub fn into_samples(self) -> Samples {
+        self.samples
+    }
+
     pub fn spacing(&self) -> [f64; 3] {
         self.geometry.spacing
     }

@@ -245,7 +245,7 @@ fn read<'py>(
     let volume = py.detach(|| vicinity::io::read(&path)).map_err(py_error)?;
     let dims = volume.dims();
     let geometry = geometry_dict(py, &volume.geometry)?;
-    let array = match volume.samples().clone() {
+    let array = match volume.into_samples() {
         Samples::U8(v) => PyArray1::from_vec(py, v).into_any(),
         Samples::I8(v) => PyArray1::from_vec(py, v).into_any(),
         Samples::U16(v) => PyArray1::from_vec(py, v).into_any(),

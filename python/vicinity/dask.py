@@ -86,15 +86,7 @@ def _sharded(array, count, kwargs):
     import dask.array as da
 
     spacing = kwargs["spacing"]
-    options = vicinity._options(
-        kwargs["radius"],
-        kwargs["radius_mm"],
-        kwargs["directions"],
-        kwargs["occlusion"],
-        kwargs["step_heuristic"],
-        kwargs["backend"],
-        kwargs["iso"],
-    )
+    options = vicinity._options(**{k: v for k, v in kwargs.items() if k != "spacing"})
 
     def sums(volume, index):
         flat, dims, _ = vicinity._flat(volume, "zyx")

@@ -118,13 +118,8 @@ pub fn compute_sums(
         options,
         progress,
         |sweeps, _| {
-            let mut sums = Vec::with_capacity(field.len());
-            for buffer in &sweeps.accum {
-                let bytes = read_buffer(gpu, buffer, 0, buffer.size())?;
-                let pairs: &[[f32; 2]] = bytemuck::cast_slice(&bytes);
-                sums.extend(pairs.iter().map(|p| p.map(f64::from)));
-            }
-            Ok(sums)
+            let sums: Vec<[f32; 2]> = read_chunks(gpu, &sweeps.accum, field.len())?;
+            Ok(sums.into_iter().map(|p| p.map(f64::from)).collect())
         },
     )
 }
@@ -143,8 +138,17 @@ pub fn compute_values(
 
 /// Ẽ of a light volume on the device, read back to the host, chunk by chunk.
 pub fn read_light(gpu: &Gpu, light: &GpuLight) -> Result<Vec<f32>> {
-    let mut values = Vec::with_capacity(light.dims.iter().product());
-    for buffer in &light.buffers {
+    read_chunks(gpu, &light.buffers, light.dims.iter().product())
+}
+
+/// The values of per-chunk buffers, read back and joined in order (`len` of them in all).
+fn read_chunks<T: bytemuck::Pod>(
+    gpu: &Gpu,
+    buffers: &[wgpu::Buffer],
+    len: usize,
+) -> Result<Vec<T>> {
+    let mut values = Vec::with_capacity(len);
+    for buffer in buffers {
         let bytes = read_buffer(gpu, buffer, 0, buffer.size())?;
         values.extend_from_slice(bytemuck::cast_slice(&bytes));
     }

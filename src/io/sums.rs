@@ -49,6 +49,37 @@ pub struct ShardSums {
     pub sums: Vec<[f64; 2]>,
 }
 
+impl ShardSums {
+    /// Shard `shard` (index, count) of `directions` over `volume` with `params`, computed on
+    /// `backend`: its sums and the header lines that identify the run.
+    pub fn of(
+        volume: &Volume,
+        params: &crate::params::Params,
+        directions: &crate::directions::DirectionSet,
+        shard: [usize; 2],
+        backend: crate::params::Backend,
+        sums: Vec<[f64; 2]>,
+    ) -> Result<ShardSums> {
+        let resolved = params.resolve(volume.spacing())?;
+        Ok(ShardSums {
+            dims: volume.dims(),
+            geometry: volume.geometry.clone(),
+            samples: samples_digest(volume),
+            parameters: format!(
+                "radius {:?}; occlusion {}; step heuristic {:?}; needed {:?}",
+                resolved.radius,
+                params.occlusion.name(),
+                params.step_heuristic,
+                params.needed
+            ),
+            directions: directions_digest(directions.pairs()),
+            shard,
+            backend: backend.name().to_string(),
+            sums,
+        })
+    }
+}
+
 /// FNV-1a, 64 bits.
 fn fnv(bytes: impl IntoIterator<Item = u8>) -> u64 {
     bytes.into_iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
@@ -57,13 +88,13 @@ fn fnv(bytes: impl IntoIterator<Item = u8>) -> u64 {
 }
 
 /// The `samples` line for `volume`.
-pub fn samples_digest(volume: &Volume) -> String {
+fn samples_digest(volume: &Volume) -> String {
     let s = volume.samples();
     format!("{} {:016x}", s.scalar_type().name(), fnv(s.to_bytes(false)))
 }
 
 /// The `directions` line for a direction set of `pairs`.
-pub fn directions_digest(pairs: &[glam::DVec3]) -> String {
+fn directions_digest(pairs: &[glam::DVec3]) -> String {
     let bytes = pairs
         .iter()
         .flat_map(|p| [p.x, p.y, p.z])

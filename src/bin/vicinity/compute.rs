@@ -110,6 +110,30 @@ fn progress_bar(quiet: bool) -> Option<indicatif::ProgressBar> {
     })
 }
 
+/// Runs `run` with a progress callback that drives a bar of sweeps on a terminal (none when
+/// `quiet`), cleared when it returns.
+fn with_progress<T>(quiet: bool, run: impl FnOnce(&mut dyn FnMut(usize, usize)) -> T) -> T {
+    let bar = progress_bar(quiet);
+    let out = run(&mut |done, total| {
+        if let Some(bar) = &bar {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        }
+    });
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    out
+}
+
+/// Names the input file in a library error that lacks it (non-finite samples).
+fn origin(input: &Option<PathBuf>) -> impl Fn(vicinity::Error) -> vicinity::Error + Copy + '_ {
+    move |e| match input {
+        Some(p) => e.with_origin(p),
+        None => e,
+    }
+}
+
 pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
     if let (Some(shard), Some(sums)) = (args.shard, args.sums.clone()) {
         return compute_shard(&args, shard, &sums);
@@ -125,10 +149,7 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
     // No output file may be one of the files just read (the header, a data file, a slice).
     check_output_before_run(&output, args.gzip, &volume, &sources)?;
     let params = args.engine.params(args.needed.needed()?);
-    let with_origin = |e: vicinity::Error| match &args.input {
-        Some(p) => e.with_origin(p),
-        None => e,
-    };
+    let with_origin = origin(&args.input);
     let brick = match (args.brick, args.memory_limit) {
         (Some(size), _) => Some(size),
         (None, Some(limit)) => {
@@ -148,18 +169,10 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
     if let Some(size) = brick {
         return compute_bricked(&args, &output, &volume, &input_name, &params, engine, size);
     }
-    let bar = progress_bar(args.quiet);
-    let mut progress = |done: usize, total: usize| {
-        if let Some(bar) = &bar {
-            bar.set_length(total as u64);
-            bar.set_position(done as u64);
-        }
-    };
-    let run = engine.run(&volume, &params, Default::default(), &mut progress);
+    let run = with_progress(args.quiet, |progress| {
+        engine.run(&volume, &params, Default::default(), progress)
+    });
     let (light, stats) = run.map_err(with_origin)?;
-    if let Some(bar) = bar {
-        bar.finish_and_clear();
-    }
     if !args.quiet && !args.json {
         for w in &stats.warnings {
             note!("vicinity: warning: {w}");
@@ -236,28 +249,17 @@ fn compute_bricked(
     size: [usize; 3],
 ) -> Result<(), Failure> {
     use vicinity::brick;
-    let with_origin = |e: vicinity::Error| match &args.input {
-        Some(p) => e.with_origin(p),
-        None => e,
-    };
+    let with_origin = origin(&args.input);
     let halo = brick::halo(params, volume.spacing()).map_err(with_origin)?;
     let bricks = brick::Brick::plan(volume.dims(), size, halo).map_err(with_origin)?;
     let estimate = brick::bricked_memory(volume, params, engine.backend(), size)?;
-    let bar = progress_bar(args.quiet);
-    let mut progress = |done: usize, total: usize| {
-        if let Some(bar) = &bar {
-            bar.set_length(total as u64);
-            bar.set_position(done as u64);
-        }
-    };
     let start = std::time::Instant::now();
     let options = vicinity::RunOptions::default();
-    let light = brick::compute_bricked(engine, volume, params, options, size, &mut progress)
-        .map_err(with_origin)?;
+    let light = with_progress(args.quiet, |progress| {
+        brick::compute_bricked(engine, volume, params, options, size, progress)
+    })
+    .map_err(with_origin)?;
     let seconds = start.elapsed().as_secs_f64();
-    if let Some(bar) = bar {
-        bar.finish_and_clear();
-    }
     if !args.quiet && !args.json {
         for w in engine.warnings() {
             note!("vicinity: warning: {w}");
@@ -274,7 +276,7 @@ fn compute_bricked(
             "dims": volume.dims(),
             "spacing": volume.spacing(),
             "directions": params.directions,
-            "radius": params.radius.physical(volume.spacing().iter().copied().fold(f64::INFINITY, f64::min)),
+            "radius": params.resolve(volume.spacing())?.radius,
             "occlusion": params.occlusion.name(),
             "step_heuristic": params.step_heuristic.is_some(),
             "threads": rayon::current_num_threads(),
@@ -323,48 +325,27 @@ fn compute_shard(
     vicinity::io::check_not_input(&[path.to_path_buf()], &sources)?;
     vicinity::io::probe_output(path)?;
     let params = args.engine.params(args.needed.needed()?);
-    let with_origin = |e: vicinity::Error| match &args.input {
-        Some(p) => e.with_origin(p),
-        None => e,
-    };
+    let with_origin = origin(&args.input);
     vicinity::Engine::check(&volume, &params).map_err(with_origin)?;
     let set = vicinity::DirectionSet::icosphere(params.directions)?;
     let shard = set.shard(index, count)?;
-    let resolved = params.resolve(volume.spacing())?;
     let engine = args.engine.engine()?;
-    let bar = progress_bar(args.quiet);
-    let mut progress = |done: usize, total: usize| {
-        if let Some(bar) = &bar {
-            bar.set_length(total as u64);
-            bar.set_position(done as u64);
-        }
-    };
     let options = vicinity::RunOptions {
         directions: Some(&shard),
         ..Default::default()
     };
-    let (values, stats) = engine
-        .run_sums(&volume, &params, options, &mut progress)
-        .map_err(with_origin)?;
-    if let Some(bar) = bar {
-        bar.finish_and_clear();
-    }
-    let file = sums::ShardSums {
-        dims: volume.dims(),
-        geometry: volume.geometry.clone(),
-        samples: sums::samples_digest(&volume),
-        parameters: format!(
-            "radius {:?}; occlusion {}; step heuristic {:?}; needed {:?}",
-            resolved.radius,
-            params.occlusion.name(),
-            params.step_heuristic,
-            params.needed
-        ),
-        directions: sums::directions_digest(set.pairs()),
-        shard: [index, count],
-        backend: stats.backend.name().to_string(),
-        sums: values,
-    };
+    let (values, stats) = with_progress(args.quiet, |progress| {
+        engine.run_sums(&volume, &params, options, progress)
+    })
+    .map_err(with_origin)?;
+    let file = sums::ShardSums::of(
+        &volume,
+        &params,
+        &set,
+        [index, count],
+        stats.backend,
+        values,
+    )?;
     sums::write(path, &file)?;
     if args.json {
         out!(
