@@ -12,10 +12,11 @@
 //! - **only the core is computed**: halo voxels block but get no light of their own (their
 //!   normals, cut at the brick's edge, are never used).
 
-use crate::engine::{memory_needed_for, memory_needed_on, Engine, RunOptions};
+use crate::engine::{memory_needed_for, Engine, RunOptions};
 use crate::error::{Error, Result};
-use crate::params::Params;
-use crate::volume::{LightVolume, Samples, Volume};
+use crate::io::layout::RawLayout;
+use crate::params::{Backend, Params};
+use crate::volume::{Geometry, LightVolume, Samples, ScalarType, Volume, MAX_VOXELS};
 
 /// An inclusive voxel range per axis.
 pub type Bounds = [[usize; 2]; 3];
@@ -151,6 +152,56 @@ impl Brick {
     }
 }
 
+/// Where a bricked run reads its bricks: a volume in memory, or a file read a box at a time
+/// ([`RawLayout`]).
+pub trait BrickSource {
+    /// The whole grid's size.
+    fn dims(&self) -> [usize; 3];
+    fn geometry(&self) -> &Geometry;
+    /// The type of the samples a box is read as.
+    fn sample_type(&self) -> ScalarType;
+    /// The voxels inside `bounds` as a volume of their own ([`sub_volume`]).
+    fn read_box(&self, bounds: Bounds) -> Result<Volume>;
+    /// Bytes the source holds throughout a run (a volume in memory: its samples; a file: none).
+    fn held_bytes(&self) -> u64;
+}
+
+impl BrickSource for Volume {
+    fn dims(&self) -> [usize; 3] {
+        Volume::dims(self)
+    }
+    fn geometry(&self) -> &Geometry {
+        &self.geometry
+    }
+    fn sample_type(&self) -> ScalarType {
+        self.samples().scalar_type()
+    }
+    fn read_box(&self, bounds: Bounds) -> Result<Volume> {
+        sub_volume(self, bounds)
+    }
+    fn held_bytes(&self) -> u64 {
+        (self.len() * self.samples().scalar_type().size()) as u64
+    }
+}
+
+impl BrickSource for RawLayout {
+    fn dims(&self) -> [usize; 3] {
+        self.dims
+    }
+    fn geometry(&self) -> &Geometry {
+        &self.geometry
+    }
+    fn sample_type(&self) -> ScalarType {
+        RawLayout::sample_type(self)
+    }
+    fn read_box(&self, bounds: Bounds) -> Result<Volume> {
+        RawLayout::read_box(self, bounds)
+    }
+    fn held_bytes(&self) -> u64 {
+        0
+    }
+}
+
 /// The light volume of `volume` computed brick by brick on `engine`: bricks of at most `size`
 /// voxels per axis, each grown by its [`halo`], so that at most one grown brick's working state
 /// is held at a time besides the input and the output. Equal to the whole run at every voxel.
@@ -164,28 +215,19 @@ pub fn compute_bricked(
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<LightVolume> {
     let whole = volume.dims();
-    let bricks = Brick::plan(whole, size, halo(params, volume.spacing())?)?;
-    // The largest grown brick must fit (the input and output are held already).
-    let largest = bricks
-        .iter()
-        .map(|b| b.dims().iter().product::<usize>())
-        .max();
-    let per_brick = memory_needed_for(
-        largest.unwrap_or(0) as u64,
+    let mut values = vec![1f32; volume.len()];
+    compute_bricks(
+        engine,
         volume,
         params,
-        engine.backend(),
-    );
-    crate::engine::check_memory(per_brick, crate::engine::available_memory())?;
-    let mut values = vec![1f32; volume.len()];
-    let count = bricks.len();
-    for (i, brick) in bricks.iter().enumerate() {
-        let sub = sub_volume(volume, brick.grown)?;
-        let placement = brick.placement(whole);
-        let mut inner = |done: usize, total: usize| progress(i * total + done, count * total);
-        let (core, _) = engine.run_brick(&sub, &placement, params, options, &mut inner)?;
-        paste_box(&core, &mut values, whole, brick.core);
-    }
+        options,
+        size,
+        progress,
+        &mut |core, bounds| {
+            paste_box(core, &mut values, whole, bounds);
+            Ok(())
+        },
+    )?;
     Ok(LightVolume {
         dims: whole,
         geometry: volume.geometry.clone(),
@@ -193,46 +235,111 @@ pub fn compute_bricked(
     })
 }
 
-/// Peak host memory of a bricked run of `volume` with bricks of `size`: the input and the output
-/// light volume (f32), held throughout, plus the largest grown brick's sub-volume and working
-/// state ([`memory_needed_for`]).
-pub fn bricked_memory(
-    volume: &Volume,
+/// The light of every voxel of `source`, brick by brick, as [`compute_bricked`]: each brick's
+/// core values (x fastest) go to `sink` with the core's bounds in the whole grid, so only one
+/// grown brick is ever held (with a [`RawLayout`] source and a [`crate::io::bricked::BrickedOutput`]
+/// sink, neither the input nor the output is). Every brick's samples are checked to be finite
+/// (the halos overlap, so every voxel is). Returns the number of bricks.
+pub fn compute_bricks(
+    engine: &Engine,
+    source: &dyn BrickSource,
     params: &Params,
-    backend: crate::params::Backend,
+    options: RunOptions,
+    size: [usize; 3],
+    progress: &mut dyn FnMut(usize, usize),
+    sink: &mut dyn FnMut(&[f32], Bounds) -> Result<()>,
+) -> Result<usize> {
+    let whole = source.dims();
+    let bricks = Brick::plan(whole, size, halo(params, source.geometry().spacing)?)?;
+    let largest = bricks
+        .iter()
+        .map(|b| b.dims())
+        .max_by_key(|d| d.iter().map(|&n| n as u64).product::<u64>())
+        .unwrap_or([0; 3]);
+    let voxels = largest.iter().map(|&n| n as u64).product::<u64>();
+    if voxels > MAX_VOXELS as u64 {
+        let [x, y, z] = largest;
+        return Err(Error::InvalidParameter(format!(
+            "a brick grown by its halo is {x}×{y}×{z} voxels, over the limit of {MAX_VOXELS} \
+             for one brick: choose smaller bricks"
+        )));
+    }
+    crate::engine::check_memory(
+        brick_memory(voxels, source.sample_type(), params, engine.backend()),
+        crate::engine::available_memory(),
+    )?;
+    let count = bricks.len();
+    for (i, brick) in bricks.iter().enumerate() {
+        let sub = source.read_box(brick.grown)?;
+        sub.check_finite()?;
+        let placement = brick.placement(whole);
+        let mut inner = |done: usize, total: usize| progress(i * total + done, count * total);
+        let (core, _) = engine.run_brick(&sub, &placement, params, options, &mut inner)?;
+        sink(&core, brick.core)?;
+    }
+    Ok(count)
+}
+
+/// Peak memory of one grown brick of `voxels` samples of type `ty`: the sub-volume, the run's
+/// working state ([`memory_needed_for`]) and the core's values twice (returned, and as bytes
+/// on their way to a file).
+fn brick_memory(voxels: u64, ty: ScalarType, params: &Params, backend: Backend) -> u64 {
+    voxels * (ty.size() as u64 + 8) + memory_needed_for(voxels, ty, params, backend)
+}
+
+/// Peak host memory of a bricked run of `source` with bricks of `size` whose output is written
+/// brick by brick ([`crate::io::bricked::BrickedOutput`]): what the source holds throughout plus
+/// the largest grown brick's ([`brick_memory`]).
+pub fn bricked_memory(
+    source: &dyn BrickSource,
+    params: &Params,
+    backend: Backend,
     size: [usize; 3],
 ) -> Result<u64> {
-    let dims = volume.dims();
-    let halo = halo(params, volume.spacing())?;
+    let dims = source.dims();
+    let halo = halo(params, source.geometry().spacing)?;
     let grown: [usize; 3] = std::array::from_fn(|a| {
         size[a]
             .min(dims[a])
             .saturating_add(halo[a].saturating_mul(2))
             .min(dims[a])
     });
-    let sample = volume.samples().scalar_type().size() as u64;
-    let held = volume.len() as u64 * (sample + 4);
     let voxels = grown.iter().map(|&n| n as u64).product::<u64>();
-    Ok(held + voxels * sample + memory_needed_for(voxels, volume, params, backend))
+    Ok(source.held_bytes() + brick_memory(voxels, source.sample_type(), params, backend))
 }
 
-/// The brick size for a run of `volume` within `limit` bytes: the whole grid when the whole run
-/// fits, else the largest bricks found by halving the longest brick axis until a bricked run
-/// fits. An error when even one-voxel bricks would not (the input and output alone may not).
+/// The brick size for a run of `source` within `limit` bytes ([`bricked_memory`]): the whole grid when the whole run fits (and the grid is
+/// one [`Volume`] may hold), else the largest bricks found by halving the longest brick axis
+/// until a bricked run fits. An error when even one-voxel bricks would not (what is held alone
+/// may not).
 pub fn brick_size_within(
-    volume: &Volume,
+    source: &dyn BrickSource,
     params: &Params,
-    backend: crate::params::Backend,
+    backend: Backend,
     limit: u64,
 ) -> Result<[usize; 3]> {
-    let whole = memory_needed_on(volume, params, backend);
-    if whole + volume.len() as u64 * volume.samples().scalar_type().size() as u64 <= limit {
-        return Ok(volume.dims());
+    let dims = source.dims();
+    let voxels = dims.iter().map(|&n| n as u64).product::<u64>();
+    let ty = source.sample_type();
+    let whole = memory_needed_for(voxels, ty, params, backend) + voxels * ty.size() as u64;
+    if voxels <= MAX_VOXELS as u64 && whole <= limit {
+        return Ok(dims);
     }
-    let mut size = volume.dims();
+    let mut size = dims;
     loop {
-        let needed = bricked_memory(volume, params, backend, size)?;
-        if needed <= limit {
+        let needed = bricked_memory(source, params, backend, size)?;
+        let grown_fits = {
+            let halo = halo(params, source.geometry().spacing)?;
+            (0..3)
+                .map(|a| {
+                    size[a]
+                        .saturating_add(halo[a].saturating_mul(2))
+                        .min(dims[a]) as u64
+                })
+                .product::<u64>()
+                <= MAX_VOXELS as u64
+        };
+        if needed <= limit && grown_fits {
             return Ok(size);
         }
         let longest = (0..3)
@@ -240,11 +347,11 @@ pub fn brick_size_within(
             .expect("three axes");
         if size[longest] == 1 {
             return Err(Error::InvalidParameter(format!(
-                "a memory limit of {} is too small: the input and the light volume alone take {}, \
-                 and the smallest bricks (halo {:?}) {}",
+                "a memory limit of {} is too small: {} is held throughout, and the smallest \
+                 bricks (halo {:?}) need {}",
                 human(limit),
-                human(volume.len() as u64 * (volume.samples().scalar_type().size() as u64 + 4)),
-                halo(params, volume.spacing())?,
+                human(source.held_bytes()),
+                halo(params, source.geometry().spacing)?,
                 human(needed)
             )));
         }
@@ -283,14 +390,21 @@ pub fn sub_volume(volume: &Volume, bounds: Bounds) -> Result<Volume> {
         Samples::F32(v) => Samples::F32(copy_box(v, dims, bounds)),
         Samples::F64(v) => Samples::F64(copy_box(v, dims, bounds)),
     };
-    let mut geometry = volume.geometry.clone();
-    for (a, [lo, _]) in bounds.iter().enumerate() {
-        let shift = *lo as f64 * geometry.spacing[a];
+    let geometry = shifted(&volume.geometry, bounds.map(|[lo, _]| lo));
+    Volume::new(bounds.map(|[lo, hi]| hi + 1 - lo), samples, geometry)
+}
+
+/// `geometry` with its origin moved to voxel `first` of its grid: the geometry of a box that
+/// starts there.
+pub fn shifted(geometry: &Geometry, first: [usize; 3]) -> Geometry {
+    let mut out = geometry.clone();
+    for (a, &lo) in first.iter().enumerate() {
+        let shift = lo as f64 * out.spacing[a];
         for c in 0..3 {
-            geometry.origin[c] += shift * geometry.axes[a][c];
+            out.origin[c] += shift * out.axes[a][c];
         }
     }
-    Volume::new(bounds.map(|[lo, hi]| hi + 1 - lo), samples, geometry)
+    out
 }
 
 /// The values of `values` (a grid of `dims`, x fastest) inside `bounds`, x fastest.

@@ -223,9 +223,15 @@ impl Engine {
 
     /// [`Engine::check`] without the memory check (a bricked run checks its bricks').
     pub fn check_inputs(volume: &Volume, params: &Params) -> Result<()> {
-        DirectionSet::icosphere(params.directions)?;
-        params.resolve(volume.spacing())?;
+        Engine::check_params(params, volume.spacing())?;
         volume.check_finite()
+    }
+
+    /// What [`Engine::check_inputs`] checks of the parameters alone, on a grid of `spacing`:
+    /// the direction count and the radius.
+    pub fn check_params(params: &Params, spacing: [f64; 3]) -> Result<()> {
+        DirectionSet::icosphere(params.directions)?;
+        params.resolve(spacing).map(drop)
     }
 
     /// The light volume of `volume` (`params.backend` is not consulted: the engine is the
@@ -451,13 +457,23 @@ pub fn memory_needed(volume: &Volume, params: &Params) -> u64 {
 
 /// As [`memory_needed`], for a run on `backend`.
 pub fn memory_needed_on(volume: &Volume, params: &Params, backend: Backend) -> u64 {
-    memory_needed_for(volume.len() as u64, volume, params, backend)
+    memory_needed_for(
+        volume.len() as u64,
+        volume.samples().scalar_type(),
+        params,
+        backend,
+    )
 }
 
-/// As [`memory_needed_on`], for a run over `voxels` voxels of `volume`'s sample type (a brick's
+/// As [`memory_needed_on`], for a run over `voxels` voxels of samples of type `ty` (a brick's
 /// run, say).
-pub fn memory_needed_for(voxels: u64, volume: &Volume, params: &Params, backend: Backend) -> u64 {
-    let sample = volume.samples().scalar_type().size() as u64;
+pub fn memory_needed_for(
+    voxels: u64,
+    ty: crate::volume::ScalarType,
+    params: &Params,
+    backend: Backend,
+) -> u64 {
+    let sample = ty.size() as u64;
     let rank = sample.min(4);
     let subset = matches!(params.needed, Needed::Values(_)) as u64;
     let y_first = if backend == Backend::Gpu {

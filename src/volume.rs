@@ -10,6 +10,14 @@ use crate::error::{Error, Result};
 /// anything is allocated; the engine needs about 40 bytes of working memory per voxel.
 pub const MAX_VOXELS: usize = 1 << 30;
 
+/// The largest grid a bricked run from a file accepts, in voxels (2⁴⁰, 16384³ or 10 000³ with
+/// room to spare): only one brick at a time is held, and each brick stays under [`MAX_VOXELS`].
+/// The line tables index voxels with 32-bit steps, so no axis may exceed [`MAX_AXIS`] either.
+pub const MAX_BRICKED_VOXELS: usize = 1 << 40;
+
+/// The longest axis a bricked run accepts.
+pub const MAX_AXIS: usize = 1 << 24;
+
 /// The sample types a volume may hold.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum ScalarType {
@@ -360,6 +368,19 @@ impl Volume {
 
 /// The number of voxels of `dims`, refusing zero sizes, overflow and volumes over [`MAX_VOXELS`].
 pub fn checked_voxel_count(dims: [usize; 3]) -> Result<usize> {
+    checked_voxel_count_within(dims, MAX_VOXELS)
+}
+
+/// As [`checked_voxel_count`] with another limit: [`MAX_BRICKED_VOXELS`] for a grid that is
+/// only ever read a brick at a time (whose axes must then be at most [`MAX_AXIS`] too).
+pub fn checked_voxel_count_within(dims: [usize; 3], limit: usize) -> Result<usize> {
+    if limit > MAX_VOXELS {
+        if let Some(d) = dims.iter().find(|&&d| d > MAX_AXIS) {
+            return Err(Error::InvalidVolume(format!(
+                "an axis of {d} voxels exceeds the limit of {MAX_AXIS} per axis"
+            )));
+        }
+    }
     if dims.contains(&0) {
         return Err(Error::InvalidVolume(format!(
             "sizes {}×{}×{} include a zero",
@@ -369,10 +390,10 @@ pub fn checked_voxel_count(dims: [usize; 3]) -> Result<usize> {
     let count = dims
         .iter()
         .try_fold(1usize, |acc, &d| acc.checked_mul(d))
-        .filter(|&n| n <= MAX_VOXELS)
+        .filter(|&n| n <= limit)
         .ok_or_else(|| {
             Error::InvalidVolume(format!(
-                "sizes {}×{}×{} exceed the limit of {MAX_VOXELS} voxels",
+                "sizes {}×{}×{} exceed the limit of {limit} voxels",
                 dims[0], dims[1], dims[2]
             ))
         })?;

@@ -751,12 +751,13 @@ fn report_writes_csv_markdown_and_plot() {
 /// `--memory-limit` that the whole run would exceed computes in bricks (at least 8 here), keeps
 /// the process's peak memory under the limit (as the run reports it from the OS, and as GNU time
 /// measures it where installed) and writes the same light volume, byte for byte, as the whole
-/// run; `--brick` does too.
+/// run; `--brick` does too. The input is gzip-compressed, so it is read whole and the bricks are
+/// cut from memory (a raw one is read brick by brick: the next test).
 #[test]
 fn memory_limit_computes_in_bricks_within_the_limit_and_equals_the_whole_run() {
     let dir = tempfile::tempdir().unwrap();
     let input = dir.path().join("phantom.nrrd");
-    vicinity::io::write(&input, &vicinity::synthetic::phantom(160), false).unwrap();
+    vicinity::io::write(&input, &vicinity::synthetic::phantom(160), true).unwrap();
     let input = input.to_str().unwrap();
     let out = |name: &str| dir.path().join(name).display().to_string();
     let common = [
@@ -785,6 +786,7 @@ fn memory_limit_computes_in_bricks_within_the_limit_and_equals_the_whole_run() {
     );
     let bricked = run(&["--memory-limit", "150MiB"], &out("bricked.nrrd"));
     assert!(bricked["bricks"].as_u64().unwrap() >= 8, "{bricked}");
+    assert_eq!(bricked["input_read_by_brick"], false, "{bricked}");
     let peak = bricked["peak_resident_bytes"].as_u64().unwrap();
     assert!(
         peak <= limit,
@@ -801,18 +803,246 @@ fn memory_limit_computes_in_bricks_within_the_limit_and_equals_the_whole_run() {
         "--brick output differs"
     );
     // The OS's own figure, from outside the process.
-    if Path::new("/usr/bin/time").exists() {
-        let mut args = vec!["-f", "%M", env!("CARGO_BIN_EXE_vicinity"), "compute", input];
-        let o_path = out("timed.nrrd");
-        args.extend(["-o", &o_path, "--memory-limit", "150MiB"]);
-        args.extend(common);
-        let o = Command::new("/usr/bin/time").args(&args).output().unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let stderr = String::from_utf8_lossy(&o.stderr);
-        let kb: u64 = stderr.lines().last().unwrap().trim().parse().unwrap();
-        assert!(kb << 10 <= limit, "GNU time: peak {kb} KiB over the limit");
-    } else {
+    let timed = out("timed.nrrd");
+    let mut args = vec!["compute", input, "-o", &timed, "--memory-limit", "150MiB"];
+    args.extend(common);
+    if let Some(peak) = gnu_time_peak(&args) {
+        assert!(peak <= limit, "GNU time: peak {peak} B over the limit");
+    }
+}
+
+/// The peak resident memory GNU time measures for a `vicinity` run with `args`, in bytes (None
+/// where /usr/bin/time is absent).
+fn gnu_time_peak(args: &[&str]) -> Option<u64> {
+    if !Path::new("/usr/bin/time").exists() {
         eprintln!("/usr/bin/time is absent: the run's own peak figure was checked only");
+        return None;
+    }
+    let mut all = vec!["-f", "%M", env!("CARGO_BIN_EXE_vicinity")];
+    all.extend(args);
+    let o = Command::new("/usr/bin/time").args(&all).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let kb: u64 = stderr.lines().last().unwrap().trim().parse().unwrap();
+    Some(kb << 10)
+}
+
+/// A raw input under `--memory-limit` is read brick by brick and the output written brick by
+/// brick: the peak stays under the limit *and* under what the input and the output alone would
+/// take (so neither was held whole), at least 8 bricks, and the output is byte-identical to the
+/// whole run's.
+#[test]
+fn a_raw_input_is_read_and_written_brick_by_brick_under_the_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("phantom.nrrd");
+    let n = 288;
+    vicinity::io::write(&input, &vicinity::synthetic::phantom(n), false).unwrap();
+    let input = input.to_str().unwrap();
+    let out = |name: &str| dir.path().join(name).display().to_string();
+    let common = [
+        "--directions",
+        "12",
+        "--radius",
+        "8",
+        "--backend",
+        "cpu",
+        "--json",
+    ];
+    let run = |extra: &[&str], output: &str| -> serde_json::Value {
+        let mut args = vec!["compute", input, "-o", output];
+        args.extend(common);
+        args.extend(extra);
+        let o = vicinity(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    run(&[], &out("whole.nrrd"));
+    let limit: u64 = 120 << 20;
+    let input_and_output = (n * n * n * (2 + 4)) as u64;
+    assert!(
+        input_and_output > limit,
+        "the input and output alone must exceed the limit"
+    );
+    let bricked = run(&["--memory-limit", "120MiB"], &out("bricked.nrrd"));
+    eprintln!("{bricked}");
+    assert_eq!(bricked["input_read_by_brick"], true, "{bricked}");
+    assert!(bricked["bricks"].as_u64().unwrap() >= 8, "{bricked}");
+    let peak = bricked["peak_resident_bytes"].as_u64().unwrap();
+    assert!(
+        peak <= limit,
+        "peak {peak} B over the limit {limit} B: {bricked}"
+    );
+    let read = |p: &str| std::fs::read(p).unwrap();
+    assert!(
+        read(&out("whole.nrrd")) == read(&out("bricked.nrrd")),
+        "bricked output differs"
+    );
+    let timed = out("timed.nrrd");
+    let mut args = vec!["compute", input, "-o", &timed, "--memory-limit", "120MiB"];
+    args.extend(common);
+    if let Some(peak) = gnu_time_peak(&args) {
+        assert!(peak <= limit, "GNU time: peak {peak} B over the limit");
+    }
+    // Nothing but the input and the outputs is left in the folder (no temporary files).
+    let mut names: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(
+        names,
+        ["bricked.nrrd", "phantom.nrrd", "timed.nrrd", "whole.nrrd"]
+    );
+}
+
+/// Every input layout read by brick (NIfTI `.nii`, MetaImage `.mha` and `.mhd`, a big-endian
+/// headerless file, a NIfTI 4-D frame) and every output format written by brick, compressed too,
+/// give the whole run's light volume: byte for byte where uncompressed, the same values and
+/// geometry read back where compressed.
+#[test]
+fn every_layout_and_output_format_computes_by_brick_as_whole() {
+    let dir = tempfile::tempdir().unwrap();
+    let volume = vicinity::io::read(Path::new(&data("headsq.nrrd"))).unwrap();
+    let p = |name: &str| dir.path().join(name).display().to_string();
+    for name in ["in.nii", "in.mha", "in.mhd"] {
+        vicinity::io::write(Path::new(&p(name)), &volume, false).unwrap();
+    }
+    std::fs::write(p("in.raw"), volume.samples().to_bytes(true)).unwrap();
+    let common = [
+        "--directions",
+        "42",
+        "--radius",
+        "12",
+        "--backend",
+        "cpu",
+        "-q",
+    ];
+    let compute = |input: &[&str], output: &str, extra: &[&str]| {
+        let mut args = vec!["compute"];
+        args.extend(input);
+        args.extend(["-o", output]);
+        args.extend(common);
+        args.extend(extra);
+        let o = vicinity(&args);
+        assert!(
+            o.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    };
+    let raw_in = [
+        "in.raw".to_string(),
+        "--raw-dims".into(),
+        "64,64,93".into(),
+        "--raw-type".into(),
+        "i16".into(),
+        "--raw-endian".into(),
+        "big".into(),
+    ];
+    let raw_in = [
+        p(&raw_in[0]),
+        raw_in[1].clone(),
+        raw_in[2].clone(),
+        raw_in[3].clone(),
+        raw_in[4].clone(),
+        raw_in[5].clone(),
+        raw_in[6].clone(),
+    ];
+    let raw_in: Vec<&str> = raw_in.iter().map(String::as_str).collect();
+    let inputs: Vec<Vec<String>> = vec![vec![p("in.nii")], vec![p("in.mha")], vec![p("in.mhd")]];
+    let mut cases: Vec<Vec<&str>> = inputs
+        .iter()
+        .map(|v| v.iter().map(String::as_str).collect())
+        .collect();
+    cases.push(raw_in);
+    let brick = ["--brick", "20,30,40"];
+    for (i, input) in cases.iter().enumerate() {
+        for (output, gzip) in [
+            ("o.nrrd", false),
+            ("o.nii", false),
+            ("o.mhd", false),
+            ("o.nrrd", true),
+            ("o.nii.gz", false),
+            ("o.mha", true),
+        ] {
+            let whole = p(&format!("whole{i}-{output}"));
+            let bricked = p(&format!("bricked{i}-{output}"));
+            let z: &[&str] = if gzip { &["--gzip"] } else { &[] };
+            compute(input, &whole, z);
+            compute(input, &bricked, &[brick.as_slice(), z].concat());
+            let what = format!("{input:?} -> {output} gzip {gzip}");
+            let a = vicinity::io::read(Path::new(&whole)).unwrap();
+            let b = vicinity::io::read(Path::new(&bricked)).unwrap();
+            assert_eq!(a.samples(), b.samples(), "{what}");
+            assert_eq!(a.geometry, b.geometry, "{what}");
+            if !gzip && !output.ends_with(".gz") {
+                let bytes = |f: &str| std::fs::read(f).unwrap();
+                if output.ends_with(".mhd") {
+                    // The headers differ only in the data file they name.
+                    let named = |f: &str| {
+                        String::from_utf8(bytes(f))
+                            .unwrap()
+                            .replace("bricked", "whole")
+                    };
+                    assert_eq!(named(&whole), named(&bricked), "{what}");
+                    let raw = |f: &str| bytes(&f.replace(".mhd", ".raw"));
+                    assert!(raw(&whole) == raw(&bricked), "{what}: data files differ");
+                } else {
+                    assert!(bytes(&whole) == bytes(&bricked), "{what}: bytes differ");
+                }
+            }
+        }
+    }
+}
+
+/// Bad input read by brick: a NaN deep in the volume (found only when its brick is read) and a
+/// truncated file (found before the run) give one line naming the file, exit 2, and leave no
+/// output and no temporary file.
+#[test]
+fn bad_input_read_by_brick_is_refused_without_leaving_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let dims = [40usize, 30, 50];
+    let mut values = vec![1f32; dims.iter().product()];
+    values[((45 * 30) + 20) * 40 + 33] = f32::NAN;
+    let nan = dir.path().join("nan.nrrd");
+    let volume = vicinity::Volume::from_samples(dims, vicinity::Samples::F32(values)).unwrap();
+    vicinity::io::write(&nan, &volume, false).unwrap();
+    let short = dir.path().join("short.nii");
+    vicinity::io::write(&short, &volume, false).unwrap();
+    let len = std::fs::metadata(&short).unwrap().len();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&short)
+        .unwrap()
+        .set_len(len - 4)
+        .unwrap();
+    for (input, needle) in [
+        (&nan, "non-finite value NaN at voxel (33, 20, 45)"),
+        (&short, "truncated"),
+    ] {
+        let output = dir.path().join("light.nrrd");
+        let o = vicinity(&[
+            "compute",
+            input.to_str().unwrap(),
+            "-o",
+            output.to_str().unwrap(),
+            "--brick",
+            "16,16,16",
+            "--directions",
+            "12",
+            "--backend",
+            "cpu",
+        ]);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{stderr}");
+        assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+        let name = input.file_name().unwrap().to_str().unwrap();
+        assert!(stderr.contains(name) && stderr.contains(needle), "{stderr}");
+        let left: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(left.len(), 2, "{left:?}");
     }
 }
 

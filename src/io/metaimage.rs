@@ -9,9 +9,12 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use super::output::Payload;
 use super::{Codec, ReadOptions};
 use crate::error::{Error, Result};
-use crate::volume::{checked_voxel_count, Geometry, Samples, ScalarType, Volume};
+use crate::volume::{
+    checked_voxel_count_within, Geometry, Samples, ScalarType, Volume, MAX_VOXELS,
+};
 
 /// ITK's world frame, the one MetaImage geometry is written in.
 pub const SPACE: &str = "left-posterior-superior";
@@ -48,6 +51,12 @@ fn element_type_name(t: ScalarType) -> &'static str {
 
 /// Reads a MetaImage file.
 pub fn read(path: &Path, options: &ReadOptions) -> Result<Volume> {
+    // A header the reader refuses (sizes past the limit, say) is refused before the data is
+    // read.
+    let head = super::read_prefix(path, 2 * MAX_HEADER as u64)?;
+    if let Ok((fields, _)) = parse_header(path, &head) {
+        describe(path, &fields, options, MAX_VOXELS)?;
+    }
     let bytes = super::read_file(path)?;
     read_bytes(path, &bytes, options)
 }
@@ -59,6 +68,92 @@ pub fn read(path: &Path, options: &ReadOptions) -> Result<Volume> {
 pub fn read_bytes(path: &Path, bytes: &[u8], options: &ReadOptions) -> Result<Volume> {
     let bad = |m: String| Error::format(path, m);
     let (fields, data_start) = parse_header(path, bytes)?;
+    let Meta {
+        dims,
+        ty,
+        big_endian,
+        geometry,
+        frame,
+        frames,
+        needed,
+        frame_bytes,
+        compressed,
+        data_file,
+        header_size,
+        compressed_size,
+    } = describe(path, &fields, options, MAX_VOXELS)?;
+    let (data_path, data): (PathBuf, std::borrow::Cow<[u8]>) = match data_file {
+        None => (path.to_path_buf(), bytes[data_start..].into()),
+        Some(p) => {
+            let d = super::read_file(&p)?;
+            (p, d.into())
+        }
+    };
+    // The chosen frame starts `start` bytes into `data` (after HeaderSize, or inflated).
+    let (data, start): (std::borrow::Cow<[u8]>, usize) = if compressed {
+        if let Some(Ok(n)) = compressed_size.as_deref().map(str::parse::<usize>) {
+            if n > data.len() {
+                return Err(Error::format(
+                    &data_path,
+                    format!(
+                        "truncated: CompressedDataSize is {n} bytes, {} are present",
+                        data.len()
+                    ),
+                ));
+            }
+        }
+        let inflated = if frame + 1 == frames {
+            super::inflate_exact(&data_path, &data, needed, Codec::Zlib)?
+        } else {
+            super::inflate_exact_or_more(&data_path, &data, needed, Codec::Zlib)?
+        };
+        (inflated.into(), 0)
+    } else {
+        let skip = skip(path, header_size.as_deref(), data.len() as u64, needed)? as usize;
+        if data.len() < skip.saturating_add(needed) {
+            return Err(super::truncated(
+                &data_path,
+                data.len().saturating_sub(skip),
+                dims,
+                ty,
+                frame,
+                needed,
+            ));
+        }
+        (data, skip)
+    };
+    let frame_data = &data[start + needed - frame_bytes..start + needed];
+    let samples = Samples::from_bytes(ty, frame_data, big_endian)
+        .map_err(|e| Error::format(path, e.to_string()))?;
+    Volume::new(dims, samples, geometry).map_err(|e| bad(e.to_string()))
+}
+
+/// What a header says about the samples and where they lie.
+struct Meta {
+    dims: [usize; 3],
+    ty: ScalarType,
+    big_endian: bool,
+    geometry: Geometry,
+    frame: usize,
+    frames: usize,
+    needed: usize,
+    frame_bytes: usize,
+    compressed: bool,
+    /// The detached data file; None for `LOCAL` (after the header).
+    data_file: Option<PathBuf>,
+    header_size: Option<String>,
+    compressed_size: Option<String>,
+}
+
+/// Checks the header's fields and gathers what they say of the samples, for a grid of at most
+/// `limit` voxels.
+fn describe(
+    path: &Path,
+    fields: &[(String, String)],
+    options: &ReadOptions,
+    limit: usize,
+) -> Result<Meta> {
+    let bad = |m: String| Error::format(path, m);
     let get = |key: &str| {
         fields
             .iter()
@@ -129,7 +224,7 @@ pub fn read_bytes(path: &Path, bytes: &[u8], options: &ReadOptions) -> Result<Vo
     dims[..ndims.min(3)].copy_from_slice(&sizes[..ndims.min(3)]);
     let frames = if ndims == 4 { sizes[3] } else { 1 };
     let frame = super::choose_frame(path, frames, options.frame)?;
-    let count = checked_voxel_count(dims).map_err(|e| bad(e.to_string()))?;
+    let count = checked_voxel_count_within(dims, limit).map_err(|e| bad(e.to_string()))?;
     let (frame_bytes, needed) = super::frame_extent(path, count, ty.size(), frame)?;
 
     let mut geometry = Geometry::default();
@@ -183,59 +278,90 @@ pub fn read_bytes(path: &Path, bytes: &[u8], options: &ReadOptions) -> Result<Vo
 
     let data_file =
         get("ElementDataFile").ok_or_else(|| bad("ElementDataFile is missing".into()))?;
-    let (data_path, data): (PathBuf, std::borrow::Cow<[u8]>) = if data_file == "LOCAL" {
-        (path.to_path_buf(), bytes[data_start..].into())
+    let data_file = if data_file == "LOCAL" {
+        None
     } else if data_file.eq_ignore_ascii_case("LIST") || data_file.contains('%') {
         return Err(bad(format!(
             "ElementDataFile = {data_file}: slice lists and file patterns are not supported"
         )));
     } else {
-        let p = path.parent().unwrap_or(Path::new(".")).join(data_file);
-        let d = super::read_file(&p)?;
-        (p, d.into())
+        Some(path.parent().unwrap_or(Path::new(".")).join(data_file))
     };
-    // The chosen frame starts `start` bytes into `data` (after HeaderSize, or inflated).
-    let (data, start): (std::borrow::Cow<[u8]>, usize) = if compressed {
-        if let Some(Ok(n)) = get("CompressedDataSize").map(str::parse::<usize>) {
-            if n > data.len() {
-                return Err(Error::format(
-                    &data_path,
-                    format!(
-                        "truncated: CompressedDataSize is {n} bytes, {} are present",
-                        data.len()
-                    ),
-                ));
-            }
+    Ok(Meta {
+        dims,
+        ty,
+        big_endian,
+        geometry,
+        frame,
+        frames,
+        needed,
+        frame_bytes,
+        compressed,
+        data_file,
+        header_size: get("HeaderSize").map(str::to_string),
+        compressed_size: get("CompressedDataSize").map(str::to_string),
+    })
+}
+
+/// The bytes before the frames in a data region of `len` bytes: `HeaderSize` (-1: all but the
+/// last `needed`).
+fn skip(path: &Path, header_size: Option<&str>, len: u64, needed: usize) -> Result<u64> {
+    match header_size.map(str::parse::<i64>) {
+        None => Ok(0),
+        Some(Ok(-1)) => Ok(len.saturating_sub(needed as u64)),
+        Some(Ok(n)) if n >= 0 => Ok(n as u64),
+        Some(_) => Err(Error::format(path, "HeaderSize must be -1 or a byte count")),
+    }
+}
+
+/// Where the chosen frame's samples lie, when they are uncompressed and can be read a box at a
+/// time (see [`crate::io::layout`]); None for `CompressedData = True`. Errors are those [`read`]
+/// gives for the header and the data's length.
+pub(crate) fn layout(
+    path: &Path,
+    options: &ReadOptions,
+) -> Result<Option<crate::io::layout::RawLayout>> {
+    // The header ends within MAX_HEADER bytes or is refused; a longer prefix makes sure its
+    // last line is whole.
+    let head = super::read_prefix(path, 2 * MAX_HEADER as u64)?;
+    let (fields, data_start) = parse_header(path, &head)?;
+    if data_start == head.len() && super::file_len(path)? > head.len() as u64 {
+        // The prefix may have cut the last header line: the whole-file reader decides.
+        return Ok(None);
+    }
+    let meta = describe(path, &fields, options, crate::volume::MAX_BRICKED_VOXELS)?;
+    if meta.compressed {
+        return Ok(None);
+    }
+    let (data, region) = match meta.data_file {
+        None => (path.to_path_buf(), data_start as u64),
+        Some(p) => {
+            super::regular(&p)?;
+            (p, 0)
         }
-        let inflated = if frame + 1 == frames {
-            super::inflate_exact(&data_path, &data, needed, Codec::Zlib)?
-        } else {
-            super::inflate_exact_or_more(&data_path, &data, needed, Codec::Zlib)?
-        };
-        (inflated.into(), 0)
-    } else {
-        let skip = match get("HeaderSize").map(str::parse::<i64>) {
-            None => 0,
-            Some(Ok(-1)) => data.len().saturating_sub(needed),
-            Some(Ok(n)) if n >= 0 => n as usize,
-            Some(_) => return Err(bad("HeaderSize must be -1 or a byte count".into())),
-        };
-        if data.len() < skip.saturating_add(needed) {
-            return Err(super::truncated(
-                &data_path,
-                data.len().saturating_sub(skip),
-                dims,
-                ty,
-                frame,
-                needed,
-            ));
-        }
-        (data, skip)
     };
-    let frame_data = &data[start + needed - frame_bytes..start + needed];
-    let samples = Samples::from_bytes(ty, frame_data, big_endian)
-        .map_err(|e| Error::format(path, e.to_string()))?;
-    Volume::new(dims, samples, geometry).map_err(|e| bad(e.to_string()))
+    let len = super::file_len(&data)?.saturating_sub(region);
+    let skip = skip(path, meta.header_size.as_deref(), len, meta.needed)?;
+    if len < skip.saturating_add(meta.needed as u64) {
+        return Err(super::truncated(
+            &data,
+            len.saturating_sub(skip) as usize,
+            meta.dims,
+            meta.ty,
+            meta.frame,
+            meta.needed,
+        ));
+    }
+    Ok(Some(crate::io::layout::RawLayout {
+        path: path.to_path_buf(),
+        data,
+        start: region + skip + (meta.needed - meta.frame_bytes) as u64,
+        dims: meta.dims,
+        stored: meta.ty,
+        big_endian: meta.big_endian,
+        scaling: None,
+        geometry: meta.geometry,
+    }))
 }
 
 /// Splits the header into `key = value` fields up to `ElementDataFile`, returning them and where
@@ -291,8 +417,29 @@ pub fn data_file(path: &Path, compress: bool) -> Option<PathBuf> {
 
 pub fn write(path: &Path, volume: &Volume, compress: bool) -> Result<()> {
     super::check_writable(path, volume.dims(), volume.len(), &volume.geometry)?;
-    let g = super::geometry_in(&volume.geometry, SPACE);
-    let dims = volume.dims();
+    let data = volume.samples().to_bytes(false);
+    write_payload(
+        path,
+        volume.dims(),
+        &volume.geometry,
+        volume.samples().scalar_type(),
+        &Payload::Bytes(&data),
+        compress,
+    )
+}
+
+/// As [`write`], for `dims` samples of type `ty` (little-endian) in `payload` (the caller has
+/// checked its length). Compressed data from a file is compressed into an unnamed temporary
+/// file first, for `CompressedDataSize`.
+pub(crate) fn write_payload(
+    path: &Path,
+    dims: [usize; 3],
+    geometry: &Geometry,
+    ty: ScalarType,
+    payload: &Payload,
+    compress: bool,
+) -> Result<()> {
+    let g = super::geometry_in(geometry, SPACE);
     let list = |v: &[f64]| {
         v.iter()
             .map(|x| format!("{x}"))
@@ -300,12 +447,34 @@ pub fn write(path: &Path, volume: &Volume, compress: bool) -> Result<()> {
             .join(" ")
     };
     let matrix: Vec<f64> = g.axes.iter().flatten().copied().collect();
-    let mut data = volume.samples().to_bytes(false);
-    if compress {
-        let mut enc = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::new(6));
-        enc.write_all(&data).map_err(|e| Error::io(path, e))?;
-        data = enc.finish().map_err(|e| Error::io(path, e))?;
-    }
+    let zlib = |out: &mut dyn Write| -> std::io::Result<()> {
+        let mut enc = flate2::write::ZlibEncoder::new(out, flate2::Compression::new(6));
+        payload.copy_to(&mut enc)?;
+        enc.finish().map(drop)
+    };
+    let (compressed_bytes, compressed_file);
+    let data = match (compress, payload) {
+        (false, _) => Payload::Bytes(&[]),
+        (true, Payload::Bytes(_)) => {
+            let mut v = Vec::new();
+            zlib(&mut v).map_err(|e| Error::io(path, e))?;
+            compressed_bytes = v;
+            Payload::Bytes(&compressed_bytes)
+        }
+        (true, Payload::File(..)) => {
+            let (dir, _) = super::output::split(path)?;
+            let mut file = tempfile::tempfile_in(dir).map_err(|e| Error::io(path, e))?;
+            {
+                let mut out = std::io::BufWriter::new(&mut file);
+                zlib(&mut out).map_err(|e| Error::io(path, e))?;
+                out.flush().map_err(|e| Error::io(path, e))?;
+            }
+            let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
+            compressed_file = file;
+            Payload::File(&compressed_file, len)
+        }
+    };
+    let data = if compress { &data } else { payload };
     let data_path = data_file(path, compress);
     let data_name = data_path.as_ref().map(|p| {
         p.file_name()
@@ -327,19 +496,16 @@ pub fn write(path: &Path, volume: &Volume, compress: bool) -> Result<()> {
     header += "CenterOfRotation = 0 0 0\n";
     header += &format!("ElementSpacing = {}\n", list(&g.spacing));
     header += &format!("DimSize = {} {} {}\n", dims[0], dims[1], dims[2]);
-    header += &format!(
-        "ElementType = {}\n",
-        element_type_name(volume.samples().scalar_type())
-    );
+    header += &format!("ElementType = {}\n", element_type_name(ty));
     header += &format!(
         "ElementDataFile = {}\n",
         data_name.as_deref().unwrap_or("LOCAL")
     );
     match data_path {
-        Some(data_path) => super::write_pair(path, header.as_bytes(), &data_path, &data),
+        Some(data_path) => super::output::publish_pair(path, header.as_bytes(), &data_path, data),
         None => super::write_atomic(path, |out| {
             out.write_all(header.as_bytes())?;
-            out.write_all(&data)
+            data.copy_to(out)
         }),
     }
 }

@@ -2,8 +2,10 @@
 //! MetaImage). Every reader checks declared sizes against the
 //! data actually present before allocating, and names the file in every error.
 
+pub mod bricked;
 #[cfg(feature = "dicom")]
 pub mod dicom;
+pub mod layout;
 pub mod metaimage;
 pub mod nifti;
 pub mod nrrd;
@@ -213,7 +215,18 @@ pub(crate) fn check_writable(
     samples: usize,
     geometry: &Geometry,
 ) -> Result<()> {
-    let count = crate::volume::checked_voxel_count(dims)
+    check_writable_within(path, dims, samples, geometry, crate::volume::MAX_VOXELS)
+}
+
+/// As [`check_writable`] for a grid of up to `limit` voxels (a bricked run's output).
+pub(crate) fn check_writable_within(
+    path: &Path,
+    dims: [usize; 3],
+    samples: usize,
+    geometry: &Geometry,
+    limit: usize,
+) -> Result<()> {
+    let count = crate::volume::checked_voxel_count_within(dims, limit)
         .map_err(|e| Error::format(path, format!("not written: {e}")))?;
     if samples != count {
         return Err(Error::format(
@@ -319,6 +332,32 @@ pub fn write(path: &Path, volume: &Volume, gzip: bool) -> Result<()> {
         Format::Nrrd => nrrd::write_volume(path, volume, gz, false),
         Format::Nifti => nifti::write(path, volume, gz),
         Format::MetaImage => metaimage::write(path, volume, gz),
+        Format::Dicom => unreachable!("for_output never names DICOM"),
+    }
+}
+
+/// As [`write`], for a grid of `dims` whose samples of type `ty` (little-endian) are `payload`.
+pub(crate) fn write_payload(
+    path: &Path,
+    dims: [usize; 3],
+    geometry: &Geometry,
+    ty: crate::volume::ScalarType,
+    payload: &output::Payload,
+    gzip: bool,
+) -> Result<()> {
+    let count = payload.len() / ty.size() as u64;
+    check_writable_within(
+        path,
+        dims,
+        count as usize,
+        geometry,
+        crate::volume::MAX_BRICKED_VOXELS,
+    )?;
+    let (format, gz) = Format::for_output_gzip(path, gzip)?;
+    match format {
+        Format::Nrrd => nrrd::write_payload(path, dims, geometry, ty, payload, gz, false),
+        Format::Nifti => nifti::write_payload(path, dims, geometry, ty, payload, gz),
+        Format::MetaImage => metaimage::write_payload(path, dims, geometry, ty, payload, gz),
         Format::Dicom => unreachable!("for_output never names DICOM"),
     }
 }

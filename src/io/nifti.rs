@@ -7,7 +7,9 @@ use std::path::{Path, PathBuf};
 
 use super::{Codec, ReadOptions};
 use crate::error::{Error, Result};
-use crate::volume::{checked_voxel_count, Geometry, Samples, ScalarType, Volume};
+use crate::volume::{
+    checked_voxel_count_within, Geometry, Samples, ScalarType, Volume, MAX_VOXELS,
+};
 
 /// The header fields this reader uses, from either version.
 struct Header {
@@ -57,7 +59,7 @@ struct Plan {
 }
 
 /// Reads the header in `head` and locates the chosen frame's data.
-fn plan(path: &Path, head: &[u8], options: &ReadOptions) -> Result<Plan> {
+fn plan(path: &Path, head: &[u8], options: &ReadOptions, limit: usize) -> Result<Plan> {
     let bad = |m: String| Error::format(path, m);
     let h = parse_header(path, head)?;
     let (ty, size) = scalar_type(h.datatype).ok_or_else(|| {
@@ -88,7 +90,7 @@ fn plan(path: &Path, head: &[u8], options: &ReadOptions) -> Result<Plan> {
         }
     }
     let frame = super::choose_frame(path, frames, options.frame)?;
-    let count = checked_voxel_count(dims).map_err(|e| bad(e.to_string()))?;
+    let count = checked_voxel_count_within(dims, limit).map_err(|e| bad(e.to_string()))?;
     let (frame_bytes, needed) = super::frame_extent(path, count, size, frame)?;
     let (data_path, offset): (PathBuf, usize) = if h.single_file {
         if !(h.vox_offset >= 0.0 && h.vox_offset.fract() == 0.0) {
@@ -127,12 +129,50 @@ pub fn read(path: &Path, options: &ReadOptions) -> Result<Volume> {
     if head.starts_with(&[0x1f, 0x8b]) {
         return read_bytes(path, super::read_file(path)?, options);
     }
-    let raw = match plan(path, &head, options) {
+    let raw = match plan(path, &head, options, MAX_VOXELS) {
         Ok(p) if p.h.single_file => super::read_prefix(path, p.end as u64)?,
         Ok(_) => head,
         Err(e) => return Err(e),
     };
     read_bytes(path, raw, options)
+}
+
+/// Where the chosen frame's samples lie, when they are uncompressed and can be read a box at a
+/// time (see [`crate::io::layout`]); None for `.nii.gz` or a gzip-compressed `.img`. Errors are
+/// those [`read`] gives for the header and the data's length.
+pub(crate) fn layout(
+    path: &Path,
+    options: &ReadOptions,
+) -> Result<Option<crate::io::layout::RawLayout>> {
+    let head = super::read_prefix(path, 540)?;
+    if head.starts_with(&[0x1f, 0x8b]) {
+        return Ok(None);
+    }
+    let p = plan(path, &head, options, crate::volume::MAX_BRICKED_VOXELS)?;
+    if !p.h.single_file && super::read_prefix(&p.data_path, 2)?.starts_with(&[0x1f, 0x8b]) {
+        return Ok(None);
+    }
+    let len = super::file_len(&p.data_path)?;
+    if len < p.end as u64 {
+        return Err(super::truncated(
+            &p.data_path,
+            (len as usize).saturating_sub(p.offset),
+            p.dims,
+            p.ty,
+            p.frame,
+            p.needed,
+        ));
+    }
+    Ok(Some(crate::io::layout::RawLayout {
+        path: path.to_path_buf(),
+        geometry: geometry(path, &p.h)?,
+        scaling: scaling(&p.h),
+        big_endian: p.h.big_endian,
+        data: p.data_path,
+        start: p.start as u64,
+        dims: p.dims,
+        stored: p.ty,
+    }))
 }
 
 /// Reads a NIfTI file held in memory; `path` names it in errors and locates a `.img` beside a
@@ -159,7 +199,7 @@ pub fn read_bytes(path: &Path, raw: Vec<u8>, options: &ReadOptions) -> Result<Vo
         offset,
         start,
         end,
-    } = plan(path, head, options)?;
+    } = plan(path, head, options, MAX_VOXELS)?;
     // Only the chosen frame is kept: the bytes before it (the offset, earlier frames) are
     // inflated and dropped as they come.
     let gz_frame = |p: &Path, compressed: &[u8]| {
@@ -523,14 +563,33 @@ pub const SPACE: &str = "right-anterior-superior";
 /// spacing, origin and axes round to 24 bits.
 pub fn write(path: &Path, volume: &Volume, gzip: bool) -> Result<()> {
     super::check_writable(path, volume.dims(), volume.len(), &volume.geometry)?;
-    let g = super::geometry_in(&volume.geometry, SPACE);
-    let [qform_code, sform_code] = match volume.geometry.nifti_codes {
-        Some([0, 0]) if without_transform(&volume.geometry) => [0, 0],
+    let data = volume.samples().to_bytes(false);
+    write_payload(
+        path,
+        volume.dims(),
+        &volume.geometry,
+        volume.samples().scalar_type(),
+        &super::output::Payload::Bytes(&data),
+        gzip,
+    )
+}
+
+/// As [`write`], for `dims` samples of type `ty` (little-endian) in `payload` (the caller has
+/// checked its length).
+pub(crate) fn write_payload(
+    path: &Path,
+    dims: [usize; 3],
+    geometry: &Geometry,
+    ty: ScalarType,
+    payload: &super::output::Payload,
+    gzip: bool,
+) -> Result<()> {
+    let g = super::geometry_in(geometry, SPACE);
+    let [qform_code, sform_code] = match geometry.nifti_codes {
+        Some([0, 0]) if without_transform(geometry) => [0, 0],
         Some([q, s]) if q > 0 || s > 0 => [q, s],
         _ => [1, 1],
     };
-    let dims = volume.dims();
-    let ty = volume.samples().scalar_type();
     let mut h = vec![0u8; 352];
     let mut put = |at: usize, bytes: &[u8]| h[at..at + bytes.len()].copy_from_slice(bytes);
     put(0, &348i32.to_le_bytes());
@@ -597,16 +656,15 @@ pub fn write(path: &Path, volume: &Volume, gzip: bool) -> Result<()> {
         }
     }
     put(344, b"n+1\0");
-    let data = volume.samples().to_bytes(false);
     super::write_atomic(path, |out| {
         if gzip {
             let mut enc = flate2::write::GzEncoder::new(out, flate2::Compression::new(6));
             enc.write_all(&h)?;
-            enc.write_all(&data)?;
+            payload.copy_to(&mut enc)?;
             enc.finish()?;
         } else {
             out.write_all(&h)?;
-            out.write_all(&data)?;
+            payload.copy_to(out)?;
         }
         Ok(())
     })

@@ -79,7 +79,7 @@ impl Drop for Staged {
 }
 
 /// The folder and file name of an output path.
-fn split(path: &Path) -> Result<(&Path, String)> {
+pub(crate) fn split(path: &Path) -> Result<(&Path, String)> {
     let dir = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -147,7 +147,54 @@ pub fn write_pair(
     data: &Path,
     data_bytes: &[u8],
 ) -> Result<()> {
-    let new_data = staged(data, |w| w.write_all(data_bytes))?;
+    publish_pair(header, header_bytes, data, &Payload::Bytes(data_bytes))
+}
+
+/// The sample bytes a writer puts after its header: in memory, or the first `len` bytes of a
+/// file (a bricked run's output, [`super::bricked::BrickedOutput`]).
+pub(crate) enum Payload<'a> {
+    Bytes(&'a [u8]),
+    File(&'a std::fs::File, u64),
+}
+
+impl Payload<'_> {
+    pub(crate) fn len(&self) -> u64 {
+        match self {
+            Payload::Bytes(b) => b.len() as u64,
+            Payload::File(_, len) => *len,
+        }
+    }
+
+    /// Writes the bytes to `out`, reading a file's from its start.
+    pub(crate) fn copy_to(&self, out: &mut dyn Write) -> std::io::Result<()> {
+        match self {
+            Payload::Bytes(b) => out.write_all(b),
+            Payload::File(file, len) => {
+                use std::io::{Read, Seek};
+                let mut file: &std::fs::File = file;
+                file.seek(std::io::SeekFrom::Start(0))?;
+                let copied = std::io::copy(&mut file.take(*len), out)?;
+                if copied == *len {
+                    Ok(())
+                } else {
+                    Err(std::io::Error::new(
+                        std::io::ErrorKind::UnexpectedEof,
+                        format!("staged data ended after {copied} of {len} bytes"),
+                    ))
+                }
+            }
+        }
+    }
+}
+
+/// As [`write_pair`], the data file's bytes from `data_bytes`.
+pub(crate) fn publish_pair(
+    header: &Path,
+    header_bytes: &[u8],
+    data: &Path,
+    data_bytes: &Payload,
+) -> Result<()> {
+    let new_data = staged(data, |w| data_bytes.copy_to(w))?;
     let new_header = staged(header, |w| w.write_all(header_bytes))?;
     let (dir, _) = split(header)?;
     let folder = std::fs::File::open(dir).map_err(|e| Error::io(dir, e))?;

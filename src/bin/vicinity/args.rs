@@ -316,22 +316,44 @@ pub fn read_input_with_sources(
         let name = "built-in headsq (VTK CT head, 64×64×93)".into();
         return Ok((volume, name, Vec::new()));
     };
-    let (volume, sources) = match (raw.raw_dims, raw.raw_type) {
-        (None, None) => vicinity::io::read_with_sources(path, &select.options())?,
-        (Some(dims), Some(scalar_type)) => {
-            let spec = RawSpec {
-                dims,
-                scalar_type,
-                spacing: raw.raw_spacing.unwrap_or([1.0; 3]),
-                big_endian: matches!(raw.raw_endian, EndianArg::Big),
-            };
-            vicinity::io::read_raw_with_sources(path, &spec)?
-        }
-        _ => {
-            return Err(usage(
-                "headerless input needs both --raw-dims and --raw-type",
-            ))
-        }
+    let (volume, sources) = match raw.spec()? {
+        None => vicinity::io::read_with_sources(path, &select.options())?,
+        Some(spec) => vicinity::io::read_raw_with_sources(path, &spec)?,
     };
     Ok((volume, path.display().to_string(), sources))
+}
+
+/// Where INPUT's samples lie when they can be read a brick at a time (see
+/// [`vicinity::io::layout`]); None for the built-in volume and for inputs read whole
+/// (compressed data, DICOM series).
+pub fn open_layout(
+    input: &Option<PathBuf>,
+    select: &SelectArgs,
+    raw: &RawArgs,
+) -> Result<Option<vicinity::io::layout::RawLayout>, Failure> {
+    let Some(path) = input else {
+        return Ok(None);
+    };
+    Ok(match raw.spec()? {
+        None => vicinity::io::layout::open(path, &select.options())?,
+        Some(spec) => Some(vicinity::io::raw::layout(path, &spec)?),
+    })
+}
+
+impl RawArgs {
+    /// The layout of a headerless input, when one is described.
+    fn spec(&self) -> Result<Option<RawSpec>, Failure> {
+        match (self.raw_dims, self.raw_type) {
+            (None, None) => Ok(None),
+            (Some(dims), Some(scalar_type)) => Ok(Some(RawSpec {
+                dims,
+                scalar_type,
+                spacing: self.raw_spacing.unwrap_or([1.0; 3]),
+                big_endian: matches!(self.raw_endian, EndianArg::Big),
+            })),
+            _ => Err(usage(
+                "headerless input needs both --raw-dims and --raw-type",
+            )),
+        }
+    }
 }

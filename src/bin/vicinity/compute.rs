@@ -7,8 +7,8 @@ use clap::Args;
 use serde_json::json;
 
 use crate::args::{
-    check_output_before_run, parse_triple_usize, read_input_with_sources, EngineArgs, Failure,
-    NeededArgs, RawArgs, SelectArgs,
+    check_output_before_run, open_layout, parse_triple_usize, read_input_with_sources, EngineArgs,
+    Failure, NeededArgs, RawArgs, SelectArgs,
 };
 
 #[derive(Args)]
@@ -144,31 +144,39 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
         .expect("clap requires -o without --sums");
     // Refuse an unknown output name before spending the run.
     vicinity::io::Format::for_output_gzip(&output, args.gzip)?;
+    let params = args.engine.params(args.needed.needed()?);
+    let with_origin = origin(&args.input);
+    // A bricked run of a file whose samples lie uncompressed reads it a brick at a time.
+    if args.brick.is_some() || args.memory_limit.is_some() {
+        if let Some(layout) = open_layout(&args.input, &args.select, &args.raw)? {
+            let size = brick_size(&args, &layout, &params).map_err(with_origin)?;
+            if size != layout.dims {
+                let input = Input {
+                    name: layout.path.display().to_string(),
+                    sources: layout.sources(),
+                    read_by_brick: true,
+                };
+                return compute_bricked(&args, &output, &layout, &input, &params, size);
+            }
+        }
+    }
     let (volume, input_name, sources) =
         read_input_with_sources(&args.input, &args.select, &args.raw)?;
     // No output file may be one of the files just read (the header, a data file, a slice).
     check_output_before_run(&output, args.gzip, &volume, &sources)?;
-    let params = args.engine.params(args.needed.needed()?);
-    let with_origin = origin(&args.input);
-    let brick = match (args.brick, args.memory_limit) {
-        (Some(size), _) => Some(size),
-        (None, Some(limit)) => {
-            let backend = args.engine.backend;
-            let size = vicinity::brick::brick_size_within(&volume, &params, backend, limit)
-                .map_err(with_origin)?;
-            (size != volume.dims()).then_some(size)
-        }
-        (None, None) => None,
-    };
+    let brick = brick_size(&args, &volume, &params).map_err(with_origin)?;
+    if brick != volume.dims() || args.brick.is_some() {
+        volume.check_finite().map_err(with_origin)?;
+        let input = Input {
+            name: input_name,
+            sources,
+            read_by_brick: false,
+        };
+        return compute_bricked(&args, &output, &volume, &input, &params, brick);
+    }
     // Bad input is refused before a device is opened (drivers may print on opening).
-    match brick {
-        None => vicinity::Engine::check(&volume, &params).map_err(with_origin)?,
-        Some(_) => vicinity::Engine::check_inputs(&volume, &params).map_err(with_origin)?,
-    }
+    vicinity::Engine::check(&volume, &params).map_err(with_origin)?;
     let engine = args.engine.engine()?;
-    if let Some(size) = brick {
-        return compute_bricked(&args, &output, &volume, &input_name, &params, engine, size);
-    }
     let run = with_progress(args.quiet, |progress| {
         engine.run(&volume, &params, Default::default(), progress)
     });
@@ -238,64 +246,114 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-/// `compute` brick by brick (see [`vicinity::brick`]).
+/// The brick size `--brick` gives, or the largest within `--memory-limit` (the whole grid when
+/// the whole run fits, or neither is given).
+fn brick_size(
+    args: &ComputeArgs,
+    source: &dyn vicinity::brick::BrickSource,
+    params: &vicinity::Params,
+) -> vicinity::Result<[usize; 3]> {
+    match (args.brick, args.memory_limit) {
+        (Some(size), _) => Ok(size),
+        (None, Some(limit)) => {
+            vicinity::brick::brick_size_within(source, params, args.engine.backend, limit)
+        }
+        (None, None) => Ok(source.dims()),
+    }
+}
+
+/// The input of a bricked run, as the report names it.
+struct Input {
+    name: String,
+    /// Every file read: what no output may overwrite.
+    sources: Vec<PathBuf>,
+    /// Whether bricks are read from the file (else from the volume in memory).
+    read_by_brick: bool,
+}
+
+/// `compute` brick by brick (see [`vicinity::brick`]), from a volume in memory or from a file
+/// read a brick at a time, the output written a brick at a time.
 fn compute_bricked(
     args: &ComputeArgs,
     output: &std::path::Path,
-    volume: &vicinity::Volume,
-    input_name: &str,
+    source: &dyn vicinity::brick::BrickSource,
+    input: &Input,
     params: &vicinity::Params,
-    engine: &vicinity::Engine,
     size: [usize; 3],
 ) -> Result<(), Failure> {
     use vicinity::brick;
     let with_origin = origin(&args.input);
-    let halo = brick::halo(params, volume.spacing()).map_err(with_origin)?;
-    let bricks = brick::Brick::plan(volume.dims(), size, halo).map_err(with_origin)?;
-    let estimate = brick::bricked_memory(volume, params, engine.backend(), size)?;
+    let dims = source.dims();
+    let spacing = source.geometry().spacing;
+    // Bad input is refused before a device is opened (the samples are checked brick by brick).
+    vicinity::Engine::check_params(params, spacing).map_err(with_origin)?;
+    let halo = brick::halo(params, spacing).map_err(with_origin)?;
+    let bricks = brick::Brick::plan(dims, size, halo)
+        .map_err(with_origin)?
+        .len();
+    let backend = args.engine.backend;
+    let estimate = brick::bricked_memory(source, params, backend, size)?;
+    vicinity::io::check_not_input(
+        &vicinity::io::output_files(output, args.gzip),
+        &input.sources,
+    )?;
+    let mut out =
+        vicinity::io::bricked::BrickedOutput::create(output, dims, source.geometry(), args.gzip)?;
+    let engine = args.engine.engine()?;
     let start = std::time::Instant::now();
     let options = vicinity::RunOptions::default();
-    let light = with_progress(args.quiet, |progress| {
-        brick::compute_bricked(engine, volume, params, options, size, progress)
+    with_progress(args.quiet, |progress| {
+        brick::compute_bricks(
+            engine,
+            source,
+            params,
+            options,
+            size,
+            progress,
+            &mut |core, b| out.write_box(core, b),
+        )
     })
     .map_err(with_origin)?;
+    out.finish()?;
     let seconds = start.elapsed().as_secs_f64();
     if !args.quiet && !args.json {
         for w in engine.warnings() {
             note!("vicinity: warning: {w}");
         }
     }
-    vicinity::io::write(output, &light.into_volume()?, args.gzip)?;
     let peak = peak_resident();
+    let voxels = dims.iter().map(|&n| n as u64).product::<u64>();
+    let (input_name, streamed) = (&input.name, input.read_by_brick);
     if args.json {
         let report = json!({
             "input": input_name,
             "output": output.display().to_string(),
             "backend": engine.backend().name(),
             "adapter": engine.adapter(),
-            "dims": volume.dims(),
-            "spacing": volume.spacing(),
+            "dims": dims,
+            "spacing": spacing,
             "directions": params.directions,
-            "radius": params.resolve(volume.spacing())?.radius,
+            "radius": params.resolve(spacing)?.radius,
             "occlusion": params.occlusion.name(),
             "step_heuristic": params.step_heuristic.is_some(),
             "threads": rayon::current_num_threads(),
             "seconds": seconds,
             "warnings": engine.warnings(),
-            "voxels": volume.len(),
-            "bricks": bricks.len(),
+            "voxels": voxels,
+            "bricks": bricks,
             "brick_size": size,
             "halo": halo,
+            "input_read_by_brick": streamed,
             "memory_estimate_bytes": estimate,
             "memory_limit_bytes": args.memory_limit,
             "peak_resident_bytes": peak,
         });
         out!("{report}");
     } else if !args.quiet {
-        let [x, y, z] = volume.dims();
+        let [x, y, z] = dims;
         note!(
-            "{input_name}: {x}×{y}×{z} voxels in {} bricks of at most {size:?} (halo {halo:?}), {} directions, {} backend: {seconds:.3} s, peak memory {} -> {}",
-            bricks.len(),
+            "{input_name}: {x}×{y}×{z} voxels in {bricks} bricks of at most {size:?} (halo {halo:?}{}), {} directions, {} backend: {seconds:.3} s, peak memory {} -> {}",
+            if streamed { ", each read from the file" } else { "" },
             params.directions,
             engine.backend(),
             peak.map_or("unknown".into(), brick::human),

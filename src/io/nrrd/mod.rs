@@ -6,13 +6,16 @@
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
-use crate::volume::{checked_voxel_count, Geometry, Samples, ScalarType, Volume};
+use crate::volume::{
+    checked_voxel_count_within, Geometry, Samples, ScalarType, Volume, MAX_VOXELS,
+};
 
 mod data;
 mod decode;
 mod write;
 use data::{refuse_long_raw, skip_bytes_then_inflate, skip_lines, take_raw};
 use decode::{decode, parse_ascii};
+pub(crate) use write::write_payload;
 pub use write::{write, write_volume};
 
 /// Largest header accepted: real headers are a few hundred bytes.
@@ -100,8 +103,11 @@ struct Header {
 /// 10.5 GB before its error).
 pub fn read(path: &Path) -> Result<Volume> {
     let head = crate::io::read_prefix(path, MAX_HEADER as u64 + 1)?;
-    if let Ok((header, Some(start))) = parse_header(path, &head) {
-        if header.data_file.is_none() {
+    if let Ok((header, start)) = parse_header(path, &head) {
+        // A header the reader refuses (sizes past the limit, say) is refused before its data
+        // is read.
+        describe(path, &header, MAX_VOXELS)?;
+        if let (None, Some(start)) = (&header.data_file, start) {
             refuse_long_raw(path, &header, crate::io::file_len(path)?, start as u64)?;
         }
     }
@@ -113,56 +119,15 @@ pub fn read(path: &Path) -> Result<Volume> {
 pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<Volume> {
     let (header, data_start) = parse_header(path, bytes)?;
     let bad = |m: String| Error::format(path, m);
-
-    let ty = header
-        .ty
-        .ok_or_else(|| bad("missing field \"type\"".into()))?;
-    let dimension = header
-        .dimension
-        .ok_or_else(|| bad("missing field \"dimension\"".into()))?;
-    let sizes = header
-        .sizes
-        .clone()
-        .ok_or_else(|| bad("missing field \"sizes\"".into()))?;
-    if sizes.len() != dimension {
-        return Err(bad(format!(
-            "\"sizes\" lists {} values for dimension {dimension}",
-            sizes.len()
-        )));
-    }
-    let encoding = header
-        .encoding
-        .ok_or_else(|| bad("missing field \"encoding\"".into()))?;
-    // Axes of size 1 beyond the third carry nothing; more than three real axes is not a volume.
-    let axes: Vec<usize> = if dimension <= 3 {
-        (0..dimension).collect()
-    } else {
-        let keep: Vec<usize> = (0..dimension).filter(|&a| sizes[a] != 1).collect();
-        if keep.len() > 3 {
-            return Err(bad(format!(
-                "dimension {dimension} with sizes {sizes:?} is not a 3-D scalar volume"
-            )));
-        }
-        keep
-    };
-    let mut dims = [1usize; 3];
-    for (d, &a) in axes.iter().enumerate() {
-        dims[d] = sizes[a];
-    }
-    let count = checked_voxel_count(dims).map_err(|e| bad(e.to_string()))?;
-    let needed = count
-        .checked_mul(ty.size())
-        .ok_or_else(|| bad("declared data size overflows".into()))?;
-    let big_endian = match (header.big_endian, ty.size(), encoding) {
-        (Some(b), _, _) => b,
-        (None, 1, _) | (None, _, Encoding::Ascii) => false,
-        (None, _, _) => {
-            return Err(bad(
-                "missing field \"endian\", required for multi-byte types".into(),
-            ))
-        }
-    };
-    let geometry = geometry(path, &header, &axes)?;
+    let Described {
+        ty,
+        dims,
+        count,
+        needed,
+        big_endian,
+        encoding,
+        geometry,
+    } = describe(path, &header, MAX_VOXELS)?;
 
     // The data: after the header, or in the detached file.
     let (data_path, data_bytes): (PathBuf, Vec<u8>) = match &header.data_file {
@@ -214,6 +179,154 @@ pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<Volume> {
         decode(ty, payload, big_endian, &data_path)?,
         geometry,
     )
+}
+
+/// What a header says about the samples, whatever their encoding.
+struct Described {
+    ty: NrrdType,
+    dims: [usize; 3],
+    count: usize,
+    needed: usize,
+    big_endian: bool,
+    encoding: Encoding,
+    geometry: Geometry,
+}
+
+/// Checks the header's fields and gathers what they say of the samples, for a grid of at most
+/// `limit` voxels.
+fn describe(path: &Path, header: &Header, limit: usize) -> Result<Described> {
+    let bad = |m: String| Error::format(path, m);
+
+    let ty = header
+        .ty
+        .ok_or_else(|| bad("missing field \"type\"".into()))?;
+    let dimension = header
+        .dimension
+        .ok_or_else(|| bad("missing field \"dimension\"".into()))?;
+    let sizes = header
+        .sizes
+        .clone()
+        .ok_or_else(|| bad("missing field \"sizes\"".into()))?;
+    if sizes.len() != dimension {
+        return Err(bad(format!(
+            "\"sizes\" lists {} values for dimension {dimension}",
+            sizes.len()
+        )));
+    }
+    let encoding = header
+        .encoding
+        .ok_or_else(|| bad("missing field \"encoding\"".into()))?;
+    // Axes of size 1 beyond the third carry nothing; more than three real axes is not a volume.
+    let axes: Vec<usize> = if dimension <= 3 {
+        (0..dimension).collect()
+    } else {
+        let keep: Vec<usize> = (0..dimension).filter(|&a| sizes[a] != 1).collect();
+        if keep.len() > 3 {
+            return Err(bad(format!(
+                "dimension {dimension} with sizes {sizes:?} is not a 3-D scalar volume"
+            )));
+        }
+        keep
+    };
+    let mut dims = [1usize; 3];
+    for (d, &a) in axes.iter().enumerate() {
+        dims[d] = sizes[a];
+    }
+    let count = checked_voxel_count_within(dims, limit).map_err(|e| bad(e.to_string()))?;
+    let needed = count
+        .checked_mul(ty.size())
+        .ok_or_else(|| bad("declared data size overflows".into()))?;
+    let big_endian = match (header.big_endian, ty.size(), encoding) {
+        (Some(b), _, _) => b,
+        (None, 1, _) | (None, _, Encoding::Ascii) => false,
+        (None, _, _) => {
+            return Err(bad(
+                "missing field \"endian\", required for multi-byte types".into(),
+            ))
+        }
+    };
+    let geometry = geometry(path, header, &axes)?;
+    Ok(Described {
+        ty,
+        dims,
+        count,
+        needed,
+        big_endian,
+        encoding,
+        geometry,
+    })
+}
+
+/// Where the samples lie, when they are raw and can be read a box at a time (see
+/// [`crate::io::layout`]); None for gzip or ASCII encoding, a line skip or 64-bit integers
+/// (narrowed on reading). Errors are those [`read`] gives for the header and the data's length.
+pub(crate) fn layout(path: &Path) -> Result<Option<crate::io::layout::RawLayout>> {
+    let head = crate::io::read_prefix(path, MAX_HEADER as u64 + 1)?;
+    let (header, data_start) = parse_header(path, &head)?;
+    let d = describe(path, &header, crate::volume::MAX_BRICKED_VOXELS)?;
+    let NrrdType::Scalar(stored) = d.ty else {
+        return Ok(None);
+    };
+    if d.encoding != Encoding::Raw || header.line_skip != 0 {
+        return Ok(None);
+    }
+    let (data, region) = match &header.data_file {
+        None => {
+            let start = data_start.ok_or_else(|| {
+                Error::format(
+                    path,
+                    "header ends without a blank line and names no \"data file\"",
+                )
+            })?;
+            (path.to_path_buf(), start as u64)
+        }
+        Some(name) => {
+            let p = path.parent().unwrap_or(Path::new(".")).join(name);
+            crate::io::regular(&p).map_err(|e| Error::format(path, format!("data file {e}")))?;
+            (p, 0)
+        }
+    };
+    let len = crate::io::file_len(&data)?;
+    let have = len.saturating_sub(region);
+    let needed = d.needed as u64;
+    // As `take_raw`: a byte skip of -1 takes the last `needed` bytes; else exactly `needed`
+    // bytes must follow the skip.
+    let skip = match header.byte_skip {
+        -1 if have < needed => return Err(data::short(&data, have as usize, d.needed)),
+        -1 => have - needed,
+        skip if skip as u64 > have => {
+            return Err(Error::format(
+                &data,
+                format!("\"byte skip: {skip}\" passes the end of the data"),
+            ))
+        }
+        skip => skip as u64,
+    };
+    match (have - skip).cmp(&needed) {
+        std::cmp::Ordering::Equal => {}
+        std::cmp::Ordering::Less => {
+            return Err(data::short(&data, (have - skip) as usize, d.needed))
+        }
+        std::cmp::Ordering::Greater => {
+            return Err(Error::format(
+                &data,
+                format!(
+                    "holds {} bytes of data, more than the {needed} that sizes and type declare",
+                    have - skip
+                ),
+            ))
+        }
+    }
+    Ok(Some(crate::io::layout::RawLayout {
+        path: path.to_path_buf(),
+        data,
+        start: region + skip,
+        dims: d.dims,
+        stored,
+        big_endian: d.big_endian,
+        scaling: None,
+        geometry: d.geometry,
+    }))
 }
 
 fn finish(path: &Path, dims: [usize; 3], samples: Samples, geometry: Geometry) -> Result<Volume> {

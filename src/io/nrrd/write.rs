@@ -1,9 +1,9 @@
 //! The NRRD writer: NRRD0005 with the input's geometry, attached or gzip-compressed.
 
-use std::io::Write;
 use std::path::Path;
 
 use crate::error::Result;
+use crate::io::output::Payload;
 use crate::volume::{Geometry, LightVolume, Samples, ScalarType, Volume};
 
 fn nrrd_type_name(t: ScalarType) -> &'static str {
@@ -52,11 +52,31 @@ fn write_samples(
     big_endian: bool,
 ) -> Result<()> {
     crate::io::check_writable(path, dims, samples.len(), g)?;
+    let data = samples.to_bytes(big_endian);
+    write_payload(
+        path,
+        dims,
+        g,
+        samples.scalar_type(),
+        &Payload::Bytes(&data),
+        gzip,
+        big_endian,
+    )
+}
+
+/// Writes a NRRD0005 file of `dims` samples of type `ty` in the byte order `big_endian` names,
+/// from `payload` (the caller has checked its length).
+pub(crate) fn write_payload(
+    path: &Path,
+    dims: [usize; 3],
+    g: &Geometry,
+    ty: ScalarType,
+    payload: &Payload,
+    gzip: bool,
+    big_endian: bool,
+) -> Result<()> {
     let mut header = String::from("NRRD0005\n# Complete NRRD file format specification at:\n# http://teem.sourceforge.net/nrrd/format.html\n");
-    header += &format!(
-        "type: {}\ndimension: 3\n",
-        nrrd_type_name(samples.scalar_type())
-    );
+    header += &format!("type: {}\ndimension: 3\n", nrrd_type_name(ty));
     match &g.space {
         Some(space) => header += &format!("space: {space}\n"),
         None => header += "space dimension: 3\n",
@@ -76,15 +96,14 @@ fn write_samples(
         "space origin: ({},{},{})\n\n",
         g.origin[0], g.origin[1], g.origin[2]
     );
-    let data = samples.to_bytes(big_endian);
     crate::io::write_atomic(path, |out| {
         out.write_all(header.as_bytes())?;
         if gzip {
             let mut enc = flate2::write::GzEncoder::new(out, flate2::Compression::new(6));
-            enc.write_all(&data)?;
+            payload.copy_to(&mut enc)?;
             enc.finish()?;
         } else {
-            out.write_all(&data)?;
+            payload.copy_to(out)?;
         }
         Ok(())
     })
