@@ -290,12 +290,40 @@ impl Engine {
         options: RunOptions,
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<(Vec<[f64; 2]>, RunStats)> {
+        self.sums_placed(volume, params, options, None, progress)
+    }
+
+    /// As [`Engine::run_sums`] for the core of a brick (see [`Engine::run_brick`]): the core's
+    /// sums, x fastest, equal to the whole run's there.
+    pub fn run_brick_sums(
+        &self,
+        volume: &Volume,
+        placement: &crate::brick::Placement,
+        params: &Params,
+        options: RunOptions,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<(Vec<[f64; 2]>, RunStats)> {
+        placement.validate(volume.dims())?;
+        let (sums, stats) = self.sums_placed(volume, params, options, Some(placement), progress)?;
+        let core = crate::brick::copy_box(&sums, volume.dims(), placement.core);
+        Ok((core, stats))
+    }
+
+    /// The sums of every voxel of `volume`, placed as a brick or not.
+    fn sums_placed(
+        &self,
+        volume: &Volume,
+        params: &Params,
+        options: RunOptions,
+        placement: Option<&crate::brick::Placement>,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<(Vec<[f64; 2]>, RunStats)> {
         let Started {
             directions,
             prepared,
             start,
             mut stats,
-        } = self.start(volume, params, &options, None)?;
+        } = self.start(volume, params, &options, placement)?;
         let (field, resolved, directions) = (&prepared.field, &prepared.resolved, &*directions);
         let sums = match self.gpu_handle() {
             #[cfg(feature = "gpu")]

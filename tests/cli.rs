@@ -1046,6 +1046,119 @@ fn bad_input_read_by_brick_is_refused_without_leaving_files() {
     }
 }
 
+/// Bricks as the tasks of a job array: every `--part I/N` of a `--brick` plan, each split into
+/// `--shard`s, run as separate processes in shuffled order and merged, give the whole run's light
+/// volume byte for byte (each brick's sums are the whole run's there); a wrong part count, a
+/// missing, repeated or foreign part, and parts mixed with whole-grid shards are refused with
+/// one line, exit 2 and no output.
+#[test]
+fn brick_parts_run_as_a_job_array_merge_to_the_whole_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("headsq.nrrd");
+    vicinity::io::write(
+        &input,
+        &vicinity::io::read(Path::new(&data("headsq.nrrd"))).unwrap(),
+        false,
+    )
+    .unwrap();
+    let input = input.to_str().unwrap();
+    let p = |name: &str| dir.path().join(name).display().to_string();
+    let common = [
+        "--directions",
+        "42",
+        "--radius",
+        "12",
+        "--backend",
+        "cpu",
+        "-q",
+    ];
+    let run = |extra: &[&str]| {
+        let mut args = vec!["compute", input];
+        args.extend(common);
+        args.extend(extra);
+        vicinity(&args)
+    };
+    assert!(run(&["-o", &p("whole.nrrd")]).status.success());
+    // 3 × 2 × 2 = 12 bricks of at most 24 × 40 × 50, each in 2 shards; in a shuffled order.
+    // Task k of the 24 is brick t / 2, shard t % 2 with t = 7k mod 24 (7 is prime to 24).
+    let tasks: Vec<(usize, usize)> = (0..24).map(|k| (7 * k % 24 / 2, 7 * k % 24 % 2)).collect();
+    let mut files = Vec::new();
+    for (b, s) in tasks {
+        let file = p(&format!("part{b}-{s}.sums"));
+        let (part, shard) = (format!("{b}/12"), format!("{s}/2"));
+        let o = run(&[
+            "--brick", "24,40,50", "--part", &part, "--shard", &shard, "--sums", &file,
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        files.push(file);
+    }
+    let merge = |files: &[String], output: &str| {
+        let mut args = vec!["merge"];
+        args.extend(files.iter().map(String::as_str));
+        args.extend(["-o", output]);
+        vicinity(&args)
+    };
+    let o = merge(&files, &p("merged.nrrd"));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let bytes = |f: &str| std::fs::read(f).unwrap();
+    assert!(
+        bytes(&p("whole.nrrd")) == bytes(&p("merged.nrrd")),
+        "merged parts differ"
+    );
+
+    // Refusals.
+    let foreign = p("foreign.sums");
+    let o = run(&[
+        "--brick", "32,32,93", "--part", "1/4", "--shard", "1/2", "--sums", &foreign,
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let whole_shard = p("shard.sums");
+    assert!(run(&["--shard", "0/2", "--sums", &whole_shard])
+        .status
+        .success());
+    let one_line = |o: &Output, needle: &str, what: &str| {
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{what}: {stderr}");
+        assert_eq!(stderr.trim().lines().count(), 1, "{what}: {stderr}");
+        assert!(stderr.contains(needle), "{what}: {stderr}");
+    };
+    let o = run(&[
+        "--brick",
+        "24,40,50",
+        "--part",
+        "0/8",
+        "--sums",
+        &p("x.sums"),
+    ]);
+    one_line(&o, "cuts this grid into 12 bricks", "wrong count");
+    let o = run(&[
+        "--brick",
+        "24,40,50",
+        "--sums",
+        &p("x.sums"),
+        "--shard",
+        "0/2",
+    ]);
+    one_line(&o, "--part", "a brick without a part");
+    let missing = &files[1..];
+    let mut repeated = files.clone();
+    repeated.push(files[3].clone());
+    let mut mixed = files.clone();
+    mixed.push(foreign.clone());
+    let mut with_shard = files.clone();
+    with_shard.push(whole_shard.clone());
+    for (set, needle, what) in [
+        (missing.to_vec(), "missing: brick", "missing"),
+        (repeated, "each shard once", "repeated"),
+        (mixed, "another brick plan", "another plan"),
+        (with_shard, "another brick plan", "parts and shards"),
+    ] {
+        let out = p("refused.nrrd");
+        one_line(&merge(&set, &out), needle, what);
+        assert!(!Path::new(&out).exists(), "{what}");
+    }
+}
+
 #[test]
 fn a_memory_limit_too_small_or_malformed_is_refused_with_one_line() {
     let dir = tempfile::tempdir().unwrap();

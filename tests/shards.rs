@@ -128,3 +128,42 @@ fn shard_requests_out_of_range_are_refused() {
         .collect();
     assert_eq!(joined, dirs.pairs());
 }
+
+/// A brick's sums (`Engine::run_brick_sums`) are the whole run's sums at its core, bit for bit
+/// (the same sweeps in the same order), for random volumes, bricks, radii and direction shards;
+/// so parts of bricks times shards add up to the whole run as shards do.
+#[test]
+fn a_bricks_sums_are_the_whole_runs_at_its_core() {
+    use vicinity::brick::{copy_box, halo, sub_volume, Brick};
+    let mut rng = Rng(0xB51C);
+    let cpu = Engine::cpu();
+    for case in 0..20 {
+        let volume = random_volume(&mut rng, 18, 2500);
+        let set = DirectionSet::icosphere(42).unwrap();
+        let count = rng.int(1, 4);
+        let index = rng.int(0, count - 1);
+        let dirs = set.shard(index, count).unwrap();
+        let params = Params {
+            radius: Radius::Voxels(rng.range(1.0, 12.0)),
+            ..Params::default()
+        };
+        let whole = sums(&cpu, &volume, &dirs, &params);
+        let dims = volume.dims();
+        let size = dims.map(|n| rng.int(1, n));
+        let plan = Brick::plan(dims, size, halo(&params, volume.spacing()).unwrap()).unwrap();
+        for b in &plan {
+            let sub = sub_volume(&volume, b.grown).unwrap();
+            let options = RunOptions {
+                directions: Some(&dirs),
+                ..Default::default()
+            };
+            let (core, _) = cpu
+                .run_brick_sums(&sub, &b.placement(dims), &params, options, &mut |_, _| {})
+                .unwrap();
+            assert!(
+                core == copy_box(&whole, dims, b.core),
+                "case {case}: {dims:?} brick {b:?} of size {size:?}"
+            );
+        }
+    }
+}

@@ -13,19 +13,22 @@
 //! parameters: radius 100.0; occlusion partial; step heuristic …; needed All
 //! directions: 642 0f1e2d3c4b5a6978         (count, FNV-1a 64 of the whole set's pairs)
 //! shard: 2/8
+//! part: 5/64 512 512 512                   (only for one brick's part: index/count, brick size)
+//! box: 512 1023 0 511 0 511                (only with part: the brick's core, inclusive x y z)
 //! backend: cpu
 //!
-//! <2 f64 little-endian per voxel, Σ L·c then Σ L_max·c, x fastest>
+//! <2 f64 little-endian per voxel (of the box, for a part), Σ L·c then Σ L_max·c, x fastest>
 //! ```
 //!
 //! The header is text, one `key: value` per line, ended by an empty line; every number is
-//! written so that it reads back exactly. Shards of one run agree on every line but `shard` and
-//! `backend`; [`check_shards`] refuses any other mix.
+//! written so that it reads back exactly. Shards of one run agree on every line but `shard`,
+//! `part`, `box` and `backend` (and, for parts, `samples`, a digest of the brick's own grown
+//! samples, which parts of one brick share); [`check_shards`] refuses any other mix.
 
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
-use crate::volume::{checked_voxel_count, Geometry, Volume};
+use crate::volume::{checked_voxel_count, checked_voxel_count_within, Geometry, Volume};
 
 const MAGIC: &str = "VICINITY-SUMS 1";
 /// Longest header read before the data.
@@ -44,9 +47,29 @@ pub struct ShardSums {
     pub directions: String,
     /// This shard: index (from 0) and count.
     pub shard: [usize; 2],
+    /// The brick these sums cover, for one brick's part of a bricked run.
+    pub part: Option<BrickPart>,
     pub backend: String,
-    /// Σ L·c and Σ L_max·c per voxel, x fastest.
+    /// Σ L·c and Σ L_max·c per voxel (of the part's box), x fastest.
     pub sums: Vec<[f64; 2]>,
+}
+
+/// Which brick of a bricked run a sums file covers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BrickPart {
+    /// The brick's index in [`crate::brick::Brick::plan`]'s order, from 0, and the plan's count.
+    pub index: usize,
+    pub count: usize,
+    /// The plan's brick size.
+    pub size: [usize; 3],
+    /// The brick's core in the whole grid (inclusive).
+    pub core: crate::brick::Bounds,
+}
+
+impl BrickPart {
+    fn voxels(&self) -> usize {
+        self.core.iter().map(|[lo, hi]| hi + 1 - lo).product()
+    }
 }
 
 impl ShardSums {
@@ -74,9 +97,33 @@ impl ShardSums {
             ),
             directions: directions_digest(directions.pairs()),
             shard,
+            part: None,
             backend: backend.name().to_string(),
             sums,
         })
+    }
+
+    /// As [`ShardSums::of`] for one brick's part: `grown` is the brick's sub-volume, `whole` and
+    /// `geometry` the whole grid's, `sums` the core's.
+    #[allow(clippy::too_many_arguments)]
+    pub fn of_part(
+        grown: &Volume,
+        whole: [usize; 3],
+        geometry: &Geometry,
+        part: BrickPart,
+        params: &crate::params::Params,
+        directions: &crate::directions::DirectionSet,
+        shard: [usize; 2],
+        backend: crate::params::Backend,
+        sums: Vec<[f64; 2]>,
+    ) -> Result<ShardSums> {
+        let mut out = ShardSums::of(grown, params, directions, shard, backend, sums)?;
+        let ty = grown.samples().scalar_type().name();
+        out.samples = out.samples.replacen(ty, &format!("{ty} brick"), 1);
+        out.dims = whole;
+        out.geometry = geometry.clone();
+        out.part = Some(part);
+        Ok(out)
     }
 }
 
@@ -127,14 +174,19 @@ pub fn write(path: &Path, shard: &ShardSums) -> Result<()> {
         header += &format!("nifti codes: {}\n", numbers(&codes));
     }
     header += &format!(
-        "samples: {}\nparameters: {}\ndirections: {}\nshard: {}/{}\nbackend: {}\n\n",
-        shard.samples,
-        shard.parameters,
-        shard.directions,
-        shard.shard[0],
-        shard.shard[1],
-        shard.backend
+        "samples: {}\nparameters: {}\ndirections: {}\nshard: {}/{}\n",
+        shard.samples, shard.parameters, shard.directions, shard.shard[0], shard.shard[1],
     );
+    if let Some(p) = &shard.part {
+        header += &format!(
+            "part: {}/{} {}\nbox: {}\n",
+            p.index,
+            p.count,
+            numbers(&p.size),
+            numbers(&p.core.concat())
+        );
+    }
+    header += &format!("backend: {}\n\n", shard.backend);
     crate::io::write_atomic(path, |w| {
         w.write_all(header.as_bytes())?;
         let mut data = Vec::with_capacity(shard.sums.len() * 16);
@@ -150,6 +202,41 @@ pub fn write(path: &Path, shard: &ShardSums) -> Result<()> {
 /// sums that are negative or not finite.
 pub fn read(path: &Path) -> Result<ShardSums> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    parse(path, &bytes, true)
+}
+
+/// As [`read`], without the sums (left empty): the header alone, from the file's first bytes, and
+/// the data part's length checked from the file's length.
+pub fn read_header(path: &Path) -> Result<ShardSums> {
+    use std::io::Read;
+    let mut head = Vec::new();
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
+    file.take(MAX_HEADER as u64 + 2)
+        .read_to_end(&mut head)
+        .map_err(|e| Error::io(path, e))?;
+    let mut shard = parse(path, &head, false)?;
+    let end = head.windows(2).position(|w| w == b"\n\n").expect("parsed") as u64 + 2;
+    let voxels = shard
+        .part
+        .map_or(shard.dims.iter().product(), |p| p.voxels());
+    if len - end != voxels as u64 * 16 {
+        return Err(Error::format(
+            path,
+            format!(
+                "holds {} bytes of sums where {voxels} voxels need {} (truncated or not this size)",
+                len - end,
+                voxels * 16
+            ),
+        ));
+    }
+    shard.sums = Vec::new();
+    Ok(shard)
+}
+
+/// A sums file from its bytes; with `with_data`, the sums too (else the bytes may stop after
+/// the header).
+fn parse(path: &Path, bytes: &[u8], with_data: bool) -> Result<ShardSums> {
     let bad = |m: String| Error::format(path, m);
     let end = bytes
         .windows(2)
@@ -188,7 +275,8 @@ pub fn read(path: &Path) -> Result<ShardSums> {
     }
     let of = |key: &str, what: &str| bad(format!("header {key:?}: expected {what}"));
     let dims: [usize; 3] = parse(field("dims")?).ok_or_else(|| of("dims", "three sizes"))?;
-    let n = checked_voxel_count(dims).map_err(|e| bad(e.to_string()))?;
+    let n = checked_voxel_count_within(dims, crate::volume::MAX_BRICKED_VOXELS)
+        .map_err(|e| bad(e.to_string()))?;
     let axes: [f64; 9] = parse(field("axes")?).ok_or_else(|| of("axes", "nine numbers"))?;
     let geometry = Geometry {
         spacing: parse(field("spacing")?).ok_or_else(|| of("spacing", "three numbers"))?,
@@ -206,14 +294,52 @@ pub fn read(path: &Path) -> Result<ShardSums> {
         .and_then(|(i, n)| Some([i.parse().ok()?, n.parse().ok()?]))
         .filter(|&[i, n]| i < n)
         .ok_or_else(|| of("shard", "I/N with 0 ≤ I < N"))?;
-    let data = &bytes[end + 2..];
+    let part = match fields.get("part") {
+        None => None,
+        Some(line) => {
+            let of_part = || of("part", "I/N and three brick sizes, with a box");
+            let (index, size) = line.split_once(' ').ok_or_else(of_part)?;
+            let [index, count]: [usize; 2] = index
+                .split_once('/')
+                .and_then(|(i, n)| Some([i.parse().ok()?, n.parse().ok()?]))
+                .filter(|&[i, n]| i < n)
+                .ok_or_else(of_part)?;
+            let size: [usize; 3] = parse(size).ok_or_else(of_part)?;
+            let b: [usize; 6] = parse(field("box")?).ok_or_else(|| of("box", "six bounds"))?;
+            let core = [[b[0], b[1]], [b[2], b[3]], [b[4], b[5]]];
+            if (0..3).any(|a| core[a][0] > core[a][1] || core[a][1] >= dims[a]) {
+                return Err(of("box", "bounds inside the grid"));
+            }
+            Some(BrickPart {
+                index,
+                count,
+                size,
+                core,
+            })
+        }
+    };
+    if part.is_none() {
+        checked_voxel_count(dims).map_err(|e| bad(e.to_string()))?;
+    }
+    let n = part.map_or(n, |p| p.voxels());
+    let data = &bytes[(end + 2).min(bytes.len())..];
+    if !with_data {
+        return Ok(ShardSums {
+            dims,
+            geometry,
+            samples: field("samples")?.to_string(),
+            parameters: field("parameters")?.to_string(),
+            directions: field("directions")?.to_string(),
+            shard,
+            part,
+            backend: field("backend")?.to_string(),
+            sums: Vec::new(),
+        });
+    }
     if data.len() != n * 16 {
         return Err(bad(format!(
-            "holds {} bytes of sums where {}×{}×{} voxels need {} (truncated or not this size)",
+            "holds {} bytes of sums where {n} voxels need {} (truncated or not this size)",
             data.len(),
-            dims[0],
-            dims[1],
-            dims[2],
             n * 16
         )));
     }
@@ -235,26 +361,38 @@ pub fn read(path: &Path) -> Result<ShardSums> {
         parameters: field("parameters")?.to_string(),
         directions: field("directions")?.to_string(),
         shard,
+        part,
         backend: field("backend")?.to_string(),
         sums,
     })
 }
 
-/// Checks that `shards` (read from `paths`) are the shards of one run, each once and none
-/// missing, and returns them in shard order.
+/// Checks that `shards` (read from `paths`, with or without their sums) are the shards of one
+/// run, each once and none missing, and returns them in order: shard order, or for a bricked
+/// run's parts, brick by brick in the plan's order and shard order within each brick. Parts must
+/// be every brick of one plan (each box the plan's), and the parts of one brick must share its
+/// samples' digest.
 pub fn check_shards(shards: Vec<(PathBuf, ShardSums)>) -> Result<Vec<(PathBuf, ShardSums)>> {
     let Some((first_path, first)) = shards.first() else {
         return Err(Error::InvalidParameter("no sums files given".into()));
     };
     let count = first.shard[1];
+    let plan_of = |s: &ShardSums| s.part.map(|p| (p.count, p.size));
+    let sample_type = |s: &ShardSums| s.samples.split(' ').next().unwrap_or("").to_string();
+    let plan = plan_of(first);
     for (path, s) in &shards[1..] {
+        let volume = match plan {
+            None => s.samples != first.samples,
+            Some(_) => sample_type(s) != sample_type(first),
+        };
         let differs = [
             ("grid size", s.dims != first.dims),
             ("geometry", s.geometry != first.geometry),
-            ("volume", s.samples != first.samples),
+            ("volume", volume),
             ("set of parameters", s.parameters != first.parameters),
             ("direction set", s.directions != first.directions),
             ("shard count", s.shard[1] != count),
+            ("brick plan", plan_of(s) != plan),
         ];
         if let Some((what, _)) = differs.iter().find(|(_, d)| *d) {
             return Err(Error::format(
@@ -266,32 +404,107 @@ pub fn check_shards(shards: Vec<(PathBuf, ShardSums)>) -> Result<Vec<(PathBuf, S
             ));
         }
     }
-    let mut slots: Vec<Option<(PathBuf, ShardSums)>> = vec![None; count];
+    let cores = match plan {
+        None => vec![None],
+        Some((bricks, size)) => {
+            let cores: Vec<_> = crate::brick::Brick::plan(first.dims, size, [0; 3])?
+                .iter()
+                .map(|b| Some(b.core))
+                .collect();
+            if cores.len() != bricks {
+                return Err(Error::format(
+                    first_path,
+                    format!(
+                        "says its plan has {bricks} bricks; bricks of {size:?} cut the grid into {}",
+                        cores.len()
+                    ),
+                ));
+            }
+            cores
+        }
+    };
+    let name = |part: usize, shard: usize| match plan {
+        None => format!("shard {shard}/{count}"),
+        Some((bricks, _)) => format!("brick {part}/{bricks}, shard {shard}/{count}"),
+    };
+    let mut slots: Vec<Option<(PathBuf, ShardSums)>> = vec![None; cores.len() * count];
     for (path, s) in shards {
-        let i = s.shard[0];
-        if let Some((other, _)) = &slots[i] {
+        let part = s.part.map_or(0, |p| p.index);
+        if s.part.map(|p| p.core) != cores[part] {
+            return Err(Error::format(
+                &path,
+                format!("covers a box that is not brick {part} of its plan"),
+            ));
+        }
+        let same_brick = (0..count).find_map(|k| slots[part * count + k].as_ref());
+        if let Some((other, _)) = same_brick.filter(|(_, o)| o.samples != s.samples) {
             return Err(Error::format(
                 &path,
                 format!(
-                    "is shard {i}/{count}, as {} is: each shard once",
+                    "is not a part of the same run as {} (another volume in brick {part})",
                     other.display()
                 ),
             ));
         }
-        slots[i] = Some((path, s));
+        let slot = &mut slots[part * count + s.shard[0]];
+        if let Some((other, _)) = slot {
+            return Err(Error::format(
+                &path,
+                format!(
+                    "is {}, as {} is: each shard once",
+                    name(part, s.shard[0]),
+                    other.display()
+                ),
+            ));
+        }
+        *slot = Some((path, s));
     }
-    let missing: Vec<String> = (0..count)
+    let missing: Vec<String> = (0..slots.len())
         .filter(|&i| slots[i].is_none())
-        .map(|i| i.to_string())
+        .map(|i| match plan {
+            None => i.to_string(),
+            Some(_) => name(i / count, i % count),
+        })
         .collect();
     if !missing.is_empty() {
+        let what = if plan.is_some() { "parts" } else { "shards" };
         return Err(Error::InvalidParameter(format!(
-            "{} of {count} shards given; missing: {}",
-            count - missing.len(),
+            "{} of {} {what} given; missing: {}",
+            slots.len() - missing.len(),
+            slots.len(),
             missing.join(", ")
         )));
     }
     Ok(slots.into_iter().flatten().collect())
+}
+
+/// Finishes a bricked run's parts (checked by [`check_shards`], read with or without their
+/// sums) into `output`, one brick at a time: each brick's shards are read, added in shard order
+/// and divided, and the brick's light is written to its box.
+pub fn merge_parts(
+    parts: &[(PathBuf, ShardSums)],
+    output: &mut crate::io::bricked::BrickedOutput,
+) -> Result<()> {
+    for brick in parts.chunk_by(|a, b| a.1.part.map(|p| p.index) == b.1.part.map(|p| p.index)) {
+        let core = brick[0].1.part.expect("parts").core;
+        let mut total = vec![[0.0f64; 2]; brick[0].1.part.expect("parts").voxels()];
+        for (path, header) in brick {
+            let s = read(path)?;
+            let unchanged = s.part == header.part
+                && s.shard == header.shard
+                && s.samples == header.samples
+                && s.parameters == header.parameters;
+            if !unchanged {
+                return Err(Error::format(path, "changed while it was being merged"));
+            }
+            for (t, p) in total.iter_mut().zip(&s.sums) {
+                t[0] += p[0];
+                t[1] += p[1];
+            }
+        }
+        output.write_box(&crate::cpu::finalize::finalize(&total), core)?;
+    }
+    Ok(())
 }
 
 /// Adds the sums of `shards` (already checked, in shard order) and takes the ratio: the light
@@ -333,6 +546,7 @@ mod tests {
             parameters: "radius 100.0; occlusion partial".into(),
             directions: "642 fedcba9876543210".into(),
             shard: [3, 8],
+            part: None,
             backend: "gpu".into(),
             sums: (0..6).map(|i| [i as f64 / 7.0, 1e300 * i as f64]).collect(),
         };
@@ -344,5 +558,26 @@ mod tests {
         };
         write(&path, &plain).unwrap();
         assert_eq!(read(&path).unwrap(), plain);
+        // A brick's part: the box's voxels only.
+        let part = ShardSums {
+            part: Some(BrickPart {
+                index: 1,
+                count: 2,
+                size: [1, 1, 3],
+                core: [[1, 1], [0, 0], [0, 2]],
+            }),
+            sums: (0..3).map(|i| [i as f64, 2.0 * i as f64]).collect(),
+            ..plain
+        };
+        write(&path, &part).unwrap();
+        assert_eq!(read(&path).unwrap(), part);
+        let header = read_header(&path).unwrap();
+        assert_eq!(
+            header,
+            ShardSums {
+                sums: Vec::new(),
+                ..part
+            }
+        );
     }
 }

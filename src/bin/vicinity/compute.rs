@@ -25,9 +25,14 @@ pub struct ComputeArgs {
     /// `vicinity merge`.
     #[arg(long, value_parser = parse_shard, value_name = "I/N", requires = "sums")]
     shard: Option<[usize; 2]>,
-    /// Where a shard's partial sums go (see --shard).
-    #[arg(long, value_name = "FILE.sums", requires = "shard")]
+    /// Where a shard's or a brick's partial sums go (see --shard and --part).
+    #[arg(long, value_name = "FILE.sums")]
     sums: Option<PathBuf>,
+    /// Compute only brick I of the N that --brick X,Y,Z cuts the grid into (I from 0, in x-fastest
+    /// order; a job array's task) and write its partial sums to --sums, for `vicinity merge`.
+    /// With --shard, only that shard of the brick's directions.
+    #[arg(long, value_parser = parse_shard, value_name = "I/N", requires_all = ["sums", "brick"])]
+    part: Option<[usize; 2]>,
     #[command(flatten)]
     select: SelectArgs,
     #[command(flatten)]
@@ -135,8 +140,13 @@ fn origin(input: &Option<PathBuf>) -> impl Fn(vicinity::Error) -> vicinity::Erro
 }
 
 pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
-    if let (Some(shard), Some(sums)) = (args.shard, args.sums.clone()) {
-        return compute_shard(&args, shard, &sums);
+    if let Some(sums) = args.sums.clone() {
+        if args.shard.is_none() && args.part.is_none() {
+            return Err(crate::args::usage(
+                "--sums needs --shard I/N or --part I/N (with --brick)",
+            ));
+        }
+        return compute_shard(&args, args.shard.unwrap_or([0, 1]), &sums);
     }
     let output = args
         .output
@@ -370,13 +380,16 @@ fn compute_shard(
     path: &std::path::Path,
 ) -> Result<(), Failure> {
     use vicinity::io::sums;
-    if args.brick.is_some() || args.memory_limit.is_some() {
+    if args.memory_limit.is_some() || (args.brick.is_some() && args.part.is_none()) {
         return Err(Failure {
             code: 2,
-            message: "--shard with --brick or --memory-limit is not supported (yet): run the \
-                      shards whole, or the bricks with all directions"
+            message: "partial sums are of one brick at a time: give --brick X,Y,Z with --part I/N \
+                      (and --shard J/M to split its directions), not --memory-limit"
                 .into(),
         });
+    }
+    if let (Some(part), Some(size)) = (args.part, args.brick) {
+        return compute_part(args, part, size, [index, count], path);
     }
     let (volume, input_name, sources) =
         read_input_with_sources(&args.input, &args.select, &args.raw)?;
@@ -431,6 +444,107 @@ fn compute_shard(
     Ok(())
 }
 
+/// `compute --brick X,Y,Z --part I/N [--shard J/M] --sums FILE`: the partial sums of one brick
+/// (of one direction shard), read from the file by itself where the input's layout allows.
+fn compute_part(
+    args: &ComputeArgs,
+    [part, parts]: [usize; 2],
+    size: [usize; 3],
+    [index, count]: [usize; 2],
+    path: &std::path::Path,
+) -> Result<(), Failure> {
+    use vicinity::brick::{self, BrickSource};
+    use vicinity::io::sums;
+    let params = args.engine.params(args.needed.needed()?);
+    let with_origin = origin(&args.input);
+    let layout = open_layout(&args.input, &args.select, &args.raw)?;
+    let in_memory;
+    let (source, input_name, sources): (&dyn BrickSource, String, Vec<PathBuf>) = match &layout {
+        Some(l) => (l, l.path.display().to_string(), l.sources()),
+        None => {
+            let (volume, name, sources) =
+                read_input_with_sources(&args.input, &args.select, &args.raw)?;
+            in_memory = volume;
+            (&in_memory, name, sources)
+        }
+    };
+    vicinity::io::check_not_input(&[path.to_path_buf()], &sources)?;
+    vicinity::io::probe_output(path)?;
+    let dims = source.dims();
+    let spacing = source.geometry().spacing;
+    vicinity::Engine::check_params(&params, spacing).map_err(with_origin)?;
+    let plan = brick::Brick::plan(dims, size, brick::halo(&params, spacing)?)?;
+    if parts != plan.len() || part >= parts {
+        return Err(crate::args::usage(format!(
+            "--part {part}/{parts}: --brick {size:?} cuts this grid into {} bricks: give --part I/{} with I from 0 to {}",
+            plan.len(),
+            plan.len(),
+            plan.len() - 1
+        )));
+    }
+    let b = plan[part];
+    let grown = source.read_box(b.grown).map_err(with_origin)?;
+    grown.check_finite().map_err(with_origin)?;
+    let set = vicinity::DirectionSet::icosphere(params.directions)?;
+    let shard = set.shard(index, count)?;
+    let engine = args.engine.engine()?;
+    let options = vicinity::RunOptions {
+        directions: Some(&shard),
+        ..Default::default()
+    };
+    let placement = b.placement(dims);
+    let (values, stats) = with_progress(args.quiet, |progress| {
+        engine.run_brick_sums(&grown, &placement, &params, options, progress)
+    })
+    .map_err(with_origin)?;
+    let brick_part = sums::BrickPart {
+        index: part,
+        count: parts,
+        size,
+        core: b.core,
+    };
+    let file = sums::ShardSums::of_part(
+        &grown,
+        dims,
+        source.geometry(),
+        brick_part,
+        &params,
+        &set,
+        [index, count],
+        stats.backend,
+        values,
+    )?;
+    sums::write(path, &file)?;
+    if args.json {
+        out!(
+            "{}",
+            json!({
+                "input": input_name,
+                "sums": path.display().to_string(),
+                "part": [part, parts],
+                "box": b.core,
+                "grown": b.grown,
+                "shard": [index, count],
+                "sweeps": stats.sweeps,
+                "directions": params.directions,
+                "backend": stats.backend.name(),
+                "seconds": stats.seconds,
+                "input_read_by_brick": layout.is_some(),
+                "peak_resident_bytes": peak_resident(),
+            })
+        );
+    } else if !args.quiet {
+        note!(
+            "{input_name}: brick {part}/{parts} {:?}, shard {index}/{count}, {} backend: {:.3} s -> {}",
+            b.core,
+            stats.backend,
+            stats.seconds,
+            path.display()
+        );
+    }
+    Ok(())
+}
+
 #[derive(Args)]
 pub struct MergeArgs {
     /// The sums files of every shard of one run (`compute --shard I/N --sums FILE`), in any
@@ -452,10 +566,33 @@ pub fn merge(args: MergeArgs) -> Result<(), Failure> {
     vicinity::io::Format::for_output_gzip(&args.output, args.gzip)?;
     let outputs = vicinity::io::output_files(&args.output, args.gzip);
     vicinity::io::check_not_input(&outputs, &args.sums)?;
-    let shards = args
+    let headers = args
         .sums
         .iter()
-        .map(|p| Ok((p.clone(), sums::read(p)?)))
+        .map(|p| Ok((p.clone(), sums::read_header(p)?)))
+        .collect::<vicinity::Result<Vec<_>>>()?;
+    let headers = sums::check_shards(headers)?;
+    let first = &headers[0].1;
+    if first.part.is_some() {
+        // A bricked run's parts: one brick at a time into the output.
+        let mut out = vicinity::io::bricked::BrickedOutput::create(
+            &args.output,
+            first.dims,
+            &first.geometry,
+            args.gzip,
+        )?;
+        sums::merge_parts(&headers, &mut out)?;
+        out.finish()?;
+        note!(
+            "merged {} parts -> {}",
+            headers.len(),
+            args.output.display()
+        );
+        return Ok(());
+    }
+    let shards = headers
+        .into_iter()
+        .map(|(p, _)| Ok((p.clone(), sums::read(&p)?)))
         .collect::<vicinity::Result<Vec<_>>>()?;
     let shards = sums::check_shards(shards)?;
     let light = sums::merge(&shards);
