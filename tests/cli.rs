@@ -995,6 +995,133 @@ fn every_layout_and_output_format_computes_by_brick_as_whole() {
     }
 }
 
+/// The GPU (lavapipe in CI) computes bricks read from the file as well: within 1e-5 of the CPU's
+/// whole run, as a whole GPU run is.
+#[test]
+fn bricks_read_by_brick_run_on_the_gpu_too() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in.nii");
+    vicinity::io::write(
+        &input,
+        &vicinity::io::read(Path::new(&data("headsq.nrrd"))).unwrap(),
+        false,
+    )
+    .unwrap();
+    let p = |name: &str| dir.path().join(name).display().to_string();
+    let run = |extra: &[&str], output: &str| {
+        let mut args = vec!["compute", input.to_str().unwrap(), "-o", output];
+        args.extend(["--directions", "42", "--radius", "12", "--json"]);
+        args.extend(extra);
+        vicinity(&args)
+    };
+    assert!(run(&["--backend", "cpu"], &p("cpu.nrrd")).status.success());
+    let o = run(&["--backend", "gpu", "--brick", "20,30,40"], &p("gpu.nrrd"));
+    if !o.status.success() {
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "CI needs an adapter: {stderr}"
+        );
+        assert!(stderr.contains("no GPU adapter"), "{stderr}");
+        return;
+    }
+    let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(json["input_read_by_brick"], true, "{json}");
+    assert_eq!(json["backend"], "gpu", "{json}");
+    let (a, b) = (
+        nrrd_values(Path::new(&p("cpu.nrrd"))),
+        nrrd_values(Path::new(&p("gpu.nrrd"))),
+    );
+    let worst = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0f32, f32::max);
+    assert!(worst <= 1e-5, "GPU bricks differ from the CPU by {worst}");
+}
+
+/// A raw NRRD of `dims` u8 voxels, zero but for `set`, written sparse (no disk used).
+fn sparse_big_nrrd(path: &Path, dims: [u64; 3], set: &[([u64; 3], u8)]) {
+    use std::io::Write;
+    let header = format!(
+        "NRRD0004\ntype: uint8\ndimension: 3\nsizes: {} {} {}\nencoding: raw\n\n",
+        dims[0], dims[1], dims[2]
+    );
+    let file = std::fs::File::create(path).unwrap();
+    (&file).write_all(header.as_bytes()).unwrap();
+    file.set_len(header.len() as u64 + dims.iter().product::<u64>())
+        .unwrap();
+    for &([x, y, z], v) in set {
+        let at = header.len() as u64 + (z * dims[1] + y) * dims[0] + x;
+        std::os::unix::fs::FileExt::write_all_at(&file, &[v], at).unwrap();
+    }
+}
+
+/// A volume of 1100 × 1000 × 1000 (past the 2³⁰ voxels of a whole read): `info` describes it
+/// from its layout, reading it a slab at a time for the range.
+#[test]
+fn info_describes_a_volume_past_the_whole_read_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    let big = dir.path().join("big.nrrd");
+    sparse_big_nrrd(
+        &big,
+        [1100, 1000, 1000],
+        &[([1099, 999, 999], 7), ([3, 500, 2], 200)],
+    );
+    let o = vicinity(&["info", big.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(json["dims"], serde_json::json!([1100, 1000, 1000]));
+    assert_eq!(json["range"], serde_json::json!([0.0, 200.0]));
+    let o = vicinity(&["info", big.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("by brick only"));
+}
+
+/// End to end past 2³⁰ voxels (run by hand: `cargo test --release --test cli -- --ignored`; it
+/// writes two 4.4 GB light volumes and takes minutes): two different brick plans of a
+/// 1030 × 1024 × 1024 volume give byte-identical light volumes of the whole grid.
+#[test]
+#[ignore = "writes 9 GB and takes minutes"]
+fn a_run_past_the_whole_run_limit_is_the_same_for_any_plan() {
+    let dir = tempfile::tempdir().unwrap();
+    let big = dir.path().join("big.nrrd");
+    let mut set = Vec::new();
+    for k in 0..400u64 {
+        let (x, y, z) = (k * 2579 % 1030, k * 7919 % 1024, k * 104729 % 1024);
+        for d in 0..6 {
+            set.push(([x.saturating_sub(d), y, z], 100 + (k % 100) as u8));
+        }
+    }
+    sparse_big_nrrd(&big, [1030, 1024, 1024], &set);
+    let p = |name: &str| dir.path().join(name).display().to_string();
+    let run = |brick: &str, output: &str| {
+        let o = vicinity(&[
+            "compute",
+            big.to_str().unwrap(),
+            "-o",
+            output,
+            "--brick",
+            brick,
+            "--directions",
+            "12",
+            "--radius",
+            "3",
+            "--backend",
+            "cpu",
+            "--json",
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        eprintln!("{}", String::from_utf8_lossy(&o.stdout));
+    };
+    run("1030,1024,256", &p("a.nrrd"));
+    run("515,512,1024", &p("b.nrrd"));
+    let same = Command::new("cmp")
+        .args([p("a.nrrd"), p("b.nrrd")])
+        .status()
+        .unwrap();
+    assert!(same.success(), "the two plans differ");
+}
+
 /// Bad input read by brick: a NaN deep in the volume (found only when its brick is read) and a
 /// truncated file (found before the run) give one line naming the file, exit 2, and leave no
 /// output and no temporary file.

@@ -322,19 +322,20 @@ fn parse(path: &Path, bytes: &[u8], with_data: bool) -> Result<ShardSums> {
         checked_voxel_count(dims).map_err(|e| bad(e.to_string()))?;
     }
     let n = part.map_or(n, |p| p.voxels());
+    let mut out = ShardSums {
+        dims,
+        geometry,
+        samples: field("samples")?.to_string(),
+        parameters: field("parameters")?.to_string(),
+        directions: field("directions")?.to_string(),
+        shard,
+        part,
+        backend: field("backend")?.to_string(),
+        sums: Vec::new(),
+    };
     let data = &bytes[(end + 2).min(bytes.len())..];
     if !with_data {
-        return Ok(ShardSums {
-            dims,
-            geometry,
-            samples: field("samples")?.to_string(),
-            parameters: field("parameters")?.to_string(),
-            directions: field("directions")?.to_string(),
-            shard,
-            part,
-            backend: field("backend")?.to_string(),
-            sums: Vec::new(),
-        });
+        return Ok(out);
     }
     if data.len() != n * 16 {
         return Err(bad(format!(
@@ -354,17 +355,8 @@ fn parse(path: &Path, bytes: &[u8], with_data: bool) -> Result<ShardSums> {
         }
         sums.push(s);
     }
-    Ok(ShardSums {
-        dims,
-        geometry,
-        samples: field("samples")?.to_string(),
-        parameters: field("parameters")?.to_string(),
-        directions: field("directions")?.to_string(),
-        shard,
-        part,
-        backend: field("backend")?.to_string(),
-        sums,
-    })
+    out.sums = sums;
+    Ok(out)
 }
 
 /// Checks that `shards` (read from `paths`, with or without their sums) are the shards of one

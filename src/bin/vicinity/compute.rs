@@ -373,12 +373,15 @@ fn compute_bricked(
     Ok(())
 }
 
-/// `compute --shard I/N --sums FILE`: the partial sums of one direction shard.
+/// `compute --shard I/N --sums FILE`: the partial sums of one direction shard; with `--brick
+/// X,Y,Z --part I/N`, of one brick only (read from the file by itself where the input's layout
+/// allows: see [`vicinity::io::layout`]).
 fn compute_shard(
     args: &ComputeArgs,
     [index, count]: [usize; 2],
     path: &std::path::Path,
 ) -> Result<(), Failure> {
+    use vicinity::brick::{self, BrickSource};
     use vicinity::io::sums;
     if args.memory_limit.is_some() || (args.brick.is_some() && args.part.is_none()) {
         return Err(Failure {
@@ -388,16 +391,64 @@ fn compute_shard(
                 .into(),
         });
     }
-    if let (Some(part), Some(size)) = (args.part, args.brick) {
-        return compute_part(args, part, size, [index, count], path);
-    }
-    let (volume, input_name, sources) =
-        read_input_with_sources(&args.input, &args.select, &args.raw)?;
-    vicinity::io::check_not_input(&[path.to_path_buf()], &sources)?;
-    vicinity::io::probe_output(path)?;
     let params = args.engine.params(args.needed.needed()?);
     let with_origin = origin(&args.input);
-    vicinity::Engine::check(&volume, &params).map_err(with_origin)?;
+    let part = args.part.zip(args.brick);
+    let layout = match part {
+        Some(_) => open_layout(&args.input, &args.select, &args.raw)?,
+        None => None,
+    };
+    let (whole, input_name, sources) = match &layout {
+        Some(l) => (None, l.path.display().to_string(), l.sources()),
+        None => {
+            let (volume, name, sources) =
+                read_input_with_sources(&args.input, &args.select, &args.raw)?;
+            (Some(volume), name, sources)
+        }
+    };
+    let source: &dyn BrickSource = match (&layout, &whole) {
+        (Some(l), _) => l,
+        (None, Some(volume)) => volume,
+        (None, None) => unreachable!("a volume is read whole without a layout"),
+    };
+    vicinity::io::check_not_input(&[path.to_path_buf()], &sources)?;
+    vicinity::io::probe_output(path)?;
+    let dims = source.dims();
+    let spacing = source.geometry().spacing;
+    // The brick, grown by its halo, read and checked before a device is opened.
+    let task = match (part, &whole) {
+        (None, Some(volume)) => {
+            vicinity::Engine::check(volume, &params).map_err(with_origin)?;
+            Task::Whole(volume)
+        }
+        (None, None) => unreachable!("a whole-grid shard reads its volume whole"),
+        (Some(([part, parts], size)), _) => {
+            vicinity::Engine::check_params(&params, spacing).map_err(with_origin)?;
+            let plan = brick::Brick::plan(dims, size, brick::halo(&params, spacing)?)?;
+            if parts != plan.len() || part >= parts {
+                return Err(crate::args::usage(format!(
+                    "--part {part}/{parts}: --brick {size:?} cuts this grid into {} bricks: give --part I/{} with I from 0 to {}",
+                    plan.len(),
+                    plan.len(),
+                    plan.len() - 1
+                )));
+            }
+            let b = plan[part];
+            let grown = source.read_box(b.grown).map_err(with_origin)?;
+            grown.check_finite().map_err(with_origin)?;
+            let id = sums::BrickPart {
+                index: part,
+                count: parts,
+                size,
+                core: b.core,
+            };
+            Task::Brick(Box::new(BrickTask {
+                brick: b,
+                grown,
+                id,
+            }))
+        }
+    };
     let set = vicinity::DirectionSet::icosphere(params.directions)?;
     let shard = set.shard(index, count)?;
     let engine = args.engine.engine()?;
@@ -405,38 +456,68 @@ fn compute_shard(
         directions: Some(&shard),
         ..Default::default()
     };
-    let (values, stats) = with_progress(args.quiet, |progress| {
-        engine.run_sums(&volume, &params, options, progress)
+    let (values, stats) = with_progress(args.quiet, |progress| match &task {
+        Task::Whole(volume) => engine.run_sums(volume, &params, options, progress),
+        Task::Brick(brick) => {
+            let placement = brick.brick.placement(dims);
+            engine.run_brick_sums(&brick.grown, &placement, &params, options, progress)
+        }
     })
     .map_err(with_origin)?;
-    let file = sums::ShardSums::of(
-        &volume,
-        &params,
-        &set,
-        [index, count],
-        stats.backend,
-        values,
-    )?;
+    let backend = stats.backend;
+    let file = match &task {
+        Task::Whole(volume) => {
+            sums::ShardSums::of(volume, &params, &set, [index, count], backend, values)?
+        }
+        Task::Brick(brick) => sums::ShardSums::of_part(
+            &brick.grown,
+            dims,
+            source.geometry(),
+            brick.id,
+            &params,
+            &set,
+            [index, count],
+            backend,
+            values,
+        )?,
+    };
     sums::write(path, &file)?;
-    if args.json {
-        out!(
-            "{}",
+    let described = match &task {
+        Task::Whole(_) => None,
+        Task::Brick(brick) => Some((
+            format!(
+                " brick {}/{} {:?},",
+                brick.id.index, brick.id.count, brick.brick.core
+            ),
             json!({
-                "input": input_name,
-                "sums": path.display().to_string(),
-                "shard": [index, count],
-                "sweeps": stats.sweeps,
-                "directions": params.directions,
-                "backend": stats.backend.name(),
-                "seconds": stats.seconds,
-            })
-        );
+                "part": [brick.id.index, brick.id.count],
+                "box": brick.brick.core,
+                "grown": brick.brick.grown,
+            }),
+        )),
+    };
+    if args.json {
+        let mut report = json!({
+            "input": input_name,
+            "sums": path.display().to_string(),
+            "shard": [index, count],
+            "sweeps": stats.sweeps,
+            "directions": params.directions,
+            "backend": backend.name(),
+            "seconds": stats.seconds,
+            "input_read_by_brick": layout.is_some(),
+            "peak_resident_bytes": peak_resident(),
+        });
+        if let (Some((_, extra)), Some(obj)) = (&described, report.as_object_mut()) {
+            obj.extend(extra.as_object().expect("an object").clone());
+        }
+        out!("{report}");
     } else if !args.quiet {
         note!(
-            "{input_name}: shard {index}/{count} ({} of {} sweeps), {} backend: {:.3} s -> {}",
+            "{input_name}:{} shard {index}/{count} ({} of {} sweeps), {backend} backend: {:.3} s -> {}",
+            described.as_ref().map_or("", |(text, _)| text.as_str()),
             stats.sweeps,
             set.pairs().len(),
-            stats.backend,
             stats.seconds,
             path.display()
         );
@@ -444,105 +525,17 @@ fn compute_shard(
     Ok(())
 }
 
-/// `compute --brick X,Y,Z --part I/N [--shard J/M] --sums FILE`: the partial sums of one brick
-/// (of one direction shard), read from the file by itself where the input's layout allows.
-fn compute_part(
-    args: &ComputeArgs,
-    [part, parts]: [usize; 2],
-    size: [usize; 3],
-    [index, count]: [usize; 2],
-    path: &std::path::Path,
-) -> Result<(), Failure> {
-    use vicinity::brick::{self, BrickSource};
-    use vicinity::io::sums;
-    let params = args.engine.params(args.needed.needed()?);
-    let with_origin = origin(&args.input);
-    let layout = open_layout(&args.input, &args.select, &args.raw)?;
-    let in_memory;
-    let (source, input_name, sources): (&dyn BrickSource, String, Vec<PathBuf>) = match &layout {
-        Some(l) => (l, l.path.display().to_string(), l.sources()),
-        None => {
-            let (volume, name, sources) =
-                read_input_with_sources(&args.input, &args.select, &args.raw)?;
-            in_memory = volume;
-            (&in_memory, name, sources)
-        }
-    };
-    vicinity::io::check_not_input(&[path.to_path_buf()], &sources)?;
-    vicinity::io::probe_output(path)?;
-    let dims = source.dims();
-    let spacing = source.geometry().spacing;
-    vicinity::Engine::check_params(&params, spacing).map_err(with_origin)?;
-    let plan = brick::Brick::plan(dims, size, brick::halo(&params, spacing)?)?;
-    if parts != plan.len() || part >= parts {
-        return Err(crate::args::usage(format!(
-            "--part {part}/{parts}: --brick {size:?} cuts this grid into {} bricks: give --part I/{} with I from 0 to {}",
-            plan.len(),
-            plan.len(),
-            plan.len() - 1
-        )));
-    }
-    let b = plan[part];
-    let grown = source.read_box(b.grown).map_err(with_origin)?;
-    grown.check_finite().map_err(with_origin)?;
-    let set = vicinity::DirectionSet::icosphere(params.directions)?;
-    let shard = set.shard(index, count)?;
-    let engine = args.engine.engine()?;
-    let options = vicinity::RunOptions {
-        directions: Some(&shard),
-        ..Default::default()
-    };
-    let placement = b.placement(dims);
-    let (values, stats) = with_progress(args.quiet, |progress| {
-        engine.run_brick_sums(&grown, &placement, &params, options, progress)
-    })
-    .map_err(with_origin)?;
-    let brick_part = sums::BrickPart {
-        index: part,
-        count: parts,
-        size,
-        core: b.core,
-    };
-    let file = sums::ShardSums::of_part(
-        &grown,
-        dims,
-        source.geometry(),
-        brick_part,
-        &params,
-        &set,
-        [index, count],
-        stats.backend,
-        values,
-    )?;
-    sums::write(path, &file)?;
-    if args.json {
-        out!(
-            "{}",
-            json!({
-                "input": input_name,
-                "sums": path.display().to_string(),
-                "part": [part, parts],
-                "box": b.core,
-                "grown": b.grown,
-                "shard": [index, count],
-                "sweeps": stats.sweeps,
-                "directions": params.directions,
-                "backend": stats.backend.name(),
-                "seconds": stats.seconds,
-                "input_read_by_brick": layout.is_some(),
-                "peak_resident_bytes": peak_resident(),
-            })
-        );
-    } else if !args.quiet {
-        note!(
-            "{input_name}: brick {part}/{parts} {:?}, shard {index}/{count}, {} backend: {:.3} s -> {}",
-            b.core,
-            stats.backend,
-            stats.seconds,
-            path.display()
-        );
-    }
-    Ok(())
+/// What a `--sums` run computes: a shard of the whole grid, or of one brick.
+enum Task<'a> {
+    Whole(&'a vicinity::Volume),
+    Brick(Box<BrickTask>),
+}
+
+/// One brick of a plan, its grown sub-volume, and how its sums file names it.
+struct BrickTask {
+    brick: vicinity::brick::Brick,
+    grown: vicinity::Volume,
+    id: vicinity::io::sums::BrickPart,
 }
 
 #[derive(Args)]

@@ -34,9 +34,11 @@ pub fn info(args: InfoArgs) -> Result<(), Failure> {
             &mut lines,
             [&mut series_json, &mut skipped_json],
         )?
+        .as_ref()
+        .map(Summary::of)
     } else {
         lines.push(format!("format: {}", format.name()));
-        Some(vicinity::io::read_with(path, &args.select.options())?)
+        Some(Summary::of_file(path, &args.select.options(), &mut lines)?)
     };
     let mut report = json!({
         "file": path.display().to_string(),
@@ -44,19 +46,19 @@ pub fn info(args: InfoArgs) -> Result<(), Failure> {
         "series": series_json,
         "skipped": skipped_json,
     });
-    if let Some(volume) = volume {
-        let g = &volume.geometry;
-        let d = volume.dims();
-        let range = volume.samples().range();
+    if let Some(summary) = volume {
+        let g = &summary.geometry;
+        let d = summary.dims;
+        let range = summary.range;
         let code = vicinity::io::orientation_code(g);
         lines.push(format!(
             "sizes: {}×{}×{} ({} voxels)",
             d[0],
             d[1],
             d[2],
-            volume.len()
+            d.iter().map(|&n| n as u64).product::<u64>()
         ));
-        lines.push(format!("type: {}", volume.samples().scalar_type().name()));
+        lines.push(format!("type: {}", summary.ty.name()));
         lines.push(format!(
             "spacing: {} × {} × {}",
             g.spacing[0], g.spacing[1], g.spacing[2]
@@ -87,7 +89,7 @@ pub fn info(args: InfoArgs) -> Result<(), Failure> {
         }
         let obj = report.as_object_mut().expect("an object");
         obj.insert("dims".into(), json!(d));
-        obj.insert("type".into(), json!(volume.samples().scalar_type().name()));
+        obj.insert("type".into(), json!(summary.ty.name()));
         obj.insert("spacing".into(), json!(g.spacing));
         obj.insert("origin".into(), json!(g.origin));
         obj.insert("axes".into(), json!(g.axes));
@@ -101,6 +103,63 @@ pub fn info(args: InfoArgs) -> Result<(), Failure> {
         out!("{}", lines.join("\n"));
     }
     Ok(())
+}
+
+/// What `info` shows of a volume.
+struct Summary {
+    dims: [usize; 3],
+    ty: vicinity::ScalarType,
+    geometry: vicinity::Geometry,
+    range: Option<(f64, f64)>,
+}
+
+impl Summary {
+    fn of(volume: &Volume) -> Summary {
+        Summary {
+            dims: volume.dims(),
+            ty: volume.samples().scalar_type(),
+            geometry: volume.geometry.clone(),
+            range: volume.samples().range(),
+        }
+    }
+
+    /// The file read whole; or, past the whole-read limit of 2³⁰ voxels, read a slab at a time
+    /// through its layout (as a bricked run reads it), which `lines` then says.
+    fn of_file(
+        path: &Path,
+        options: &vicinity::io::ReadOptions,
+        lines: &mut Vec<String>,
+    ) -> Result<Summary, Failure> {
+        let whole_error = match vicinity::io::read_with(path, options) {
+            Ok(volume) => return Ok(Summary::of(&volume)),
+            Err(e) => e,
+        };
+        let layout = match vicinity::io::layout::open(path, options) {
+            Ok(Some(l)) if l.voxels() > vicinity::volume::MAX_VOXELS => l,
+            _ => return Err(whole_error.into()),
+        };
+        let [nx, ny, nz] = layout.dims;
+        let slab = ((1usize << 24) / (nx * ny)).clamp(1, nz);
+        let mut range: Option<(f64, f64)> = None;
+        for z0 in (0..nz).step_by(slab) {
+            let z1 = (z0 + slab).min(nz) - 1;
+            let part = layout.read_box([[0, nx - 1], [0, ny - 1], [z0, z1]])?;
+            if let Some((lo, hi)) = part.samples().range() {
+                range = Some(range.map_or((lo, hi), |(a, b)| (a.min(lo), b.max(hi))));
+            }
+        }
+        lines.push(format!(
+            "read: by brick only (past the {} voxels of a whole read; `compute --memory-limit` or \
+             `--brick` runs it)",
+            vicinity::volume::MAX_VOXELS
+        ));
+        Ok(Summary {
+            dims: layout.dims,
+            ty: layout.sample_type(),
+            geometry: layout.geometry,
+            range,
+        })
+    }
 }
 
 #[derive(Args)]
