@@ -62,9 +62,6 @@ pub fn read(path: &Path, options: &ReadOptions) -> Result<Volume> {
 }
 
 /// Reads a MetaImage held in memory; `path` names it in errors and locates a detached data file.
-///
-/// Long (about 180 lines) on purpose: one match arm per header key, then the checks between
-/// keys; the key table reads best in one place.
 pub fn read_bytes(path: &Path, bytes: &[u8], options: &ReadOptions) -> Result<Volume> {
     let bad = |m: String| Error::format(path, m);
     let (fields, data_start) = parse_header(path, bytes)?;
@@ -147,6 +144,9 @@ struct Meta {
 
 /// Checks the header's fields and gathers what they say of the samples, for a grid of at most
 /// `limit` voxels.
+///
+/// Long (about 150 lines) on purpose: one lookup per header key, then the checks between keys;
+/// the key table reads best in one place.
 fn describe(
     path: &Path,
     fields: &[(String, String)],
