@@ -296,22 +296,28 @@ pub fn bricked_memory(
     backend: Backend,
     size: [usize; 3],
 ) -> Result<u64> {
-    let dims = source.dims();
     let halo = halo(params, source.geometry().spacing)?;
-    let grown: [usize; 3] = std::array::from_fn(|a| {
-        size[a]
-            .min(dims[a])
-            .saturating_add(halo[a].saturating_mul(2))
-            .min(dims[a])
-    });
-    let voxels = grown.iter().map(|&n| n as u64).product::<u64>();
+    let voxels = grown_voxels(source.dims(), size, halo);
     Ok(source.held_bytes() + brick_memory(voxels, source.sample_type(), params, backend))
 }
 
-/// The brick size for a run of `source` within `limit` bytes ([`bricked_memory`]): the whole grid when the whole run fits (and the grid is
-/// one [`Volume`] may hold), else the largest bricks found by halving the longest brick axis
-/// until a bricked run fits. An error when even one-voxel bricks would not (what is held alone
-/// may not).
+/// Voxels of the largest brick of `size` on a grid of `dims` grown by `halo` (clipped to the
+/// grid).
+fn grown_voxels(dims: [usize; 3], size: [usize; 3], halo: [usize; 3]) -> u64 {
+    (0..3)
+        .map(|a| {
+            size[a]
+                .min(dims[a])
+                .saturating_add(halo[a].saturating_mul(2))
+                .min(dims[a]) as u64
+        })
+        .product()
+}
+
+/// The brick size for a run of `source` within `limit` bytes ([`bricked_memory`]): the whole
+/// grid when the whole run fits (and the grid is one [`Volume`] may hold), else the largest
+/// bricks found by halving the longest brick axis until a bricked run fits. An error when even
+/// one-voxel bricks would not (what is held alone may not).
 pub fn brick_size_within(
     source: &dyn BrickSource,
     params: &Params,
@@ -325,21 +331,12 @@ pub fn brick_size_within(
     if voxels <= MAX_VOXELS as u64 && whole <= limit {
         return Ok(dims);
     }
+    let halo = halo(params, source.geometry().spacing)?;
     let mut size = dims;
     loop {
-        let needed = bricked_memory(source, params, backend, size)?;
-        let grown_fits = {
-            let halo = halo(params, source.geometry().spacing)?;
-            (0..3)
-                .map(|a| {
-                    size[a]
-                        .saturating_add(halo[a].saturating_mul(2))
-                        .min(dims[a]) as u64
-                })
-                .product::<u64>()
-                <= MAX_VOXELS as u64
-        };
-        if needed <= limit && grown_fits {
+        let grown = grown_voxels(dims, size, halo);
+        let needed = source.held_bytes() + brick_memory(grown, ty, params, backend);
+        if needed <= limit && grown <= MAX_VOXELS as u64 {
             return Ok(size);
         }
         let longest = (0..3)
@@ -348,10 +345,9 @@ pub fn brick_size_within(
         if size[longest] == 1 {
             return Err(Error::InvalidParameter(format!(
                 "a memory limit of {} is too small: {} is held throughout, and the smallest \
-                 bricks (halo {:?}) need {}",
+                 bricks (halo {halo:?}) need {}",
                 human(limit),
                 human(source.held_bytes()),
-                halo(params, source.geometry().spacing)?,
                 human(needed)
             )));
         }

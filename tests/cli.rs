@@ -769,14 +769,7 @@ fn memory_limit_computes_in_bricks_within_the_limit_and_equals_the_whole_run() {
         "cpu",
         "--json",
     ];
-    let run = |extra: &[&str], output: &str| -> serde_json::Value {
-        let mut args = vec!["compute", input, "-o", output];
-        args.extend(common);
-        args.extend(extra);
-        let o = vicinity(&args);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        serde_json::from_slice(&o.stdout).unwrap()
-    };
+    let run = |extra: &[&str], output: &str| compute_json(input, output, &common, extra);
     let whole = run(&[], &out("whole.nrrd"));
     let whole_peak = whole["peak_resident_bytes"].as_u64().unwrap();
     let limit: u64 = 150 << 20;
@@ -809,6 +802,15 @@ fn memory_limit_computes_in_bricks_within_the_limit_and_equals_the_whole_run() {
     if let Some(peak) = gnu_time_peak(&args) {
         assert!(peak <= limit, "GNU time: peak {peak} B over the limit");
     }
+}
+
+/// `vicinity compute INPUT -o OUTPUT` with `common` and `extra` arguments, which must succeed;
+/// its `--json` report.
+fn compute_json(input: &str, output: &str, common: &[&str], extra: &[&str]) -> serde_json::Value {
+    let args = [&["compute", input, "-o", output][..], common, extra].concat();
+    let o = vicinity(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
 }
 
 /// The peak resident memory GNU time measures for a `vicinity` run with `args`, in bytes (None
@@ -848,14 +850,7 @@ fn a_raw_input_is_read_and_written_brick_by_brick_under_the_limit() {
         "cpu",
         "--json",
     ];
-    let run = |extra: &[&str], output: &str| -> serde_json::Value {
-        let mut args = vec!["compute", input, "-o", output];
-        args.extend(common);
-        args.extend(extra);
-        let o = vicinity(&args);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        serde_json::from_slice(&o.stdout).unwrap()
-    };
+    let run = |extra: &[&str], output: &str| compute_json(input, output, &common, extra);
     run(&[], &out("whole.nrrd"));
     let limit: u64 = 120 << 20;
     let input_and_output = (n * n * n * (2 + 4)) as u64;
@@ -930,31 +925,21 @@ fn every_layout_and_output_format_computes_by_brick_as_whole() {
             String::from_utf8_lossy(&o.stderr)
         );
     };
-    let raw_in = [
-        "in.raw".to_string(),
-        "--raw-dims".into(),
-        "64,64,93".into(),
-        "--raw-type".into(),
-        "i16".into(),
-        "--raw-endian".into(),
-        "big".into(),
+    let (nii, mha, mhd, raw) = (p("in.nii"), p("in.mha"), p("in.mhd"), p("in.raw"));
+    let raw_layout = [
+        "--raw-dims",
+        "64,64,93",
+        "--raw-type",
+        "i16",
+        "--raw-endian",
+        "big",
     ];
-    let raw_in = [
-        p(&raw_in[0]),
-        raw_in[1].clone(),
-        raw_in[2].clone(),
-        raw_in[3].clone(),
-        raw_in[4].clone(),
-        raw_in[5].clone(),
-        raw_in[6].clone(),
+    let cases: Vec<Vec<&str>> = vec![
+        vec![&nii],
+        vec![&mha],
+        vec![&mhd],
+        [&[raw.as_str()][..], &raw_layout].concat(),
     ];
-    let raw_in: Vec<&str> = raw_in.iter().map(String::as_str).collect();
-    let inputs: Vec<Vec<String>> = vec![vec![p("in.nii")], vec![p("in.mha")], vec![p("in.mhd")]];
-    let mut cases: Vec<Vec<&str>> = inputs
-        .iter()
-        .map(|v| v.iter().map(String::as_str).collect())
-        .collect();
-    cases.push(raw_in);
     let brick = ["--brick", "20,30,40"];
     for (i, input) in cases.iter().enumerate() {
         for (output, gzip) in [

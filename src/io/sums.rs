@@ -83,11 +83,25 @@ impl ShardSums {
         backend: crate::params::Backend,
         sums: Vec<[f64; 2]>,
     ) -> Result<ShardSums> {
+        let samples = samples_digest(volume, "");
+        ShardSums::with_samples(volume, samples, params, directions, shard, backend, sums)
+    }
+
+    /// As [`ShardSums::of`], with the `samples` line given.
+    fn with_samples(
+        volume: &Volume,
+        samples: String,
+        params: &crate::params::Params,
+        directions: &crate::directions::DirectionSet,
+        shard: [usize; 2],
+        backend: crate::params::Backend,
+        sums: Vec<[f64; 2]>,
+    ) -> Result<ShardSums> {
         let resolved = params.resolve(volume.spacing())?;
         Ok(ShardSums {
             dims: volume.dims(),
             geometry: volume.geometry.clone(),
-            samples: samples_digest(volume),
+            samples,
             parameters: format!(
                 "radius {:?}; occlusion {}; step heuristic {:?}; needed {:?}",
                 resolved.radius,
@@ -117,9 +131,9 @@ impl ShardSums {
         backend: crate::params::Backend,
         sums: Vec<[f64; 2]>,
     ) -> Result<ShardSums> {
-        let mut out = ShardSums::of(grown, params, directions, shard, backend, sums)?;
-        let ty = grown.samples().scalar_type().name();
-        out.samples = out.samples.replacen(ty, &format!("{ty} brick"), 1);
+        let samples = samples_digest(grown, " brick");
+        let mut out =
+            ShardSums::with_samples(grown, samples, params, directions, shard, backend, sums)?;
         out.dims = whole;
         out.geometry = geometry.clone();
         out.part = Some(part);
@@ -134,10 +148,14 @@ fn fnv(bytes: impl IntoIterator<Item = u8>) -> u64 {
     })
 }
 
-/// The `samples` line for `volume`.
-fn samples_digest(volume: &Volume) -> String {
+/// The `samples` line for `volume`: its type, `label`, and the digest of its samples.
+fn samples_digest(volume: &Volume, label: &str) -> String {
     let s = volume.samples();
-    format!("{} {:016x}", s.scalar_type().name(), fnv(s.to_bytes(false)))
+    format!(
+        "{}{label} {:016x}",
+        s.scalar_type().name(),
+        fnv(s.to_bytes(false))
+    )
 }
 
 /// The `directions` line for a direction set of `pairs`.
