@@ -46,6 +46,11 @@ pub(crate) trait Simd: Copy {
     fn select(mask: Self::R, a: Self::R, b: Self::R) -> Self::R;
     /// a << n per lane (0 ≤ n < 32).
     fn shl(a: Self::R, n: Self::R) -> Self::R;
+    /// a >> n per lane, shifting in zeros (0 ≤ n < 32).
+    fn shr(a: Self::R, n: Self::R) -> Self::R;
+    /// The exponent of a as f32, unbiased: ⌊log₂ a⌋ for 0 < a < 2²⁴ (where the conversion is
+    /// exact), the same bits on every implementation for any a.
+    fn ilog2(a: Self::R) -> Self::R;
     fn any(mask: Self::R) -> bool;
     /// One bit per lane: bit l is set where lane l of the mask is.
     fn bits(mask: Self::R) -> u32;
@@ -138,6 +143,14 @@ impl Simd for Portable {
     #[inline(always)]
     fn shl(a: Self::R, n: Self::R) -> Self::R {
         std::array::from_fn(|l| a[l] << (n[l] as u32 & 31))
+    }
+    #[inline(always)]
+    fn shr(a: Self::R, n: Self::R) -> Self::R {
+        std::array::from_fn(|l| ((a[l] as u32) >> (n[l] as u32 & 31)) as i32)
+    }
+    #[inline(always)]
+    fn ilog2(a: Self::R) -> Self::R {
+        a.map(|x| ((x as f32).to_bits() >> 23) as i32 - 127)
     }
     #[inline(always)]
     fn any(m: Self::R) -> bool {
@@ -252,6 +265,17 @@ mod avx2 {
             unsafe { _mm256_sllv_epi32(a, n) }
         }
         #[inline(always)]
+        fn shr(a: Self::R, n: Self::R) -> Self::R {
+            unsafe { _mm256_srlv_epi32(a, n) }
+        }
+        #[inline(always)]
+        fn ilog2(a: Self::R) -> Self::R {
+            unsafe {
+                let bits = _mm256_castps_si256(_mm256_cvtepi32_ps(a));
+                _mm256_sub_epi32(_mm256_srli_epi32::<23>(bits), _mm256_set1_epi32(127))
+            }
+        }
+        #[inline(always)]
         fn any(m: Self::R) -> bool {
             unsafe { _mm256_movemask_epi8(m) != 0 }
         }
@@ -319,6 +343,7 @@ mod avx512 {
             min => _mm512_min_epi32,
             max => _mm512_max_epi32,
             shl => _mm512_sllv_epi32,
+            shr => _mm512_srlv_epi32,
         }
         compare! {
             gt => _mm512_cmpgt_epi32_mask,
@@ -346,6 +371,13 @@ mod avx512 {
         #[inline(always)]
         fn abs(a: Self::R) -> Self::R {
             unsafe { _mm512_abs_epi32(a) }
+        }
+        #[inline(always)]
+        fn ilog2(a: Self::R) -> Self::R {
+            unsafe {
+                let bits = _mm512_castps_si512(_mm512_cvtepi32_ps(a));
+                _mm512_sub_epi32(_mm512_srli_epi32::<23>(bits), _mm512_set1_epi32(127))
+            }
         }
         #[inline(always)]
         fn select(m: Self::R, a: Self::R, b: Self::R) -> Self::R {
@@ -396,6 +428,18 @@ mod tests {
         }
         // SAFETY: AVX2 was detected just above.
         unsafe { check_avx2() }
+    }
+
+    /// `ilog2` is ⌊log₂ a⌋ for every a the sweep takes it of (1 ≤ a < 2²⁴): each power of two,
+    /// the values either side of it, and a spread between.
+    #[test]
+    fn ilog2_is_the_floor_of_log2_below_2_pow_24() {
+        let powers = (0..24).flat_map(|k| [(1 << k) - 1, 1 << k, (1 << k) + 1]);
+        let spread = (1..(1 << 24)).step_by(9_973);
+        for a in powers.chain(spread).filter(|&a| (1..1 << 24).contains(&a)) {
+            let got = Portable::ilog2([a; 8]);
+            assert_eq!(got, [(a as u32).ilog2() as i32; 8], "ilog2({a})");
+        }
     }
 
     /// Every AVX-512 operation gives what the portable one does on each half of its 16 lanes.
@@ -471,7 +515,7 @@ mod tests {
         let l = A::LANES;
         let p2 =
             |f: fn([i32; 8], [i32; 8]) -> [i32; 8]| halves(l, |h| f(eight(&a, h), eight(&b, h)));
-        let pairs: [(&str, Vec<i32>, Vec<i32>); 15] = [
+        let pairs: [(&str, Vec<i32>, Vec<i32>); 17] = [
             ("add", stored::<A>(A::add(va, vb)), p2(P::add)),
             ("sub", stored::<A>(A::sub(va, vb)), p2(P::sub)),
             ("mul", stored::<A>(A::mul(va, vb)), p2(P::mul)),
@@ -505,6 +549,16 @@ mod tests {
                 "shl",
                 stored::<A>(A::shl(va, vn)),
                 halves(l, |h| P::shl(eight(&a, h), eight(&n, h))),
+            ),
+            (
+                "shr",
+                stored::<A>(A::shr(va, vn)),
+                halves(l, |h| P::shr(eight(&a, h), eight(&n, h))),
+            ),
+            (
+                "ilog2",
+                stored::<A>(A::ilog2(va)),
+                halves(l, |h| P::ilog2(eight(&a, h))),
             ),
             (
                 "gather",

@@ -19,19 +19,22 @@
 //! is answered by a sparse table of range maxima over the group's ranks (level j holds the maximum
 //! over 2ʲ consecutive steps, per lane). Per step, for all lanes at once:
 //!
-//! 1. the K window voxels and `EXTRA` (8) more are tested as masks (rank, then within the window
+//! 1. the K window voxels and `EXTRA` (2) more are tested as masks (rank, then within the window
 //!    the exact integer step test), nearest first, until every lane has its blocker: each is one
 //!    row load, and most blockers lie that near. A voxel's weight is nonzero in one sense
 //!    only (unless it is flat), so each lane walks the sense it needs and one pass serves both
 //!    (flat voxels walk −ω in a second);
 //! 2. lanes still open with a range left within R are queued.
 //!
-//! Then the group's queue is searched W at a time, each lane taking the next search as soon as
-//! its own ends (searches take 1 to 2·log₂ R reads, so lanes in plain lockstep would mostly wait):
-//! the whole range is checked with two table reads (most that find nothing end there), then
-//! blocks of 2ʲ grow from the near end while they hold only lower ranks and narrow down inside the
-//! first that does not: O(log d) reads for a blocker d steps away. That is the part of the cost
-//! that grows with r (see the README's Performance section).
+//! Then the group's queue is searched W at a time, in lockstep. The whole range of each search
+//! is checked with two table reads, two blocks of 2ʲ that cover it (half of the searches find
+//! nothing and end there; the others are kept, in order, with compress stores). A kept search
+//! starts past its near block if that block holds only lower ranks, so its blocker lies within
+//! the next 2ʲ steps, and descends the levels below j: at each, the block of 2ᴸ from its
+//! position is skipped if it lies in the range and holds only lower ranks. That is ⌊log₂(R − K)⌋
+//! reads per search whatever the blocker's distance, the same for every lane, so no lane waits
+//! or needs refilling and one group of W searches overlaps the next. It is the part of the cost
+//! that grows with r, with the table's depth (see the README's Performance section).
 //!
 //! Both senses are resolved from the one table (a block of 2ʲ steps ending at p is the block
 //! starting at p − 2ʲ + 1), so it is built once per group and sweep pair. Its levels stop at
@@ -325,12 +328,6 @@ impl<S: Simd> X<S> {
     fn map(self, f: impl Fn(S::R) -> S::R) -> Self {
         X(S::regs(|r| f(self.reg(r))))
     }
-    /// One bit per lane.
-    #[inline(always)]
-    fn bits(self) -> u64 {
-        let regs = self.0.as_ref().iter().enumerate();
-        regs.fold(0, |b, (r, &m)| b | (S::bits(m) as u64) << (S::LANES * r))
-    }
     lane_ops! {
         add => S::add,
         sub => S::sub,
@@ -462,26 +459,31 @@ struct Queue {
     slots: Vec<i32>,
     len: usize,
     /// The searches [`Queue::keep_blocked`] kept.
-    kept: Vec<Search>,
+    kept: Kept,
 }
 
-/// One search: its range [near, far] past the window (relative steps, in the order the sense
-/// walks), the voxel's rank and its slot.
-#[derive(Clone, Copy, Default)]
-struct Search {
-    near: i32,
-    far: i32,
-    rank: i32,
-    slot: i32,
+/// Kept searches, a field at a time: each one's position (the first step of its range not
+/// known to hold only lower ranks), the far end of its range (relative steps), the voxel's rank
+/// and its slot.
+#[derive(Default)]
+struct Kept {
+    pos: Vec<i32>,
+    far: Vec<i32>,
+    rank: Vec<i32>,
+    slot: Vec<i32>,
+    len: usize,
 }
 
 impl Queue {
     /// Empties the queue and makes room for a search per voxel of a group of `voxels`.
     fn reset(&mut self, voxels: usize) {
-        // A push writes a whole register of slots (see `push`).
+        // A push, and a kept register, write a whole register (see `push`, `keep_blocked`).
         if self.slots.len() < voxels + W {
             self.slots.resize(voxels + W, 0);
-            self.kept.resize(voxels, Search::default());
+            let k = &mut self.kept;
+            for field in [&mut k.pos, &mut k.far, &mut k.rank, &mut k.slot] {
+                field.resize(voxels + W, 0);
+            }
         }
         self.len = 0;
     }
@@ -492,43 +494,65 @@ impl Queue {
         self.len += S::compress(mask, slots, &mut self.slots[self.len..]);
     }
 
-    /// Forms the queued searches and keeps, in order, those whose whole range holds a blocker (a
-    /// rank at least the voxel's), checked with two reads of `table` each; the others find
-    /// none. Branch-free, so that whether each is kept costs no misprediction.
+    /// Forms the queued searches, W at a time, and keeps, in order, those whose whole range
+    /// holds a blocker (a rank at least the voxel's), checked with two reads of `table` each:
+    /// the blocks of 2ʲ at either end, which cover the range. The others find none. Each kept
+    /// search starts at its near end, or past its near block where that holds only lower ranks
+    /// (see [`search`]).
     #[inline(always)]
-    fn keep_blocked<const REVERSE: bool>(
+    fn keep_blocked<S: Simd, const REVERSE: bool>(
         &mut self,
         table: &[i32],
         plane: i32,
         lanes: &Lanes,
         steps: &Levels,
-    ) -> &[Search] {
-        let (t0, first, reach) = (lanes.any[0], steps.first(), steps.reach);
-        let mut kept = 0;
-        for i in 0..self.len {
-            let slot = self.slots[i];
-            let (t, lane) = (slot / W as i32, slot % W as i32);
+    ) -> &Kept {
+        let (one, zero) = (X::<S>::splat(1), X::<S>::splat(0));
+        let (first, reach) = (X::<S>::splat(steps.first()), X::<S>::splat(steps.reach));
+        let (width, planes) = (X::<S>::splat(W as i32), X::<S>::splat(plane));
+        let (lane_bits, lane_shift) = (X::splat(W as i32 - 1), X::splat(W.ilog2() as i32));
+        // Each lane's end of its line in the sense walked, relative to the group's first step.
+        let line_end = if REVERSE { &lanes.start } else { &lanes.end };
+        let t0 = X::<S>::splat(lanes.any[0]);
+        let k = &mut self.kept;
+        k.len = 0;
+        for i in (0..self.len).step_by(W) {
+            let valid = X::splat((self.len - i) as i32).gt(X::load(&LANE_INDEX));
+            // Past the queue's end the slots are stale: read slot 0 there (and keep none).
+            let slot = valid.select(X::load(self.slots[i..i + W].try_into().unwrap()), zero);
+            let (t, lane) = (slot.zip(lane_shift, S::shr), slot.and(lane_bits));
+            let edge = X::gather(line_end, lane).sub(t0);
             let (near, far) = if REVERSE {
-                let start = lanes.start[lane as usize] - t0;
-                (t - first, (t - reach).max(start))
+                (t.sub(first), t.sub(reach).max(edge))
             } else {
-                let end = lanes.end[lane as usize] - t0;
-                (t + first, (t + reach).min(end - 1))
+                (t.add(first), t.add(reach).min(edge.sub(one)))
             };
             let (lo, hi) = if REVERSE { (far, near) } else { (near, far) };
-            let j = (hi - lo + 1).ilog2() as i32;
-            let index = |p: i32| (j * plane + p * W as i32 + lane) as usize;
-            let most = (table[index(lo)] as u32).max(table[index(hi - (1 << j) + 1)] as u32);
-            let rank = table[slot as usize];
-            self.kept[kept] = Search {
-                near,
-                far,
-                rank,
-                slot,
+            let j = hi.sub(lo).add(one).map(S::ilog2);
+            let size = one.zip(j, S::shl);
+            let level = j.mul(planes).add(lane);
+            let low = X::gather(table, level.add(lo.mul(width)));
+            let high = X::gather(table, level.add(hi.sub(size).add(one).mul(width)));
+            let rank = X::gather(table, slot);
+            let (near_block, far_block) = if REVERSE { (high, low) } else { (low, high) };
+            let in_near = near_block.ge_rank(rank);
+            let keep = valid.and(in_near.or(far_block.ge_rank(rank)));
+            let past = if REVERSE {
+                near.sub(size)
+            } else {
+                near.add(size)
             };
-            kept += (most >= rank as u32) as usize;
+            let pos = in_near.select(near, past);
+            for r in 0..W / S::LANES {
+                let m = keep.reg(r);
+                let at = k.len;
+                S::compress(m, pos.reg(r), &mut k.pos[at..]);
+                S::compress(m, far.reg(r), &mut k.far[at..]);
+                S::compress(m, rank.reg(r), &mut k.rank[at..]);
+                k.len += S::compress(m, slot.reg(r), &mut k.slot[at..]);
+            }
         }
-        &self.kept[..kept]
+        &self.kept
     }
 }
 
@@ -635,8 +659,11 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
     }
 }
 
-/// Steps past the heuristic window that are tested directly before a search is queued.
-const EXTRA: i32 = 8;
+/// Steps past the heuristic window that are tested directly before a search is queued. Each
+/// is a row test for the whole group; a search costs a table read per level. Measured on the
+/// dev VM (cthead, r = 100): 0 and 8 (the best when searches refilled lanes one by one) are
+/// 6–9% slower than 2; 3 and 4 are within 2% of it, and so is 3 on 256³.
+const EXTRA: i32 = 2;
 
 /// The normals of one step, a component at a time.
 type Normals = [Lane<f32>; 3];
@@ -1054,12 +1081,14 @@ fn window<R: Rank, S: Simd, const INTERIOR: bool>(
     blocker.store()
 }
 
-/// Runs the queued searches of one sense, W at a time: each lane takes the next search as soon
-/// as its own is done, so lanes stay busy whatever distance each search covers. A search first
-/// checks its whole range with two table reads (most that find nothing end there), then grows
-/// blocks of 2ʲ from the near end while they hold only lower ranks, and narrows down within the
-/// first block that does not: O(log d) reads for a blocker d steps away. Writes the steps to
-/// each blocker into `out` at its slot (slots of searches that find none keep their 0).
+/// Runs the queued searches of one sense, W at a time in lockstep. [`Queue::keep_blocked`]
+/// has checked each one's range with two blocks of 2ʲ and placed it at the first step the near
+/// block leaves open; the blocker then lies within 2ʲ steps of it, and a descent through the
+/// levels below j finds it: at each level the block of 2ᴸ steps from the position is skipped
+/// when it lies within the range and holds only lower ranks. Every search takes the same
+/// reads, one per level, so the lanes need no bookkeeping and the groups of W overlap. Writes
+/// the steps to each blocker into `out` at its slot (slots of searches that find none keep
+/// their 0).
 #[inline(always)]
 fn search<S: Simd, const REVERSE: bool>(
     rows: &Rows,
@@ -1070,115 +1099,38 @@ fn search<S: Simd, const REVERSE: bool>(
 ) {
     let table = rows.table;
     let plane = (rows.n_t * W) as i32;
-    let queue = queue.keep_blocked::<REVERSE>(table, plane, lanes, steps);
-    if queue.is_empty() {
-        return;
-    }
-    let mut lanes = Searches::default();
-    let mut next = 0;
-    for l in 0..W {
-        lanes.take(l, queue, &mut next);
-    }
+    let kept = queue.keep_blocked::<S, REVERSE>(table, plane, lanes, steps);
     let one = X::<S>::splat(1);
     let zero = X::<S>::splat(0);
     let width = X::<S>::splat(W as i32);
-    let planes = X::<S>::splat(plane);
-    let lane_bits = X::<S>::splat(W as i32 - 1);
-    loop {
-        let active = X::<S>::load(&lanes.live);
-        if !active.any() {
-            break;
+    let (lane_bits, lane_shift) = (X::splat(W as i32 - 1), X::splat(W.ilog2() as i32));
+    for i in (0..kept.len).step_by(W) {
+        // (A macro, not a closure: see `classify`.)
+        macro_rules! field {
+            ($f:ident) => {
+                X::<S>::load(kept.$f[i..i + W].try_into().unwrap())
+            };
         }
-        let (p, f, u, lv, grow_on) = (
-            X::<S>::load(&lanes.pos),
-            X::<S>::load(&lanes.far),
-            X::<S>::load(&lanes.rank),
-            X::<S>::load(&lanes.level),
-            X::<S>::load(&lanes.growing),
-        );
-        let lane = X::<S>::load(&lanes.slot).and(lane_bits);
-        let size = one.zip(lv, S::shl);
-        let (block, inside) = if REVERSE {
-            let block = p.sub(size).add(one);
-            (block, f.gt(block).not())
-        } else {
-            (p, p.add(size).sub(one).gt(f).not())
-        };
-        let inside = active.and(inside);
-        let index = lv.mul(planes).add(block.mul(width)).add(lane);
-        let m = X::gather(table, inside.select(index, zero));
-        let pass = inside.and_not(m.ge_rank(u));
-        let moved = if REVERSE { p.sub(size) } else { p.add(size) };
-        let p = pass.select(moved, p);
-        let grow = active.and(grow_on).and(pass);
-        let shrink = active.and_not(grow);
-        let done = shrink.and(lv.eq(zero));
-        let lv = grow.select(
-            lv.add(one).min(X::splat(top)),
-            shrink.and_not(done).select(lv.sub(one), lv),
-        );
-        lanes.pos = p.store();
-        lanes.level = lv.store();
-        lanes.growing = grow_on.and_not(shrink).store();
-        let mut bits = done.bits();
-        while bits != 0 {
-            let l = bits.trailing_zeros() as usize;
-            bits &= bits - 1;
-            let slot = lanes.slot[l];
-            out[slot as usize] = (lanes.pos[l] - slot / W as i32).abs();
-            lanes.take(l, queue, &mut next);
+        let (mut p, far, rank, slot) = (field!(pos), field!(far), field!(rank), field!(slot));
+        let lane = slot.and(lane_bits);
+        for level in (0..top).rev() {
+            let size = X::splat(1 << level);
+            let (block, inside) = if REVERSE {
+                let block = p.sub(size).add(one);
+                (block, far.gt(block).not())
+            } else {
+                (p, p.add(size).sub(one).gt(far).not())
+            };
+            let index = X::splat(level * plane).add(block.mul(width)).add(lane);
+            let m = X::gather(table, inside.select(index, zero));
+            let pass = inside.and_not(m.ge_rank(rank));
+            let moved = if REVERSE { p.sub(size) } else { p.add(size) };
+            p = pass.select(moved, p);
         }
-    }
-}
-
-/// The searches in the lanes of [`search`]: each one's position (the first step not yet known
-/// to be lower), far end, rank, slot, block level and whether its blocks still grow; `live`
-/// marks the lanes in use.
-struct Searches {
-    pos: Lane<i32>,
-    far: Lane<i32>,
-    rank: Lane<i32>,
-    slot: Lane<i32>,
-    level: Lane<i32>,
-    growing: Lane<i32>,
-    live: Lane<i32>,
-}
-
-impl Default for Searches {
-    fn default() -> Self {
-        Searches {
-            pos: [0; W],
-            far: [0; W],
-            rank: [0; W],
-            slot: [0; W],
-            level: [0; W],
-            growing: [0; W],
-            live: [0; W],
+        let steps = p.sub(slot.zip(lane_shift, S::shr)).map(S::abs).store();
+        let slots = slot.store();
+        for l in 0..W.min(kept.len - i) {
+            out[slots[l] as usize] = steps[l];
         }
-    }
-}
-
-impl Searches {
-    /// Takes the next queued search (if any is left) into lane l.
-    #[inline(always)]
-    fn take(&mut self, l: usize, queue: &[Search], next: &mut usize) {
-        let Some(&Search {
-            near,
-            far,
-            rank,
-            slot,
-        }) = queue.get(*next)
-        else {
-            self.live[l] = 0;
-            return;
-        };
-        *next += 1;
-        self.pos[l] = near;
-        self.far[l] = far;
-        self.rank[l] = rank;
-        self.slot[l] = slot;
-        self.level[l] = 0;
-        self.growing[l] = -1;
-        self.live[l] = -1;
     }
 }
