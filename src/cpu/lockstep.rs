@@ -19,9 +19,9 @@
 //! is answered by a sparse table of range maxima over the group's ranks (level j holds the maximum
 //! over 2ʲ consecutive steps, per lane). Per step, for all lanes at once:
 //!
-//! 1. the K window voxels and `EXTRA` (2) more are tested as masks (rank, then within the window
-//!    the exact integer step test), nearest first, until every lane has its blocker: each is one
-//!    row load, and most blockers lie that near. A voxel's weight is nonzero in one sense
+//! 1. the K window voxels and `EXTRA` (2) more (all R steps when R ≤ K + 8) are tested as masks
+//!    (rank, then within the window the exact integer step test), nearest first, until every
+//!    lane has its blocker: each is one row load, and most blockers lie that near. A voxel's weight is nonzero in one sense
 //!    only (unless it is flat), so each lane walks the sense it needs and one pass serves both
 //!    (flat voxels walk −ω in a second);
 //! 2. lanes still open with a range left within R are queued.
@@ -182,9 +182,16 @@ struct Levels {
 }
 
 impl Levels {
-    /// Steps tested one by one from each voxel: the window and `EXTRA` more, within R.
+    /// Steps tested one by one from each voxel: the window and `EXTRA` more, within R; the whole
+    /// reach where it ends within `WHOLE` steps past the window (then no search runs and no
+    /// table level is built).
     fn direct(&self) -> i32 {
-        (self.lag + EXTRA).min(self.reach).max(self.window)
+        let extra = if self.reach <= self.lag + WHOLE {
+            WHOLE
+        } else {
+            EXTRA
+        };
+        (self.lag + extra).min(self.reach).max(self.window)
     }
 
     /// Where a search past those starts, in steps from the voxel.
@@ -664,6 +671,11 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
 /// dev VM (cthead, r = 100): 0 and 8 (the best when searches refilled lanes one by one) are
 /// 6–9% slower than 2; 3 and 4 are within 2% of it, and so is 3 on 256³.
 const EXTRA: i32 = 2;
+
+/// A reach that ends within this many steps past the window is tested directly, whole: 4–5%
+/// faster than searching past `EXTRA` at r = 8 and 10 on cthead (K = 3), as rows are cheaper
+/// than the table levels a search needs.
+const WHOLE: i32 = 8;
 
 /// The normals of one step, a component at a time.
 type Normals = [Lane<f32>; 3];
