@@ -760,16 +760,7 @@ fn memory_limit_computes_in_bricks_within_the_limit_and_equals_the_whole_run() {
     vicinity::io::write(&input, &vicinity::synthetic::phantom(160), true).unwrap();
     let input = input.to_str().unwrap();
     let out = |name: &str| dir.path().join(name).display().to_string();
-    let common = [
-        "--directions",
-        "12",
-        "--radius",
-        "8",
-        "--backend",
-        "cpu",
-        "--json",
-    ];
-    let run = |extra: &[&str], output: &str| compute_json(input, output, &common, extra);
+    let run = |extra: &[&str], output: &str| compute_json(input, output, &QUICK_JSON, extra);
     let whole = run(&[], &out("whole.nrrd"));
     let whole_peak = whole["peak_resident_bytes"].as_u64().unwrap();
     let limit: u64 = 150 << 20;
@@ -798,11 +789,33 @@ fn memory_limit_computes_in_bricks_within_the_limit_and_equals_the_whole_run() {
     // The OS's own figure, from outside the process.
     let timed = out("timed.nrrd");
     let mut args = vec!["compute", input, "-o", &timed, "--memory-limit", "150MiB"];
-    args.extend(common);
+    args.extend(QUICK_JSON);
     if let Some(peak) = gnu_time_peak(&args) {
         assert!(peak <= limit, "GNU time: peak {peak} B over the limit");
     }
 }
+
+/// A short CPU run with its JSON summary: the arguments the brick tests share.
+const QUICK_JSON: [&str; 7] = [
+    "--directions",
+    "12",
+    "--radius",
+    "8",
+    "--backend",
+    "cpu",
+    "--json",
+];
+
+/// A short quiet CPU run, long enough in reach for bricks to need halos.
+const QUICK_QUIET: [&str; 7] = [
+    "--directions",
+    "42",
+    "--radius",
+    "12",
+    "--backend",
+    "cpu",
+    "-q",
+];
 
 /// `vicinity compute INPUT -o OUTPUT` with `common` and `extra` arguments, which must succeed;
 /// its `--json` report.
@@ -841,16 +854,7 @@ fn a_raw_input_is_read_and_written_brick_by_brick_under_the_limit() {
     vicinity::io::write(&input, &vicinity::synthetic::phantom(n), false).unwrap();
     let input = input.to_str().unwrap();
     let out = |name: &str| dir.path().join(name).display().to_string();
-    let common = [
-        "--directions",
-        "12",
-        "--radius",
-        "8",
-        "--backend",
-        "cpu",
-        "--json",
-    ];
-    let run = |extra: &[&str], output: &str| compute_json(input, output, &common, extra);
+    let run = |extra: &[&str], output: &str| compute_json(input, output, &QUICK_JSON, extra);
     run(&[], &out("whole.nrrd"));
     let limit: u64 = 120 << 20;
     let input_and_output = (n * n * n * (2 + 4)) as u64;
@@ -874,7 +878,7 @@ fn a_raw_input_is_read_and_written_brick_by_brick_under_the_limit() {
     );
     let timed = out("timed.nrrd");
     let mut args = vec!["compute", input, "-o", &timed, "--memory-limit", "120MiB"];
-    args.extend(common);
+    args.extend(QUICK_JSON);
     if let Some(peak) = gnu_time_peak(&args) {
         assert!(peak <= limit, "GNU time: peak {peak} B over the limit");
     }
@@ -903,20 +907,11 @@ fn every_layout_and_output_format_computes_by_brick_as_whole() {
         vicinity::io::write(Path::new(&p(name)), &volume, false).unwrap();
     }
     std::fs::write(p("in.raw"), volume.samples().to_bytes(true)).unwrap();
-    let common = [
-        "--directions",
-        "42",
-        "--radius",
-        "12",
-        "--backend",
-        "cpu",
-        "-q",
-    ];
     let compute = |input: &[&str], output: &str, extra: &[&str]| {
         let mut args = vec!["compute"];
         args.extend(input);
         args.extend(["-o", output]);
-        args.extend(common);
+        args.extend(QUICK_QUIET);
         args.extend(extra);
         let o = vicinity(&args);
         assert!(
@@ -1175,18 +1170,9 @@ fn brick_parts_run_as_a_job_array_merge_to_the_whole_run() {
     .unwrap();
     let input = input.to_str().unwrap();
     let p = |name: &str| dir.path().join(name).display().to_string();
-    let common = [
-        "--directions",
-        "42",
-        "--radius",
-        "12",
-        "--backend",
-        "cpu",
-        "-q",
-    ];
     let run = |extra: &[&str]| {
         let mut args = vec!["compute", input];
-        args.extend(common);
+        args.extend(QUICK_QUIET);
         args.extend(extra);
         vicinity(&args)
     };
