@@ -169,6 +169,152 @@ pub mod gpu {
         Ok(2.0 * size as f64 * reps as f64 / run(reps)?)
     }
 
+    /// Seconds per pass of the streaming reference (`shaders/stream.wgsl`: read every voxel's
+    /// rank and normal, read and write its two sums, coalesced) over `voxels` voxels (fewer where
+    /// one storage binding could not hold their normals), and the bytes that pass moves: the
+    /// median of `reps` timed passes, by timestamps where the device has them, else by the host's
+    /// clock around a waited submission.
+    pub fn stream_pass(gpu: &Gpu, voxels: usize, reps: usize) -> Result<(f64, f64)> {
+        use crate::gpu::device::PipelineKey;
+        use crate::gpu::layout::Kernel;
+        use crate::gpu::resources::{bind_buffers, empty, grid, layout_entry, READ, WRITE};
+        let limit = gpu.device.limits().max_storage_buffer_binding_size;
+        let n = (voxels as u64).min(limit / 12).max(2) & !1;
+        let entries = [
+            layout_entry(0, READ, false),
+            layout_entry(1, READ, false),
+            layout_entry(2, WRITE, false),
+        ];
+        let pipeline = gpu.pipeline(
+            &PipelineKey::plain(Kernel::Stream, "vicinity.stream"),
+            Some(&entries),
+        )?;
+        let usage = wgpu::BufferUsages::STORAGE;
+        let ranks = empty(gpu, "vicinity.stream_ranks", 2 * n, usage);
+        let normals = empty(gpu, "vicinity.stream_normals", 12 * n, usage);
+        let sums = empty(gpu, "vicinity.stream_sums", 8 * n, usage);
+        let group = bind_buffers(
+            gpu,
+            "vicinity.stream",
+            &pipeline.layout,
+            &[&ranks, &normals, &sums],
+        );
+        let (x, y) = grid(gpu, n as u32, crate::gpu::resources::WORKGROUP);
+        let timer = gpu
+            .device
+            .features()
+            .contains(wgpu::Features::TIMESTAMP_QUERY)
+            .then(|| {
+                gpu.device.create_query_set(&wgpu::QuerySetDescriptor {
+                    label: Some("vicinity.stream"),
+                    ty: wgpu::QueryType::Timestamp,
+                    count: 2,
+                })
+            });
+        let resolve = empty(
+            gpu,
+            "vicinity.stream_time",
+            16,
+            wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+        );
+        let mut times = Vec::new();
+        for rep in 0..reps.max(1) + 1 {
+            let mut encoder = gpu.device.create_command_encoder(&Default::default());
+            {
+                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("vicinity.stream"),
+                    timestamp_writes: timer.as_ref().map(|q| wgpu::ComputePassTimestampWrites {
+                        query_set: q,
+                        beginning_of_pass_write_index: Some(0),
+                        end_of_pass_write_index: Some(1),
+                    }),
+                });
+                pass.set_pipeline(&pipeline.pipeline);
+                pass.set_bind_group(0, &group, &[]);
+                pass.dispatch_workgroups(x, y, 1);
+            }
+            if let Some(q) = &timer {
+                encoder.resolve_query_set(q, 0..2, &resolve, 0);
+            }
+            let start = Instant::now();
+            gpu.queue.submit([encoder.finish()]);
+            gpu.wait()?;
+            let wall = start.elapsed().as_secs_f64();
+            let seconds = match &timer {
+                Some(_) => {
+                    let bytes = crate::gpu::read_buffer(gpu, &resolve, 0, 16)?;
+                    let t: &[u64] = bytemuck::cast_slice(&bytes);
+                    t[1].saturating_sub(t[0]) as f64
+                        * gpu.queue.get_timestamp_period() as f64
+                        * 1e-9
+                }
+                None => wall,
+            };
+            // The first pass warms up (first touch of the buffers).
+            if rep > 0 {
+                times.push(seconds);
+            }
+        }
+        times.sort_by(f64::total_cmp);
+        Ok((times[times.len() / 2], 30.0 * n as f64))
+    }
+
+    /// Where the time of one GPU run goes.
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    pub struct RunTimes {
+        /// Line tables built and uploaded, pipelines fetched (host and transfer).
+        pub prepare: f64,
+        /// The sweeps, submitted until the run's one wait returned (host clock).
+        pub sweeps: f64,
+        /// The sweep passes on the device, from timestamps (None where the device has none).
+        pub kernel: Option<f64>,
+        /// The ratio, and Ẽ read back to the host.
+        pub finalize_and_read: f64,
+        /// Walks the fallback redid.
+        pub overflowed: u64,
+    }
+
+    /// One GPU run over `directions`, timed by stage, after a 12-direction warm-up (pipeline
+    /// compilation and first-touch allocation are not part of it). Returns Ẽ as well.
+    pub fn timed_run(
+        gpu: &Gpu,
+        field: &Field,
+        directions: &DirectionSet,
+        resolved: &Resolved,
+        options: GpuOptions,
+    ) -> Result<(RunTimes, Vec<f32>)> {
+        use crate::gpu::sweep::Sweeps;
+        let twelve = DirectionSet::icosphere(12)?;
+        compute_light(gpu, field, &twelve, resolved, options, &mut |_, _| {})?;
+        let scopes = crate::gpu::device::Scopes::open(gpu);
+        let run = (|| {
+            let start = Instant::now();
+            let sweeps = Sweeps::new(gpu, field, directions, resolved, options)?;
+            gpu.wait()?;
+            let prepare = start.elapsed().as_secs_f64();
+            let start = Instant::now();
+            let overflowed = sweeps.run(gpu, &mut |_, _| {})?;
+            let swept = start.elapsed().as_secs_f64();
+            let start = Instant::now();
+            let buffers = crate::gpu::finalize::finalize(gpu, &sweeps, field.len())?;
+            let mut values = Vec::with_capacity(field.len());
+            for b in &buffers {
+                let bytes = crate::gpu::read_buffer(gpu, b, 0, b.size())?;
+                values.extend_from_slice(bytemuck::cast_slice::<u8, f32>(&bytes));
+            }
+            let times = RunTimes {
+                prepare,
+                sweeps: swept,
+                kernel: sweeps.kernel_seconds.get(),
+                finalize_and_read: start.elapsed().as_secs_f64(),
+                overflowed,
+            };
+            Ok((times, values))
+        })();
+        scopes.finish(gpu, "gpu-bench")?;
+        run
+    }
+
     /// Wall seconds of one GPU run over `directions` until the device is idle, after a
     /// 12-direction warm-up (pipeline compilation and first-touch allocation are not part of it).
     pub fn run_seconds(

@@ -330,6 +330,7 @@ impl Engine {
             Some(gpu) => {
                 let gpu_options = crate::gpu::GpuOptions {
                     ring_depth: options.ring_depth,
+                    kernel: crate::gpu::sweep::SweepKernel::preferred(gpu),
                     ..Default::default()
                 };
                 crate::gpu::compute_sums(gpu, field, directions, resolved, gpu_options, progress)?
@@ -361,6 +362,7 @@ impl Engine {
             Some(gpu) => {
                 let gpu_options = crate::gpu::GpuOptions {
                     ring_depth: options.ring_depth,
+                    kernel: crate::gpu::sweep::SweepKernel::preferred(gpu),
                     ..Default::default()
                 };
                 let light = crate::gpu::compute_light(
@@ -456,7 +458,10 @@ impl Engine {
             &prepared.field,
             &directions,
             &prepared.resolved,
-            crate::gpu::GpuOptions::default(),
+            crate::gpu::GpuOptions {
+                kernel: crate::gpu::sweep::SweepKernel::preferred(gpu),
+                ..Default::default()
+            },
             &mut |_, _| {},
         )?;
         let texture = crate::gpu::light_texture(gpu, &light, format)?;

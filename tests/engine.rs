@@ -58,8 +58,8 @@ mod gpu {
     }
 
     /// A three-panel figure builds the render pipeline once; a 642-direction run builds the
-    /// ring, fallback and finalize pipelines once each (not once per sweep or per run); the
-    /// texture hand-off adds the texels pipeline, once.
+    /// lockstep, fallback, merge (of the y-fastest copy's sums) and finalize pipelines once each
+    /// (not once per sweep or per run); the texture hand-off adds the texels pipeline, once.
     #[test]
     fn every_pipeline_is_built_once() {
         let Some(engine) = engine() else { return };
@@ -69,9 +69,10 @@ mod gpu {
         let params = Params::default();
         assert_eq!(params.directions, 642);
         let light = engine.compute(&volume, &params).unwrap();
-        assert_eq!(gpu.pipelines_built(), 3, "sweep, sweep_fallback, finalize");
+        let sweep = ["lockstep", "sweep_fallback", "merge", "finalize"];
+        assert_eq!(gpu.pipelines_built(), 4, "{sweep:?}");
         engine.compute(&volume, &params).unwrap();
-        assert_eq!(gpu.pipelines_built(), 3, "a second run reuses them");
+        assert_eq!(gpu.pipelines_built(), 4, "a second run reuses them");
 
         let scene = Scene::new(&volume, Some(&light.values)).unwrap();
         let (lo, hi) = volume.samples().range().unwrap();
@@ -90,7 +91,7 @@ mod gpu {
         }
         assert_eq!(
             gpu.pipelines_built(),
-            4,
+            5,
             "one render pipeline for three panels"
         );
 
@@ -103,7 +104,7 @@ mod gpu {
         }
         assert_eq!(
             gpu.pipelines_built(),
-            5,
+            6,
             "one texels pipeline for both formats"
         );
     }

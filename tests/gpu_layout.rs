@@ -22,10 +22,13 @@ fn module(kernel: Kernel, depth: u32, chunks: u32) -> naga::Module {
 fn every_kernel_validates() {
     for (depth, chunks) in [(1, 1), (7, 3), (64, 9)] {
         module(Kernel::Sweep, depth, chunks);
+        module(Kernel::Lockstep, depth, chunks);
     }
     module(Kernel::Finalize, 1, 0);
     module(Kernel::Texels, 1, 0);
     module(Kernel::Render, 1, 0);
+    module(Kernel::Stream, 1, 0);
+    module(Kernel::Merge, 1, 0);
 }
 
 /// One name per kernel: its one entry point is named as the kernel (and so as its file, its
@@ -71,6 +74,16 @@ fn shared_constants_match_the_host() {
             naga::Literal::F32(vicinity::render::OPAQUE)
         );
     }
+    // The trace sites are the host's list, in its order.
+    let m = module(Kernel::Sweep, 4, 2);
+    for (i, site) in vicinity::gpu::layout::Site::ALL.iter().enumerate() {
+        let name = format!("SITE_{}", site.name());
+        assert_eq!(constant(&m, &name), naga::Literal::U32(i as u32), "{name}");
+    }
+    assert_eq!(
+        constant(&m, "TRACE_WORDS"),
+        naga::Literal::U32(vicinity::gpu::layout::TRACE_WORDS as u32)
+    );
     // The marker test separates SKIP_NORMAL from every unit normal.
     let skip = vicinity::field::SKIP_NORMAL[0];
     assert!(1.0 < vicinity::field::SKIP_NORMAL_ABOVE && vicinity::field::SKIP_NORMAL_ABOVE < skip);
@@ -113,7 +126,7 @@ fn rust_structs_match_the_wgsl_layout() {
         &m,
         "SweepParams",
         size_of::<SweepParams>(),
-        fields!(SweepParams: omega_x, omega_y, omega_z, step, radius, reach, lag, axis, other0, other1, key_count0, key_count1, key_min0, key_min1, stride0, stride1, table_offset, n_a, range_offset0, range_offset1, line_count, sense, span_offset0, span_offset1),
+        fields!(SweepParams: omega_x, omega_y, omega_z, step, radius, reach, lag, axis, other0, other1, key_count0, key_count1, key_min0, key_min1, stride0, stride1, table_offset, n_a, range_offset0, range_offset1, line_count, sense, span_offset0, span_offset1, transposed),
     );
     let m = module(Kernel::Texels, 1, 0);
     check_struct(

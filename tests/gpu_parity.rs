@@ -12,6 +12,7 @@ mod common;
 
 use common::{random_volume, Rng};
 use vicinity::field::Field;
+use vicinity::gpu::sweep::SweepKernel;
 use vicinity::gpu::{compute_values, Gpu, GpuOptions};
 use vicinity::{DirectionSet, Occlusion, Params, Radius, Samples, StepHeuristic, Volume};
 
@@ -102,17 +103,21 @@ fn random_volumes_match_the_cpu() {
         } else {
             None
         };
-        check(
-            &gpu,
-            &format!("random-{seed}"),
-            &volume,
-            &dirs,
-            &params,
-            GpuOptions {
-                ring_depth: ring,
-                ..GpuOptions::default()
-            },
-        );
+        // The lockstep kernel (the default) and the line kernel it replaced.
+        for kernel in SweepKernel::ALL {
+            check(
+                &gpu,
+                &format!("random-{seed}-{}", kernel.name()),
+                &volume,
+                &dirs,
+                &params,
+                GpuOptions {
+                    ring_depth: ring,
+                    kernel,
+                    ..GpuOptions::default()
+                },
+            );
+        }
     }
 }
 
@@ -156,15 +161,19 @@ fn stiff_stacks_and_overflow_are_exact() {
                     step_heuristic: heuristic,
                     ..Params::default()
                 };
-                for ring in [None, Some(1), Some(3)] {
+                for (ring, kernel) in [None, Some(1), Some(3)]
+                    .into_iter()
+                    .flat_map(|r| SweepKernel::ALL.map(|k| (r, k)))
+                {
                     overflowed += check(
                         &gpu,
-                        &format!("ramp-{c}-r{r}"),
+                        &format!("ramp-{c}-r{r}-{}", kernel.name()),
                         &volume,
                         &dirs,
                         &params,
                         GpuOptions {
                             ring_depth: ring,
+                            kernel,
                             ..GpuOptions::default()
                         },
                     );

@@ -327,7 +327,7 @@ fn a_full_or_closed_stdout_is_an_error_not_a_panic() {
 /// Benchmark sizes outside 2..=1024 are bad input (they panicked or aborted).
 #[test]
 fn benchmark_sizes_are_checked() {
-    for cmd in ["bench", "gpu-bench"] {
+    for cmd in ["bench", "gpu-bench", "gpu-trace"] {
         for size in ["0", "1", "2000", "100000"] {
             assert_refused(&vicinity(&[cmd, "--size", size]), "--size");
         }

@@ -63,6 +63,9 @@ struct SweepParams {
     // the walk is cropped to a box) start in `tables`, per other axis.
     span_offset0: u32,
     span_offset1: u32,
+    // 1: an x-dominant sweep of the lockstep kernel, its voxel indices those of the y-fastest
+    // copy of the per-voxel arrays (y + ny·(x + nx·z)), bound in place of the x-fastest ones.
+    transposed: u32,
 }
 
 // Texel packing for the 3D texture hand-off (vicinity.texels).

@@ -83,8 +83,10 @@ impl Gpu {
         let limits = adapter.limits();
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("vicinity"),
-            required_features: wgpu::Features::empty(),
+            // Timestamps where granted: the sweep times its passes with them.
+            required_features: adapter.features() & wgpu::Features::TIMESTAMP_QUERY,
             required_limits: wgpu::Limits {
+                max_compute_workgroup_storage_size: limits.max_compute_workgroup_storage_size,
                 max_storage_buffer_binding_size: limits.max_storage_buffer_binding_size,
                 max_buffer_size: limits.max_buffer_size,
                 max_storage_buffers_per_shader_stage: limits.max_storage_buffers_per_shader_stage,
@@ -225,6 +227,14 @@ impl Gpu {
                     })
             })
             .clone()
+    }
+
+    /// Runs the callbacks of work the device has finished, without blocking.
+    pub fn poll(&self) -> Result<()> {
+        self.device
+            .poll(wgpu::PollType::Poll)
+            .map(|_| ())
+            .map_err(|e| GpuError::Lost(e.to_string()).into())
     }
 
     /// Waits until the queue is idle.

@@ -4,7 +4,7 @@
 use super::device::{Gpu, PipelineKey};
 use super::layout::Kernel;
 use super::resources::{
-    bind_buffers, empty, encode_pass, grid, layout_entry, READ, UNIFORM, WRITE,
+    bind_buffers, empty, encode_pass, grid, layout_entry, READ, UNIFORM, WORKGROUP, WRITE,
 };
 use super::sweep::Sweeps;
 use crate::error::Result;
@@ -38,7 +38,7 @@ pub fn finalize(gpu: &Gpu, sweeps: &Sweeps, n: usize) -> Result<Vec<wgpu::Buffer
             let buffers = [&sweeps.globals, accum, out];
             let group = bind_buffers(gpu, "vicinity.finalize", &pipeline.layout, &buffers);
             pass.set_bind_group(0, &group, &[]);
-            let (x, y) = grid(gpu, range.len() as u32);
+            let (x, y) = grid(gpu, range.len() as u32, WORKGROUP);
             pass.dispatch_workgroups(x, y, 1);
         }
     });

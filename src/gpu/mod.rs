@@ -1,11 +1,13 @@
 //! The wgpu backend, one host module per kernel: `sweep` (one compute invocation per discrete
-//! line and sense, `shaders/sweep.wgsl`, with a global-memory fallback for walks whose
-//! fixed-depth ring overflows), `finalize` (the ratio of Eq. 1), `texels` (the renderer's 3D
-//! texture) and `render`; `device` opens adapters and caches pipelines, `resources` holds the
-//! buffer helpers and `layout` the `#[repr(C)]` mirrors of the WGSL structs and the generated
-//! constants. The direction set, line tables and step-test tables come from the CPU (`lines.rs`,
-//! `heuristic.rs`), so the GPU walks exactly the lines the CPU walks and makes the same integer
-//! heuristic decisions.
+//! line and sense: `shaders/lockstep.wgsl`, lanes of 32 neighbouring lines stepping together
+//! with their stacks in workgroup memory, or `shaders/sweep.wgsl`, each line on its own with a
+//! private ring; a global-memory fallback for walks whose fixed-depth stack overflows),
+//! `finalize` (the ratio of Eq. 1), `texels` (the renderer's 3D texture) and `render`; `trace`
+//! models what the sweep kernels ask of memory; `device` opens adapters and caches pipelines,
+//! `resources` holds the buffer helpers and `layout` the `#[repr(C)]` mirrors of the WGSL
+//! structs, the generated constants and the kernels' access sites. The direction set, line
+//! tables and step-test tables come from the CPU (`lines.rs`, `heuristic.rs`), so the GPU walks
+//! exactly the lines the CPU walks and makes the same integer heuristic decisions.
 //!
 //! Most callers go through [`crate::Engine`]; these functions are its GPU half, public for tests,
 //! benchmarks and renderers that manage their own fields.
@@ -17,6 +19,7 @@ pub mod render;
 pub mod resources;
 pub mod sweep;
 pub mod texels;
+pub mod trace;
 
 pub use device::Gpu;
 pub use resources::{read_buffer, Chunks};
@@ -81,7 +84,7 @@ pub fn compute_light(
 
 /// Runs every sweep, then `then` on the accumulators (and the count of overflowed walks),
 /// inside error scopes: what they catch explains a failure better than its consequences do.
-fn run_sweeps<T>(
+pub(crate) fn run_sweeps<T>(
     gpu: &Gpu,
     field: &Field,
     directions: &DirectionSet,

@@ -104,10 +104,10 @@ pub fn bind_buffers(
     })
 }
 
-/// Workgroups (x, y) covering `threads` invocations of [`WORKGROUP`], x within the adapter's
-/// per-dimension limit (the kernels compute their index as y·x·64 + x).
-pub fn grid(gpu: &Gpu, threads: u32) -> (u32, u32) {
-    let groups = threads.div_ceil(WORKGROUP).max(1);
+/// Workgroups (x, y) of `lanes` invocations covering `threads` invocations, x within the
+/// adapter's per-dimension limit (the kernels compute their index as (y·x + x)·lanes + lane).
+pub fn grid(gpu: &Gpu, threads: u32, lanes: u32) -> (u32, u32) {
+    let groups = threads.div_ceil(lanes).max(1);
     let x = groups.min(gpu.device.limits().max_compute_workgroups_per_dimension);
     (x, groups.div_ceil(x))
 }

@@ -1,7 +1,10 @@
-//! Host of `shaders/sweep.wgsl` (`vicinity.sweep` and `vicinity.sweep_fallback`): the per-sweep
-//! tables, the per-voxel chunks, and the dispatches of every sweep, sense by sense.
+//! Host of the sweep kernels, `shaders/lockstep.wgsl` (`vicinity.lockstep`, every run's) and
+//! `shaders/sweep.wgsl` (`vicinity.sweep`, and `vicinity.sweep_fallback` for both), on the walk
+//! of `shaders/shared/walk.wgsl`: the per-sweep tables, the per-voxel chunks (and the lockstep
+//! kernel's y-fastest copy for x-dominant sweeps, merged by `shaders/merge.wgsl`), and the
+//! dispatches of every sweep, sense by sense, with one wait per run.
 //!
-//! ## The ring's depth
+//! ## The stack's depth
 //! A stack entry is a position p' ≥ p + K + 1 ahead of the walk that is still within reach,
 //! p' ≤ p + R with R = ⌊r/λ⌋, so at most R − K entries are ever live (and never more than the
 //! line has distinct values). The ring is sized to the largest R − K over the run's sweeps,
@@ -9,13 +12,14 @@
 //! with a large r) overflow, and they are redone exactly by the fallback.
 
 use std::num::NonZeroU64;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 
 use super::device::{Gpu, Pipeline, PipelineKey};
-use super::layout::{self, Globals, Kernel, SweepParams};
+use super::layout::{self, Globals, Kernel, Site, SweepParams};
 use super::resources::{
-    bind, empty, grid, layout_entry, pack16, read_buffer, storage, uniform, Chunks, READ, UNIFORM,
-    WORKGROUP, WRITE,
+    bind, bind_buffers, empty, grid, layout_entry, pack16, read_buffer, storage, uniform, Chunks,
+    READ, UNIFORM, WORKGROUP, WRITE,
 };
 use crate::directions::DirectionSet;
 use crate::error::{GpuError, Result};
@@ -35,6 +39,108 @@ const SOFTWARE_LOOP_BUDGET: u32 = 60_000;
 /// watchdog on large volumes.
 const SWEEPS_PER_SUBMIT: usize = 8;
 
+/// What the host records and waits for in one run of the sweep kernel.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct HostCounts {
+    /// Compute dispatches (ring walks and fallbacks).
+    pub dispatches: u64,
+    /// Buffer clears between dispatches.
+    pub clears: u64,
+    /// Queue submissions (the counters' readback included).
+    pub submits: u64,
+    /// Blocking waits for the device (the counters' readback included).
+    pub waits: u64,
+    /// Dispatches merging the y-fastest copy's sums (one per chunk, only where the lockstep
+    /// kernel swept along x; not in [`host_counts`]).
+    pub merges: u64,
+}
+
+/// What [`Sweeps::run`] records for `sweeps` sweeps: per sweep and sense a ring dispatch, an
+/// indirect fallback dispatch (of no workgroups unless a walk overflowed) and two clears (the
+/// overflow list and the fallback's dispatch size); a submission per [`SWEEPS_PER_SUBMIT`]
+/// sweeps, none waited for; one more submission to read the counters and timestamps back, and
+/// the run's one blocking wait.
+pub fn host_counts(sweeps: usize) -> HostCounts {
+    let batches = sweeps.div_ceil(SWEEPS_PER_SUBMIT) as u64;
+    HostCounts {
+        dispatches: 4 * sweeps as u64,
+        clears: 4 * sweeps as u64,
+        submits: batches + 1,
+        waits: 1,
+        merges: 0,
+    }
+}
+
+/// The sweep kernels: how invocations are laid over lines and where the stack lives.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash)]
+pub enum SweepKernel {
+    /// `vicinity.lockstep`: 32 neighbouring line keys a workgroup, stepping through the same t;
+    /// the stack in workgroup memory; normals as planes, both sums in one access.
+    #[default]
+    Lockstep,
+    /// `vicinity.sweep`: each invocation walks its line from its own end; the ring in private
+    /// memory (the kernel before `lockstep`, kept to compare them).
+    Line,
+}
+
+impl SweepKernel {
+    pub const ALL: [SweepKernel; 2] = [SweepKernel::Lockstep, SweepKernel::Line];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            SweepKernel::Lockstep => "lockstep",
+            SweepKernel::Line => "line",
+        }
+    }
+
+    /// The kernel a run on `gpu` uses: lockstep, unless `VICINITY_GPU_KERNEL` names the other
+    /// (`line`; to compare them, or on lavapipe, where stepping lines together only adds
+    /// iterations: measured 1.4× slower there, see the README).
+    pub fn preferred(_gpu: &Gpu) -> SweepKernel {
+        match std::env::var("VICINITY_GPU_KERNEL").as_deref() {
+            Ok("line") => SweepKernel::Line,
+            _ => SweepKernel::Lockstep,
+        }
+    }
+
+    /// Normals as three planes per chunk (`SOA` in the WGSL).
+    pub fn planar_normals(self) -> bool {
+        self == SweepKernel::Lockstep
+    }
+
+    /// Invocations per workgroup.
+    pub fn lanes(self) -> u32 {
+        match self {
+            SweepKernel::Lockstep => LOCKSTEP_LANES,
+            SweepKernel::Line => WORKGROUP,
+        }
+    }
+}
+
+/// Lanes of a `vicinity.lockstep` workgroup (`LANES` in the WGSL).
+pub const LOCKSTEP_LANES: u32 = 32;
+
+/// The deepest lockstep stack `limit` bytes of workgroup storage hold (two u32 per entry and
+/// lane, and the two step counters), at most [`MAX_RING_DEPTH`].
+pub fn lockstep_depth_within(limit: u32) -> u32 {
+    (limit.saturating_sub(8) / (8 * LOCKSTEP_LANES)).min(MAX_RING_DEPTH)
+}
+
+/// The stack depth a run uses: the deepest any sweep needs, within the kernel's room (and
+/// `forced` when a test sets it).
+pub fn ring_depth(
+    kernel: SweepKernel,
+    needed: u32,
+    forced: Option<u32>,
+    workgroup_storage: u32,
+) -> u32 {
+    let room = match kernel {
+        SweepKernel::Lockstep => lockstep_depth_within(workgroup_storage),
+        SweepKernel::Line => MAX_RING_DEPTH,
+    };
+    forced.unwrap_or(needed).min(room).max(1)
+}
+
 /// Knobs of the GPU run.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct GpuOptions {
@@ -45,6 +151,11 @@ pub struct GpuOptions {
     /// Read occlusion method, heuristic and subset from uniforms at run time instead of
     /// specialising the pipeline for them (to measure what specialising saves).
     pub generic: bool,
+    /// Count every access of every kernel site (`TRACE` in the WGSL; [`super::trace`]), for
+    /// checking the trace model against the kernel. Off in every real run.
+    pub trace: bool,
+    /// The sweep kernel.
+    pub kernel: SweepKernel,
 }
 
 /// The sweeps of one run, uploaded and bound: [`Sweeps::new`] prepares, [`Sweeps::run`]
@@ -58,12 +169,22 @@ pub struct Sweeps {
     params: Vec<SweepParams>,
     /// Dynamic-offset stride of the per-sweep slots.
     align: usize,
-    fallback_threads: u32,
     max_len: u32,
+    /// Invocations per workgroup of the sweep kernel.
+    lanes: u32,
     overflow: wgpu::Buffer,
+    fallback_groups: wgpu::Buffer,
     group: wgpu::BindGroup,
+    fallback_group: wgpu::BindGroup,
+    /// The lockstep kernel's x-dominant sweeps: the same, over the y-fastest copy of the
+    /// per-voxel arrays, its sums merged into `accum` after the last sweep.
+    transposed: Option<Transposed>,
     sweep: Arc<Pipeline>,
     fallback: Arc<Pipeline>,
+    /// What the last [`Sweeps::run`] recorded and waited for.
+    pub host: std::cell::Cell<HostCounts>,
+    /// The last run's passes on the device, from timestamps (None where the device has none).
+    pub kernel_seconds: std::cell::Cell<Option<f64>>,
 }
 
 impl Sweeps {
@@ -75,11 +196,14 @@ impl Sweeps {
         options: GpuOptions,
     ) -> Result<Sweeps> {
         let limits = gpu.device.limits();
-        let tables = SweepTables::build(field, directions, resolved);
-        let ring_depth = options
-            .ring_depth
-            .unwrap_or(tables.needed_depth.min(MAX_RING_DEPTH))
-            .max(1);
+        let lockstep = options.kernel == SweepKernel::Lockstep;
+        let tables = SweepTables::build(field, directions, resolved, lockstep);
+        let ring_depth = ring_depth(
+            options.kernel,
+            tables.needed_depth,
+            options.ring_depth,
+            limits.max_compute_workgroup_storage_size,
+        );
         let max_len = field.dims.iter().copied().max().unwrap_or(1) as u32;
         let binding_limit = options
             .max_binding_bytes
@@ -125,16 +249,45 @@ impl Sweeps {
         let (sweep, fallback) = pipelines(gpu, field, resolved, options, ring_depth, &chunks)?;
         let align = limits.min_uniform_buffer_offset_alignment.max(256) as usize;
         let globals = uniform(gpu, "vicinity.globals", bytemuck::bytes_of(&globals));
-        let buffers = upload(
-            gpu,
-            field,
-            &tables,
-            &chunks,
+        let plan = Plan {
             align,
             fallback_threads,
             max_len,
+            planar: options.kernel.planar_normals(),
+        };
+        let buffers = upload(gpu, field, &tables, &chunks, plan);
+        let group = bind_group(
+            gpu,
+            &sweep.layout,
+            &globals,
+            &buffers,
+            &buffers.chunks,
+            false,
         );
-        let group = bind_group(gpu, &sweep.layout, &globals, &buffers);
+        let fallback_group = bind_group(
+            gpu,
+            &sweep.layout,
+            &globals,
+            &buffers,
+            &buffers.chunks,
+            true,
+        );
+        let transposed = if tables.sweeps.iter().any(|s| s.transposed == 1) {
+            let copy = upload_chunks(gpu, field, &chunks, true, true);
+            Some(Transposed {
+                group: bind_group(gpu, &sweep.layout, &globals, &buffers, &copy, false),
+                fallback_group: bind_group(gpu, &sweep.layout, &globals, &buffers, &copy, true),
+                merge: merge_pipeline(gpu)?,
+                dims: uniform(
+                    gpu,
+                    "vicinity.merge_dims",
+                    bytemuck::cast_slice(&[field.dims[0] as u32, field.dims[1] as u32, 0, 0]),
+                ),
+                accum: copy.into_iter().map(|[_, _, a]| a).collect(),
+            })
+        } else {
+            None
+        };
         Ok(Sweeps {
             chunks,
             ring_depth,
@@ -142,21 +295,32 @@ impl Sweeps {
             globals,
             params: tables.sweeps,
             align,
-            fallback_threads,
             max_len,
+            lanes: options.kernel.lanes(),
             overflow: buffers.overflow,
+            fallback_groups: buffers.fallback_groups,
             group,
+            fallback_group,
+            transposed,
             sweep,
             fallback,
+            host: Default::default(),
+            kernel_seconds: Default::default(),
         })
     }
 
     /// Dispatches every sweep, each sense in its own pass (ring walk, then the fallback for the
-    /// walks that overflowed), calling `progress(done, total)` after each submission. Returns
-    /// the number of walks the fallback redid.
+    /// walks that overflowed, dispatched indirectly), in submissions of [`SWEEPS_PER_SUBMIT`]
+    /// sweeps that nothing waits for; `progress(done, total)` follows them as the device reports
+    /// them done. One blocking wait at the end reads the counters (and the passes' timestamps,
+    /// where the device has them) back. Returns the number of walks the fallback redid.
     pub fn run(&self, gpu: &Gpu, progress: &mut dyn FnMut(usize, usize)) -> Result<u64> {
         let total = self.params.len();
         let indices: Vec<usize> = (0..total).collect();
+        let mut host = HostCounts::default();
+        let timer = Timer::new(gpu, 2 * total);
+        let done = Arc::new(AtomicUsize::new(0));
+        let mut reported = 0;
         for batch in indices.chunks(SWEEPS_PER_SUBMIT) {
             let mut encoder = gpu
                 .device
@@ -168,31 +332,118 @@ impl Sweeps {
                     {
                         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                             label: Some("vicinity.sweep"),
-                            timestamp_writes: None,
+                            timestamp_writes: timer.as_ref().map(|t| t.writes(2 * i + sense)),
                         });
                         let offset = ((2 * i + sense) * self.align) as u32;
-                        pass.set_bind_group(0, &self.group, &[offset]);
+                        let (group, fallback_group) = match &self.transposed {
+                            Some(t) if self.params[i].transposed == 1 => {
+                                (&t.group, &t.fallback_group)
+                            }
+                            _ => (&self.group, &self.fallback_group),
+                        };
+                        pass.set_bind_group(0, group, &[offset]);
                         pass.set_pipeline(&self.sweep.pipeline);
-                        let (x, y) = grid(gpu, self.params[i].line_count);
+                        let (x, y) = grid(gpu, self.params[i].line_count, self.lanes);
                         pass.dispatch_workgroups(x, y, 1);
+                        pass.set_bind_group(0, fallback_group, &[offset]);
                         pass.set_pipeline(&self.fallback.pipeline);
-                        pass.dispatch_workgroups(self.fallback_threads / WORKGROUP, 1, 1);
+                        pass.dispatch_workgroups_indirect(&self.fallback_groups, 0);
+                        host.dispatches += 2;
                     }
-                    // The overflow list starts empty for the next walk (the running total stays).
+                    // The overflow list and the fallback's size start empty for the next walk
+                    // (the running total stays).
                     encoder.clear_buffer(&self.overflow, 0, Some(4));
+                    encoder.clear_buffer(&self.fallback_groups, 0, Some(4));
+                    host.clears += 2;
                 }
             }
             gpu.queue.submit([encoder.finish()]);
-            gpu.wait()?;
-            progress(batch[batch.len() - 1] + 1, total);
+            host.submits += 1;
+            let (finished, last) = (done.clone(), batch[batch.len() - 1] + 1);
+            gpu.queue.on_submitted_work_done(move || {
+                finished.fetch_max(last, Ordering::Relaxed);
+            });
+            gpu.poll()?;
+            let now = done.load(Ordering::Relaxed);
+            if now > reported {
+                reported = now;
+                progress(now, total);
+            }
         }
-        self.counters(gpu)
+        let (counters, ticks) = self.read_back(gpu, timer, &mut host)?;
+        host.submits += 1;
+        host.waits += 1;
+        if reported < total {
+            progress(total, total);
+        }
+        self.host.set(host);
+        self.kernel_seconds
+            .set(ticks.map(|t| t * gpu.queue.get_timestamp_period() as f64 * 1e-9));
+        self.counters(gpu, counters)
+    }
+
+    /// The overflow counters and the passes' total timestamp ticks, copied in one submission and
+    /// read after the run's one wait.
+    fn read_back(
+        &self,
+        gpu: &Gpu,
+        timer: Option<Timer>,
+        host: &mut HostCounts,
+    ) -> Result<([u32; 4], Option<f64>)> {
+        let mut encoder = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("vicinity.sweep_readback"),
+            });
+        if let Some(t) = &self.transposed {
+            host.merges += t.merge_into(gpu, &mut encoder, &self.accum);
+        }
+        let counters = empty(
+            gpu,
+            "vicinity.sweep_counters",
+            16,
+            wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        );
+        encoder.copy_buffer_to_buffer(&self.overflow, 0, &counters, 0, 16);
+        if let Some(t) = &timer {
+            t.resolve(&mut encoder);
+        }
+        gpu.queue.submit([encoder.finish()]);
+        let mut mapped = vec![map_read(&counters)];
+        if let Some(t) = &timer {
+            mapped.push(map_read(&t.staging));
+        }
+        gpu.wait()?;
+        let mut views = Vec::new();
+        for (buffer, rx) in mapped {
+            rx.recv()
+                .map_err(|e| GpuError::Other(format!("readback: {e}")))?
+                .map_err(|e| GpuError::Other(format!("readback: {e}")))?;
+            let view = buffer
+                .get_mapped_range(..)
+                .map_err(|e| GpuError::Other(format!("readback: {e}")))?;
+            views.push(view.to_vec());
+        }
+        let words: &[u32] = bytemuck::cast_slice(&views[0]);
+        let ticks = timer
+            .as_ref()
+            .map(|t| t.ticks(bytemuck::cast_slice(&views[1])));
+        Ok(([words[0], words[1], words[2], words[3]], ticks))
+    }
+
+    /// Per [`Site`]: accesses, Σ index and Σ hash, as the kernel counted them (all zero unless
+    /// the run was traced).
+    pub fn trace_counts(&self, gpu: &Gpu) -> Result<Vec<[u32; 3]>> {
+        let bytes = read_buffer(gpu, &self.overflow, 16, 4 * layout::TRACE_WORDS as u64)?;
+        let words: &[u32] = bytemuck::cast_slice(&bytes);
+        Ok((0..Site::ALL.len())
+            .map(|i| [words[3 * i], words[3 * i + 1], words[3 * i + 2]])
+            .collect())
     }
 
     /// Walks redone by the fallback; an error when the loop budget ran out.
-    fn counters(&self, gpu: &Gpu) -> Result<u64> {
-        let counters = read_buffer(gpu, &self.overflow, 0, 16)?;
-        let word = |i: usize| u32::from_le_bytes(counters[4 * i..4 * i + 4].try_into().unwrap());
+    fn counters(&self, gpu: &Gpu, counters: [u32; 4]) -> Result<u64> {
+        let word = |i: usize| counters[i];
         if word(3) > 0 {
             return Err(GpuError::Limit(format!(
                 "{} line walks of up to {} voxels need more loop iterations than {} runs in one invocation (lavapipe stops every loop after 65 535 in all)",
@@ -221,6 +472,7 @@ fn pipelines(
         layout_entry(2, READ, false),
         layout_entry(3, WRITE, false),
         layout_entry(4, WRITE, false),
+        layout_entry(layout::FALLBACK_GROUPS_BINDING, WRITE, false),
     ];
     for c in 0..chunks.count as u32 {
         let b = layout::CHUNK_BINDING + 3 * c;
@@ -231,22 +483,40 @@ fn pipelines(
         ]);
     }
     let choice = |on: bool| if options.generic { 2 } else { on as u32 };
-    let key = |label, fallback: bool| PipelineKey {
-        kernel: Kernel::Sweep,
-        label,
-        depth: ring_depth,
-        chunks: chunks.count as u32,
-        constants: vec![
-            ("FALLBACK", fallback as u32),
+    let lockstep = options.kernel == SweepKernel::Lockstep;
+    let key = |kernel, label, fallback: Option<bool>| {
+        let mut constants = vec![
             ("PACKED", !matches!(field.ranks, Ranks::U32(_)) as u32),
             ("BINARY", choice(resolved.occlusion == Occlusion::Binary)),
             ("HEURISTIC", choice(resolved.step_test.is_some())),
             ("SUBSET", choice(field.needed.is_some())),
-        ],
+            ("TRACE", options.trace as u32),
+            // The fallback reads the normals as the run's kernel laid them out.
+            ("SOA", options.kernel.planar_normals() as u32),
+            ("PAIRED", (lockstep && fallback.is_none()) as u32),
+        ];
+        if let Some(f) = fallback {
+            constants.push(("FALLBACK", f as u32));
+        }
+        PipelineKey {
+            kernel,
+            label,
+            depth: ring_depth,
+            chunks: chunks.count as u32,
+            constants,
+        }
+    };
+    let sweep = if lockstep {
+        key(Kernel::Lockstep, "vicinity.lockstep", None)
+    } else {
+        key(Kernel::Sweep, "vicinity.sweep", Some(false))
     };
     Ok((
-        gpu.pipeline(&key("vicinity.sweep", false), Some(&entries))?,
-        gpu.pipeline(&key("vicinity.sweep_fallback", true), Some(&entries))?,
+        gpu.pipeline(&sweep, Some(&entries))?,
+        gpu.pipeline(
+            &key(Kernel::Sweep, "vicinity.sweep_fallback", Some(true)),
+            Some(&entries),
+        )?,
     ))
 }
 
@@ -256,19 +526,31 @@ struct Buffers {
     tables: wgpu::Buffer,
     overflow: wgpu::Buffer,
     spill: wgpu::Buffer,
+    /// The fallback's indirect dispatch (x, 1, 1), and a spare buffer bound in its place while
+    /// the fallback reads it as arguments.
+    fallback_groups: wgpu::Buffer,
+    spare: wgpu::Buffer,
     /// Per chunk: ranks, normals, accum.
     chunks: Vec<[wgpu::Buffer; 3]>,
 }
 
-fn upload(
-    gpu: &Gpu,
-    field: &Field,
-    tables: &SweepTables,
-    chunks: &Chunks,
+/// How [`upload`] lays the buffers out.
+struct Plan {
+    /// Dynamic-offset stride of the per-sweep slots.
     align: usize,
     fallback_threads: u32,
     max_len: u32,
-) -> Buffers {
+    /// Normals as planes (the lockstep kernel).
+    planar: bool,
+}
+
+fn upload(gpu: &Gpu, field: &Field, tables: &SweepTables, chunks: &Chunks, plan: Plan) -> Buffers {
+    let Plan {
+        align,
+        fallback_threads,
+        max_len,
+        planar,
+    } = plan;
     // Two slots per sweep: its lines walked in the sense of ω, then of −ω.
     let mut sweep_bytes = vec![0u8; 2 * align * tables.sweeps.len()];
     for (i, sp) in tables.sweeps.iter().enumerate() {
@@ -287,40 +569,9 @@ fn upload(
     // at most one entry, and a sweep has at most one non-empty line per voxel, however many
     // keys its box spans (a long thin volume swept across has millions of empty keys).
     let capacity = 2 * tables.max_lines.min(field.len()).max(1) as u32;
-    let mut overflow_init = vec![0u32; 4 + 2 * capacity as usize];
+    let mut overflow_init = vec![0u32; 4 + layout::TRACE_WORDS + 2 * capacity as usize];
     overflow_init[2] = capacity;
-    let n = field.len();
-    let chunk_bufs = chunks
-        .ranges(n)
-        .map(|range| {
-            let words: Vec<u32> = match &field.ranks {
-                Ranks::U8(r) => pack16(r[range.clone()].iter().map(|&x| x as u32)),
-                Ranks::U16(r) => pack16(r[range.clone()].iter().map(|&x| x as u32)),
-                Ranks::U32(r) => r[range.clone()].to_vec(),
-            };
-            let normals: Vec<f32> = field.normals[range.clone()]
-                .iter()
-                .flatten()
-                .copied()
-                .collect();
-            [
-                storage(gpu, "vicinity.ranks", bytemuck::cast_slice(&words), none),
-                storage(
-                    gpu,
-                    "vicinity.normals",
-                    bytemuck::cast_slice(&normals),
-                    none,
-                ),
-                empty(
-                    gpu,
-                    "vicinity.accum",
-                    8 * range.len() as u64,
-                    // COPY_SRC: a direction shard reads its sums back (`gpu::compute_sums`).
-                    wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-                ),
-            ]
-        })
-        .collect();
+    let chunk_bufs = upload_chunks(gpu, field, chunks, planar, false);
     Buffers {
         sweep_params: uniform(gpu, "vicinity.sweep_params", &sweep_bytes),
         tables: storage(
@@ -341,15 +592,135 @@ fn upload(
             (fallback_threads as u64) * 2 * max_len as u64 * 4,
             wgpu::BufferUsages::STORAGE,
         ),
+        fallback_groups: storage(
+            gpu,
+            "vicinity.fallback_groups",
+            bytemuck::cast_slice(&[0u32, 1, 1]),
+            wgpu::BufferUsages::INDIRECT | wgpu::BufferUsages::COPY_DST,
+        ),
+        spare: empty(gpu, "vicinity.spare", 16, wgpu::BufferUsages::STORAGE),
         chunks: chunk_bufs,
     }
 }
 
+/// Per chunk: ranks, normals (planes when `planar`) and empty sums, x fastest or (`y_first`) in
+/// the y-fastest order y + ny·(x + nx·z) within each chunk (chunks are whole z-slices).
+fn upload_chunks(
+    gpu: &Gpu,
+    field: &Field,
+    chunks: &Chunks,
+    planar: bool,
+    y_first: bool,
+) -> Vec<[wgpu::Buffer; 3]> {
+    let none = wgpu::BufferUsages::empty();
+    let [nx, ny, _] = field.dims;
+    chunks
+        .ranges(field.len())
+        .map(|range| {
+            let order: Vec<usize> = if y_first {
+                let slices = range.len() / (nx * ny);
+                let first = range.start;
+                (0..slices)
+                    .flat_map(|z| {
+                        (0..nx)
+                            .flat_map(move |x| (0..ny).map(move |y| first + x + nx * (y + ny * z)))
+                    })
+                    .collect()
+            } else {
+                range.clone().collect()
+            };
+            let words: Vec<u32> = match &field.ranks {
+                Ranks::U8(r) => pack16(order.iter().map(|&i| r[i] as u32)),
+                Ranks::U16(r) => pack16(order.iter().map(|&i| r[i] as u32)),
+                Ranks::U32(r) => order.iter().map(|&i| r[i]).collect(),
+            };
+            let normals: Vec<f32> = if planar {
+                (0..3)
+                    .flat_map(|a| order.iter().map(move |&i| field.normals[i][a]))
+                    .collect()
+            } else {
+                order.iter().flat_map(|&i| field.normals[i]).collect()
+            };
+            [
+                storage(gpu, "vicinity.ranks", bytemuck::cast_slice(&words), none),
+                storage(
+                    gpu,
+                    "vicinity.normals",
+                    bytemuck::cast_slice(&normals),
+                    none,
+                ),
+                empty(
+                    gpu,
+                    "vicinity.accum",
+                    8 * range.len() as u64,
+                    // COPY_SRC: a direction shard reads its sums back (`gpu::compute_sums`).
+                    wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+                ),
+            ]
+        })
+        .collect()
+}
+
+/// The y-fastest copy the lockstep kernel's x-dominant sweeps walk, and the merge of its sums.
+struct Transposed {
+    group: wgpu::BindGroup,
+    fallback_group: wgpu::BindGroup,
+    /// Σ L·c, Σ L_max·c per chunk, y fastest.
+    accum: Vec<wgpu::Buffer>,
+    merge: Arc<Pipeline>,
+    /// (nx, ny, 0, 0).
+    dims: wgpu::Buffer,
+}
+
+impl Transposed {
+    /// Records the merge of every chunk's y-fastest sums into `accum`; returns the dispatches.
+    fn merge_into(
+        &self,
+        gpu: &Gpu,
+        encoder: &mut wgpu::CommandEncoder,
+        accum: &[wgpu::Buffer],
+    ) -> u64 {
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("vicinity.merge"),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(&self.merge.pipeline);
+        for (t, a) in self.accum.iter().zip(accum) {
+            let group = bind_buffers(
+                gpu,
+                "vicinity.merge",
+                &self.merge.layout,
+                &[&self.dims, t, a],
+            );
+            pass.set_bind_group(0, &group, &[]);
+            let (x, y) = grid(gpu, (a.size() / 8) as u32, WORKGROUP);
+            pass.dispatch_workgroups(x, y, 1);
+        }
+        self.accum.len() as u64
+    }
+}
+
+fn merge_pipeline(gpu: &Gpu) -> Result<Arc<Pipeline>> {
+    let entries = [
+        layout_entry(0, UNIFORM, false),
+        layout_entry(1, READ, false),
+        layout_entry(2, WRITE, false),
+    ];
+    gpu.pipeline(
+        &super::device::PipelineKey::plain(Kernel::Merge, "vicinity.merge"),
+        Some(&entries),
+    )
+}
+
+/// The sweep's bind group over `chunks`; the fallback's binds the spare buffer where the ring
+/// walks write the fallback's dispatch size.
 fn bind_group(
     gpu: &Gpu,
     layout: &wgpu::BindGroupLayout,
     globals: &wgpu::Buffer,
     b: &Buffers,
+    chunks: &[[wgpu::Buffer; 3]],
+    fallback: bool,
 ) -> wgpu::BindGroup {
     let mut entries = vec![
         bind(0, globals),
@@ -364,8 +735,16 @@ fn bind_group(
         bind(2, &b.tables),
         bind(3, &b.overflow),
         bind(4, &b.spill),
+        bind(
+            layout::FALLBACK_GROUPS_BINDING,
+            if fallback {
+                &b.spare
+            } else {
+                &b.fallback_groups
+            },
+        ),
     ];
-    for (c, bufs) in b.chunks.iter().enumerate() {
+    for (c, bufs) in chunks.iter().enumerate() {
         let at = layout::CHUNK_BINDING + 3 * c as u32;
         entries.extend([
             bind(at, &bufs[0]),
@@ -380,22 +759,31 @@ fn bind_group(
     })
 }
 
-/// Everything the sweep kernel reads per sweep, built once on the CPU.
-struct SweepTables {
+/// Everything the sweep kernel reads per sweep, built once on the CPU (and read by the trace
+/// model as the kernel reads it).
+pub(crate) struct SweepTables {
     /// One i32 buffer: every sweep's base_index, o_0 and o_1 tables, then every sweep's key
     /// ranges, then the step-test tables (from `lut_offset`).
-    tables: Vec<i32>,
+    pub tables: Vec<i32>,
     /// Per-sweep constants (one sense; the host writes a slot per sense).
-    sweeps: Vec<SweepParams>,
+    pub sweeps: Vec<SweepParams>,
     /// The largest R − K over the sweeps: a ring this deep never overflows.
-    needed_depth: u32,
+    pub needed_depth: u32,
     /// The most line keys of any sweep.
-    max_lines: usize,
-    lut_offset: u32,
+    pub max_lines: usize,
+    pub lut_offset: u32,
 }
 
 impl SweepTables {
-    fn build(field: &Field, directions: &DirectionSet, resolved: &Resolved) -> SweepTables {
+    /// With `y_first`, the x-dominant sweeps index the y-fastest copy of the per-voxel arrays
+    /// (`transposed`), so that neighbouring keys (along y) are neighbouring voxels.
+    pub fn build(
+        field: &Field,
+        directions: &DirectionSet,
+        resolved: &Resolved,
+        y_first: bool,
+    ) -> SweepTables {
+        let [nx, ny, _] = field.dims.map(|d| d as i64);
         let mut tables: Vec<i32> = Vec::new();
         let mut ranges: Vec<i32> = Vec::new();
         let mut sweeps: Vec<SweepParams> = Vec::new();
@@ -408,7 +796,23 @@ impl SweepTables {
             needed_depth =
                 needed_depth.max(reach.saturating_sub(lag).min(u32::MAX as usize) as u32);
             let table_offset = tables.len() as u32;
-            tables.extend(set.base_index.iter().map(|&b| b as i32));
+            // y + ny·(x + nx·z) for x = t (in the grid walked), y = o_0(t), z = o_1(t).
+            let transposed = y_first && set.axis == 0;
+            let strides = if transposed {
+                [1, nx * ny]
+            } else {
+                set.strides
+            };
+            if transposed {
+                let origin = set.t_origin as i64;
+                tables.extend((0..set.base_index.len()).map(|t| {
+                    ((t as i64 - origin) * ny
+                        + set.offsets[0][t] as i64
+                        + set.offsets[1][t] as i64 * nx * ny) as i32
+                }));
+            } else {
+                tables.extend(set.base_index.iter().map(|&b| b as i32));
+            }
             tables.extend(&set.offsets[0]);
             tables.extend(&set.offsets[1]);
             let mut append = |rows: &[[u32; 2]]| {
@@ -434,8 +838,8 @@ impl SweepTables {
                 key_count1: set.key_count[1] as u32,
                 key_min0: set.key_min[0],
                 key_min1: set.key_min[1],
-                stride0: set.strides[0] as u32,
-                stride1: set.strides[1] as u32,
+                stride0: strides[0] as u32,
+                stride1: strides[1] as u32,
                 table_offset,
                 n_a: set.base_index.len() as u32,
                 range_offset0,
@@ -443,6 +847,7 @@ impl SweepTables {
                 span_offset0,
                 span_offset1,
                 line_count: set.line_count() as u32,
+                transposed: transposed as u32,
                 ..SweepParams::default()
             });
         }
@@ -468,4 +873,95 @@ impl SweepTables {
             lut_offset,
         }
     }
+}
+
+/// Timestamps at the start and end of every pass of a run, where the device has them.
+struct Timer {
+    sets: Vec<wgpu::QuerySet>,
+    passes: usize,
+    resolve: wgpu::Buffer,
+    staging: wgpu::Buffer,
+}
+
+/// Passes per query set (two timestamps each, `wgpu::QUERY_SET_MAX_QUERIES` in all).
+const PASSES_PER_SET: usize = wgpu::QUERY_SET_MAX_QUERIES as usize / 2;
+
+impl Timer {
+    fn new(gpu: &Gpu, passes: usize) -> Option<Timer> {
+        if !gpu
+            .device
+            .features()
+            .contains(wgpu::Features::TIMESTAMP_QUERY)
+            || passes == 0
+        {
+            return None;
+        }
+        let sets = (0..passes.div_ceil(PASSES_PER_SET))
+            .map(|k| {
+                gpu.device.create_query_set(&wgpu::QuerySetDescriptor {
+                    label: Some("vicinity.sweep_timestamps"),
+                    ty: wgpu::QueryType::Timestamp,
+                    count: (2 * (passes - k * PASSES_PER_SET).min(PASSES_PER_SET)) as u32,
+                })
+            })
+            .collect();
+        let bytes = 16 * passes as u64;
+        Some(Timer {
+            sets,
+            passes,
+            resolve: empty(
+                gpu,
+                "vicinity.sweep_timestamps",
+                bytes,
+                wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+            ),
+            staging: empty(
+                gpu,
+                "vicinity.sweep_timestamps_read",
+                bytes,
+                wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            ),
+        })
+    }
+
+    fn writes(&self, pass: usize) -> wgpu::ComputePassTimestampWrites<'_> {
+        let at = 2 * (pass % PASSES_PER_SET) as u32;
+        wgpu::ComputePassTimestampWrites {
+            query_set: &self.sets[pass / PASSES_PER_SET],
+            beginning_of_pass_write_index: Some(at),
+            end_of_pass_write_index: Some(at + 1),
+        }
+    }
+
+    /// Copies every timestamp to the staging buffer (each set's at a multiple of 256 bytes).
+    fn resolve(&self, encoder: &mut wgpu::CommandEncoder) {
+        for (k, set) in self.sets.iter().enumerate() {
+            let count = 2 * (self.passes - k * PASSES_PER_SET).min(PASSES_PER_SET) as u32;
+            let offset = (16 * k * PASSES_PER_SET) as u64;
+            encoder.resolve_query_set(set, 0..count, &self.resolve, offset);
+        }
+        encoder.copy_buffer_to_buffer(&self.resolve, 0, &self.staging, 0, self.resolve.size());
+    }
+
+    /// Σ (end − start) over the passes, in ticks.
+    fn ticks(&self, stamps: &[u64]) -> f64 {
+        stamps
+            .chunks_exact(2)
+            .map(|p| p[1].saturating_sub(p[0]) as f64)
+            .sum()
+    }
+}
+
+/// Starts mapping `buffer` for reading; the receiver gets the result once the device has polled.
+fn map_read(
+    buffer: &wgpu::Buffer,
+) -> (
+    &wgpu::Buffer,
+    std::sync::mpsc::Receiver<std::result::Result<(), wgpu::BufferAsyncError>>,
+) {
+    let (tx, rx) = std::sync::mpsc::channel();
+    buffer.slice(..).map_async(wgpu::MapMode::Read, move |r| {
+        let _ = tx.send(r);
+    });
+    (buffer, rx)
 }

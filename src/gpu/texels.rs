@@ -4,7 +4,7 @@
 
 use super::device::{Gpu, PipelineKey, Scopes};
 use super::layout::{Kernel, TexelParams};
-use super::resources::{bind_buffers, empty, encode_pass, grid, uniform};
+use super::resources::{bind_buffers, empty, encode_pass, grid, uniform, WORKGROUP};
 use super::GpuLight;
 use crate::error::Result;
 
@@ -77,7 +77,7 @@ fn fill(gpu: &Gpu, light: &GpuLight, format: LightFormat) -> Result<wgpu::Textur
         let mut encoder = encode_pass(gpu, "vicinity.texels", |pass| {
             pass.set_pipeline(&pipeline.pipeline);
             pass.set_bind_group(0, &group, &[]);
-            let (x, y) = grid(gpu, words as u32);
+            let (x, y) = grid(gpu, words as u32, WORKGROUP);
             pass.dispatch_workgroups(x, y, 1);
         });
         encoder.copy_buffer_to_texture(
