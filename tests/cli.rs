@@ -1420,3 +1420,116 @@ fn shards_merge_into_the_whole_run_and_bad_shards_are_refused() {
     assert_eq!(o.status.code(), Some(2));
     assert!(!Path::new(&path("x.sums")).exists());
 }
+
+/// `gpu-trace` needs no GPU. At 16³ the line kernel's lanes of an x-axis sweep are 16 voxels (32
+/// bytes of packed ranks) apart, so each rank load touches one sector per lane (the lockstep
+/// kernel's read the y-fastest copy: 2 sectors); a z-axis sweep's lanes read 32 consecutive
+/// ranks, 64 bytes, 2 sectors. The host figures are those of the run.
+#[test]
+fn gpu_trace_reports_the_model_as_json() {
+    let o = vicinity(&[
+        "gpu-trace",
+        "--size",
+        "16",
+        "--sweeps",
+        "3",
+        "--directions",
+        "42",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let kernels = out["kernels"].as_array().unwrap();
+    let names: Vec<&str> = kernels
+        .iter()
+        .map(|k| k["kernel"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["lockstep", "line"]);
+    for report in kernels {
+        let class = |name: &str| {
+            report["classes"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|c| c["class"] == name)
+                .unwrap_or_else(|| panic!("no {name} row in {report}"))
+                .clone()
+        };
+        // The lockstep kernel sweeps along x over the y-fastest copy.
+        let x = if report["kernel"] == "line" {
+            32.0
+        } else {
+            2.0
+        };
+        assert_eq!(class("x axis")["rank_sectors_per_request"], x);
+        assert_eq!(class("z axis")["rank_sectors_per_request"], 2.0);
+        assert_eq!(report["run_sweeps"], 21);
+        assert_eq!(report["host"]["dispatches"], 84);
+        assert!(
+            class("direction mix (3 sweeps)")["global_bytes"]
+                .as_f64()
+                .unwrap()
+                > 0.0
+        );
+    }
+    // Normals as planes: a z-axis sweep reads 4 sectors per component, not 12.
+    let normal = |k: usize| {
+        kernels[k]["classes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["class"] == "z axis")
+            .unwrap()["normal_sectors_per_request"]
+            .clone()
+    };
+    assert_eq!((normal(0), normal(1)), (4.0.into(), 12.0.into()));
+}
+
+/// `gpu-bench` checks the GPU against the CPU before it times anything and reports each stage;
+/// the passes' device time (timestamps, which lavapipe grants) lies within the host's time for
+/// the sweeps.
+#[test]
+fn gpu_bench_checks_then_reports_stages_as_json() {
+    if vicinity::Engine::shared(vicinity::Backend::Gpu).is_err() {
+        assert_ne!(
+            std::env::var("CI").as_deref(),
+            Ok("true"),
+            "CI=true but no GPU"
+        );
+        eprintln!("SKIPPED: no GPU adapter");
+        return;
+    }
+    let headsq = data("headsq.nrrd");
+    let o = vicinity(&[
+        "gpu-bench",
+        "--any-adapter",
+        "--size",
+        "16",
+        "--directions",
+        "12",
+        "--model-sweeps",
+        "1",
+        "--check-size",
+        "12",
+        "--check-volume",
+        &headsq,
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let checks = report["checks"].as_array().unwrap();
+    assert_eq!(checks.len(), 2);
+    assert!(checks
+        .iter()
+        .all(|c| c["max_abs_diff"].as_f64().unwrap() <= 1e-5));
+    let row = &report["rows"][0];
+    let kernel = row["kernel_s"]
+        .as_f64()
+        .expect("lavapipe grants timestamps");
+    assert!(
+        kernel > 0.0 && kernel <= row["sweeps_s"].as_f64().unwrap(),
+        "{row}"
+    );
+    assert_eq!(row["overflowed_walks"], 0);
+    assert!(report["model"][0]["requested_bytes"].as_f64().unwrap() > 30.0);
+}

@@ -54,6 +54,34 @@ pub struct GpuBenchArgs {
     /// show what specialising the pipeline saves.
     #[arg(long)]
     compare_generic: bool,
+    /// The sweep kernels to time, side by side.
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "lockstep,line"
+    )]
+    kernel: Vec<crate::trace::KernelArg>,
+    /// Sweeps the trace model traces for the bytes each voxel and sweep asks of memory (spread
+    /// over the sphere; 0 leaves the model's columns out).
+    #[arg(long, default_value_t = 4)]
+    model_sweeps: usize,
+    /// Edge of the phantom the GPU is first checked against the CPU on.
+    #[arg(long, default_value_t = 24, value_parser = parse_edge)]
+    check_size: usize,
+    /// Volume files the GPU is checked against the CPU on as well (42 directions each).
+    #[arg(long)]
+    check_volume: Vec<PathBuf>,
+    /// Also time the sweeps of each kind apart (the 3 axes, the 4 body diagonals, 8 spread over
+    /// the sphere): device time per sweep.
+    #[arg(long)]
+    per_class: bool,
+    /// Print one JSON object instead of the tables.
+    #[arg(long)]
+    json: bool,
+    /// Also write that JSON object to this file (the tables still print).
+    #[arg(long)]
+    json_out: Option<PathBuf>,
 }
 
 pub fn bench(args: BenchArgs) -> Result<(), Failure> {
@@ -171,9 +199,11 @@ pub fn bench(args: BenchArgs) -> Result<(), Failure> {
 
 #[cfg(feature = "gpu")]
 pub fn gpu_bench(args: GpuBenchArgs) -> Result<(), Failure> {
-    use vicinity::bench::gpu::{copy_bandwidth, run_seconds};
+    use vicinity::bench::gpu::{copy_bandwidth, stream_pass, timed_run};
     use vicinity::field::Field;
+    use vicinity::gpu::trace::{self, SweepTrace};
     use vicinity::gpu::GpuOptions;
+    use vicinity::DirectionSet;
     // The one open policy: `auto` is a hardware GPU (or the CPU, which is no use here); with
     // --any-adapter, `gpu` takes lavapipe too.
     let choice = if args.any_adapter {
@@ -186,42 +216,164 @@ pub fn gpu_bench(args: GpuBenchArgs) -> Result<(), Failure> {
         code: 1,
         message: "gpu-bench needs a GPU and found no hardware adapter (--any-adapter takes a software one such as lavapipe too)".into(),
     })?;
+    let params = Params::default();
+    let features = gpu.device.features();
+    let timestamps = features.contains(wgpu::Features::TIMESTAMP_QUERY);
+    let limits = gpu.device.limits();
+    let log = |line: String| -> Result<(), Failure> {
+        if !args.json {
+            out!("{line}");
+        }
+        Ok(())
+    };
+    log(format!("adapter: {}", gpu.adapter_description()))?;
+    log(format!(
+        "timestamps: {}; storage binding {} MiB, workgroup storage {} B, {} invocations per workgroup",
+        if timestamps { "yes" } else { "no (kernel time is the host's clock)" },
+        limits.max_storage_buffer_binding_size >> 20,
+        limits.max_compute_workgroup_storage_size,
+        limits.max_compute_invocations_per_workgroup
+    ))?;
+
+    // The result first: the GPU against the CPU on a small phantom and any volumes named.
+    let mut checks = vec![(
+        format!("phantom {0}³", args.check_size),
+        vicinity::synthetic::phantom(args.check_size),
+    )];
+    for path in &args.check_volume {
+        // The reader's errors name the file.
+        let volume = vicinity::io::read(path).map_err(|e| Failure {
+            code: 2,
+            message: e.to_string(),
+        })?;
+        checks.push((path.display().to_string(), volume));
+    }
+    let mut checked = Vec::new();
+    for (name, check) in &checks {
+        let check_field = Field::new(check)?;
+        let check_dirs = DirectionSet::icosphere(42)?;
+        let check_resolved = params.resolve(check_field.spacing)?;
+        let (cpu, _) = vicinity::compute_with_directions(
+            check,
+            &check_dirs,
+            &Params {
+                backend: vicinity::Backend::Cpu,
+                ..params.clone()
+            },
+            &mut |_, _| {},
+        )?;
+        let (_, gpu_values) = timed_run(
+            gpu,
+            &check_field,
+            &check_dirs,
+            &check_resolved,
+            GpuOptions::default(),
+        )?;
+        let worst = cpu
+            .values
+            .iter()
+            .zip(&gpu_values)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0f32, f32::max);
+        log(format!(
+            "check: {name}, 42 directions: largest |GPU − CPU| = {worst:.2e} (bound 1e-5)"
+        ))?;
+        if worst.is_nan() || worst > 1e-5 || gpu_values.len() != cpu.values.len() {
+            return Err(Failure {
+                code: 1,
+                message: format!(
+                    "the GPU's light differs from the CPU's by {worst:e} on {name} (more than 1e-5): not timing a wrong result"
+                ),
+            });
+        }
+        checked.push(json!({"volume": name, "directions": 42, "max_abs_diff": worst}));
+    }
+
     let volume = vicinity::synthetic::phantom(args.size);
     let field = Field::new(&volume)?;
     let n = volume.len() as f64;
-    let params = Params::default();
     let resolved = params.resolve(field.spacing)?;
     let copy = copy_bandwidth(gpu, 1 << 30)?;
-    let size = args.size;
-    out!("adapter: {}", gpu.adapter_description());
-    out!(
-        "device-to-device copy: {:.1} GB/s (1 GiB buffer, read + write)",
-        copy / 1e9
-    );
-    out!("| volume | directions | backend | seconds | voxel-directions/s | sweep bytes/s | of copy |");
-    out!("|---|---|---|---|---|---|---|");
-    for &count in &args.directions {
-        let dirs = vicinity::DirectionSet::icosphere(count)?;
-        let kernels: &[(bool, &str)] = if args.compare_generic {
-            &[(false, "gpu"), (true, "gpu, generic kernel")]
-        } else {
-            &[(false, "gpu")]
+    let (stream_s, stream_bytes) = stream_pass(gpu, volume.len(), 5)?;
+    let stream = stream_bytes / stream_s;
+    log(format!(
+        "device-to-device copy: {:.1} GB/s (1 GiB buffer, read + write); streaming pass (rank, normal, sums read and written): {:.1} GB/s",
+        copy / 1e9,
+        stream / 1e9
+    ))?;
+
+    // What the model says each voxel and sweep asks of memory on this volume, per kernel.
+    let kernels: Vec<_> = args.kernel.iter().map(|k| k.kernel()).collect();
+    let mut models = Vec::new();
+    for &kernel in &kernels {
+        if args.model_sweeps == 0 {
+            models.push(None);
+            continue;
+        }
+        let pairs = vicinity::bench::spread_pairs(args.model_sweeps);
+        let dirs = DirectionSet::from_pairs(&pairs)?;
+        let options = GpuOptions {
+            kernel,
+            ..GpuOptions::default()
         };
-        for &(generic, label) in kernels {
+        let traces = trace::trace_sweeps(&field, &dirs, &resolved, options);
+        let total = SweepTrace::total(&traces).expect("at least one sweep");
+        let per = |x: u64| x as f64 / (n * traces.len() as f64);
+        let (requested, dram) = (
+            per(trace::SECTOR * total.global_sectors()),
+            per(total.dram_bytes()),
+        );
+        log(format!(
+            "model, {} kernel ({} sweeps): {requested:.0} B requested per voxel and sweep, DRAM estimate {dram:.0} B",
+            kernel.name(),
+            args.model_sweeps
+        ))?;
+        models.push(Some((requested, dram)));
+    }
+    log("| volume | directions | kernel | wall s | prepare s | sweeps s | kernel s | finalize + read s | overflowed | requested GB/s (model) | of copy | of stream |".into())?;
+    log("|---|---|---|---|---|---|---|---|---|---|---|---|".into())?;
+    let size = args.size;
+    let mut rows = Vec::new();
+    for &count in &args.directions {
+        let dirs = DirectionSet::icosphere(count)?;
+        let sweeps = dirs.pairs().len() as f64;
+        let mut variants = Vec::new();
+        for (&kernel, &model) in kernels.iter().zip(&models) {
+            variants.push((kernel, false, model, kernel.name().to_string()));
+            if args.compare_generic {
+                variants.push((kernel, true, model, format!("{}, generic", kernel.name())));
+            }
+        }
+        for (kernel, generic, model, label) in variants {
             let options = GpuOptions {
                 generic,
+                kernel,
                 ..GpuOptions::default()
             };
-            let t = run_seconds(gpu, &field, &dirs, &resolved, options)?;
-            // Bytes the sweep kernel must move per voxel and sweep at the least: rank (2 or 4),
-            // normal (12), the two f32 sums read and written (16).
-            let bytes = 30.0 * n * dirs.pairs().len() as f64;
-            out!(
-                "| phantom {size}³ | {count} | {label} | {t:.3} | {:.3e} | {:.1} GB/s | {:.0}% |",
-                n * count as f64 / t,
-                bytes / t / 1e9,
-                100.0 * bytes / t / copy
-            );
+            let (t, _) = timed_run(gpu, &field, &dirs, &resolved, options)?;
+            let device_s = t.kernel.unwrap_or(t.sweeps);
+            let wall = t.prepare + t.sweeps + t.finalize_and_read;
+            let achieved = model.map(|(requested, _)| requested * n * sweeps / device_s);
+            let pct = |x: Option<f64>, of: f64| {
+                x.map_or("".into(), |x| format!("{:.0}%", 100.0 * x / of))
+            };
+            log(format!(
+                "| phantom {size}³ | {count} | {label} | {wall:.3} | {:.3} | {:.3} | {} | {:.3} | {} | {} | {} | {} |",
+                t.prepare,
+                t.sweeps,
+                t.kernel.map_or("".into(), |k| format!("{k:.3}")),
+                t.finalize_and_read,
+                t.overflowed,
+                achieved.map_or("".into(), |a| format!("{:.1}", a / 1e9)),
+                pct(achieved, copy),
+                pct(achieved, stream),
+            ))?;
+            rows.push(json!({
+                "volume": format!("phantom {size}³"), "directions": count, "kernel": label,
+                "wall_s": wall, "prepare_s": t.prepare, "sweeps_s": t.sweeps, "kernel_s": t.kernel,
+                "finalize_and_read_s": t.finalize_and_read, "overflowed_walks": t.overflowed,
+                "requested_bytes_per_s": achieved,
+            }));
         }
         if args.with_cpu {
             let cpu = Params {
@@ -231,12 +383,69 @@ pub fn gpu_bench(args: GpuBenchArgs) -> Result<(), Failure> {
             let start = std::time::Instant::now();
             vicinity::Engine::cpu().compute(&volume, &cpu)?;
             let t = start.elapsed().as_secs_f64();
-            out!(
-                "| phantom {size}³ | {count} | cpu ({} threads) | {t:.3} | {:.3e} | | |",
-                rayon::current_num_threads(),
-                n * count as f64 / t
-            );
+            log(format!(
+                "| phantom {size}³ | {count} | cpu ({} threads) | {t:.3} | | | | | | | | |",
+                rayon::current_num_threads()
+            ))?;
+            rows.push(json!({
+                "volume": format!("phantom {size}³"), "directions": count,
+                "kernel": format!("cpu ({} threads)", rayon::current_num_threads()), "wall_s": t,
+            }));
         }
+    }
+    if args.per_class {
+        log("".into())?;
+        log("| volume | sweeps | n | kernel ms per sweep | sweeps ms per sweep (host) |".into())?;
+        log("|---|---|---|---|---|".into())?;
+        let classes = [
+            ("axes", vicinity::bench::axis_pairs()),
+            ("diagonals", vicinity::bench::diagonal_pairs()),
+            ("spread", vicinity::bench::spread_pairs(8)),
+        ];
+        for (name, pairs) in classes {
+            let dirs = DirectionSet::from_pairs(&pairs)?;
+            for &kernel in &kernels {
+                let options = GpuOptions {
+                    kernel,
+                    ..GpuOptions::default()
+                };
+                let (t, _) = timed_run(gpu, &field, &dirs, &resolved, options)?;
+                let k = pairs.len() as f64;
+                log(format!(
+                    "| phantom {size}³ | {name}, {} | {} | {} | {:.2} |",
+                    kernel.name(),
+                    pairs.len(),
+                    t.kernel
+                        .map_or("".into(), |x| format!("{:.2}", 1e3 * x / k)),
+                    1e3 * t.sweeps / k
+                ))?;
+                rows.push(json!({
+                    "volume": format!("phantom {size}³"), "class": name, "sweeps": pairs.len(),
+                    "kernel": kernel.name(), "kernel_s": t.kernel, "sweeps_s": t.sweeps,
+                }));
+            }
+        }
+    }
+    let report = json!({
+        "adapter": gpu.adapter_description(),
+        "timestamps": timestamps,
+        "checks": checked,
+        "copy_bytes_per_s": copy,
+        "stream_bytes_per_s": stream,
+        "model": kernels.iter().zip(&models).map(|(k, m)| json!({
+            "kernel": k.name(), "sweeps": args.model_sweeps,
+            "requested_bytes": m.map(|m| m.0), "dram_bytes_estimate": m.map(|m| m.1),
+        })).collect::<Vec<_>>(),
+        "rows": rows,
+    });
+    if let Some(path) = &args.json_out {
+        std::fs::write(path, format!("{report}\n")).map_err(|e| Failure {
+            code: 1,
+            message: format!("{}: {e}", path.display()),
+        })?;
+    }
+    if args.json {
+        out!("{report}");
     }
     Ok(())
 }

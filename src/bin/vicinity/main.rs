@@ -25,6 +25,7 @@ mod compute;
 mod info;
 mod render;
 mod report;
+mod trace;
 
 use clap::{Parser, Subcommand};
 
@@ -56,6 +57,9 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Time the GPU backend against the CPU and a device-to-device copy (see scripts/gpu-bench.sh).
     GpuBench(bench::GpuBenchArgs),
+    /// What the GPU sweep kernel asks of memory, per site and sweep class, from the trace model
+    /// (no GPU needed): sectors per request, bytes per voxel and sweep, lanes busy, host counts.
+    GpuTrace(trace::GpuTraceArgs),
     /// Render an isosurface or a volume rendering shaded with the light volume to a PNG (by
     /// default the three panels of the paper's Fig. 2).
     Render(Box<render::RenderArgs>),
@@ -102,6 +106,7 @@ fn main() -> ExitCode {
         Command::Convert(args) => info::convert(args),
         Command::Bench(args) => bench::bench(args),
         Command::GpuBench(args) => bench::gpu_bench(args),
+        Command::GpuTrace(args) => trace::gpu_trace(args),
         Command::Render(args) => render::render(*args),
         Command::Slices(args) => render::slices(args),
         Command::Demo(args) => render::demo(*args),
