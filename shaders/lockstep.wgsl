@@ -1,9 +1,12 @@
 // vicinity.lockstep: the GPU form of the CPU's lockstep walk. A workgroup of LANES invocations
-// takes LANES consecutive line keys of one sweep and sense, the first key varying fastest, so in
+// takes LANES consecutive line keys of one sweep, the first key varying fastest, so in
 // sweeps not dominant along x neighbouring lanes hold neighbouring voxels of the grid. Every lane
 // walks its own line (shaders/shared/walk.wgsl) but all step through the same t together: at a
 // step the lanes read the same line-table entries and neighbouring ranks, normals and sums.
-// Lanes outside their walk idle. The stack lives in workgroup memory, [slot][lane].
+// Lanes outside their walk idle. One invocation walks its line in both senses, one after the
+// other (a voxel's sums are only ever added to by its own line's invocation), or with
+// BOTH = false the slot's sense only. The stack lives in
+// workgroup memory, [slot][lane].
 
 const LANES: u32 = 32u;
 
@@ -42,6 +45,10 @@ fn stack_full(entries: u32) -> bool {
     return entries == DEPTH;
 }
 
+// Both senses in one invocation (one pass per sweep), or only the slot's `s.sense` (a pass per
+// sense; see `GpuOptions::senses_together`).
+override BOTH: bool = true;
+
 // Steps are numbered by c, which falls by one per step in both senses: t in the sense of ω
 // (walks go from the line's far end down), REVERSED − t against it.
 const REVERSED: u32 = 0x40000000u;
@@ -55,63 +62,80 @@ fn lockstep(
     lane = local;
     let id = (wid.y * groups.x + wid.x) * LANES + local;
     budget = g.loop_budget;
-    let reverse = s.sense == 1u;
-    var l: Line;
-    var w: Walk;
-    var walking = false;
-    // The lane's steps c_hi down to c_lo (its walk positions p_hi down to p_lo).
-    var c_hi = 0u;
-    var c_lo = 0u;
-    if id < s.line_count {
-        if TRACE {
-            trace_walk = 2u * id + s.sense;
+    // A walk whose stack overflowed in the sense of ω leaves its line to the fallback for both
+    // senses (an entry marked BOTH_SENSES), so no two invocations of the fallback's one dispatch
+    // add into the same voxel (flat voxels are lit from both senses).
+    var handed_over = false;
+    var spent = false;
+    for (var k = 0u; k < select(1u, 2u, BOTH); k++) {
+        let sense = select(s.sense, k, BOTH);
+        let reverse = sense == 1u;
+        if local == 0u {
+            atomicStore(&first_step, 0u);
+            atomicStore(&last_step_not, 0u);
         }
-        l = line_of(id);
-        if l.len > 0u {
-            let range = walk_range(l, reverse, &w);
-            if range == EXHAUSTED {
-                atomicAdd(&overflow.exhausted, 1u);
+        workgroupBarrier();
+        var l: Line;
+        var w: Walk;
+        var walking = false;
+        // The lane's steps c_hi down to c_lo (its walk positions p_hi down to p_lo).
+        var c_hi = 0u;
+        var c_lo = 0u;
+        if id < s.line_count && !handed_over && !spent {
+            if TRACE {
+                trace_walk = 2u * id + sense;
             }
-            walking = range == 1;
-        }
-    }
-    if walking {
-        if reverse {
-            // t = start + m − 1 − p.
-            c_hi = REVERSED - (l.start + l.len - 1u - w.p_hi);
-            c_lo = REVERSED - (l.start + l.len - 1u - w.p_lo);
-        } else {
-            c_hi = l.start + w.p_hi;
-            c_lo = l.start + w.p_lo;
-        }
-        atomicMax(&first_step, c_hi + 1u);
-        atomicMax(&last_step_not, ~c_lo);
-    }
-    workgroupBarrier();
-    let first = atomicLoad(&first_step);
-    if first == 0u {
-        return;
-    }
-    let c_first = first - 1u;
-    let c_last = ~atomicLoad(&last_step_not);
-    for (var n = 0u; n <= c_first - c_last; n++) {
-        if !spend(LOOPS_PER_STEP) {
-            if walking {
-                atomicAdd(&overflow.exhausted, 1u);
+            l = line_of(id);
+            if l.len > 0u {
+                let range = walk_range(l, reverse, &w);
+                if range == EXHAUSTED {
+                    atomicAdd(&overflow.exhausted, 1u);
+                    spent = true;
+                }
+                walking = range == 1;
             }
-            return;
         }
-        let c = c_first - n;
-        if walking && c <= c_hi && c >= c_lo {
-            trace_at(2u, n);
-            let p = w.p_hi - (c_hi - c);
-            let at = walk_step(l, reverse, i32(l.len) - 1, p, &w);
-            if at >= 0 {
-                record_overflow(id, s.sense, at);
-                walking = false;
-            } else if at == EXHAUSTED {
-                atomicAdd(&overflow.exhausted, 1u);
-                walking = false;
+        if walking {
+            if reverse {
+                // t = start + m − 1 − p.
+                c_hi = REVERSED - (l.start + l.len - 1u - w.p_hi);
+                c_lo = REVERSED - (l.start + l.len - 1u - w.p_lo);
+            } else {
+                c_hi = l.start + w.p_hi;
+                c_lo = l.start + w.p_lo;
+            }
+            atomicMax(&first_step, c_hi + 1u);
+            atomicMax(&last_step_not, ~c_lo);
+        }
+        workgroupBarrier();
+        let first = atomicLoad(&first_step);
+        let c_last = ~atomicLoad(&last_step_not);
+        // Every lane has read the step range before lane 0 clears it for the next sense.
+        workgroupBarrier();
+        // first == 0: no lane walks in this sense.
+        let c_first = first - 1u;
+        for (var n = 0u; first != 0u && n <= c_first - c_last; n++) {
+            if !spend(LOOPS_PER_STEP) {
+                if walking {
+                    atomicAdd(&overflow.exhausted, 1u);
+                }
+                spent = true;
+                break;
+            }
+            let c = c_first - n;
+            if walking && c <= c_hi && c >= c_lo {
+                trace_at(2u, n);
+                let p = w.p_hi - (c_hi - c);
+                let at = walk_step(l, reverse, i32(l.len) - 1, p, &w);
+                if at >= 0 {
+                    record_overflow(id, sense | select(0u, BOTH_SENSES, BOTH && !reverse), at);
+                    handed_over = true;
+                    walking = false;
+                } else if at == EXHAUSTED {
+                    atomicAdd(&overflow.exhausted, 1u);
+                    spent = true;
+                    walking = false;
+                }
             }
         }
     }

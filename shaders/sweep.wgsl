@@ -94,13 +94,24 @@ fn sweep(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
                 return;
             }
             let entry = overflow.entries[e];
+            let sense = entry.y & 1u;
             if TRACE {
-                trace_walk = 2u * entry.x + (entry.y & 1u);
+                trace_walk = 2u * entry.x + sense;
             }
-            let l = line_of(entry.x);
-            if walk(l, (entry.y & 1u) == 1u, i32(entry.y >> 1u)) == EXHAUSTED {
+            var l = line_of(entry.x);
+            if walk(l, sense == 1u, i32(entry.y >> 2u)) == EXHAUSTED {
                 atomicAdd(&overflow.exhausted, 1u);
                 return;
+            }
+            if (entry.y & BOTH_SENSES) != 0u {
+                if TRACE {
+                    trace_walk = 2u * entry.x + 1u;
+                }
+                l = line_of(entry.x);
+                if walk(l, true, i32(l.len) - 1) == EXHAUSTED {
+                    atomicAdd(&overflow.exhausted, 1u);
+                    return;
+                }
             }
         }
         return;

@@ -1464,7 +1464,10 @@ fn gpu_trace_reports_the_model_as_json() {
         assert_eq!(class("x axis")["rank_sectors_per_request"], x);
         assert_eq!(class("z axis")["rank_sectors_per_request"], 2.0);
         assert_eq!(report["run_sweeps"], 21);
-        assert_eq!(report["host"]["dispatches"], 84);
+        // A ring and a fallback dispatch per pass: the lockstep kernel walks both senses in one
+        // pass per sweep (as on hardware, which the model models), the line kernel one per sense.
+        let passes = if report["kernel"] == "line" { 42 } else { 21 };
+        assert_eq!(report["host"]["dispatches"], 2 * passes);
         assert!(
             class("direction mix (3 sweeps)")["global_bytes"]
                 .as_f64()

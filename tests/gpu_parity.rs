@@ -72,6 +72,14 @@ fn check(
     light.overflowed_walks
 }
 
+/// The lockstep kernel (the default) with a line's two senses in one pass (as on hardware) and
+/// in a pass each (as on lavapipe), and the line kernel it replaced.
+const MODES: [(SweepKernel, bool); 3] = [
+    (SweepKernel::Lockstep, true),
+    (SweepKernel::Lockstep, false),
+    (SweepKernel::Line, false),
+];
+
 #[test]
 fn random_volumes_match_the_cpu() {
     let Some(gpu) = gpu() else { return };
@@ -103,17 +111,17 @@ fn random_volumes_match_the_cpu() {
         } else {
             None
         };
-        // The lockstep kernel (the default) and the line kernel it replaced.
-        for kernel in SweepKernel::ALL {
+        for (kernel, together) in MODES {
             check(
                 &gpu,
-                &format!("random-{seed}-{}", kernel.name()),
+                &format!("random-{seed}-{}-{together}", kernel.name()),
                 &volume,
                 &dirs,
                 &params,
                 GpuOptions {
                     ring_depth: ring,
                     kernel,
+                    senses_together: Some(together),
                     ..GpuOptions::default()
                 },
             );
@@ -161,19 +169,20 @@ fn stiff_stacks_and_overflow_are_exact() {
                     step_heuristic: heuristic,
                     ..Params::default()
                 };
-                for (ring, kernel) in [None, Some(1), Some(3)]
+                for (ring, (kernel, together)) in [None, Some(1), Some(3)]
                     .into_iter()
-                    .flat_map(|r| SweepKernel::ALL.map(|k| (r, k)))
+                    .flat_map(|r| MODES.map(|m| (r, m)))
                 {
                     overflowed += check(
                         &gpu,
-                        &format!("ramp-{c}-r{r}-{}", kernel.name()),
+                        &format!("ramp-{c}-r{r}-{}-{together}", kernel.name()),
                         &volume,
                         &dirs,
                         &params,
                         GpuOptions {
                             ring_depth: ring,
                             kernel,
+                            senses_together: Some(together),
                             ..GpuOptions::default()
                         },
                     );
@@ -391,8 +400,8 @@ fn extreme_shapes_spacings_and_values_match_the_cpu() {
     }
 }
 
-/// A line so long that lavapipe's loop limiter (65 535 iterations per invocation, all loops
-/// together, then every loop silently ends) would cut its walk short: the kernel counts its own
+/// A line so long that lavapipe's loop limiter (65 535 iterations per SIMD vector of
+/// invocations, all loops together, then every loop silently ends) would cut its walk short: the kernel counts its own
 /// iterations and the run fails with a clear error instead of returning wrong values. On a
 /// hardware GPU there is no such limit and the result must match the CPU.
 #[test]

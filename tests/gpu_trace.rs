@@ -46,6 +46,16 @@ fn check(
     kernel
 }
 
+/// Every kernel and sense mode the project ships: the lockstep kernel walks both senses of a
+/// line in one pass on hardware and in a pass each on lavapipe.
+fn modes() -> [(SweepKernel, bool); 3] {
+    [
+        (SweepKernel::Lockstep, true),
+        (SweepKernel::Lockstep, false),
+        (SweepKernel::Line, false),
+    ]
+}
+
 fn count(counts: &[[u32; 3]], site: Site) -> u32 {
     counts[Site::ALL.iter().position(|&s| s == site).unwrap()][0]
 }
@@ -83,24 +93,26 @@ fn the_model_counts_every_site_as_the_kernel_does() {
         }
         // Tiny rings overflow on most lines: the fallback's accesses are traced too.
         let ring = [None, Some(1), Some(2), Some(3)][seed % 4];
-        for kernel in SweepKernel::ALL {
+        // The lockstep kernel with both senses in one pass (as on hardware) and a pass each.
+        for (kernel, together) in modes() {
             let options = GpuOptions {
                 ring_depth: ring,
                 // Several chunks: the traced indices are the whole volume's.
                 max_binding_bytes: (seed % 5 == 1).then_some(24 * 24 * 12 * 4),
                 kernel,
+                senses_together: Some(together),
                 ..GpuOptions::default()
             };
-            let name = format!("random-{seed} {}", kernel.name());
+            let name = format!("random-{seed} {} together={together}", kernel.name());
             let counts = check(&gpu, &name, &field, &dirs, &params, options);
             overflowed += (count(&counts, Site::PushPos) > 0 && ring.is_some()) as u32;
             heuristic += (count(&counts, Site::StepX) > 0) as u32;
             subset += (count(&counts, Site::ScanVoxel) > 0) as u32;
         }
     }
-    // The cases exercised what they were drawn for (each counted once per kernel).
+    // The cases exercised what they were drawn for (each counted once per mode).
     assert!(
-        overflowed >= 20 && heuristic >= 10 && subset >= 8,
+        overflowed >= 30 && heuristic >= 15 && subset >= 12,
         "{overflowed} {heuristic} {subset}"
     );
 }
@@ -118,9 +130,10 @@ fn unpacked_ranks_are_traced_alike() {
     let field = Field::new(&volume).unwrap();
     assert!(matches!(field.ranks, vicinity::field::Ranks::U32(_)));
     let dirs = DirectionSet::from_pairs(&[glam::DVec3::new(0.3, 1.0, 0.2)]).unwrap();
-    for kernel in SweepKernel::ALL {
+    for (kernel, together) in modes() {
         let options = GpuOptions {
             kernel,
+            senses_together: Some(together),
             ..GpuOptions::default()
         };
         check(
@@ -143,9 +156,10 @@ fn the_host_counts_what_it_records() {
     let resolved = Params::default().resolve(field.spacing).unwrap();
     for count in [42, 162] {
         let dirs = DirectionSet::icosphere(count).unwrap();
-        for kernel in SweepKernel::ALL {
+        for (kernel, together) in modes() {
             let options = GpuOptions {
                 kernel,
+                senses_together: Some(together),
                 ..GpuOptions::default()
             };
             let measured = trace::host_measured(&gpu, &field, &dirs, &resolved, options).unwrap();
@@ -153,7 +167,13 @@ fn the_host_counts_what_it_records() {
                 merges: 0,
                 ..measured
             };
-            assert_eq!(swept, vicinity::gpu::sweep::host_counts(dirs.pairs().len()));
+            // One pass per sweep with both senses together, else one per sense.
+            let passes = if together { 1 } else { 2 };
+            assert_eq!(options.passes_per_sweep(gpu.is_software()), passes);
+            assert_eq!(
+                swept,
+                vicinity::gpu::sweep::host_counts(passes, dirs.pairs().len())
+            );
             // One merge of the y-fastest copy per chunk (one here), where lockstep swept along x.
             let merges = (kernel == SweepKernel::Lockstep) as u64;
             assert_eq!(measured.merges, merges, "{kernel:?}");

@@ -56,8 +56,9 @@ struct SweepParams {
     range_offset0: u32,
     range_offset1: u32,
     line_count: u32,
-    // 0: walk the lines in the sense of ω, 1: of −ω (one dispatch each, so no two invocations
-    // ever add into the same voxel at once: flat voxels are served by both senses).
+    // 0: walk the lines in the sense of ω, 1: of −ω (the line kernel: one dispatch each, so no
+    // two invocations ever add into the same voxel at once, flat voxels being served by both
+    // senses; the lockstep kernel reads slot 0 and walks both senses itself).
     sense: u32,
     // Where this sweep's key spans (the t range in the whole grid, which L_max measures to when
     // the walk is cropped to a box) start in `tables`, per other axis.

@@ -1,8 +1,9 @@
 // The walk of one line in one sense (§3.3.2), shared by the sweep kernels (`vicinity.sweep`,
 // shaders/sweep.wgsl, and `vicinity.lockstep`, shaders/lockstep.wgsl), which differ in how
 // invocations are laid over lines and where the stack lives. The CPU mirror is `sweep_line` in
-// src/cpu/sweep.rs, which documents the walk and walks both senses in one call. Each sense is
-// its own dispatch (`SweepParams.sense`), so two invocations never add into one voxel at once.
+// src/cpu/sweep.rs, which documents the walk and walks both senses in one call. A voxel's sums
+// are only ever added to by the invocation walking its line: the line kernel walks each sense in
+// its own dispatch (`SweepParams.sense`), the lockstep kernel both senses in one invocation.
 // FIXED_ONE, SKIP_NORMAL_ABOVE and OPAQUE are generated from the host's constants.
 //
 // Exactness when the stack is too small: the stack holds only entries within r, so a full stack
@@ -55,7 +56,7 @@ struct Overflow {
     exhausted: atomic<u32>,
     // Per site: accesses, Σ index, Σ hash(index, walk, step, pass) (TRACE only; wrapping).
     trace: array<atomic<u32>, TRACE_WORDS>,
-    // (line, sense | first unwritten position << 1)
+    // (line, sense | BOTH_SENSES? | first unwritten position << 2)
     entries: array<vec2<u32>>,
 }
 
@@ -400,11 +401,15 @@ fn walk_step(l: Line, reverse: bool, limit: i32, p: u32, w: ptr<function, Walk>)
     return -1;
 }
 
-fn record_overflow(line: u32, sense: u32, at: i32) {
-    atomicAdd(&overflow.total, 1u);
+// An entry of the fallback's list: the rest of line `line` in `sense` from position `at` down,
+// and with BOTH_SENSES (lockstep only, sense 0) then its whole walk against ω.
+const BOTH_SENSES: u32 = 2u;
+
+fn record_overflow(line: u32, flags: u32, at: i32) {
+    atomicAdd(&overflow.total, 1u + (flags >> 1u));
     let slot = atomicAdd(&overflow.count, 1u);
     if slot < overflow.capacity {
-        overflow.entries[slot] = vec2<u32>(line, sense | (u32(at) << 1u));
+        overflow.entries[slot] = vec2<u32>(line, flags | (u32(at) << 2u));
     }
     let walks = min(slot, overflow.capacity - 1u) + 1u;
     atomicMax(&fallback_groups[0], min((walks + 63u) / 64u, g.fallback_threads / 64u));

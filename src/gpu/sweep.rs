@@ -2,7 +2,8 @@
 //! `shaders/sweep.wgsl` (`vicinity.sweep`, and `vicinity.sweep_fallback` for both), on the walk
 //! of `shaders/shared/walk.wgsl`: the per-sweep tables, the per-voxel chunks (and the lockstep
 //! kernel's y-fastest copy for x-dominant sweeps, merged by `shaders/merge.wgsl`), and the
-//! dispatches of every sweep, sense by sense, with one wait per run.
+//! dispatches of every sweep (both senses in one lockstep pass, or a line-kernel pass per
+//! sense), with one wait per run.
 //!
 //! ## The stack's depth
 //! A stack entry is a position p' ≥ p + K + 1 ahead of the walk that is still within reach,
@@ -33,7 +34,11 @@ const MAX_FALLBACK_THREADS: u32 = 4096;
 /// lavapipe (llvmpipe's gallivm) ends every loop of an invocation once all its loops together
 /// have run 65 535 iterations (`LP_MAX_TGSI_LOOP_ITERATIONS`, "shared between every loop"),
 /// without any error. On such software adapters the kernel counts its own iterations and stops
-/// short of that, reporting the walk instead of silently computing a wrong value.
+/// short of that, reporting the walk instead of silently computing a wrong value. The limiter
+/// is one scalar per SIMD vector of invocations (8 on a 256-bit llvmpipe), so lanes looping
+/// unevenly can reach it before any lane's own count does: the margin here covers the walks the
+/// tests take, with the lockstep kernel's senses in a pass each (see
+/// [`GpuOptions::senses_together`]).
 const SOFTWARE_LOOP_BUDGET: u32 = 60_000;
 /// Sweeps recorded per submission: keeps each submission short enough for a desktop GPU's
 /// watchdog on large volumes.
@@ -55,16 +60,18 @@ pub struct HostCounts {
     pub merges: u64,
 }
 
-/// What [`Sweeps::run`] records for `sweeps` sweeps: per sweep and sense a ring dispatch, an
-/// indirect fallback dispatch (of no workgroups unless a walk overflowed) and two clears (the
-/// overflow list and the fallback's dispatch size); a submission per [`SWEEPS_PER_SUBMIT`]
-/// sweeps, none waited for; one more submission to read the counters and timestamps back, and
-/// the run's one blocking wait.
-pub fn host_counts(sweeps: usize) -> HostCounts {
+/// What [`Sweeps::run`] records for `sweeps` sweeps of `passes_per_sweep` passes each
+/// ([`GpuOptions::passes_per_sweep`]): per pass a ring dispatch (lockstep walking both senses,
+/// or one sense), then an indirect fallback dispatch (of no workgroups unless a walk
+/// overflowed) and two clears (the overflow list and the fallback's dispatch size); a
+/// submission per [`SWEEPS_PER_SUBMIT`] sweeps, none waited for; one more submission to read the
+/// counters and timestamps back, and the run's one blocking wait.
+pub fn host_counts(passes_per_sweep: u64, sweeps: usize) -> HostCounts {
     let batches = sweeps.div_ceil(SWEEPS_PER_SUBMIT) as u64;
+    let passes = passes_per_sweep * sweeps as u64;
     HostCounts {
-        dispatches: 4 * sweeps as u64,
-        clears: 4 * sweeps as u64,
+        dispatches: 2 * passes,
+        clears: 2 * passes,
         submits: batches + 1,
         waits: 1,
         merges: 0,
@@ -95,7 +102,9 @@ impl SweepKernel {
 
     /// The kernel a run on `gpu` uses: lockstep, unless `VICINITY_GPU_KERNEL` names the other
     /// (`line`; to compare them, or on lavapipe, where stepping lines together only adds
-    /// iterations: measured 1.4× slower there, see the README).
+    /// iterations: measured slower there, see the README). Every run and test on lavapipe uses
+    /// the kernel hardware runs, with its senses in a pass each there
+    /// ([`GpuOptions::senses_together`]).
     pub fn preferred(_gpu: &Gpu) -> SweepKernel {
         match std::env::var("VICINITY_GPU_KERNEL").as_deref() {
             Ok("line") => SweepKernel::Line,
@@ -156,6 +165,29 @@ pub struct GpuOptions {
     pub trace: bool,
     /// The sweep kernel.
     pub kernel: SweepKernel,
+    /// The lockstep kernel walks a line's two senses in one invocation (one pass per sweep)
+    /// rather than in a pass each; None: together, except on software adapters. lavapipe ends
+    /// every loop once a SIMD vector of 8 invocations has looped 65 535 times in all, counted
+    /// per vector, not per invocation, so the kernel's own count (`loop_budget`) can fall short
+    /// of it when lanes loop unevenly; a pass per sense halves what one invocation loops, and
+    /// is measured exact on every parity test there (both senses together is on short lines).
+    pub senses_together: Option<bool>,
+}
+
+impl GpuOptions {
+    /// Whether this run's kernel walks both senses in one pass (`software`: on lavapipe).
+    pub fn both_senses(&self, software: bool) -> bool {
+        self.kernel == SweepKernel::Lockstep && self.senses_together.unwrap_or(!software)
+    }
+
+    /// Passes per sweep: 1 with [`GpuOptions::both_senses`], else one per sense.
+    pub fn passes_per_sweep(&self, software: bool) -> u64 {
+        if self.both_senses(software) {
+            1
+        } else {
+            2
+        }
+    }
 }
 
 /// The sweeps of one run, uploaded and bound: [`Sweeps::new`] prepares, [`Sweeps::run`]
@@ -170,6 +202,8 @@ pub struct Sweeps {
     /// Dynamic-offset stride of the per-sweep slots.
     align: usize,
     max_len: u32,
+    /// Passes per sweep: 1 where the lockstep kernel walks both senses in one.
+    passes: u64,
     /// Invocations per workgroup of the sweep kernel.
     lanes: u32,
     overflow: wgpu::Buffer,
@@ -296,6 +330,7 @@ impl Sweeps {
             params: tables.sweeps,
             align,
             max_len,
+            passes: options.passes_per_sweep(gpu.is_software()),
             lanes: options.kernel.lanes(),
             overflow: buffers.overflow,
             fallback_groups: buffers.fallback_groups,
@@ -309,16 +344,17 @@ impl Sweeps {
         })
     }
 
-    /// Dispatches every sweep, each sense in its own pass (ring walk, then the fallback for the
-    /// walks that overflowed, dispatched indirectly), in submissions of [`SWEEPS_PER_SUBMIT`]
-    /// sweeps that nothing waits for; `progress(done, total)` follows them as the device reports
+    /// Dispatches every sweep, in one pass (the line kernel: a pass per sense) of the ring walk
+    /// and then the fallback for the walks that overflowed, dispatched indirectly, in
+    /// submissions of [`SWEEPS_PER_SUBMIT`] sweeps that nothing waits for; `progress(done, total)` follows them as the device reports
     /// them done. One blocking wait at the end reads the counters (and the passes' timestamps,
     /// where the device has them) back. Returns the number of walks the fallback redid.
     pub fn run(&self, gpu: &Gpu, progress: &mut dyn FnMut(usize, usize)) -> Result<u64> {
         let total = self.params.len();
         let indices: Vec<usize> = (0..total).collect();
         let mut host = HostCounts::default();
-        let timer = Timer::new(gpu, 2 * total);
+        let senses = self.passes as usize;
+        let timer = Timer::new(gpu, senses * total);
         let done = Arc::new(AtomicUsize::new(0));
         let mut reported = 0;
         for batch in indices.chunks(SWEEPS_PER_SUBMIT) {
@@ -328,11 +364,11 @@ impl Sweeps {
                     label: Some("vicinity.sweeps"),
                 });
             for &i in batch {
-                for sense in 0..2 {
+                for sense in 0..senses {
                     {
                         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                             label: Some("vicinity.sweep"),
-                            timestamp_writes: timer.as_ref().map(|t| t.writes(2 * i + sense)),
+                            timestamp_writes: timer.as_ref().map(|t| t.writes(senses * i + sense)),
                         });
                         let offset = ((2 * i + sense) * self.align) as u32;
                         let (group, fallback_group) = match &self.transposed {
@@ -495,6 +531,9 @@ fn pipelines(
             ("SOA", options.kernel.planar_normals() as u32),
             ("PAIRED", (lockstep && fallback.is_none()) as u32),
         ];
+        if lockstep && fallback.is_none() {
+            constants.push(("BOTH", options.both_senses(gpu.is_software()) as u32));
+        }
         if let Some(f) = fallback {
             constants.push(("FALLBACK", f as u32));
         }

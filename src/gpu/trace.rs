@@ -111,26 +111,35 @@ pub fn model_counts(
 ) -> SiteCounts {
     let model = Model::new(field, directions, resolved, options);
     let mut counts = vec![[0u32; 3]; Site::ALL.len()];
+    let mut sink = |a: Access| {
+        let c = &mut counts[a.site as usize];
+        c[0] = c[0].wrapping_add(1);
+        c[1] = c[1].wrapping_add(a.index);
+        c[2] = c[2].wrapping_add(a.hash());
+    };
     for sweep in 0..model.tables.sweeps.len() {
-        for sense in 0..2 {
-            let mut sink = |a: Access| {
-                let c = &mut counts[a.site as usize];
-                c[0] = c[0].wrapping_add(1);
-                c[1] = c[1].wrapping_add(a.index);
-                c[2] = c[2].wrapping_add(a.hash());
-            };
-            let params = model.params(sweep, sense);
-            let mut overflowed = Vec::new();
-            let ids: Vec<u32> = (0..params.line_count).collect();
-            for group in ids.chunks(WARP) {
-                model.group_walks(&params, group, &mut |_, a| sink(a), &mut overflowed);
-            }
-            for (id, at) in overflowed {
-                model.fallback_walk(&params, id, at, &mut sink);
-            }
+        let params = [0, 1].map(|sense| model.params(sweep, sense));
+        let mut entries = Vec::new();
+        let lines: Vec<u32> = (0..params[0].line_count).collect();
+        for group in lines.chunks(WARP) {
+            entries.extend(model.group_senses(&params, group, &mut |_, _, a| sink(a)));
+        }
+        for e in entries {
+            model.fallback_entry(&params, e, &mut sink);
         }
     }
     counts
+}
+
+/// An entry of the fallback's list: the rest of line `id` in `sense`, from position `at` down;
+/// with `both` (the lockstep kernel hands a line over for both senses when its walk along ω
+/// overflowed) then the whole walk against ω.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Entry {
+    pub id: u32,
+    pub sense: u32,
+    pub at: u32,
+    pub both: bool,
 }
 
 /// One access of the kernel: the site, the index it touches (see [`Space`]) and where the
@@ -180,6 +189,9 @@ pub struct Model<'a> {
     /// The ring's depth (the kernel's DEPTH).
     pub depth: u32,
     pub kernel: SweepKernel,
+    /// The lockstep kernel walks both senses in one invocation (as on hardware, unless the
+    /// options say otherwise: [`GpuOptions::both_senses`]).
+    pub both: bool,
     /// The longest line: entries of each fallback invocation's stack.
     max_len: u64,
     dims: [usize; 3],
@@ -191,6 +203,14 @@ struct Line {
     start: u32,
     len: u32,
     shift: i32,
+}
+
+impl Line {
+    const EMPTY: Line = Line {
+        start: 0,
+        len: 0,
+        shift: 0,
+    };
 }
 
 /// The walk's place, as the kernel's trace_* privates hold it.
@@ -267,6 +287,7 @@ impl<'a> Model<'a> {
             max_steps: step_test.map_or(0, |t| t.max_steps as i32),
             depth,
             kernel: options.kernel,
+            both: options.both_senses(false),
             max_len: field.dims.iter().copied().max().unwrap_or(1) as u64,
             dims: field.dims,
             tables,
@@ -404,16 +425,24 @@ impl<'a> Model<'a> {
     /// the lockstep kernel step through the same t). `sink` gets (lane, access); the walks whose
     /// stack overflowed go to `overflowed` as (line, position). Returns each lane's steps and the
     /// steps the group as a whole loops.
+    ///
+    /// Lanes in `skip` (sorted) do nothing: the lockstep kernel's lines handed over to the
+    /// fallback in the first sense.
     pub fn group_walks(
         &self,
         s: &SweepParams,
         ids: &[u32],
+        skip: &[u32],
         sink: &mut impl FnMut(usize, Access),
         overflowed: &mut Vec<(u32, u32)>,
     ) -> (Vec<u64>, u64) {
         let reverse = s.sense == 1;
         let mut lanes = Vec::with_capacity(ids.len());
         for (lane, &id) in ids.iter().enumerate() {
+            if skip.binary_search(&id).is_ok() {
+                lanes.push((id, Line::EMPTY, None));
+                continue;
+            }
             let mut to_lane = |a: Access| sink(lane, a);
             let mut c = Cursor::new(&mut to_lane, 2 * id + s.sense);
             let l = self.line_of(s, id, &mut c);
@@ -465,20 +494,73 @@ impl<'a> Model<'a> {
         (steps, group)
     }
 
-    /// The fallback's walk of line `id` (global stack, writing positions ≤ `limit`); the steps it
-    /// walked.
+    /// One workgroup's lines `ids` in both senses as the run's kernel walks them: in two
+    /// dispatches, or ([`Model::both`]) one sense after the other, a line whose walk along ω
+    /// overflowed handed to the fallback for both. `sink` gets (sense, lane,
+    /// access); returns the fallback's entries.
+    pub fn group_senses(
+        &self,
+        params: &[SweepParams; 2],
+        ids: &[u32],
+        sink: &mut impl FnMut(u32, usize, Access),
+    ) -> Vec<Entry> {
+        let lockstep = self.both;
+        let mut entries = Vec::new();
+        let mut handed = Vec::new();
+        for (sense, s) in params.iter().enumerate() {
+            let mut overflowed = Vec::new();
+            let skip = if lockstep { &handed[..] } else { &[] };
+            self.group_walks(
+                s,
+                ids,
+                skip,
+                &mut |lane, a| sink(sense as u32, lane, a),
+                &mut overflowed,
+            );
+            let both = lockstep && sense == 0;
+            entries.extend(overflowed.iter().map(|&(id, at)| Entry {
+                id,
+                sense: sense as u32,
+                at,
+                both,
+            }));
+            if both {
+                handed = overflowed.iter().map(|e| e.0).collect();
+                handed.sort_unstable();
+            }
+        }
+        entries
+    }
+
+    /// The fallback's walks of one entry; the steps they walked.
+    pub fn fallback_entry(
+        &self,
+        params: &[SweepParams; 2],
+        e: Entry,
+        sink: &mut impl FnMut(Access),
+    ) -> u64 {
+        let mut steps = self.fallback_walk(&params[e.sense as usize], e.id, Some(e.at), sink);
+        if e.both {
+            steps += self.fallback_walk(&params[1], e.id, None, sink);
+        }
+        steps
+    }
+
+    /// The fallback's walk of line `id` (global stack, writing positions ≤ `limit`, all of them
+    /// for None); the steps it walked.
     pub fn fallback_walk(
         &self,
         s: &SweepParams,
         id: u32,
-        limit: u32,
+        limit: Option<u32>,
         sink: &mut impl FnMut(Access),
     ) -> u64 {
         let mut c = Cursor::new(sink, 2 * id + s.sense);
         let l = self.line_of(s, id, &mut c);
         if let Some(range) = self.range(s, l, &mut c) {
             let mut stack = Vec::new();
-            self.walk(s, l, range, limit as i64, Stack::Spill(&mut stack), &mut c);
+            let limit = limit.map_or(l.len as i64 - 1, |at| at as i64);
+            self.walk(s, l, range, limit, Stack::Spill(&mut stack), &mut c);
         }
         c.steps
     }
@@ -762,7 +844,7 @@ pub struct SweepTrace {
     pub warp_steps: u64,
     /// Walks the ring could not hold (redone by the fallback).
     pub overflowed: u64,
-    /// Distinct sectors of global memory read and written in each sense, summed over the senses.
+    /// Distinct sectors of global memory read and written in each dispatch, summed over them.
     pub footprint_read: u64,
     pub footprint_written: u64,
 }
@@ -814,10 +896,11 @@ impl SweepTrace {
             .sum()
     }
 
-    /// **Estimate**: DRAM bytes if L2 keeps what a wave reuses within one sense (its lines step
-    /// together, so a voxel read K + 1 steps ahead is read again K + 1 steps later) and nothing
-    /// from one sense's dispatch to the next: every global sector touched is read once and every
-    /// sector stored written once, per sense.
+    /// **Estimate**: DRAM bytes if L2 keeps what a wave reuses within one dispatch (its lines
+    /// step together, so a voxel read K + 1 steps ahead is read again K + 1 steps later) and
+    /// nothing from one dispatch to the next: every global sector touched is read once and every
+    /// sector stored written once, per dispatch (the lockstep kernel's one per sweep walks both
+    /// senses; the line kernel has one per sense).
     pub fn dram_bytes(&self) -> u64 {
         SECTOR * (self.footprint_read + self.footprint_written)
     }
@@ -899,7 +982,7 @@ struct WarpTotals {
     sites: Vec<SiteTrace>,
     lane_steps: u64,
     warp_steps: u64,
-    overflowed: Vec<(u32, u32)>,
+    overflowed: Vec<Entry>,
 }
 
 impl WarpTotals {
@@ -1016,16 +1099,21 @@ impl Model<'_> {
             footprint_read: 0,
             footprint_written: 0,
         };
-        for sense in 0..2 {
-            let params = self.params(i, sense);
+        let params = [0, 1].map(|sense| self.params(i, sense));
+        // Both senses in one dispatch: what L2 keeps spans them.
+        let lockstep = self.both;
+        let dispatches = if lockstep { 1 } else { 2 };
+        let warps = params[0].line_count.div_ceil(WARP as u32);
+        for dispatch in 0..dispatches {
             let footprint = Footprint::new(global);
-            let warps = params.line_count.div_ceil(WARP as u32);
+            let senses: &[u32] = if lockstep { &[0, 1] } else { &[dispatch] };
             let ring = (0..warps)
                 .into_par_iter()
                 .map(|w| {
-                    let ids: Vec<u32> =
-                        (w * WARP as u32..params.line_count.min((w + 1) * WARP as u32)).collect();
-                    self.trace_warp(&params, &ids, None, &footprint)
+                    let ids: Vec<u32> = (w * WARP as u32
+                        ..params[0].line_count.min((w + 1) * WARP as u32))
+                        .collect();
+                    self.trace_warp(&params, senses, &ids, None, &footprint)
                 })
                 .reduce(WarpTotals::default, WarpTotals::merge);
             let mut entries = ring.overflowed.clone();
@@ -1034,9 +1122,7 @@ impl Model<'_> {
                 .par_chunks(WARP)
                 .enumerate()
                 .map(|(w, chunk)| {
-                    let ids: Vec<u32> = chunk.iter().map(|e| e.0).collect();
-                    let limits: Vec<u32> = chunk.iter().map(|e| e.1).collect();
-                    self.trace_warp(&params, &ids, Some((w * WARP, &limits)), &footprint)
+                    self.trace_warp(&params, senses, &[], Some((w * WARP, chunk)), &footprint)
                 })
                 .reduce(WarpTotals::default, WarpTotals::merge);
             for (a, b) in trace.ring.iter_mut().zip(&ring.sites) {
@@ -1045,55 +1131,81 @@ impl Model<'_> {
             for (a, b) in trace.fallback.iter_mut().zip(&fallback.sites) {
                 a.add(b);
             }
-            trace.warps += warps as u64;
+            trace.warps += (senses.len() as u32 * warps) as u64;
             trace.lane_steps += ring.lane_steps + fallback.lane_steps;
             trace.warp_steps += ring.warp_steps + fallback.warp_steps;
-            trace.overflowed += entries.len() as u64;
+            trace.overflowed += entries.iter().map(|e| 1 + e.both as u64).sum::<u64>();
             trace.footprint_read += Footprint::count(&footprint.read);
             trace.footprint_written += Footprint::count(&footprint.written);
         }
         trace
     }
 
-    /// One warp: lines `ids` of the ring kernel, or with `fallback` (first thread, limits) the
-    /// fallback's walks of them.
+    /// One warp of one dispatch: lines `ids` of the ring kernel in `senses` (one by one), or
+    /// with `fallback` (first thread, entries) the fallback's walks of them.
     fn trace_warp(
         &self,
-        params: &SweepParams,
+        params: &[SweepParams; 2],
+        senses: &[u32],
         ids: &[u32],
-        fallback: Option<(usize, &[u32])>,
+        fallback: Option<(usize, &[Entry])>,
         footprint: &Footprint,
     ) -> WarpTotals {
-        let mut events: Vec<(u32, u64)> = Vec::new();
         let mut totals = WarpTotals {
             sites: vec![SiteTrace::default(); Site::ALL.len()],
             ..WarpTotals::default()
         };
         match fallback {
             None => {
-                let mut sink = |lane: usize, a: Access| {
-                    let at = address(self, &a, lane as u64, 0, false);
-                    events.push((self.dense_time(a.time), pack(a.site, a.pass, at)));
-                };
-                let (steps, group) =
-                    self.group_walks(params, ids, &mut sink, &mut totals.overflowed);
-                totals.lane_steps = steps.iter().sum();
-                totals.warp_steps = group;
+                let mut handed: Vec<u32> = Vec::new();
+                for &sense in senses {
+                    let mut events: Vec<(u32, u64)> = Vec::new();
+                    let mut sink = |lane: usize, a: Access| {
+                        let at = address(self, &a, lane as u64, 0, false);
+                        events.push((self.dense_time(a.time), pack(a.site, a.pass, at)));
+                    };
+                    let mut overflowed = Vec::new();
+                    let (steps, group) = self.group_walks(
+                        &params[sense as usize],
+                        ids,
+                        &handed,
+                        &mut sink,
+                        &mut overflowed,
+                    );
+                    totals.lane_steps += steps.iter().sum::<u64>();
+                    totals.warp_steps += group;
+                    // Both senses in one invocation: a line overflowing along ω is handed over.
+                    let both = senses.len() == 2 && sense == 0;
+                    if both {
+                        handed = overflowed.iter().map(|e| e.0).collect();
+                        handed.sort_unstable();
+                    }
+                    totals
+                        .overflowed
+                        .extend(overflowed.into_iter().map(|(id, at)| Entry {
+                            id,
+                            sense,
+                            at,
+                            both,
+                        }));
+                    warp_requests(events, self.buckets(), footprint, &mut totals.sites);
+                }
             }
-            Some((first, limits)) => {
-                for (lane, &id) in ids.iter().enumerate() {
+            Some((first, entries)) => {
+                let mut events: Vec<(u32, u64)> = Vec::new();
+                for (lane, &e) in entries.iter().enumerate() {
                     let thread = (first + lane) as u64;
                     let mut sink = |a: Access| {
                         let at = address(self, &a, lane as u64, thread, true);
                         events.push((self.dense_time(a.time), pack(a.site, a.pass, at)));
                     };
-                    let steps = self.fallback_walk(params, id, limits[lane], &mut sink);
+                    let steps = self.fallback_entry(params, e, &mut sink);
                     totals.lane_steps += steps;
                     totals.warp_steps = totals.warp_steps.max(steps);
                 }
+                warp_requests(events, self.buckets(), footprint, &mut totals.sites);
             }
         }
-        warp_requests(events, self.buckets(), footprint, &mut totals.sites);
         totals
     }
 }

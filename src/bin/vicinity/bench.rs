@@ -59,7 +59,7 @@ pub struct GpuBenchArgs {
         long,
         value_enum,
         value_delimiter = ',',
-        default_value = "lockstep,line"
+        default_value = "lockstep,lockstep-apart,line"
     )]
     kernel: Vec<crate::trace::KernelArg>,
     /// Sweeps the trace model traces for the bytes each voxel and sweep asks of memory (spread
@@ -303,7 +303,7 @@ pub fn gpu_bench(args: GpuBenchArgs) -> Result<(), Failure> {
     ))?;
 
     // What the model says each voxel and sweep asks of memory on this volume, per kernel.
-    let kernels: Vec<_> = args.kernel.iter().map(|k| k.kernel()).collect();
+    let kernels = args.kernel.clone();
     let mut models = Vec::new();
     for &kernel in &kernels {
         if args.model_sweeps == 0 {
@@ -312,10 +312,7 @@ pub fn gpu_bench(args: GpuBenchArgs) -> Result<(), Failure> {
         }
         let pairs = vicinity::bench::spread_pairs(args.model_sweeps);
         let dirs = DirectionSet::from_pairs(&pairs)?;
-        let options = GpuOptions {
-            kernel,
-            ..GpuOptions::default()
-        };
+        let options = kernel.options();
         let traces = trace::trace_sweeps(&field, &dirs, &resolved, options);
         let total = SweepTrace::total(&traces).expect("at least one sweep");
         let per = |x: u64| x as f64 / (n * traces.len() as f64);
@@ -347,8 +344,7 @@ pub fn gpu_bench(args: GpuBenchArgs) -> Result<(), Failure> {
         for (kernel, generic, model, label) in variants {
             let options = GpuOptions {
                 generic,
-                kernel,
-                ..GpuOptions::default()
+                ..kernel.options()
             };
             let (t, _) = timed_run(gpu, &field, &dirs, &resolved, options)?;
             let device_s = t.kernel.unwrap_or(t.sweeps);
@@ -405,10 +401,7 @@ pub fn gpu_bench(args: GpuBenchArgs) -> Result<(), Failure> {
         for (name, pairs) in classes {
             let dirs = DirectionSet::from_pairs(&pairs)?;
             for &kernel in &kernels {
-                let options = GpuOptions {
-                    kernel,
-                    ..GpuOptions::default()
-                };
+                let options = kernel.options();
                 let (t, _) = timed_run(gpu, &field, &dirs, &resolved, options)?;
                 let k = pairs.len() as f64;
                 log(format!(

@@ -11,8 +11,11 @@ use crate::args::{parse_edge, Failure};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum KernelArg {
     /// 32 neighbouring line keys a workgroup stepping through the same t, the stack in workgroup
-    /// memory (`shaders/lockstep.wgsl`, the default).
+    /// memory, both senses of a line in one pass (`shaders/lockstep.wgsl`, the default on
+    /// hardware).
     Lockstep,
+    /// The lockstep kernel with a pass per sense (its default on lavapipe).
+    LockstepApart,
     /// Each invocation walks its own line from its own end, the ring in private memory
     /// (`shaders/sweep.wgsl`).
     Line,
@@ -20,11 +23,26 @@ pub enum KernelArg {
 
 #[cfg(feature = "gpu")]
 impl KernelArg {
-    pub fn kernel(self) -> vicinity::gpu::sweep::SweepKernel {
+    /// The run's options for this kernel.
+    pub fn options(self) -> vicinity::gpu::GpuOptions {
         use vicinity::gpu::sweep::SweepKernel;
+        let (kernel, together) = match self {
+            KernelArg::Lockstep => (SweepKernel::Lockstep, true),
+            KernelArg::LockstepApart => (SweepKernel::Lockstep, false),
+            KernelArg::Line => (SweepKernel::Line, false),
+        };
+        vicinity::gpu::GpuOptions {
+            kernel,
+            senses_together: Some(together),
+            ..Default::default()
+        }
+    }
+
+    pub fn name(self) -> &'static str {
         match self {
-            KernelArg::Lockstep => SweepKernel::Lockstep,
-            KernelArg::Line => SweepKernel::Line,
+            KernelArg::Lockstep => "lockstep",
+            KernelArg::LockstepApart => "lockstep-apart",
+            KernelArg::Line => "line",
         }
     }
 }
@@ -64,7 +82,7 @@ pub struct GpuTraceArgs {
 pub fn gpu_trace(args: GpuTraceArgs) -> Result<(), Failure> {
     let mut reports = Vec::new();
     for kernel in &args.kernel {
-        reports.push(trace_kernel(&args, kernel.kernel())?);
+        reports.push(trace_kernel(&args, *kernel)?);
     }
     if args.json {
         out!("{}", json!({ "kernels": reports }));
@@ -74,15 +92,11 @@ pub fn gpu_trace(args: GpuTraceArgs) -> Result<(), Failure> {
 
 /// The model's report of one kernel (printed as tables unless --json).
 #[cfg(feature = "gpu")]
-fn trace_kernel(
-    args: &GpuTraceArgs,
-    kernel: vicinity::gpu::sweep::SweepKernel,
-) -> Result<serde_json::Value, Failure> {
+fn trace_kernel(args: &GpuTraceArgs, choice: KernelArg) -> Result<serde_json::Value, Failure> {
     use vicinity::field::Field;
     use vicinity::gpu::layout::{Site, Space};
     use vicinity::gpu::sweep::SweepKernel;
     use vicinity::gpu::trace::{self, SweepClass, SweepTrace};
-    use vicinity::gpu::GpuOptions;
     use vicinity::DirectionSet;
 
     let volume = vicinity::synthetic::phantom(args.size);
@@ -101,10 +115,8 @@ fn trace_kernel(
     traced.extend(vicinity::bench::axis_pairs());
     traced.extend(&vicinity::bench::diagonal_pairs()[..1]);
     let dirs = DirectionSet::from_pairs(&traced)?;
-    let options = GpuOptions {
-        kernel,
-        ..GpuOptions::default()
-    };
+    let options = choice.options();
+    let kernel = options.kernel;
     let model = trace::Model::new(&field, &dirs, &resolved, options);
     let started = std::time::Instant::now();
     let traces = trace::trace_sweeps(&field, &dirs, &resolved, options);
@@ -175,13 +187,13 @@ fn trace_kernel(
             })
         })
         .collect();
-    let host = vicinity::gpu::sweep::host_counts(pairs.len());
+    let host = vicinity::gpu::sweep::host_counts(options.passes_per_sweep(false), pairs.len());
     let run_voxel_sweeps = voxels * pairs.len() as f64;
     let dram = mix_row["dram_bytes_estimate"].as_f64().unwrap_or(0.0) * run_voxel_sweeps;
     let estimate_s = dram / (args.bandwidth * 1e12);
     let k = resolved.lag(0);
     let report = json!({
-        "kernel": kernel.name(),
+        "kernel": choice.name(),
         "volume": format!("phantom {0}³", args.size),
         "radius": args.radius,
         "window_k": k,
@@ -207,7 +219,7 @@ fn trace_kernel(
     }
     out!(
         "## trace model of the {} kernel: phantom {}³, r = {}, K = {k}, stack depth {}, {} sweeps of a {}-direction run; {} traced in {seconds:.1} s",
-        kernel.name(),
+        choice.name(),
         args.size,
         args.radius,
         model.depth,
