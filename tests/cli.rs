@@ -1464,10 +1464,13 @@ fn gpu_trace_reports_the_model_as_json() {
         assert_eq!(class("x axis")["rank_sectors_per_request"], x);
         assert_eq!(class("z axis")["rank_sectors_per_request"], 2.0);
         assert_eq!(report["run_sweeps"], 21);
-        // A ring and a fallback dispatch per pass: the lockstep kernel walks both senses in one
-        // pass per sweep (as on hardware, which the model models), the line kernel one per sense.
+        // A dispatch per pass: the lockstep kernel walks both senses in one pass per sweep (as
+        // on hardware, which the model models), the line kernel one per sense; lines of 16
+        // voxels hold at most 16 − K − 1 stack entries, so no ring can overflow and no fallback
+        // is recorded.
         let passes = if report["kernel"] == "line" { 42 } else { 21 };
-        assert_eq!(report["host"]["dispatches"], 2 * passes);
+        assert_eq!(report["host"]["dispatches"], passes);
+        assert_eq!(report["host"]["clears"], 0);
         assert!(
             class("direction mix (3 sweeps)")["global_bytes"]
                 .as_f64()

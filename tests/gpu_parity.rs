@@ -80,6 +80,15 @@ const MODES: [(SweepKernel, bool); 3] = [
     (SweepKernel::Line, false),
 ];
 
+fn mode_options(ring_depth: Option<u32>, kernel: SweepKernel, together: bool) -> GpuOptions {
+    GpuOptions {
+        ring_depth,
+        kernel,
+        senses_together: Some(together),
+        ..GpuOptions::default()
+    }
+}
+
 #[test]
 fn random_volumes_match_the_cpu() {
     let Some(gpu) = gpu() else { return };
@@ -118,12 +127,7 @@ fn random_volumes_match_the_cpu() {
                 &volume,
                 &dirs,
                 &params,
-                GpuOptions {
-                    ring_depth: ring,
-                    kernel,
-                    senses_together: Some(together),
-                    ..GpuOptions::default()
-                },
+                mode_options(ring, kernel, together),
             );
         }
     }
@@ -179,12 +183,7 @@ fn stiff_stacks_and_overflow_are_exact() {
                         &volume,
                         &dirs,
                         &params,
-                        GpuOptions {
-                            ring_depth: ring,
-                            kernel,
-                            senses_together: Some(together),
-                            ..GpuOptions::default()
-                        },
+                        mode_options(ring, kernel, together),
                     );
                 }
             }

@@ -167,12 +167,36 @@ fn the_host_counts_what_it_records() {
                 merges: 0,
                 ..measured
             };
-            // One pass per sweep with both senses together, else one per sense.
+            // One pass per sweep with both senses together, else one per sense; lines of 12
+            // voxels hold at most 12 − K − 1 stack entries, so no ring overflows and no
+            // fallback is recorded: one dispatch a pass, no clears.
             let passes = if together { 1 } else { 2 };
             assert_eq!(options.passes_per_sweep(gpu.is_software()), passes);
+            let sweeps = dirs.pairs().len();
+            assert_eq!(swept, vicinity::gpu::sweep::host_counts(passes, sweeps, 0));
             assert_eq!(
-                swept,
-                vicinity::gpu::sweep::host_counts(passes, dirs.pairs().len())
+                (swept.dispatches, swept.clears),
+                (passes * sweeps as u64, 0)
+            );
+            // A ring of 2 entries can overflow in every sweep: a fallback and two clears a pass.
+            let tiny = GpuOptions {
+                ring_depth: Some(2),
+                ..options
+            };
+            let measured = trace::host_measured(&gpu, &field, &dirs, &resolved, tiny).unwrap();
+            let model = trace::Model::new(&field, &dirs, &resolved, tiny);
+            assert_eq!(model.fallback_sweeps(), sweeps);
+            let expected = vicinity::gpu::sweep::host_counts(passes, sweeps, sweeps);
+            assert_eq!(
+                HostCounts {
+                    merges: 0,
+                    ..measured
+                },
+                expected
+            );
+            assert_eq!(
+                (expected.dispatches, expected.clears),
+                (2 * passes * sweeps as u64, 2 * passes * sweeps as u64)
             );
             // One merge of the y-fastest copy per chunk (one here), where lockstep swept along x.
             let merges = (kernel == SweepKernel::Lockstep) as u64;

@@ -61,17 +61,19 @@ pub struct HostCounts {
 }
 
 /// What [`Sweeps::run`] records for `sweeps` sweeps of `passes_per_sweep` passes each
-/// ([`GpuOptions::passes_per_sweep`]): per pass a ring dispatch (lockstep walking both senses,
-/// or one sense), then an indirect fallback dispatch (of no workgroups unless a walk
-/// overflowed) and two clears (the overflow list and the fallback's dispatch size); a
-/// submission per [`SWEEPS_PER_SUBMIT`] sweeps, none waited for; one more submission to read the
-/// counters and timestamps back, and the run's one blocking wait.
-pub fn host_counts(passes_per_sweep: u64, sweeps: usize) -> HostCounts {
+/// ([`GpuOptions::passes_per_sweep`]), `fallback_sweeps` of which have walks that can overflow
+/// the ring ([`SweepTables::live_bound`] deeper than it): per pass a ring dispatch (lockstep
+/// walking both senses, or one sense), and in those sweeps an indirect fallback dispatch (of
+/// no workgroups unless a walk overflowed) and two clears (the overflow list and the fallback's
+/// dispatch size); a submission per [`SWEEPS_PER_SUBMIT`] sweeps, none waited for; one more
+/// submission to read the counters and timestamps back, and the run's one blocking wait.
+pub fn host_counts(passes_per_sweep: u64, sweeps: usize, fallback_sweeps: usize) -> HostCounts {
     let batches = sweeps.div_ceil(SWEEPS_PER_SUBMIT) as u64;
     let passes = passes_per_sweep * sweeps as u64;
+    let fallbacks = passes_per_sweep * fallback_sweeps as u64;
     HostCounts {
-        dispatches: 2 * passes,
-        clears: 2 * passes,
+        dispatches: passes + fallbacks,
+        clears: 2 * fallbacks,
         submits: batches + 1,
         waits: 1,
         merges: 0,
@@ -199,6 +201,8 @@ pub struct Sweeps {
     pub accum: Vec<wgpu::Buffer>,
     pub globals: wgpu::Buffer,
     params: Vec<SweepParams>,
+    /// Per sweep: whether a walk can overflow the ring (else no fallback is recorded).
+    may_overflow: Vec<bool>,
     /// Dynamic-offset stride of the per-sweep slots.
     align: usize,
     max_len: u32,
@@ -327,6 +331,7 @@ impl Sweeps {
             ring_depth,
             accum: buffers.chunks.into_iter().map(|[_, _, a]| a).collect(),
             globals,
+            may_overflow: tables.live_bound.iter().map(|&l| l > ring_depth).collect(),
             params: tables.sweeps,
             align,
             max_len,
@@ -345,7 +350,8 @@ impl Sweeps {
     }
 
     /// Dispatches every sweep, in one pass (the line kernel: a pass per sense) of the ring walk
-    /// and then the fallback for the walks that overflowed, dispatched indirectly, in
+    /// and then, where a walk can overflow the ring, the fallback for the walks that did,
+    /// dispatched indirectly, in
     /// submissions of [`SWEEPS_PER_SUBMIT`] sweeps that nothing waits for; `progress(done, total)` follows them as the device reports
     /// them done. One blocking wait at the end reads the counters (and the passes' timestamps,
     /// where the device has them) back. Returns the number of walks the fallback redid.
@@ -381,16 +387,22 @@ impl Sweeps {
                         pass.set_pipeline(&self.sweep.pipeline);
                         let (x, y) = grid(gpu, self.params[i].line_count, self.lanes);
                         pass.dispatch_workgroups(x, y, 1);
-                        pass.set_bind_group(0, fallback_group, &[offset]);
-                        pass.set_pipeline(&self.fallback.pipeline);
-                        pass.dispatch_workgroups_indirect(&self.fallback_groups, 0);
-                        host.dispatches += 2;
+                        host.dispatches += 1;
+                        if self.may_overflow[i] {
+                            pass.set_bind_group(0, fallback_group, &[offset]);
+                            pass.set_pipeline(&self.fallback.pipeline);
+                            pass.dispatch_workgroups_indirect(&self.fallback_groups, 0);
+                            host.dispatches += 1;
+                        }
                     }
                     // The overflow list and the fallback's size start empty for the next walk
-                    // (the running total stays).
-                    encoder.clear_buffer(&self.overflow, 0, Some(4));
-                    encoder.clear_buffer(&self.fallback_groups, 0, Some(4));
-                    host.clears += 2;
+                    // (the running total stays); no walk of a sweep that cannot overflow
+                    // writes either.
+                    if self.may_overflow[i] {
+                        encoder.clear_buffer(&self.overflow, 0, Some(4));
+                        encoder.clear_buffer(&self.fallback_groups, 0, Some(4));
+                        host.clears += 2;
+                    }
                 }
             }
             gpu.queue.submit([encoder.finish()]);
@@ -806,7 +818,11 @@ pub(crate) struct SweepTables {
     pub tables: Vec<i32>,
     /// Per-sweep constants (one sense; the host writes a slot per sense).
     pub sweeps: Vec<SweepParams>,
-    /// The largest R − K over the sweeps: a ring this deep never overflows.
+    /// Per sweep, the most stack entries a walk can hold at once: min(R − K, n_a − K − 1), as
+    /// an entry lies K + 1 to R steps ahead of the walk and within its line (n_a positions at
+    /// most). A walk whose ring is at least this deep never overflows.
+    pub live_bound: Vec<u32>,
+    /// The largest live bound over the sweeps: a ring this deep never overflows.
     pub needed_depth: u32,
     /// The most line keys of any sweep.
     pub max_lines: usize,
@@ -826,14 +842,16 @@ impl SweepTables {
         let mut tables: Vec<i32> = Vec::new();
         let mut ranges: Vec<i32> = Vec::new();
         let mut sweeps: Vec<SweepParams> = Vec::new();
-        let mut needed_depth = 1u32;
+        let mut live_bound = Vec::new();
         let mut max_lines = 0usize;
         for &w in directions.pairs() {
             let set = field.lines(w);
             let reach = resolved.reach(set.step);
             let lag = resolved.lag(set.axis);
-            needed_depth =
-                needed_depth.max(reach.saturating_sub(lag).min(u32::MAX as usize) as u32);
+            let live = reach
+                .saturating_sub(lag)
+                .min(set.base_index.len().saturating_sub(lag + 1));
+            live_bound.push(live.min(u32::MAX as usize) as u32);
             let table_offset = tables.len() as u32;
             // y + ny·(x + nx·z) for x = t (in the grid walked), y = o_0(t), z = o_1(t).
             let transposed = y_first && set.axis == 0;
@@ -907,7 +925,8 @@ impl SweepTables {
         SweepTables {
             tables,
             sweeps,
-            needed_depth,
+            needed_depth: live_bound.iter().copied().max().unwrap_or(0).max(1),
+            live_bound,
             max_lines,
             lut_offset,
         }

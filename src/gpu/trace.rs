@@ -299,6 +299,25 @@ impl<'a> Model<'a> {
         self.tables.sweeps.len()
     }
 
+    /// Sweeps whose walks can overflow the ring: the host records a fallback only for them.
+    pub fn fallback_sweeps(&self) -> usize {
+        self.tables
+            .live_bound
+            .iter()
+            .filter(|&&l| l > self.depth)
+            .count()
+    }
+
+    /// What the host records and waits for in the run this model is of (the ring depth rule as
+    /// the host's, the adapter a hardware one).
+    pub fn host_counts(&self, options: GpuOptions) -> HostCounts {
+        super::sweep::host_counts(
+            options.passes_per_sweep(false),
+            self.sweeps(),
+            self.fallback_sweeps(),
+        )
+    }
+
     /// The slot of sweep `i` for one sense, as the host writes it.
     pub fn params(&self, i: usize, sense: u32) -> SweepParams {
         SweepParams {

@@ -115,7 +115,12 @@ fn trace_kernel(args: &GpuTraceArgs, choice: KernelArg) -> Result<serde_json::Va
     traced.extend(vicinity::bench::axis_pairs());
     traced.extend(&vicinity::bench::diagonal_pairs()[..1]);
     let dirs = DirectionSet::from_pairs(&traced)?;
-    let options = choice.options();
+    // The traced sweeps get the run's ring depth (the deepest any of its sweeps needs).
+    let run_model = trace::Model::new(&field, &run, &resolved, choice.options());
+    let options = vicinity::gpu::GpuOptions {
+        ring_depth: Some(run_model.depth),
+        ..choice.options()
+    };
     let kernel = options.kernel;
     let model = trace::Model::new(&field, &dirs, &resolved, options);
     let started = std::time::Instant::now();
@@ -187,7 +192,8 @@ fn trace_kernel(args: &GpuTraceArgs, choice: KernelArg) -> Result<serde_json::Va
             })
         })
         .collect();
-    let host = vicinity::gpu::sweep::host_counts(options.passes_per_sweep(false), pairs.len());
+    // The whole run's host figures (its every sweep's tables, none of them traced).
+    let host = run_model.host_counts(options);
     let run_voxel_sweeps = voxels * pairs.len() as f64;
     let dram = mix_row["dram_bytes_estimate"].as_f64().unwrap_or(0.0) * run_voxel_sweeps;
     let estimate_s = dram / (args.bandwidth * 1e12);
