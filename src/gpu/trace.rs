@@ -122,13 +122,23 @@ pub fn model_counts(
         let mut entries = Vec::new();
         let lines: Vec<u32> = (0..params[0].line_count).collect();
         for group in lines.chunks(WARP) {
-            entries.extend(model.group_senses(&params, group, &mut |_, _, a| sink(a)));
+            let group = model.group_senses(&params, &[0, 1], group, &mut |_, _, a| sink(a));
+            entries.extend(group.entries);
         }
         for e in entries {
             model.fallback_entry(&params, e, &mut sink);
         }
     }
     counts
+}
+
+/// What [`Model::group_senses`] gives: the fallback's entries, Σ of every lane's steps and Σ
+/// of the group's steps, over the senses walked.
+#[derive(Debug, Default)]
+pub struct GroupSenses {
+    pub entries: Vec<Entry>,
+    pub lane_steps: u64,
+    pub warp_steps: u64,
 }
 
 /// An entry of the fallback's list: the rest of line `id` in `sense`, from position `at` down;
@@ -513,33 +523,33 @@ impl<'a> Model<'a> {
         (steps, group)
     }
 
-    /// One workgroup's lines `ids` in both senses as the run's kernel walks them: in two
-    /// dispatches, or ([`Model::both`]) one sense after the other, a line whose walk along ω
-    /// overflowed handed to the fallback for both. `sink` gets (sense, lane,
-    /// access); returns the fallback's entries.
+    /// One workgroup's lines `ids` in `senses` as the run's kernel walks them: in a dispatch
+    /// each, or ([`Model::both`]) one sense after the other, a line whose walk along ω
+    /// overflowed handed to the fallback for both. `sink` gets (sense, lane, access).
     pub fn group_senses(
         &self,
         params: &[SweepParams; 2],
+        senses: &[u32],
         ids: &[u32],
         sink: &mut impl FnMut(u32, usize, Access),
-    ) -> Vec<Entry> {
-        let lockstep = self.both;
-        let mut entries = Vec::new();
+    ) -> GroupSenses {
+        let mut out = GroupSenses::default();
         let mut handed = Vec::new();
-        for (sense, s) in params.iter().enumerate() {
+        for &sense in senses {
             let mut overflowed = Vec::new();
-            let skip = if lockstep { &handed[..] } else { &[] };
-            self.group_walks(
-                s,
+            let (steps, group) = self.group_walks(
+                &params[sense as usize],
                 ids,
-                skip,
-                &mut |lane, a| sink(sense as u32, lane, a),
+                &handed,
+                &mut |lane, a| sink(sense, lane, a),
                 &mut overflowed,
             );
-            let both = lockstep && sense == 0;
-            entries.extend(overflowed.iter().map(|&(id, at)| Entry {
+            out.lane_steps += steps.iter().sum::<u64>();
+            out.warp_steps += group;
+            let both = self.both && sense == 0;
+            out.entries.extend(overflowed.iter().map(|&(id, at)| Entry {
                 id,
-                sense: sense as u32,
+                sense,
                 at,
                 both,
             }));
@@ -548,7 +558,7 @@ impl<'a> Model<'a> {
                 handed.sort_unstable();
             }
         }
-        entries
+        out
     }
 
     /// The fallback's walks of one entry; the steps they walked.
@@ -1176,38 +1186,19 @@ impl Model<'_> {
         };
         match fallback {
             None => {
-                let mut handed: Vec<u32> = Vec::new();
-                for &sense in senses {
-                    let mut events: Vec<(u32, u64)> = Vec::new();
-                    let mut sink = |lane: usize, a: Access| {
-                        let at = address(self, &a, lane as u64, 0, false);
-                        events.push((self.dense_time(a.time), pack(a.site, a.pass, at)));
-                    };
-                    let mut overflowed = Vec::new();
-                    let (steps, group) = self.group_walks(
-                        &params[sense as usize],
-                        ids,
-                        &handed,
-                        &mut sink,
-                        &mut overflowed,
-                    );
-                    totals.lane_steps += steps.iter().sum::<u64>();
-                    totals.warp_steps += group;
-                    // Both senses in one invocation: a line overflowing along ω is handed over.
-                    let both = senses.len() == 2 && sense == 0;
-                    if both {
-                        handed = overflowed.iter().map(|e| e.0).collect();
-                        handed.sort_unstable();
-                    }
-                    totals
-                        .overflowed
-                        .extend(overflowed.into_iter().map(|(id, at)| Entry {
-                            id,
-                            sense,
-                            at,
-                            both,
-                        }));
-                    warp_requests(events, self.buckets(), footprint, &mut totals.sites);
+                // Per sense: its accesses are requests of their own dispatch or walk.
+                let mut events: [Vec<(u32, u64)>; 2] = Default::default();
+                let mut sink = |sense: u32, lane: usize, a: Access| {
+                    let at = address(self, &a, lane as u64, 0, false);
+                    events[sense as usize]
+                        .push((self.dense_time(a.time), pack(a.site, a.pass, at)));
+                };
+                let group = self.group_senses(params, senses, ids, &mut sink);
+                totals.lane_steps = group.lane_steps;
+                totals.warp_steps = group.warp_steps;
+                totals.overflowed = group.entries;
+                for e in events {
+                    warp_requests(e, self.buckets(), footprint, &mut totals.sites);
                 }
             }
             Some((first, entries)) => {
