@@ -244,3 +244,31 @@ fn ct_phantom_whole_and_subset() {
         .unwrap();
     assert_walks_agree("phantom subset", &field, &p, &special_pairs());
 }
+
+#[test]
+fn sparse_subsets_leave_most_steps_out() {
+    // A thin band of values near the top: few needed voxels, so most groups and most steps of
+    // a group need no light, and a needed voxel's blockers lie in steps that need none.
+    for seed in 0..12u64 {
+        let mut rng = Rng(seed ^ 0x5eed);
+        let volume = random_volume(&mut rng, 40, 20_000);
+        let v = volume.samples().to_f64();
+        let (lo, hi) = v
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+        let cut = lo + (hi - lo) * rng.range(0.85, 0.99);
+        let mut field = Field::new(&volume).unwrap();
+        field
+            .restrict(Subset::new(&volume, &[[cut, cut + (hi - lo) * 0.01]]))
+            .unwrap();
+        let r = rng.range(0.5, 40.0);
+        let mut pairs: Vec<DVec3> = (0..2).map(|_| rng.direction()).collect();
+        pairs.extend([DVec3::X, DVec3::Y, DVec3::Z]);
+        assert_walks_agree(
+            &format!("sparse seed {seed}"),
+            &field,
+            &params(r, Occlusion::Partial, Some(StepHeuristic::default())),
+            &pairs,
+        );
+    }
+}

@@ -39,6 +39,13 @@
 //! Both senses are resolved from the one table (a block of 2ʲ steps ending at p is the block
 //! starting at p − 2ʲ + 1), so it is built once per group and sweep pair. Its levels stop at
 //! ⌊log₂(R − K)⌋. The terms are then formed and added exactly as the line walk adds them.
+//!
+//! ## Views that need few voxels
+//! A run limited to needed voxels ([`crate::subset`], bricks' halos) marks the others with
+//! [`SKIP_NORMAL`]. A group resolves only the steps from the first to the last where some lane
+//! needs light (none: the group ends after its copy-in), builds the table only within R of
+//! those, and forms and adds no terms at steps where no lane needs any: the lockstep form of
+//! the line walk's "start R past the last needed voxel, stop at the first".
 
 use rayon::prelude::*;
 
@@ -456,6 +463,8 @@ pub(crate) struct Scratch {
     queues: [Queue; 2],
     /// The group's terms of this sweep, added to the accumulators at the end.
     sums: Vec<Accum>,
+    /// Per step, whether any lane needs light there.
+    needs: Vec<bool>,
 }
 
 /// Searches still to run, each queued as its voxel's place t·W + lane in the group (relative
@@ -585,6 +594,7 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
         blockers,
         queues,
         sums,
+        needs,
     } = scratch;
     if table.len() < size {
         table.resize(size, 0);
@@ -592,6 +602,7 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
     let voxels = n_t * W;
     if normals.len() < n_t {
         normals.resize(n_t, SKIP_ROW);
+        needs.resize(n_t, false);
     }
     if weights.len() < voxels {
         weights.resize(voxels, [0.0; 2]);
@@ -601,6 +612,14 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
     let table = &mut table[..size];
     let normals = &mut normals[..n_t];
     load::<R, CONTIGUOUS>(x, &lanes, table, normals);
+    // Only the steps from the first to the last where a lane needs light are resolved (a view
+    // limited to needed voxels leaves most groups and steps out), and only the ranks within R
+    // of those can block one of them.
+    let Some([first, last]) = needed_rows(normals) else {
+        return;
+    };
+    let reach = x.steps.reach as usize;
+    let read = [first.saturating_sub(reach), (last + reach + 1).min(n_t)];
     // The window reads level 0 only; the levels above are built once it has queued searches.
     let rows = Rows { table, n_t };
     let bounds = Bounds {
@@ -610,10 +629,12 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
     };
     queues.iter_mut().for_each(|q| q.reset(voxels));
     let [forward, reverse] = blockers;
-    for t in lanes.any[0]..lanes.any[1] {
-        let r = (t - lanes.any[0]) as usize * W;
+    let t0 = lanes.any[0];
+    let resolved = t0 + first as i32..t0 + last as i32 + 1;
+    for t in resolved.clone() {
+        let r = (t - t0) as usize * W;
         let rows_at = r..r + W;
-        classify::<R, S>(
+        needs[(t - t0) as usize] = classify::<R, S>(
             x,
             &bounds,
             lanes.any[0],
@@ -629,7 +650,7 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
         );
     }
     if queues.iter().any(|q| q.len > 0) {
-        build_levels(table, n_t, levels);
+        build_levels(table, n_t, levels, read);
         let rows = Rows { table, n_t };
         let top = x.steps.levels.min(levels) as i32;
         let [ahead, behind] = queues;
@@ -638,10 +659,17 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
         search::<S, true>(&rows, behind, at, &mut reverse[..voxels], top);
     }
     // Contiguous lanes add each step's terms to the accumulators as they are formed; strided
-    // ones keep them and add them a line at a time, in memory order.
-    for t in lanes.any[0]..lanes.any[1] {
-        let r = (t - lanes.any[0]) as usize * W;
+    // ones keep them and add them a line at a time, in memory order. A step where no lane
+    // needs light adds nothing.
+    for t in resolved.clone() {
+        let r = (t - t0) as usize * W;
         let mut row = [[0.0; 2]; W];
+        if !needs[(t - t0) as usize] {
+            if !CONTIGUOUS {
+                sums[r..r + W].copy_from_slice(&row);
+            }
+            continue;
+        }
         terms(
             x,
             &lanes,
@@ -662,8 +690,18 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
         }
     }
     if !CONTIGUOUS {
-        add_lines(x, &lanes, &sums[..voxels], target);
+        add_lines(x, &lanes, resolved, &sums[..voxels], target);
     }
+}
+
+/// The first and last step of a group (relative) where some lane needs light: its normal is
+/// not [`SKIP_NORMAL`]. None when no lane needs any.
+#[inline(always)]
+fn needed_rows(normals: &[Normals]) -> Option<[usize; 2]> {
+    let needs = |n: &Normals| n[0].iter().any(|&a| a <= SKIP_NORMAL_ABOVE);
+    let first = normals.iter().position(needs)?;
+    let last = normals.iter().rposition(needs)?;
+    Some([first, last])
 }
 
 /// Steps past the heuristic window that are tested directly before a search is queued. Each
@@ -799,11 +837,17 @@ fn add_row<R: Rank>(x: &Ctx<R>, lanes: &Lanes, t: i32, row: &Lane<Accum>, target
 /// Adds the group's terms (t-major) into the accumulators a line at a time, for lanes that are
 /// not adjacent in memory.
 #[inline(always)]
-fn add_lines<R: Rank>(x: &Ctx<R>, lanes: &Lanes, sums: &[Accum], target: &SharedAccum) {
+fn add_lines<R: Rank>(
+    x: &Ctx<R>,
+    lanes: &Lanes,
+    steps: std::ops::Range<i32>,
+    sums: &[Accum],
+    target: &SharedAccum,
+) {
     let t0 = lanes.any[0];
     for l in 0..W {
         let shift = lanes.shift + l as i64 * x.stride;
-        for t in lanes.start[l]..lanes.end[l] {
+        for t in lanes.start[l].max(steps.start)..lanes.end[l].min(steps.end) {
             // SAFETY: as in `add_row`.
             let a = unsafe { &mut *target.0.add((x.base_index[t as usize] + shift) as usize) };
             let s = sums[(t - t0) as usize * W + l];
@@ -814,16 +858,24 @@ fn add_lines<R: Rank>(x: &Ctx<R>, lanes: &Lanes, sums: &[Accum], target: &Shared
 }
 
 /// Level j of the table holds the maximum of level j − 1 over [p, p + 2ʲ), where that block lies
-/// inside [0, n_t) (elsewhere it is stale and never read).
+/// inside the steps `read` (elsewhere it is stale and never read: every search's range lies
+/// within R of a step that needs light, so inside `read`).
 #[inline(always)]
-fn build_levels(table: &mut [i32], n_t: usize, levels: usize) {
+fn build_levels(table: &mut [i32], n_t: usize, levels: usize, read: [usize; 2]) {
     for j in 1..=levels {
         let half = (1 << (j - 1)) * W;
-        let valid = (n_t + 1 - (1 << j)) * W;
+        let Some(end) = (read[1] + 1).checked_sub(1 << j).filter(|&e| e > read[0]) else {
+            break;
+        };
         let (below, this) = table.split_at_mut(j * n_t * W);
         let below = &below[(j - 1) * n_t * W..];
-        for (i, out) in this[..valid].iter_mut().enumerate() {
-            *out = (below[i] as u32).max(below[i + half] as u32) as i32;
+        let span = read[0] * W..end * W;
+        let (low, high) = (
+            &below[span.clone()],
+            &below[span.start + half..span.end + half],
+        );
+        for ((out, &a), &b) in this[span].iter_mut().zip(low).zip(high) {
+            *out = (a as u32).max(b as u32) as i32;
         }
     }
 }
@@ -851,7 +903,8 @@ struct Bounds<S: Simd> {
 }
 
 /// Step t of every lane: forms the weights, resolves what the heuristic window decides, and
-/// queues the rest. `blockers` gets the window's blocker (or 0) in each sense.
+/// queues the rest. `blockers` gets the window's blocker (or 0) in each sense. Returns whether
+/// any lane needs light at t.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn classify<R: Rank, S: Simd>(
@@ -864,7 +917,7 @@ fn classify<R: Rank, S: Simd>(
     weights: &mut Lane<[f64; 2]>,
     blockers: [&mut Lane<i32>; 2],
     queues: &mut [Queue; 2],
-) {
+) -> bool {
     // Weights in the two senses, as the line walk forms them: (c, 0) or (0, −c) for c = N·ω,
     // (1, 1) when flat, (0, 0) when not needed.
     let [ox, oy, oz] = x.omega;
@@ -899,7 +952,7 @@ fn classify<R: Rank, S: Simd>(
     if need[0].iter().chain(&need[1]).all(|&m| m == 0) {
         *forward = [0; W];
         *reverse = [0; W];
-        return;
+        return false;
     }
     let u = Voxel {
         t,
@@ -933,6 +986,7 @@ fn classify<R: Rank, S: Simd>(
         found
     };
     *reverse = ahead.and_not(both).select(zero, found).store();
+    true
 }
 
 /// The terms of each sense at step t, exactly as the line walk adds them:
