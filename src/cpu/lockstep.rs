@@ -143,6 +143,44 @@ pub struct Layout<'a, R> {
     pub normals: &'a [[f32; 3]],
     pub base_index: &'a [i64],
     pub strides: [i64; 2],
+    /// Which voxels need light, in the same order, for a run that leaves some out (None: every
+    /// voxel whose normal is not [`SKIP_NORMAL`] may, and groups find out from their normals).
+    pub needs: Option<&'a NeedBits>,
+}
+
+/// One bit per voxel of a layout, set where it needs light (its normal is not
+/// [`SKIP_NORMAL`]): a group of a run limited to needed voxels reads a word per step to find
+/// the steps it resolves, before it copies any rank or normal in.
+pub struct NeedBits(Vec<u64>);
+
+impl NeedBits {
+    /// The bits of `normals`.
+    pub fn new(normals: &[[f32; 3]]) -> NeedBits {
+        NeedBits(
+            normals
+                .par_chunks(64)
+                .map(|chunk| {
+                    chunk.iter().enumerate().fold(0u64, |bits, (i, n)| {
+                        bits | (((n[0] <= SKIP_NORMAL_ABOVE) as u64) << i)
+                    })
+                })
+                .collect(),
+        )
+    }
+
+    /// The W bits from voxel `first` (lane l: bit l); voxels outside the layout read 0.
+    #[inline(always)]
+    fn lanes(&self, first: i64) -> u64 {
+        const { assert!(W <= 64) };
+        let word = |i: i64| usize::try_from(i).ok().and_then(|i| self.0.get(i)).copied();
+        let (at, bit) = (first.div_euclid(64), first.rem_euclid(64) as u32);
+        let low = word(at).unwrap_or(0) >> bit;
+        let high = match bit {
+            0 => 0,
+            _ => word(at + 1).unwrap_or(0) << (64 - bit),
+        };
+        (low | high) & (u64::MAX >> (64 - W))
+    }
 }
 
 /// Adds one sweep (ω and −ω) into `accum` (in `layout`'s order), in parallel over groups of
@@ -235,6 +273,7 @@ struct Ctx<'a, R> {
     /// Linear-index distance between adjacent lanes.
     stride: i64,
     tangent: i32,
+    needs: Option<&'a NeedBits>,
 }
 
 impl<'a, R: Rank> Ctx<'a, R> {
@@ -251,6 +290,7 @@ impl<'a, R: Rank> Ctx<'a, R> {
             per_row: c.lines.key_count[0].div_ceil(W),
             stride: layout.strides[0],
             tangent: c.step_test.map_or(0, |t| t.tangent),
+            needs: layout.needs,
         }
     }
 }
@@ -611,15 +651,29 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
     }
     let table = &mut table[..size];
     let normals = &mut normals[..n_t];
-    load::<R, CONTIGUOUS>(x, &lanes, table, normals);
     // Only the steps from the first to the last where a lane needs light are resolved (a view
     // limited to needed voxels leaves most groups and steps out), and only the ranks within R
-    // of those can block one of them.
-    let Some([first, last]) = needed_rows(normals) else {
-        return;
-    };
+    // of those can block one of them. Where the run has need bits, only those ranks and the
+    // resolved steps' normals are copied in.
     let reach = x.steps.reach as usize;
-    let read = [first.saturating_sub(reach), (last + reach + 1).min(n_t)];
+    let around =
+        |[first, last]: [usize; 2]| [first.saturating_sub(reach), (last + reach + 1).min(n_t)];
+    let bits = x.needs.filter(|_| CONTIGUOUS);
+    let (first, last, read) = if let Some(bits) = bits {
+        let Some(steps) = needed_steps(x, &lanes, bits, needs) else {
+            return;
+        };
+        let read = around(steps);
+        load::<R, CONTIGUOUS>(x, &lanes, table, normals, read, steps);
+        (steps[0], steps[1], read)
+    } else {
+        load::<R, CONTIGUOUS>(x, &lanes, table, normals, [0, n_t], [0, n_t - 1]);
+        let Some(steps) = needed_rows(normals) else {
+            return;
+        };
+        needs[steps[0]..=steps[1]].fill(true);
+        (steps[0], steps[1], around(steps))
+    };
     // The window reads level 0 only; the levels above are built once it has queued searches.
     let rows = Rows { table, n_t };
     let bounds = Bounds {
@@ -634,6 +688,9 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
     for t in resolved.clone() {
         let r = (t - t0) as usize * W;
         let rows_at = r..r + W;
+        if !needs[(t - t0) as usize] {
+            continue;
+        }
         needs[(t - t0) as usize] = classify::<R, S>(
             x,
             &bounds,
@@ -694,6 +751,40 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
     }
 }
 
+/// The first and last step of a group (relative) where some lane needs light, from the run's
+/// need bits; `needs` gets, for each step between, whether any lane does. None when no lane
+/// needs any.
+#[inline(always)]
+fn needed_steps<R>(
+    x: &Ctx<R>,
+    lanes: &Lanes,
+    bits: &NeedBits,
+    needs: &mut [bool],
+) -> Option<[usize; 2]> {
+    let [t0, t1] = lanes.any;
+    let active_bits = |t: i32| {
+        lanes
+            .active(t)
+            .iter()
+            .enumerate()
+            .fold(0u64, |m, (l, &a)| m | ((a as u64) << l))
+    };
+    let at = |t: i32| {
+        let b = bits.lanes(x.base_index[t as usize] + lanes.shift);
+        if lanes.all_active(t) {
+            b
+        } else {
+            b & active_bits(t)
+        }
+    };
+    let first = (t0..t1).find(|&t| at(t) != 0)?;
+    let last = (first..t1).rev().find(|&t| at(t) != 0)?;
+    for t in first..=last {
+        needs[(t - t0) as usize] = at(t) != 0;
+    }
+    Some([(first - t0) as usize, (last - t0) as usize])
+}
+
 /// The first and last step of a group (relative) where some lane needs light: its normal is
 /// not [`SKIP_NORMAL`]. None when no lane needs any.
 #[inline(always)]
@@ -733,17 +824,23 @@ const PREFETCH_AHEAD: i32 = 4;
 /// read as one: every read is bounded by the lane's own range) and the normal [`SKIP_NORMAL`]
 /// (no light needed). Contiguous lanes are copied a row of W at a time; strided ones a line at a
 /// time, which walks memory in order along the dominant axis x.
+///
+/// Contiguous lanes copy only the ranks of the relative steps `read` and the normals of the
+/// steps `resolved` (inclusive); strided ones copy every step.
 #[inline(always)]
 fn load<R: Rank, const CONTIGUOUS: bool>(
     x: &Ctx<R>,
     lanes: &Lanes,
     table: &mut [i32],
     normals: &mut [Normals],
+    read: [usize; 2],
+    resolved: [usize; 2],
 ) {
     let base_index = x.base_index;
     let [t0, t1] = lanes.any;
     if CONTIGUOUS {
-        for t in t0..t1 {
+        let with_normals = t0 + resolved[0] as i32..t0 + resolved[1] as i32 + 1;
+        for t in t0 + read[0] as i32..t0 + read[1] as i32 {
             let r = (t - t0) as usize * W;
             let (row, nrow) = (&mut table[r..r + W], &mut normals[(t - t0) as usize]);
             let base = base_index[t as usize] + lanes.shift;
@@ -751,16 +848,21 @@ fn load<R: Rank, const CONTIGUOUS: bool>(
             // prefetcher does not follow. (The sums are prefetched as the terms are added: a
             // core has only so many line fills in flight, and this loop does little else.)
             let i = lanes.ahead(x, t);
+            let with_normal = with_normals.contains(&t);
             prefetch_lines(x.ranks.as_ptr().wrapping_add(i), W);
-            prefetch_lines(x.normals.as_ptr().wrapping_add(i), W);
+            if with_normal {
+                prefetch_lines(x.normals.as_ptr().wrapping_add(i), W);
+            }
             if lanes.all_active(t) {
                 let b = base as usize;
                 for (out, &rank) in row.iter_mut().zip(&x.ranks[b..b + W]) {
                     *out = Into::<u32>::into(rank) as i32;
                 }
-                for (l, n) in x.normals[b..b + W].iter().enumerate() {
-                    for c in 0..3 {
-                        nrow[c][l] = n[c];
+                if with_normal {
+                    for (l, n) in x.normals[b..b + W].iter().enumerate() {
+                        for c in 0..3 {
+                            nrow[c][l] = n[c];
+                        }
                     }
                 }
             } else {
@@ -772,9 +874,11 @@ fn load<R: Rank, const CONTIGUOUS: bool>(
                     } else {
                         0
                     };
-                    let n = if active[l] { x.normals[i] } else { SKIP_NORMAL };
-                    for c in 0..3 {
-                        nrow[c][l] = n[c];
+                    if with_normal {
+                        let n = if active[l] { x.normals[i] } else { SKIP_NORMAL };
+                        for c in 0..3 {
+                            nrow[c][l] = n[c];
+                        }
                     }
                 }
             }
@@ -1197,6 +1301,36 @@ fn search<S: Simd, const REVERSE: bool>(
         let slots = slot.store();
         for l in 0..W.min(kept.len - i) {
             out[slots[l] as usize] = steps[l];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn need_bits_read_the_w_voxels_from_any_start() {
+        // Every third voxel needs light, except a run of them; starts across word boundaries,
+        // before the first voxel and past the last.
+        let normals: Vec<[f32; 3]> = (0..300)
+            .map(|i| {
+                if i % 3 == 0 && !(100..140).contains(&i) {
+                    [0.0, 0.0, 1.0]
+                } else {
+                    SKIP_NORMAL
+                }
+            })
+            .collect();
+        let bits = NeedBits::new(&normals);
+        for first in -70i64..330 {
+            let expected = (0..W as i64).fold(0u64, |m, l| {
+                let i = first + l;
+                let need =
+                    (0..normals.len() as i64).contains(&i) && normals[i as usize] != SKIP_NORMAL;
+                m | ((need as u64) << l)
+            });
+            assert_eq!(bits.lanes(first), expected, "from voxel {first}");
         }
     }
 }

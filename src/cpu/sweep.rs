@@ -33,7 +33,7 @@ use glam::DVec3;
 
 use std::sync::OnceLock;
 
-use super::lockstep::{self, Isa, Layout};
+use super::lockstep::{self, Isa, Layout, NeedBits};
 use super::sums::{Order, Sums, YFirst};
 use crate::field::{Field, Ranks, SKIP_NORMAL};
 use crate::heuristic::{quantize_normal, StepTest};
@@ -106,6 +106,9 @@ pub struct Sweeper<'a> {
     walk: Walk,
     /// The field with y fastest, made on the first lockstep sweep along x.
     y_first: OnceLock<YFirst>,
+    /// Which voxels need light, in the field's order and in the y-first copy's, for a field
+    /// that leaves some out ([`Field::needed`]); made on the first lockstep sweep that uses one.
+    needs: [OnceLock<Option<NeedBits>>; 2],
 }
 
 impl<'a> Sweeper<'a> {
@@ -125,6 +128,7 @@ impl<'a> Sweeper<'a> {
             resolved,
             walk,
             y_first: OnceLock::new(),
+            needs: Default::default(),
         }
     }
 
@@ -173,6 +177,9 @@ impl<'a> Sweeper<'a> {
                 (&field.ranks, &field.normals[..], &lines.base_index[..]);
             (strides, order) = (lines.strides, Order::Plain);
         }
+        let needs = self.needs[(order == Order::YFirst) as usize]
+            .get_or_init(|| field.needed.is_some().then(|| NeedBits::new(normals)))
+            .as_ref();
         let accum = sums.in_order(order);
         macro_rules! run {
             ($r:expr) => {
@@ -183,6 +190,7 @@ impl<'a> Sweeper<'a> {
                         normals,
                         base_index,
                         strides,
+                        needs,
                     },
                     accum,
                     isa,
