@@ -266,7 +266,7 @@ impl Engine {
     pub fn run_brick(
         &self,
         volume: &Volume,
-        placement: &crate::brick::Placement,
+        placement: &crate::grid::Placement,
         params: &Params,
         options: RunOptions,
         progress: &mut dyn FnMut(usize, usize),
@@ -274,7 +274,7 @@ impl Engine {
         placement.validate(volume.dims())?;
         let (values, stats) =
             self.run_values(volume, params, options, Some(placement), progress)?;
-        let core = crate::brick::copy_box(&values, volume.dims(), placement.core);
+        let core = crate::grid::copy_box(&values, volume.dims(), placement.core);
         Ok((core, stats))
     }
 
@@ -298,14 +298,14 @@ impl Engine {
     pub fn run_brick_sums(
         &self,
         volume: &Volume,
-        placement: &crate::brick::Placement,
+        placement: &crate::grid::Placement,
         params: &Params,
         options: RunOptions,
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<(Vec<[f64; 2]>, RunStats)> {
         placement.validate(volume.dims())?;
         let (sums, stats) = self.sums_placed(volume, params, options, Some(placement), progress)?;
-        let core = crate::brick::copy_box(&sums, volume.dims(), placement.core);
+        let core = crate::grid::copy_box(&sums, volume.dims(), placement.core);
         Ok((core, stats))
     }
 
@@ -315,7 +315,7 @@ impl Engine {
         volume: &Volume,
         params: &Params,
         options: RunOptions,
-        placement: Option<&crate::brick::Placement>,
+        placement: Option<&crate::grid::Placement>,
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<(Vec<[f64; 2]>, RunStats)> {
         let Started {
@@ -347,7 +347,7 @@ impl Engine {
         volume: &Volume,
         params: &Params,
         options: RunOptions,
-        placement: Option<&crate::brick::Placement>,
+        placement: Option<&crate::grid::Placement>,
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<(Vec<f32>, RunStats)> {
         let Started {
@@ -393,7 +393,7 @@ impl Engine {
         volume: &Volume,
         params: &Params,
         options: &RunOptions<'d>,
-        placement: Option<&crate::brick::Placement>,
+        placement: Option<&crate::grid::Placement>,
     ) -> Result<Started<'d>> {
         let directions = match options.directions {
             Some(d) => Cow::Borrowed(d),
@@ -571,7 +571,7 @@ impl Prepared {
     fn new(
         volume: &Volume,
         params: &Params,
-        placement: Option<&crate::brick::Placement>,
+        placement: Option<&crate::grid::Placement>,
     ) -> Result<Prepared> {
         let resolved = params.resolve(volume.spacing())?;
         let mut field = Field::new(volume)?;

@@ -45,7 +45,7 @@ pub struct Field {
     /// cheaper for the CPU sweep to read than the normal it would otherwise test.
     pub needed: Option<Vec<bool>>,
     /// A brick's place in the whole grid ([`Field::place`]); None: this grid is the whole one.
-    pub placement: Option<crate::brick::Placement>,
+    pub placement: Option<crate::grid::Placement>,
 }
 
 /// The normal that marks a voxel whose light is not needed: no sweep accumulates into it, so it
@@ -196,7 +196,7 @@ impl Field {
     /// [`SKIP_NORMAL`] and only blocks). Call after [`Field::restrict`], if at all: a subset
     /// keeps its needed voxels in the core. Every computed voxel gets exactly the whole run's
     /// value there.
-    pub fn place(&mut self, placement: crate::brick::Placement) -> Result<()> {
+    pub fn place(&mut self, placement: crate::grid::Placement) -> Result<()> {
         placement.validate(self.dims)?;
         let [nx, ny, _] = self.dims;
         let mut needed = self.needed.take().unwrap_or_else(|| vec![true; self.len()]);

@@ -30,8 +30,10 @@ pub mod directions;
 pub mod engine;
 pub mod error;
 pub mod field;
+pub mod files;
 #[cfg(feature = "gpu")]
 pub mod gpu;
+pub mod grid;
 pub mod heuristic;
 pub mod io;
 pub mod lines;

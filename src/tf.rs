@@ -33,7 +33,7 @@ impl TransferFunction {
     /// Reads a transfer function file.
     pub fn read(path: &Path) -> Result<TransferFunction> {
         // A binary file is bad input (exit 2), not an I/O failure.
-        let bytes = crate::io::read_file(path)?;
+        let bytes = crate::files::read_file(path)?;
         let text = String::from_utf8(bytes)
             .map_err(|_| Error::format(path, "is not a text file (not UTF-8)"))?;
         Self::parse(&text).map_err(|m| Error::format(path, m))

@@ -11,8 +11,8 @@
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
-use crate::brick::Bounds;
 use crate::error::{Error, Result};
+use crate::grid::Bounds;
 use crate::volume::{Geometry, ScalarType};
 
 /// A light volume being written brick by brick.
@@ -40,7 +40,7 @@ impl BrickedOutput {
             crate::volume::checked_voxel_count_within(dims, crate::volume::MAX_BRICKED_VOXELS)
                 .map_err(|e| Error::format(path, format!("not written: {e}")))?;
         super::check_output(path, dims, geometry, gzip)?;
-        let (dir, _) = super::output::split(path)?;
+        let (dir, _) = crate::files::split(path)?;
         let values = tempfile::tempfile_in(dir).map_err(|e| Error::io(path, e))?;
         values
             .set_len(voxels as u64 * 4)
@@ -98,7 +98,7 @@ impl BrickedOutput {
             self.dims,
             &self.geometry,
             ScalarType::F32,
-            &super::output::Payload::File(&self.values, voxels * 4),
+            &crate::files::Payload::File(&self.values, voxels * 4),
             self.gzip,
         )
     }

@@ -61,8 +61,8 @@ impl RawLayout {
 
     /// The voxels inside `bounds` (inclusive, in the grid's indices) as a volume of their own,
     /// with the same spacing and axes and its origin at the box's first voxel: what
-    /// [`crate::brick::sub_volume`] gives of the whole volume, read from the file.
-    pub fn read_box(&self, bounds: crate::brick::Bounds) -> Result<Volume> {
+    /// [`crate::grid::sub_volume`] gives of the whole volume, read from the file.
+    pub fn read_box(&self, bounds: crate::grid::Bounds) -> Result<Volume> {
         let dims = self.dims;
         if (0..3).any(|a| bounds[a][0] > bounds[a][1] || bounds[a][1] >= dims[a]) {
             return Err(Error::InvalidParameter(format!(
@@ -102,7 +102,7 @@ impl RawLayout {
         if let Some((slope, inter)) = self.scaling {
             samples = Samples::F64(samples.to_f64().iter().map(|v| v * slope + inter).collect());
         }
-        let geometry = crate::brick::shifted(&self.geometry, bounds.map(|[lo, _]| lo));
+        let geometry = crate::grid::shifted(&self.geometry, bounds.map(|[lo, _]| lo));
         Volume::new(box_dims, samples, geometry)
             .map_err(|e| Error::format(&self.path, e.to_string()))
     }

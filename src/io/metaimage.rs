@@ -9,9 +9,9 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use super::output::Payload;
 use super::{Codec, ReadOptions};
 use crate::error::{Error, Result};
+use crate::files::Payload;
 use crate::volume::{
     checked_voxel_count_within, Geometry, Samples, ScalarType, Volume, MAX_VOXELS,
 };
@@ -462,7 +462,7 @@ pub(crate) fn write_payload(
             Payload::Bytes(&compressed_bytes)
         }
         (true, Payload::File(..)) => {
-            let (dir, _) = super::output::split(path)?;
+            let (dir, _) = crate::files::split(path)?;
             let mut file = tempfile::tempfile_in(dir).map_err(|e| Error::io(path, e))?;
             {
                 let mut out = std::io::BufWriter::new(&mut file);
@@ -502,7 +502,7 @@ pub(crate) fn write_payload(
         data_name.as_deref().unwrap_or("LOCAL")
     );
     match data_path {
-        Some(data_path) => super::output::publish_pair(path, header.as_bytes(), &data_path, data),
+        Some(data_path) => crate::files::publish_pair(path, header.as_bytes(), &data_path, data),
         None => super::write_atomic(path, |out| {
             out.write_all(header.as_bytes())?;
             data.copy_to(out)

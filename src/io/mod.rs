@@ -9,11 +9,13 @@ pub mod layout;
 pub mod metaimage;
 pub mod nifti;
 pub mod nrrd;
-mod output;
 pub mod raw;
 pub mod sums;
 
-pub use output::{check_not_input, probe_output, remove_temporaries, write_atomic, write_pair};
+pub use crate::files::{
+    check_not_input, probe_output, read_file, remove_temporaries, write_atomic, write_pair,
+};
+pub(crate) use crate::files::{file_len, input_error, read_prefix, regular};
 
 use std::fs::File;
 use std::io::Read;
@@ -133,73 +135,10 @@ impl Format {
     }
 }
 
-std::thread_local! {
-    /// The files read since [`read_with_sources`] started collecting (None: not collecting).
-    static SOURCES: std::cell::RefCell<Option<Vec<PathBuf>>> = const { std::cell::RefCell::new(None) };
-}
-
-/// Reads a whole input file: only a regular file (a device or FIFO would be read forever or
-/// block), recorded for [`read_with_sources`]. Every reader reads its files through this.
-pub fn read_file(path: &Path) -> Result<Vec<u8>> {
-    read_prefix(path, u64::MAX)
-}
-
-/// An input that exists but cannot be read is bad input, like a malformed one (exit 2); a
-/// missing one stays an I/O error of kind NotFound (also exit 2 in the CLI).
-pub(crate) fn input_error(path: &Path, e: std::io::Error) -> Error {
-    match e.kind() {
-        std::io::ErrorKind::PermissionDenied => Error::format(path, format!("cannot be read: {e}")),
-        _ => Error::io(path, e),
-    }
-}
-
-/// As [`read_file`], reading at most the first `limit` bytes: for a reader that knows from the
-/// header how much of a file it needs (a 10 GiB file declaring 8³ voxels is not loaded whole).
-pub(crate) fn read_prefix(path: &Path, limit: u64) -> Result<Vec<u8>> {
-    regular(path)?;
-    SOURCES.with(|s| {
-        if let Some(list) = s.borrow_mut().as_mut() {
-            list.push(path.to_path_buf());
-        }
-    });
-    let file = File::open(path).map_err(|e| input_error(path, e))?;
-    let len = file.metadata().map_err(|e| input_error(path, e))?.len();
-    let mut out = Vec::with_capacity(len.min(limit) as usize);
-    file.take(limit)
-        .read_to_end(&mut out)
-        .map_err(|e| input_error(path, e))?;
-    Ok(out)
-}
-
-/// The length of an input file.
-pub(crate) fn file_len(path: &Path) -> Result<u64> {
-    Ok(std::fs::metadata(path)
-        .map_err(|e| input_error(path, e))?
-        .len())
-}
-
-/// Refuses anything but a regular file (following links) as data.
-pub(crate) fn regular(path: &Path) -> Result<()> {
-    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
-    if meta.is_file() {
-        Ok(())
-    } else if meta.is_dir() {
-        Err(Error::format(path, "is a folder, not a data file"))
-    } else {
-        Err(Error::format(
-            path,
-            "is not a regular file (a device, FIFO or socket cannot be read as data)",
-        ))
-    }
-}
-
 /// As [`read_with`], also returning every file it read (the header, detached data files, each
 /// DICOM slice): what an output must not overwrite ([`check_not_input`]).
 pub fn read_with_sources(path: &Path, options: &ReadOptions) -> Result<(Volume, Vec<PathBuf>)> {
-    SOURCES.with(|s| *s.borrow_mut() = Some(vec![path.to_path_buf()]));
-    let volume = read_with(path, options);
-    let sources = SOURCES.with(|s| s.borrow_mut().take()).unwrap_or_default();
-    volume.map(|v| (v, sources))
+    crate::files::collecting_sources(path, || read_with(path, options))
 }
 
 /// As [`raw::read`], also returning the file it read.
@@ -342,7 +281,7 @@ pub(crate) fn write_payload(
     dims: [usize; 3],
     geometry: &Geometry,
     ty: crate::volume::ScalarType,
-    payload: &output::Payload,
+    payload: &crate::files::Payload,
     gzip: bool,
 ) -> Result<()> {
     let count = payload.len() / ty.size() as u64;

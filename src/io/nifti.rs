@@ -569,7 +569,7 @@ pub fn write(path: &Path, volume: &Volume, gzip: bool) -> Result<()> {
         volume.dims(),
         &volume.geometry,
         volume.samples().scalar_type(),
-        &super::output::Payload::Bytes(&data),
+        &crate::files::Payload::Bytes(&data),
         gzip,
     )
 }
@@ -581,7 +581,7 @@ pub(crate) fn write_payload(
     dims: [usize; 3],
     geometry: &Geometry,
     ty: ScalarType,
-    payload: &super::output::Payload,
+    payload: &crate::files::Payload,
     gzip: bool,
 ) -> Result<()> {
     let g = super::geometry_in(geometry, SPACE);

@@ -57,13 +57,13 @@ pub struct ShardSums {
 /// Which brick of a bricked run a sums file covers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct BrickPart {
-    /// The brick's index in [`crate::brick::Brick::plan`]'s order, from 0, and the plan's count.
+    /// The brick's index in [`crate::grid::Brick::plan`]'s order, from 0, and the plan's count.
     pub index: usize,
     pub count: usize,
     /// The plan's brick size.
     pub size: [usize; 3],
     /// The brick's core in the whole grid (inclusive).
-    pub core: crate::brick::Bounds,
+    pub core: crate::grid::Bounds,
 }
 
 impl BrickPart {
@@ -417,7 +417,7 @@ pub fn check_shards(shards: Vec<(PathBuf, ShardSums)>) -> Result<Vec<(PathBuf, S
     let cores = match plan {
         None => vec![None],
         Some((bricks, size)) => {
-            let cores: Vec<_> = crate::brick::Brick::plan(first.dims, size, [0; 3])?
+            let cores: Vec<_> = crate::grid::Brick::plan(first.dims, size, [0; 3])?
                 .iter()
                 .map(|b| Some(b.core))
                 .collect();

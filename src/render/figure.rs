@@ -58,7 +58,7 @@ pub fn write_png(path: &Path, image: &image::RgbImage) -> Result<()> {
             image::ExtendedColorType::Rgb8,
         )
         .map_err(|e| Error::format(path, format!("PNG encoding failed: {e}")))?;
-    crate::io::write_atomic(path, |w| w.write_all(&bytes))
+    crate::files::write_atomic(path, |w| w.write_all(&bytes))
 }
 
 use image::ImageEncoder;

@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use crate::error::Result;
-use crate::io::output::Payload;
+use crate::files::Payload;
 use crate::volume::{Geometry, LightVolume, Samples, ScalarType, Volume};
 
 fn nrrd_type_name(t: ScalarType) -> &'static str {

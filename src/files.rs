@@ -1,5 +1,9 @@
-//! Writing outputs without ever losing or corrupting a file.
+//! Files on the ground floor: reading inputs (regular files only, each recorded so that no
+//! output overwrites one) and writing outputs without ever losing or corrupting a file. Every
+//! reader, writer, transfer-function loader and figure goes through here.
 //!
+//! - Inputs are read through [`read_file`] or [`read_prefix`], which refuse anything but a
+//!   regular file and record it while [`collecting_sources`] is.
 //! - Every output goes to a temporary file created exclusively, under an unpredictable name, in
 //!   the output's folder (the `tempfile` crate), synced, then renamed into place: a failure or a
 //!   concurrent run never leaves a partial or mixed file, and a link planted under a guessable name
@@ -13,7 +17,8 @@
 //!   SIGINT, SIGTERM and SIGHUP) removes them; it waits for a publish in progress to finish first,
 //!   so an interrupt never leaves a pair half-renamed or an old data file set aside.
 
-use std::io::Write;
+use std::fs::File;
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
@@ -268,4 +273,76 @@ pub fn check_not_input(outputs: &[PathBuf], inputs: &[PathBuf]) -> Result<()> {
         }
     }
     Ok(())
+}
+
+std::thread_local! {
+    /// The files read since [`read_with_sources`] started collecting (None: not collecting).
+    static SOURCES: std::cell::RefCell<Option<Vec<PathBuf>>> = const { std::cell::RefCell::new(None) };
+}
+
+/// Reads a whole input file: only a regular file (a device or FIFO would be read forever or
+/// block), recorded for [`collecting_sources`]. Every reader reads its files through this.
+pub fn read_file(path: &Path) -> Result<Vec<u8>> {
+    read_prefix(path, u64::MAX)
+}
+
+/// An input that exists but cannot be read is bad input, like a malformed one (exit 2); a
+/// missing one stays an I/O error of kind NotFound (also exit 2 in the CLI).
+pub(crate) fn input_error(path: &Path, e: std::io::Error) -> Error {
+    match e.kind() {
+        std::io::ErrorKind::PermissionDenied => Error::format(path, format!("cannot be read: {e}")),
+        _ => Error::io(path, e),
+    }
+}
+
+/// As [`read_file`], reading at most the first `limit` bytes: for a reader that knows from the
+/// header how much of a file it needs (a 10 GiB file declaring 8³ voxels is not loaded whole).
+pub(crate) fn read_prefix(path: &Path, limit: u64) -> Result<Vec<u8>> {
+    regular(path)?;
+    SOURCES.with(|s| {
+        if let Some(list) = s.borrow_mut().as_mut() {
+            list.push(path.to_path_buf());
+        }
+    });
+    let file = File::open(path).map_err(|e| input_error(path, e))?;
+    let len = file.metadata().map_err(|e| input_error(path, e))?.len();
+    let mut out = Vec::with_capacity(len.min(limit) as usize);
+    file.take(limit)
+        .read_to_end(&mut out)
+        .map_err(|e| input_error(path, e))?;
+    Ok(out)
+}
+
+/// The length of an input file.
+pub(crate) fn file_len(path: &Path) -> Result<u64> {
+    Ok(std::fs::metadata(path)
+        .map_err(|e| input_error(path, e))?
+        .len())
+}
+
+/// Refuses anything but a regular file (following links) as data.
+pub(crate) fn regular(path: &Path) -> Result<()> {
+    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+    if meta.is_file() {
+        Ok(())
+    } else if meta.is_dir() {
+        Err(Error::format(path, "is a folder, not a data file"))
+    } else {
+        Err(Error::format(
+            path,
+            "is not a regular file (a device, FIFO or socket cannot be read as data)",
+        ))
+    }
+}
+
+/// Runs `read`, also returning every file it read through [`read_file`] and [`read_prefix`]
+/// (starting with `path`): what an output must not overwrite ([`check_not_input`]).
+pub(crate) fn collecting_sources<T>(
+    path: &Path,
+    read: impl FnOnce() -> Result<T>,
+) -> Result<(T, Vec<PathBuf>)> {
+    SOURCES.with(|s| *s.borrow_mut() = Some(vec![path.to_path_buf()]));
+    let out = read();
+    let sources = SOURCES.with(|s| s.borrow_mut().take()).unwrap_or_default();
+    out.map(|v| (v, sources))
 }

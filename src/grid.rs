@@ -1,0 +1,249 @@
+//! Boxes of a voxel grid: inclusive index ranges, where a sub-volume sits in a whole grid
+//! ([`Placement`]), the bricks a grid is cut into ([`Brick::plan`]), and copying a box's values
+//! out of a grid and back. Pure index arithmetic on the ground floor, beside [`crate::volume`]:
+//! fields, readers and the brick planner ([`crate::brick`]) all speak it.
+
+use crate::error::{Error, Result};
+use crate::volume::{Geometry, Samples, Volume};
+
+/// An inclusive voxel range per axis.
+pub type Bounds = [[usize; 2]; 3];
+
+/// Where a sub-volume sits in the whole grid, and which of its voxels a brick computes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Placement {
+    /// The whole grid's index of the sub-volume's voxel (0, 0, 0).
+    pub offset: [usize; 3],
+    /// The whole grid's size.
+    pub whole: [usize; 3],
+    /// The voxels whose light is wanted: inclusive ranges in the sub-volume's own indices. The
+    /// rest of the sub-volume is halo.
+    pub core: Bounds,
+}
+
+impl Placement {
+    /// The placement of a whole grid: no offset, every voxel computed.
+    pub fn whole(dims: [usize; 3]) -> Placement {
+        Placement {
+            offset: [0; 3],
+            whole: dims,
+            core: dims.map(|n| [0, n.saturating_sub(1)]),
+        }
+    }
+
+    /// Refuses a placement that does not fit a sub-volume of `dims`: the sub-volume must lie
+    /// inside the whole grid and the core inside the sub-volume, each range non-empty.
+    pub fn validate(&self, dims: [usize; 3]) -> Result<()> {
+        for a in 0..3 {
+            let [lo, hi] = self.core[a];
+            let fits = self.offset[a]
+                .checked_add(dims[a])
+                .is_some_and(|end| end <= self.whole[a]);
+            if !fits || lo > hi || hi >= dims[a] {
+                return Err(Error::InvalidParameter(format!(
+                    "brick placement: a sub-volume of {dims:?} at offset {:?} in a grid of {:?} \
+                     with core {:?} does not fit (axis {a})",
+                    self.offset, self.whole, self.core
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Voxels of the core.
+    pub fn core_voxels(&self) -> usize {
+        self.core.iter().map(|[lo, hi]| hi + 1 - lo).product()
+    }
+
+    /// Whether sub-volume voxel `q` is in the core.
+    pub fn in_core(&self, q: [usize; 3]) -> bool {
+        (0..3).all(|a| self.core[a][0] <= q[a] && q[a] <= self.core[a][1])
+    }
+}
+
+/// One brick of a plan: its core and the core grown by the halo, both in the whole grid's
+/// indices, inclusive.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Brick {
+    pub core: Bounds,
+    pub grown: Bounds,
+}
+
+impl Brick {
+    /// Cuts a grid of `whole` into bricks of at most `size` voxels per axis (the last ones
+    /// smaller), each grown by `halo` and clipped to the grid; x fastest.
+    pub fn plan(whole: [usize; 3], size: [usize; 3], halo: [usize; 3]) -> Result<Vec<Brick>> {
+        if size.contains(&0) || whole.contains(&0) {
+            return Err(Error::InvalidParameter(format!(
+                "brick size {size:?} on a grid of {whole:?}: every size must be at least 1"
+            )));
+        }
+        let cuts = |a: usize| -> Vec<[usize; 2]> {
+            (0..whole[a])
+                .step_by(size[a])
+                .map(|lo| [lo, (lo + size[a]).min(whole[a]) - 1])
+                .collect()
+        };
+        let [xs, ys, zs] = [cuts(0), cuts(1), cuts(2)];
+        let mut bricks = Vec::with_capacity(xs.len() * ys.len() * zs.len());
+        for &z in &zs {
+            for &y in &ys {
+                for &x in &xs {
+                    let core = [x, y, z];
+                    let grown = std::array::from_fn(|a| {
+                        let [lo, hi] = core[a];
+                        [
+                            lo.saturating_sub(halo[a]),
+                            hi.saturating_add(halo[a]).min(whole[a] - 1),
+                        ]
+                    });
+                    bricks.push(Brick { core, grown });
+                }
+            }
+        }
+        Ok(bricks)
+    }
+
+    /// The sub-volume's size.
+    pub fn dims(&self) -> [usize; 3] {
+        self.grown.map(|[lo, hi]| hi + 1 - lo)
+    }
+
+    /// Where the grown brick sits in a grid of `whole`, and its core in its own indices.
+    pub fn placement(&self, whole: [usize; 3]) -> Placement {
+        Placement {
+            offset: self.grown.map(|[lo, _]| lo),
+            whole,
+            core: std::array::from_fn(|a| {
+                let lo = self.grown[a][0];
+                [self.core[a][0] - lo, self.core[a][1] - lo]
+            }),
+        }
+    }
+}
+
+/// The voxels of `volume` inside `bounds` (inclusive, in its indices) as a volume of their own,
+/// with the same spacing and axes and its origin moved to the box's first voxel.
+pub fn sub_volume(volume: &Volume, bounds: Bounds) -> Result<Volume> {
+    let dims = volume.dims();
+    if (0..3).any(|a| bounds[a][0] > bounds[a][1] || bounds[a][1] >= dims[a]) {
+        return Err(Error::InvalidParameter(format!(
+            "box {bounds:?} is not inside a grid of {dims:?}"
+        )));
+    }
+    let samples = match volume.samples() {
+        Samples::U8(v) => Samples::U8(copy_box(v, dims, bounds)),
+        Samples::I8(v) => Samples::I8(copy_box(v, dims, bounds)),
+        Samples::U16(v) => Samples::U16(copy_box(v, dims, bounds)),
+        Samples::I16(v) => Samples::I16(copy_box(v, dims, bounds)),
+        Samples::U32(v) => Samples::U32(copy_box(v, dims, bounds)),
+        Samples::I32(v) => Samples::I32(copy_box(v, dims, bounds)),
+        Samples::F32(v) => Samples::F32(copy_box(v, dims, bounds)),
+        Samples::F64(v) => Samples::F64(copy_box(v, dims, bounds)),
+    };
+    let geometry = shifted(&volume.geometry, bounds.map(|[lo, _]| lo));
+    Volume::new(bounds.map(|[lo, hi]| hi + 1 - lo), samples, geometry)
+}
+
+/// `geometry` with its origin moved to voxel `first` of its grid: the geometry of a box that
+/// starts there.
+pub fn shifted(geometry: &Geometry, first: [usize; 3]) -> Geometry {
+    let mut out = geometry.clone();
+    for (a, &lo) in first.iter().enumerate() {
+        let shift = lo as f64 * out.spacing[a];
+        for c in 0..3 {
+            out.origin[c] += shift * out.axes[a][c];
+        }
+    }
+    out
+}
+
+/// The values of `values` (a grid of `dims`, x fastest) inside `bounds`, x fastest.
+pub fn copy_box<T: Copy>(values: &[T], dims: [usize; 3], bounds: Bounds) -> Vec<T> {
+    let [[x0, x1], [y0, y1], [z0, z1]] = bounds;
+    let mut out = Vec::with_capacity((x1 + 1 - x0) * (y1 + 1 - y0) * (z1 + 1 - z0));
+    for z in z0..=z1 {
+        for y in y0..=y1 {
+            let row = (z * dims[1] + y) * dims[0];
+            out.extend_from_slice(&values[row + x0..=row + x1]);
+        }
+    }
+    out
+}
+
+/// Writes `values` (a box of the size of `bounds`, x fastest) into `into` (a grid of `dims`)
+/// at `bounds`.
+pub fn paste_box<T: Copy>(values: &[T], into: &mut [T], dims: [usize; 3], bounds: Bounds) {
+    let [[x0, x1], [y0, y1], [z0, z1]] = bounds;
+    let width = x1 + 1 - x0;
+    let mut rows = values.chunks_exact(width);
+    for z in z0..=z1 {
+        for y in y0..=y1 {
+            let row = (z * dims[1] + y) * dims[0];
+            into[row + x0..=row + x1].copy_from_slice(rows.next().expect("a row per box row"));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_plan_covers_every_voxel_once_and_grows_within_the_grid() {
+        let whole = [10, 7, 5];
+        let bricks = Brick::plan(whole, [4, 3, 5], [2, 1, 9]).unwrap();
+        assert_eq!(bricks.len(), 3 * 3);
+        let mut seen = vec![0u8; 10 * 7 * 5];
+        for b in &bricks {
+            for z in b.core[2][0]..=b.core[2][1] {
+                for y in b.core[1][0]..=b.core[1][1] {
+                    for x in b.core[0][0]..=b.core[0][1] {
+                        seen[x + 10 * (y + 7 * z)] += 1;
+                    }
+                }
+            }
+            let p = b.placement(whole);
+            p.validate(b.dims()).unwrap();
+            for a in 0..3 {
+                let [lo, hi] = b.grown[a];
+                assert_eq!(lo, b.core[a][0].saturating_sub([2, 1, 9][a]));
+                assert_eq!(hi, (b.core[a][1] + [2, 1, 9][a]).min(whole[a] - 1));
+            }
+        }
+        assert!(seen.iter().all(|&c| c == 1));
+    }
+
+    #[test]
+    fn boxes_copy_and_paste_back() {
+        let dims = [5, 4, 3];
+        let values: Vec<u32> = (0..60).collect();
+        let bounds = [[1, 3], [2, 3], [0, 1]];
+        let part = copy_box(&values, dims, bounds);
+        assert_eq!(part, [11, 12, 13, 16, 17, 18, 31, 32, 33, 36, 37, 38]);
+        let mut back = vec![0; 60];
+        paste_box(&part, &mut back, dims, bounds);
+        for (i, (&b, &v)) in back.iter().zip(&values).enumerate() {
+            let q = [i % 5, (i / 5) % 4, i / 20];
+            let inside = (0..3).all(|a| bounds[a][0] <= q[a] && q[a] <= bounds[a][1]);
+            assert_eq!(b, if inside { v } else { 0 });
+        }
+    }
+
+    #[test]
+    fn bad_placements_are_refused() {
+        let ok = Placement {
+            offset: [2, 0, 0],
+            whole: [8, 4, 4],
+            core: [[1, 3], [0, 3], [0, 3]],
+        };
+        ok.validate([6, 4, 4]).unwrap();
+        assert!(ok.validate([7, 4, 4]).is_err());
+        let outside = Placement {
+            core: [[1, 6], [0, 3], [0, 3]],
+            ..ok
+        };
+        assert!(outside.validate([6, 4, 4]).is_err());
+        assert!(Brick::plan([4, 4, 4], [0, 2, 2], [1; 3]).is_err());
+    }
+}
