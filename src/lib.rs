@@ -40,6 +40,7 @@ pub mod lines;
 pub mod params;
 pub mod render;
 pub mod report;
+pub mod run;
 pub mod subset;
 pub mod synthetic;
 pub mod tf;

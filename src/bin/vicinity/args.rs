@@ -323,6 +323,29 @@ pub fn read_input_with_sources(
     Ok((volume, path.display().to_string(), sources))
 }
 
+/// INPUT as a run plan takes it: the built-in CT head, read now, or the file with its options.
+pub fn run_input(
+    input: &Option<PathBuf>,
+    select: &SelectArgs,
+    raw: &RawArgs,
+) -> Result<vicinity::run::Input, Failure> {
+    Ok(match input {
+        None => {
+            let (volume, name, sources) = read_input_with_sources(input, select, raw)?;
+            vicinity::run::Input::Volume {
+                volume,
+                name,
+                sources,
+            }
+        }
+        Some(path) => vicinity::run::Input::File {
+            path: path.clone(),
+            options: select.options(),
+            raw: raw.spec()?,
+        },
+    })
+}
+
 /// Where INPUT's samples lie when they can be read a brick at a time (see
 /// [`vicinity::io::layout`]); None for the built-in volume and for inputs read whole
 /// (compressed data, DICOM series).

@@ -6,9 +6,11 @@ use std::path::PathBuf;
 use clap::Args;
 use serde_json::json;
 
+use vicinity::run::{Limits, Output, Plan, Shape};
+
 use crate::args::{
-    check_output_before_run, open_layout, parse_triple_usize, read_input_with_sources, EngineArgs,
-    Failure, NeededArgs, RawArgs, SelectArgs,
+    open_layout, parse_triple_usize, read_input_with_sources, run_input, EngineArgs, Failure,
+    NeededArgs, RawArgs, SelectArgs,
 };
 
 #[derive(Args)]
@@ -155,50 +157,42 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
     // Refuse an unknown output name before spending the run.
     vicinity::io::Format::for_output_gzip(&output, args.gzip)?;
     let params = args.engine.params(args.needed.needed()?);
-    let with_origin = origin(&args.input);
-    // A bricked run of a file whose samples lie uncompressed reads it a brick at a time.
-    if args.brick.is_some() || args.memory_limit.is_some() {
-        if let Some(layout) = open_layout(&args.input, &args.select, &args.raw)? {
-            let size = brick_size(&args, &layout, &params).map_err(with_origin)?;
-            if size != layout.dims {
-                let input = Input {
-                    name: layout.path.display().to_string(),
-                    sources: layout.sources(),
-                    read_by_brick: true,
-                };
-                return compute_bricked(&args, &output, &layout, &input, &params, size);
-            }
-        }
-    }
-    let (volume, input_name, sources) =
-        read_input_with_sources(&args.input, &args.select, &args.raw)?;
-    // No output file may be one of the files just read (the header, a data file, a slice).
-    check_output_before_run(&output, args.gzip, &volume, &sources)?;
-    let brick = brick_size(&args, &volume, &params).map_err(with_origin)?;
-    if brick != volume.dims() || args.brick.is_some() {
-        volume.check_finite().map_err(with_origin)?;
-        let input = Input {
-            name: input_name,
-            sources,
-            read_by_brick: false,
-        };
-        return compute_bricked(&args, &output, &volume, &input, &params, brick);
-    }
-    // Bad input is refused before a device is opened (drivers may print on opening).
-    vicinity::Engine::check(&volume, &params).map_err(with_origin)?;
+    let input = run_input(&args.input, &args.select, &args.raw)?;
+    let limits = Limits {
+        memory_limit: args.memory_limit,
+        brick: args.brick,
+    };
+    let target = Output {
+        path: output.clone(),
+        gzip: args.gzip,
+    };
+    let plan = Plan::new(input, &params, args.engine.backend, limits, target)?;
     let engine = args.engine.engine()?;
-    let run = with_progress(args.quiet, |progress| {
-        engine.run(&volume, &params, Default::default(), progress)
-    });
-    let (light, stats) = run.map_err(with_origin)?;
+    let outcome = with_progress(args.quiet, |progress| plan.run(engine, progress))?;
     if !args.quiet && !args.json {
-        for w in &stats.warnings {
+        for w in &outcome.warnings {
             note!("vicinity: warning: {w}");
         }
     }
-    vicinity::io::write(&output, &light.into_volume()?, args.gzip)?;
-    let rate = stats.voxel_directions_per_second();
     let peak = peak_resident();
+    match (&outcome.stats, plan.shape()) {
+        (Some(stats), _) => report_whole(&args, &plan, stats, peak)?,
+        (None, Shape::Bricked { .. }) => report_bricked(&args, &plan, &outcome, engine, peak)?,
+        (None, Shape::Whole) => unreachable!("a whole run reports its statistics"),
+    }
+    Ok(())
+}
+
+/// The report of a whole run: one JSON object, or a line on stderr.
+fn report_whole(
+    args: &ComputeArgs,
+    plan: &Plan,
+    stats: &vicinity::RunStats,
+    peak: Option<u64>,
+) -> Result<(), Failure> {
+    let params = plan.params();
+    let (input_name, output, voxels) = (plan.input_name(), plan.output(), plan.voxels());
+    let rate = stats.voxel_directions_per_second();
     let subset = stats.subset.as_ref();
     let gpu = stats.gpu.as_ref();
     if args.json {
@@ -208,7 +202,7 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
             "backend": stats.backend.name(),
             "adapter": gpu.map(|g| &g.adapter),
             "dims": stats.dims,
-            "spacing": volume.spacing(),
+            "spacing": plan.spacing(),
             "directions": stats.directions,
             "sweeps": stats.sweeps,
             "radius": stats.radius,
@@ -221,8 +215,8 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
             "overflowed_lines": gpu.map(|g| g.overflowed_lines),
             "ring_depth": gpu.map(|g| g.ring_depth),
             "warnings": stats.warnings,
-            "voxels": volume.len(),
-            "voxels_computed": subset.map_or(volume.len(), |s| s.computed),
+            "voxels": voxels,
+            "voxels_computed": subset.map_or(voxels as usize, |s| s.computed),
             "voxels_skipped": subset.map_or(0, |s| s.skipped),
             "crop_box": subset.map(|s| s.bounds),
             "crop_box_voxels": subset.map(|s| s.box_voxels),
@@ -247,8 +241,8 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
             note!(
                 "  computed {} of {} voxels ({:.1}%; the rest hold 1), sweeps cropped to {} voxels",
                 sub.computed,
-                volume.len(),
-                100.0 * sub.computed as f64 / volume.len() as f64,
+                voxels,
+                100.0 * sub.computed as f64 / voxels as f64,
                 sub.box_voxels
             );
         }
@@ -256,84 +250,32 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-/// The brick size `--brick` gives, or the largest within `--memory-limit` (the whole grid when
-/// the whole run fits, or neither is given).
-fn brick_size(
+/// The report of a bricked run (see [`vicinity::brick`]): one JSON object, or a line on stderr.
+fn report_bricked(
     args: &ComputeArgs,
-    source: &dyn vicinity::brick::BrickSource,
-    params: &vicinity::Params,
-) -> vicinity::Result<[usize; 3]> {
-    match (args.brick, args.memory_limit) {
-        (Some(size), _) => Ok(size),
-        (None, Some(limit)) => {
-            vicinity::brick::brick_size_within(source, params, args.engine.backend, limit)
-        }
-        (None, None) => Ok(source.dims()),
-    }
-}
-
-/// The input of a bricked run, as the report names it.
-struct Input {
-    name: String,
-    /// Every file read: what no output may overwrite.
-    sources: Vec<PathBuf>,
-    /// Whether bricks are read from the file (else from the volume in memory).
-    read_by_brick: bool,
-}
-
-/// `compute` brick by brick (see [`vicinity::brick`]), from a volume in memory or from a file
-/// read a brick at a time, the output written a brick at a time.
-fn compute_bricked(
-    args: &ComputeArgs,
-    output: &std::path::Path,
-    source: &dyn vicinity::brick::BrickSource,
-    input: &Input,
-    params: &vicinity::Params,
-    size: [usize; 3],
+    plan: &Plan,
+    outcome: &vicinity::run::Outcome,
+    engine: &vicinity::Engine,
+    peak: Option<u64>,
 ) -> Result<(), Failure> {
-    use vicinity::brick;
-    let with_origin = origin(&args.input);
-    let dims = source.dims();
-    let spacing = source.geometry().spacing;
-    // Bad input is refused before a device is opened (the samples are checked brick by brick).
-    vicinity::Engine::check_params(params, spacing).map_err(with_origin)?;
-    let halo = brick::halo(params, spacing).map_err(with_origin)?;
-    let bricks = brick::Brick::plan(dims, size, halo)
-        .map_err(with_origin)?
-        .len();
-    let backend = args.engine.backend;
-    let estimate = brick::bricked_memory(source, params, backend, size)?;
-    vicinity::io::check_not_input(
-        &vicinity::io::output_files(output, args.gzip),
-        &input.sources,
-    )?;
-    let mut out =
-        vicinity::io::bricked::BrickedOutput::create(output, dims, source.geometry(), args.gzip)?;
-    let engine = args.engine.engine()?;
-    let start = std::time::Instant::now();
-    let options = vicinity::RunOptions::default();
-    with_progress(args.quiet, |progress| {
-        brick::compute_bricks(
-            engine,
-            source,
-            params,
-            options,
-            size,
-            progress,
-            &mut |core, b| out.write_box(core, b),
-        )
-    })
-    .map_err(with_origin)?;
-    out.finish()?;
-    let seconds = start.elapsed().as_secs_f64();
-    if !args.quiet && !args.json {
-        for w in engine.warnings() {
-            note!("vicinity: warning: {w}");
-        }
-    }
-    let peak = peak_resident();
-    let voxels = dims.iter().map(|&n| n as u64).product::<u64>();
-    let (input_name, streamed) = (&input.name, input.read_by_brick);
+    let Shape::Bricked {
+        size,
+        halo,
+        bricks,
+        read_by_brick,
+        memory_estimate,
+    } = plan.shape()
+    else {
+        unreachable!("a bricked plan")
+    };
+    let params = plan.params();
+    let (input_name, output, dims, spacing) = (
+        plan.input_name(),
+        plan.output(),
+        plan.dims(),
+        plan.spacing(),
+    );
+    let seconds = outcome.seconds;
     if args.json {
         let report = json!({
             "input": input_name,
@@ -348,13 +290,13 @@ fn compute_bricked(
             "step_heuristic": params.step_heuristic.is_some(),
             "threads": rayon::current_num_threads(),
             "seconds": seconds,
-            "warnings": engine.warnings(),
-            "voxels": voxels,
+            "warnings": outcome.warnings,
+            "voxels": plan.voxels(),
             "bricks": bricks,
             "brick_size": size,
             "halo": halo,
-            "input_read_by_brick": streamed,
-            "memory_estimate_bytes": estimate,
+            "input_read_by_brick": read_by_brick,
+            "memory_estimate_bytes": memory_estimate,
             "memory_limit_bytes": args.memory_limit,
             "peak_resident_bytes": peak,
         });
@@ -363,10 +305,10 @@ fn compute_bricked(
         let [x, y, z] = dims;
         note!(
             "{input_name}: {x}×{y}×{z} voxels in {bricks} bricks of at most {size:?} (halo {halo:?}{}), {} directions, {} backend: {seconds:.3} s, peak memory {} -> {}",
-            if streamed { ", each read from the file" } else { "" },
+            if read_by_brick { ", each read from the file" } else { "" },
             params.directions,
             engine.backend(),
-            peak.map_or("unknown".into(), brick::human),
+            peak.map_or("unknown".into(), vicinity::brick::human),
             output.display()
         );
     }
