@@ -1,5 +1,5 @@
 //! Criterion benches of the CPU sweep and the brute-force oracle on the synthetic CT phantom.
-//! `cargo bench` measures; `vicinity bench` prints the table quoted in the README.
+//! `cargo bench` measures; `vicinity bench` prints the table quoted in docs/performance.md.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use vicinity::bench::{seconds_per_sweep, spread_pairs};

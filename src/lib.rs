@@ -4,7 +4,7 @@
 //! The light volume holds, for every voxel u, the fraction Ẽ(u) of uniform "cloudy day" light
 //! that reaches it past the occluders in its vicinity, where a voxel is occluded by any voxel at
 //! least as dense (§3.3). One light volume serves every isosurface at once. The semantics are
-//! pinned down in the project's SPEC and summarised in the README.
+//! pinned down in the project's SPEC and summarised in docs/exactness.md.
 //!
 //! An [`Engine`] owns the backend: the exact CPU sweep (`cpu::sweep`, checked against the
 //! brute-force `cpu::oracle`) or, with the default `gpu` feature, wgpu compute kernels (`gpu`,

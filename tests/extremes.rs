@@ -1,4 +1,4 @@
-//! The stiff and extreme case suite. Every case's behaviour is defined in the README ("Stiff and
+//! The stiff and extreme case suite. Every case's behaviour is defined in docs/exactness.md ("Stiff and
 //! extreme inputs") and asserted here: the CPU sweep equals the brute-force oracle within 1e-6,
 //! the GPU kernel (lavapipe in CI) equals the CPU within its f32 bound, Ẽ is never NaN and never
 //! outside [0, 1]; or the input is refused with an error that names it.

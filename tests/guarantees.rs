@@ -1,4 +1,4 @@
-//! What the tool promises about a user's files (README "Guarantees"): no output overwrites an
+//! What the tool promises about a user's files (docs/guarantees.md): no output overwrites an
 //! input, a two-file output is published whole or not at all and restores what it replaced on
 //! failure, temporary files are exclusive and unpredictable, only regular files are read as data,
 //! and no radius hangs a run. Each case failed before its fix (issue 16).

@@ -34,7 +34,7 @@
 //! position is skipped if it lies in the range and holds only lower ranks. That is ⌊log₂(R − K)⌋
 //! reads per search whatever the blocker's distance, the same for every lane, so no lane waits
 //! or needs refilling and one group of W searches overlaps the next. It is the part of the cost
-//! that grows with r, with the table's depth (see the README's Performance section).
+//! that grows with r, with the table's depth (see docs/performance.md).
 //!
 //! Both senses are resolved from the one table (a block of 2ʲ steps ending at p is the block
 //! starting at p − 2ʲ + 1), so it is built once per group and sweep pair. Its levels stop at
@@ -314,7 +314,7 @@ unsafe fn group_avx2<R: Rank, const CONTIGUOUS: bool>(
 /// four, 32 of them instead of 16 (nothing spills in the window and search loops), mask
 /// registers for the compares, one-instruction unsigned compares. On the dev VM, 20% faster
 /// than [`group_avx2`] from the registers alone (the AVX2 code compiled for AVX-512) and 10–12%
-/// more from the 16-lane width (README, Performance).
+/// more from the 16-lane width (docs/performance.md).
 ///
 /// # Safety
 /// The CPU must support AVX-512 F, VL, BW and DQ.

@@ -104,8 +104,8 @@ impl SweepKernel {
 
     /// The kernel a run on `gpu` uses: lockstep, unless `VICINITY_GPU_KERNEL` names the other
     /// (`line`; to compare them, or on lavapipe, where stepping lines together only adds
-    /// iterations: measured slower there, see the README). Every run and test on lavapipe uses
-    /// the kernel hardware runs, with its senses in a pass each there
+    /// iterations: measured slower there, see docs/performance.md). Every run and test on
+    /// lavapipe uses the kernel hardware runs, with its senses in a pass each there
     /// ([`GpuOptions::senses_together`]).
     pub fn preferred(_gpu: &Gpu) -> SweepKernel {
         match std::env::var("VICINITY_GPU_KERNEL").as_deref() {
