@@ -257,7 +257,7 @@ fn identity(path: &Path) -> Option<Identity> {
 }
 
 /// Refuses `outputs` (the files a write would create or replace) when any of them is one of
-/// `inputs` (every file a reader opened: see [`super::read_with_sources`]), comparing the files
+/// `inputs` (every file a reader opened: see [`crate::io::read_with_sources`]), comparing the files
 /// themselves, so a link, `..` or a hard link to an input is caught too.
 pub fn check_not_input(outputs: &[PathBuf], inputs: &[PathBuf]) -> Result<()> {
     for out in outputs {

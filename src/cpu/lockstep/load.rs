@@ -1,0 +1,155 @@
+//! Copy-in: which steps a group needs ([`needed_steps`], from the need bits or the normals) and
+//! copying its ranks and normals into t-major rows of W lanes, with prefetching.
+
+use super::*;
+
+/// The first and last step of a group (relative) where some lane needs light, from the run's
+/// need bits; `needs` gets, for each step between, whether any lane does. None when no lane
+/// needs any.
+#[inline(always)]
+pub(super) fn needed_steps<R>(
+    x: &Ctx<R>,
+    lanes: &Lanes,
+    bits: &NeedBits,
+    needs: &mut [bool],
+) -> Option<[usize; 2]> {
+    let [t0, t1] = lanes.any;
+    let active_bits = |t: i32| {
+        lanes
+            .active(t)
+            .iter()
+            .enumerate()
+            .fold(0u64, |m, (l, &a)| m | ((a as u64) << l))
+    };
+    let at = |t: i32| {
+        let b = bits.lanes(x.base_index[t as usize] + lanes.shift);
+        if lanes.all_active(t) {
+            b
+        } else {
+            b & active_bits(t)
+        }
+    };
+    let first = (t0..t1).find(|&t| at(t) != 0)?;
+    let last = (first..t1).rev().find(|&t| at(t) != 0)?;
+    for t in first..=last {
+        needs[(t - t0) as usize] = at(t) != 0;
+    }
+    Some([(first - t0) as usize, (last - t0) as usize])
+}
+
+/// The first and last step of a group (relative) where some lane needs light: its normal is
+/// not [`SKIP_NORMAL`]. None when no lane needs any.
+#[inline(always)]
+pub(super) fn needed_rows(normals: &[Normals]) -> Option<[usize; 2]> {
+    let needs = |n: &Normals| n[0].iter().any(|&a| a <= SKIP_NORMAL_ABOVE);
+    let first = normals.iter().position(needs)?;
+    let last = normals.iter().rposition(needs)?;
+    Some([first, last])
+}
+
+/// The normals of one step, a component at a time.
+pub(super) type Normals = [Lane<f32>; 3];
+
+/// The normals of a step where no lane has a voxel: [`SKIP_NORMAL`], needing no light.
+pub(super) const SKIP_ROW: Normals = [
+    [SKIP_NORMAL[0]; W],
+    [SKIP_NORMAL[1]; W],
+    [SKIP_NORMAL[2]; W],
+];
+
+/// Steps ahead that [`load`] and the adding of the terms prefetch along contiguous rows.
+pub(super) const PREFETCH_AHEAD: i32 = 4;
+
+/// Copies the group's ranks (as u32 bits) into level 0 of the table and its normals into
+/// `normals`, t-major with the lanes contiguous. Where a lane has no voxel the rank is 0 (never
+/// read as one: every read is bounded by the lane's own range) and the normal [`SKIP_NORMAL`]
+/// (no light needed). Contiguous lanes are copied a row of W at a time; strided ones a line at a
+/// time, which walks memory in order along the dominant axis x.
+///
+/// Contiguous lanes copy only the ranks of the relative steps `read` and the normals of the
+/// steps `resolved` (inclusive); strided ones copy every step.
+#[inline(always)]
+pub(super) fn load<R: Rank, const CONTIGUOUS: bool>(
+    x: &Ctx<R>,
+    lanes: &Lanes,
+    table: &mut [i32],
+    normals: &mut [Normals],
+    read: [usize; 2],
+    resolved: [usize; 2],
+) {
+    let base_index = x.base_index;
+    let [t0, t1] = lanes.any;
+    if CONTIGUOUS {
+        let with_normals = t0 + resolved[0] as i32..t0 + resolved[1] as i32 + 1;
+        for t in t0 + read[0] as i32..t0 + read[1] as i32 {
+            let r = (t - t0) as usize * W;
+            let (row, nrow) = (&mut table[r..r + W], &mut normals[(t - t0) as usize]);
+            let base = base_index[t as usize] + lanes.shift;
+            // The rows ahead: each step lands in a new row or plane, which the hardware
+            // prefetcher does not follow. (The sums are prefetched as the terms are added: a
+            // core has only so many line fills in flight, and this loop does little else.)
+            let i = lanes.ahead(x, t);
+            let with_normal = with_normals.contains(&t);
+            prefetch_lines(x.ranks.as_ptr().wrapping_add(i), W);
+            if with_normal {
+                prefetch_lines(x.normals.as_ptr().wrapping_add(i), W);
+            }
+            if lanes.all_active(t) {
+                let b = base as usize;
+                for (out, &rank) in row.iter_mut().zip(&x.ranks[b..b + W]) {
+                    *out = Into::<u32>::into(rank) as i32;
+                }
+                if with_normal {
+                    for (l, n) in x.normals[b..b + W].iter().enumerate() {
+                        for c in 0..3 {
+                            nrow[c][l] = n[c];
+                        }
+                    }
+                }
+            } else {
+                let active = lanes.active(t);
+                for l in 0..W {
+                    let i = (base + l as i64) as usize;
+                    row[l] = if active[l] {
+                        Into::<u32>::into(x.ranks[i]) as i32
+                    } else {
+                        0
+                    };
+                    if with_normal {
+                        let n = if active[l] { x.normals[i] } else { SKIP_NORMAL };
+                        for c in 0..3 {
+                            nrow[c][l] = n[c];
+                        }
+                    }
+                }
+            }
+        }
+    } else {
+        let n = (t1 - t0) as usize * W;
+        table[..n].fill(0);
+        normals.fill(SKIP_ROW);
+        for l in 0..W {
+            let shift = lanes.shift + l as i64 * x.stride;
+            for t in lanes.start[l]..lanes.end[l] {
+                let i = (base_index[t as usize] + shift) as usize;
+                let r = (t - t0) as usize;
+                table[r * W + l] = Into::<u32>::into(x.ranks[i]) as i32;
+                for (out, &n) in normals[r].iter_mut().zip(&x.normals[i]) {
+                    out[l] = n;
+                }
+            }
+        }
+    }
+}
+
+/// Prefetches every cache line of `count` values from `p` (a row of lanes is seldom aligned to
+/// a line, so it spans one line more than its size in lines).
+#[inline(always)]
+pub(super) fn prefetch_lines<T>(p: *const T, count: usize) {
+    const LINE: usize = 64;
+    let offset = p as usize % LINE;
+    let first = p.cast::<u8>().wrapping_sub(offset);
+    for line in (0..offset + count * std::mem::size_of::<T>()).step_by(LINE) {
+        prefetch(first.wrapping_add(line));
+    }
+}

@@ -1,0 +1,138 @@
+//! The terms: L·c and L_max·c of each lane's voxel in both senses, added into the sums.
+
+use super::*;
+
+/// Adds the terms of contiguous row t into the accumulators.
+#[inline(always)]
+pub(super) fn add_row<R: Rank>(
+    x: &Ctx<R>,
+    lanes: &Lanes,
+    t: i32,
+    row: &Lane<Accum>,
+    target: &SharedAccum,
+) {
+    let base = x.base_index[t as usize] + lanes.shift;
+    // SAFETY (both blocks): each voxel written lies on lane l's line, and each line belongs to
+    // this group only (see `SharedAccum`). Adding +0.0 (a lane that needed nothing) changes no
+    // sum: sums are +0.0 or positive.
+    if lanes.all_active(t) {
+        let out = unsafe { std::slice::from_raw_parts_mut(target.0.add(base as usize), W) };
+        for (a, s) in out.iter_mut().zip(row) {
+            a[0] += s[0];
+            a[1] += s[1];
+        }
+    } else {
+        let active = lanes.active(t);
+        for l in 0..W {
+            if active[l] {
+                let a = unsafe { &mut *target.0.add((base + l as i64) as usize) };
+                a[0] += row[l][0];
+                a[1] += row[l][1];
+            }
+        }
+    }
+}
+
+/// Adds the group's terms (t-major) into the accumulators a line at a time, for lanes that are
+/// not adjacent in memory.
+#[inline(always)]
+pub(super) fn add_lines<R: Rank>(
+    x: &Ctx<R>,
+    lanes: &Lanes,
+    steps: std::ops::Range<i32>,
+    sums: &[Accum],
+    target: &SharedAccum,
+) {
+    let t0 = lanes.any[0];
+    for l in 0..W {
+        let shift = lanes.shift + l as i64 * x.stride;
+        for t in lanes.start[l].max(steps.start)..lanes.end[l].min(steps.end) {
+            // SAFETY: as in `add_row`.
+            let a = unsafe { &mut *target.0.add((x.base_index[t as usize] + shift) as usize) };
+            let s = sums[(t - t0) as usize * W + l];
+            a[0] += s[0];
+            a[1] += s[1];
+        }
+    }
+}
+
+/// The terms of each sense at step t, exactly as the line walk adds them:
+/// Σ = (0 + L·w_ω) + L·w_−ω.
+#[inline(always)]
+pub(super) fn terms<R>(
+    x: &Ctx<R>,
+    lanes: &Lanes,
+    t: i32,
+    weights: &Lane<[f64; 2]>,
+    blockers: [&Lane<i32>; 2],
+    out: &mut Lane<Accum>,
+) {
+    let step = x.c.lines.step;
+    let radius = x.c.radius;
+    let binary = x.c.occlusion == Occlusion::Binary;
+    let term = |blocker: i32, ahead: i32, w: f64| -> [f64; 2] {
+        let light_max = if binary {
+            1.0
+        } else {
+            radius.min(ahead as f64 * step)
+        };
+        let blocked = if binary { 0.0 } else { blocker as f64 * step };
+        let light = if blocker > 0 { blocked } else { light_max };
+        let on = w > 0.0;
+        [
+            if on { light * w } else { 0.0 },
+            if on { light_max * w } else { 0.0 },
+        ]
+    };
+    for l in 0..W {
+        let f = term(blockers[0][l], lanes.span_end[l] - 1 - t, weights[l][0]);
+        let r = term(blockers[1][l], t - lanes.span_start[l], weights[l][1]);
+        out[l] = [f[0] + r[0], f[1] + r[1]];
+    }
+}
+
+/// Forms the terms of the `resolved` steps where some lane `needs` light and adds them to the
+/// accumulators: contiguous lanes as each step's terms are formed, strided ones kept in `sums`
+/// and added a line at a time, in memory order. A step where no lane needs light adds nothing.
+#[inline(always)]
+pub(super) fn add_terms<R: Rank, const CONTIGUOUS: bool>(
+    x: &Ctx<R>,
+    lanes: &Lanes,
+    resolved: std::ops::Range<i32>,
+    needs: &[bool],
+    (weights, [forward, reverse], sums): (&[[f64; 2]], [&[i32]; 2], &mut [Accum]),
+    target: &SharedAccum,
+) {
+    let t0 = lanes.any[0];
+    for t in resolved.clone() {
+        let r = (t - t0) as usize * W;
+        let mut row = [[0.0; 2]; W];
+        if !needs[(t - t0) as usize] {
+            if !CONTIGUOUS {
+                sums[r..r + W].copy_from_slice(&row);
+            }
+            continue;
+        }
+        terms(
+            x,
+            lanes,
+            t,
+            weights[r..r + W].try_into().unwrap(),
+            [
+                forward[r..r + W].try_into().unwrap(),
+                reverse[r..r + W].try_into().unwrap(),
+            ],
+            &mut row,
+        );
+        if CONTIGUOUS {
+            // The sums a few rows on (see `load`).
+            prefetch_lines(target.0.wrapping_add(lanes.ahead(x, t)), W);
+            add_row(x, lanes, t, &row, target);
+        } else {
+            sums[r..r + W].copy_from_slice(&row);
+        }
+    }
+    if !CONTIGUOUS {
+        add_lines(x, lanes, resolved, sums, target);
+    }
+}

@@ -1,0 +1,222 @@
+//! A step of every lane: the weights, the heuristic window tested voxel by voxel, and what is
+//! left queued for a search.
+
+use super::*;
+
+/// A group's lane ranges, in registers.
+pub(super) struct Bounds<S: Simd> {
+    pub(super) start: X<S>,
+    pub(super) end: X<S>,
+    /// The t range that every lane walks ([`Lanes::all`]).
+    pub(super) all: [i32; 2],
+}
+
+/// Step t of every lane: forms the weights, resolves what the heuristic window decides, and
+/// queues the rest. `blockers` gets the window's blocker (or 0) in each sense. Returns whether
+/// any lane needs light at t.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+pub(super) fn classify<R: Rank, S: Simd>(
+    x: &Ctx<R>,
+    bounds: &Bounds<S>,
+    t0: i32,
+    rows: &Rows,
+    t: i32,
+    n: &Normals,
+    weights: &mut Lane<[f64; 2]>,
+    blockers: [&mut Lane<i32>; 2],
+    queues: &mut [Queue; 2],
+) -> bool {
+    // Weights in the two senses, as the line walk forms them: (c, 0) or (0, −c) for c = N·ω,
+    // (1, 1) when flat, (0, 0) when not needed.
+    let [ox, oy, oz] = x.omega;
+    let heuristic = x.c.step_test.is_some();
+    let mut tested = [0i32; W];
+    let mut need = [[0i32; W]; 2];
+    let mut q = [[0i32; W]; 3];
+    // Branch-free, so that the loop vectorises.
+    for l in 0..W {
+        let (a, b, c) = (n[0][l], n[1][l], n[2][l]);
+        let skip = a > SKIP_NORMAL_ABOVE;
+        let flat = (a == 0.0) & (b == 0.0) & (c == 0.0);
+        let cos = a as f64 * ox + b as f64 * oy + c as f64 * oz;
+        let w = [cos.max(0.0), (-cos).max(0.0)].map(|w| {
+            if skip {
+                0.0
+            } else if flat {
+                1.0
+            } else {
+                w
+            }
+        });
+        weights[l] = w;
+        need[0][l] = -((w[0] > 0.0) as i32);
+        need[1][l] = -((w[1] > 0.0) as i32);
+        tested[l] = -((heuristic & !skip & !flat) as i32);
+        q[0][l] = quantize(a);
+        q[1][l] = quantize(b);
+        q[2][l] = quantize(c);
+    }
+    let [forward, reverse] = blockers;
+    if need[0].iter().chain(&need[1]).all(|&m| m == 0) {
+        *forward = [0; W];
+        *reverse = [0; W];
+        return false;
+    }
+    let u = Voxel {
+        t,
+        rank: rows.ranks((t - t0) as usize),
+        normal: q.map(|c| X::load(&c)),
+        tested: X::load(&tested),
+    };
+    // One pass walks each lane in the sense its weight needs (ω where it needs ω); flat voxels,
+    // which need both, walk −ω in a second pass.
+    let (ahead, behind) = (X::<S>::load(&need[0]), X::<S>::load(&need[1]));
+    let direct = x.steps.direct();
+    let interior = bounds.all[0] <= t - direct && t + direct < bounds.all[1];
+    // (A macro, not a closure: closures do not inherit the caller's target features, so the
+    // intrinsics would not inline.)
+    macro_rules! walk {
+        ($need:expr, $ahead:expr) => {
+            X::load(&if interior {
+                window::<R, S, true>(x, bounds, t0, rows, &u, $need, $ahead, queues)
+            } else {
+                window::<R, S, false>(x, bounds, t0, rows, &u, $need, $ahead, queues)
+            })
+        };
+    }
+    let found = walk!(ahead.or(behind), ahead);
+    let zero = X::splat(0);
+    *forward = ahead.select(found, zero).store();
+    let both = ahead.and(behind);
+    let found = if both.any() {
+        both.select(walk!(both, zero), found)
+    } else {
+        found
+    };
+    *reverse = ahead.and_not(both).select(zero, found).store();
+    true
+}
+
+/// The voxels of one step: their t, ranks, fixed-point normals and where the step test applies.
+pub(super) struct Voxel<S: Simd> {
+    pub(super) t: i32,
+    pub(super) rank: X<S>,
+    pub(super) normal: [X<S>; 3],
+    pub(super) tested: X<S>,
+}
+
+/// The heuristic window of each lane in `need`, toward higher t where `ahead` is set (the ω
+/// sense) and toward lower t elsewhere: returns the steps to the blocker it finds, or 0; lanes
+/// it leaves open with a range past it go to the queue of their sense. The window's voxels and
+/// the `EXTRA` after it are tested one by one, nearest first: each is a row load, and most
+/// blockers past the window lie just past it, so fewer searches are queued; the walk ends once
+/// no lane is still open inside its line. Where `INTERIOR`, every lane's line covers the steps
+/// tested.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+pub(super) fn window<R: Rank, S: Simd, const INTERIOR: bool>(
+    x: &Ctx<R>,
+    bounds: &Bounds<S>,
+    t0: i32,
+    rows: &Rows,
+    u: &Voxel<S>,
+    need: X<S>,
+    ahead: X<S>,
+    queues: &mut [Queue; 2],
+) -> Lane<i32> {
+    let zero = X::splat(0);
+    if !need.any() {
+        return [0; W];
+    }
+    let t = u.t;
+    let n_t = rows.n_t as i32;
+    let Levels { reach, lag, .. } = x.steps;
+    let direct = x.steps.direct();
+    let all = X::splat(-1);
+    let mut blocker = zero;
+    let mut open = need;
+    for k in 1..=direct {
+        let (vf, vr) = (t + k, t - k);
+        let (in_f, in_r) = (INTERIOR || vf - t0 < n_t, INTERIOR || vr >= t0);
+        if !in_f && !in_r {
+            break;
+        }
+        // Outside the group's steps no lane is inside its line; within `INTERIOR` windows every
+        // lane is.
+        let rank_f = if in_f {
+            rows.ranks((vf - t0) as usize)
+        } else {
+            zero
+        };
+        let rank_r = if in_r {
+            rows.ranks((vr - t0) as usize)
+        } else {
+            zero
+        };
+        let inside = if INTERIOR {
+            all
+        } else {
+            let inside_f = if in_f {
+                bounds.end.gt(X::splat(vf))
+            } else {
+                zero
+            };
+            let inside_r = if in_r {
+                bounds.start.gt(X::splat(vr)).not()
+            } else {
+                zero
+            };
+            ahead.select(inside_f, inside_r)
+        };
+        let mut hit = open
+            .and(inside)
+            .and(ahead.select(rank_f, rank_r).ge_rank(u.rank));
+        if x.c.step_test.is_some() && k <= lag {
+            // Displacements are symmetric: the pair is looked up by its lower t.
+            let at = |low: i32| x.c.near[low as usize * lag as usize + k as usize - 1];
+            let df = if in_f { at(t) } else { None };
+            let dr = if in_r { at(vr) } else { None };
+            if df.is_some() || dr.is_some() {
+                let has = |d: Option<[i32; 3]>| X::splat(-(d.is_some() as i32));
+                let (df, dr, has) = (
+                    df.unwrap_or_default(),
+                    dr.unwrap_or_default(),
+                    ahead.select(has(df), has(dr)),
+                );
+                let d = |c: usize| ahead.select(X::splat(df[c]), X::splat(dr[c]));
+                let [n0, n1, n2] = u.normal;
+                let dot = n0.mul(d(0)).add(n1.mul(d(1))).add(n2.mul(d(2)));
+                let excused = u
+                    .tested
+                    .and(has)
+                    .and_not(dot.map(S::abs).gt(X::splat(x.tangent)));
+                hit = hit.and_not(excused);
+            }
+        }
+        blocker = hit.select(X::splat(k), blocker);
+        open = if INTERIOR { open } else { open.and(inside) }.and_not(hit);
+        if !open.any() {
+            break;
+        }
+    }
+    // The range past those, from its near end to its far end, relative to t0.
+    let first = x.steps.first();
+    let (near_f, far_f) = (
+        X::splat(t + first),
+        X::splat(t + reach).min(bounds.end.sub(X::splat(1))),
+    );
+    let (near_r, far_r) = (X::splat(t - first), X::splat(t - reach).max(bounds.start));
+    let empty = ahead.select(near_f.gt(far_f), far_r.gt(near_r));
+    let pending = need.and(blocker.eq(zero)).and_not(empty);
+    if pending.any() {
+        let slots = X::<S>::splat((t - t0) * W as i32).add(X::load(&LANE_INDEX));
+        let [qf, qr] = queues;
+        for r in 0..W / S::LANES {
+            let (p, a) = (pending.reg(r), ahead.reg(r));
+            qf.push::<S>(S::and(p, a), slots.reg(r));
+            qr.push::<S>(S::and_not(p, a), slots.reg(r));
+        }
+    }
+    blocker.store()
+}
