@@ -81,14 +81,20 @@ pub enum Setting {
     Directions,
     /// The layout of a headerless file (`io::raw::RawSpec`).
     RawLayout,
+    /// The brick of a plan whose sums a run computes (`run::Part`).
+    Part,
+    /// The brick size of a plan (`run::Part::size`).
+    Brick,
 }
 
 impl Setting {
-    pub const ALL: [Setting; 4] = [
+    pub const ALL: [Setting; 6] = [
         Setting::Frame,
         Setting::Series,
         Setting::Directions,
         Setting::RawLayout,
+        Setting::Part,
+        Setting::Brick,
     ];
 
     /// What a message holds where it names this setting.
@@ -98,6 +104,8 @@ impl Setting {
             Setting::Series => "{setting:series}",
             Setting::Directions => "{setting:directions}",
             Setting::RawLayout => "{setting:raw}",
+            Setting::Part => "{setting:part}",
+            Setting::Brick => "{setting:brick}",
         }
     }
 
@@ -107,6 +115,8 @@ impl Setting {
             Setting::Series => "ReadOptions.series",
             Setting::Directions => "Params.directions",
             Setting::RawLayout => "a RawSpec (io::raw::read)",
+            Setting::Part => "run::Part",
+            Setting::Brick => "run::Part.size",
         }
     }
 }

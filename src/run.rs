@@ -23,7 +23,7 @@
 //! use vicinity::{Backend, Engine, Params};
 //! let input = Input::file("scan.nrrd");
 //! let limits = Limits { memory_limit: Some(8 << 30), brick: None };
-//! let output = Output { path: "light.nrrd".into(), gzip: false };
+//! let output = Output::Light { path: "light.nrrd".into(), gzip: false };
 //! let plan = Plan::new(input, &Params::default(), Backend::Auto, limits, output)?;
 //! let outcome = plan.run(&Engine::new(Backend::Auto)?, &mut |_, _| {})?;
 //! println!("{} bricks in {:.1} s", plan.bricks(), outcome.seconds);
@@ -33,13 +33,15 @@
 use std::path::{Path, PathBuf};
 
 use crate::brick::{self, BrickSource};
-use crate::engine::{Engine, RunStats};
-use crate::error::{Error, Result};
+use crate::directions::DirectionSet;
+use crate::engine::{Engine, RunOptions, RunStats};
+use crate::error::{Error, Result, Setting};
+use crate::grid::Brick;
 use crate::io::layout::RawLayout;
 use crate::io::raw::RawSpec;
 use crate::io::{self, ReadOptions};
 use crate::params::{Backend, Params};
-use crate::volume::Volume;
+use crate::volume::{Geometry, Volume};
 
 /// What a run reads.
 pub enum Input {
@@ -79,12 +81,38 @@ pub struct Limits {
     pub brick: Option<[usize; 3]>,
 }
 
-/// Where the light volume goes: a file in the format its name gives.
+/// Where a run's result goes.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Output {
-    pub path: PathBuf,
-    /// Compress its data (NRRD, MetaImage; a NIfTI is compressed by its `.nii.gz` name).
-    pub gzip: bool,
+pub enum Output {
+    /// The light volume, a file in the format its name gives; `gzip` compresses its data (NRRD,
+    /// MetaImage; a NIfTI is compressed by its `.nii.gz` name).
+    Light { path: PathBuf, gzip: bool },
+    /// The partial sums of direction shard `shard` = [i, n] ([`crate::DirectionSet::shard`]) in
+    /// a sums file ([`crate::io::sums`]) for a later merge: of the whole grid, or of one brick
+    /// (`part`, read by itself from the file where its samples lie uncompressed).
+    Sums {
+        path: PathBuf,
+        shard: [usize; 2],
+        part: Option<Part>,
+    },
+}
+
+impl Output {
+    /// The file the run writes.
+    pub fn path(&self) -> &Path {
+        match self {
+            Output::Light { path, .. } | Output::Sums { path, .. } => path,
+        }
+    }
+}
+
+/// One brick of the plan that bricks of `size` cut the grid into: brick `index` of `count`
+/// ([`crate::grid::Brick::plan`]'s order, from 0). `count` is checked against the plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Part {
+    pub index: usize,
+    pub count: usize,
+    pub size: [usize; 3],
 }
 
 /// The shape a plan gave its run.
@@ -101,6 +129,14 @@ pub enum Shape {
         read_by_brick: bool,
         /// The bricked run's peak host memory, estimated ([`brick::bricked_memory`]).
         memory_estimate: u64,
+    },
+    /// One brick of a bricked plan, for its partial sums: its core and its box grown by the
+    /// halo, in the whole grid.
+    Part {
+        part: Part,
+        brick: Brick,
+        /// The grown brick was read by itself from the file (else cut from the whole volume).
+        read_by_brick: bool,
     },
 }
 
@@ -121,7 +157,11 @@ impl Source {
 
 /// A run, checked and planned; [`Plan::run`] computes it.
 pub struct Plan {
+    /// The samples the run reads: the whole volume, a file's layout, or one grown brick.
     source: Source,
+    /// The whole grid's size and geometry.
+    dims: [usize; 3],
+    geometry: Geometry,
     name: String,
     origin: Option<PathBuf>,
     params: Params,
@@ -132,19 +172,52 @@ pub struct Plan {
 /// What a run did.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Outcome {
-    /// Wall time of the computation: the engine's (excluding file I/O) for a whole run, the
-    /// bricks' with their reads and writes for a bricked one.
+    /// Wall time of the computation: the engine's (excluding file I/O) for a whole run or a
+    /// shard, the bricks' with their reads and writes for a bricked one.
     pub seconds: f64,
-    /// A whole run's statistics ([`Engine::run`]); None for a bricked run.
+    /// The engine's statistics ([`Engine::run`]) of a whole run or a shard; None for a bricked
+    /// run.
     pub stats: Option<RunStats>,
     /// What a user should hear about (e.g. `auto` running on the CPU for want of a GPU).
     pub warnings: Vec<String>,
 }
 
+/// The input once read: the volume, its name and every file it was read from.
+type Read = (Volume, String, Vec<PathBuf>);
+
+fn read(input: Input) -> Result<Read> {
+    Ok(match input {
+        Input::Volume {
+            volume,
+            name,
+            sources,
+        } => (volume, name, sources),
+        Input::File { path, options, raw } => {
+            let (volume, sources) = match raw {
+                None => io::read_with_sources(&path, &options)?,
+                Some(spec) => io::read_raw_with_sources(&path, &spec)?,
+            };
+            (volume, path.display().to_string(), sources)
+        }
+    })
+}
+
+/// The layout of a file input whose samples lie uncompressed, for reading it by brick.
+fn layout(input: &Input) -> Result<Option<RawLayout>> {
+    match input {
+        Input::File { path, options, raw } => match raw {
+            None => io::layout::open(path, options),
+            Some(spec) => io::raw::layout(path, spec).map(Some),
+        },
+        Input::Volume { .. } => Ok(None),
+    }
+}
+
 impl Plan {
     /// Checks the output's name, reads the input (or, for a bricked run of an uncompressed
-    /// file, only its layout), plans the run within `limits` for `backend`, and checks what can
-    /// be checked before a device is opened. Nothing is written.
+    /// file, only its layout; for a brick's sums, only that brick grown by its halo), plans the
+    /// run within `limits` for `backend`, and checks what can be checked before a device is
+    /// opened. Nothing is written.
     pub fn new(
         input: Input,
         params: &Params,
@@ -152,16 +225,50 @@ impl Plan {
         limits: Limits,
         output: Output,
     ) -> Result<Plan> {
-        // Refuse an unknown output name before reading anything.
-        io::Format::for_output_gzip(&output.path, output.gzip)?;
         let origin = match &input {
             Input::File { path, .. } => Some(path.clone()),
             Input::Volume { .. } => None,
         };
-        let with_origin = |e: Error| match &origin {
-            Some(p) => e.with_origin(p),
-            None => e,
+        let plan = match &output {
+            Output::Light { path, gzip } => {
+                // Refuse an unknown output name before reading anything.
+                io::Format::for_output_gzip(path, *gzip)?;
+                let (path, gzip) = (path.clone(), *gzip);
+                Plan::light(input, params, backend, limits, (&path, gzip), &origin)?
+            }
+            Output::Sums { path, shard, part } => {
+                if limits != Limits::default() {
+                    return Err(Error::InvalidParameter(
+                        "partial sums are of one brick at a time: give a Part, not Limits".into(),
+                    ));
+                }
+                let (path, shard, part) = (path.clone(), *shard, *part);
+                Plan::sums(input, params, (&path, shard, part), &origin)?
+            }
         };
+        let (source, dims, geometry, name, shape) = plan;
+        Ok(Plan {
+            source,
+            dims,
+            geometry,
+            name,
+            origin,
+            params: params.clone(),
+            shape,
+            output,
+        })
+    }
+
+    /// A light volume's plan: whole, bricked in memory, or bricked from the file.
+    fn light(
+        input: Input,
+        params: &Params,
+        backend: Backend,
+        limits: Limits,
+        (path, gzip): (&Path, bool),
+        origin: &Option<PathBuf>,
+    ) -> Result<Planned> {
+        let with_origin = |e: Error| origin_of(e, origin);
         let size_for = |source: &dyn BrickSource| -> Result<[usize; 3]> {
             match (limits.brick, limits.memory_limit) {
                 (Some(size), _) => Ok(size),
@@ -169,51 +276,26 @@ impl Plan {
                 (None, None) => Ok(source.dims()),
             }
         };
-        let bricked = limits.brick.is_some() || limits.memory_limit.is_some();
+        let outputs = io::output_files(path, gzip);
         // A bricked run of a file whose samples lie uncompressed reads it a brick at a time.
-        if let (true, Input::File { path, options, raw }) = (bricked, &input) {
-            let layout = match raw {
-                None => io::layout::open(path, options)?,
-                Some(spec) => Some(io::raw::layout(path, spec)?),
-            };
-            if let Some(layout) = layout {
+        if limits.brick.is_some() || limits.memory_limit.is_some() {
+            if let Some(layout) = layout(&input)? {
                 let size = size_for(&layout).map_err(with_origin)?;
                 if size != layout.dims {
                     let name = layout.path.display().to_string();
-                    let sources = layout.sources();
                     let shape =
                         bricked_shape(&layout, params, backend, size, true).map_err(with_origin)?;
-                    let source = Source::Layout(layout);
-                    io::check_not_input(&io::output_files(&output.path, output.gzip), &sources)?;
-                    io::probe_output(&output.path)?;
-                    return Ok(Plan {
-                        source,
-                        name,
-                        origin,
-                        params: params.clone(),
-                        shape,
-                        output,
-                    });
+                    io::check_not_input(&outputs, &layout.sources())?;
+                    io::probe_output(path)?;
+                    let (dims, geometry) = (layout.dims, layout.geometry.clone());
+                    return Ok((Source::Layout(layout), dims, geometry, name, shape));
                 }
             }
         }
-        let (volume, name, sources) = match input {
-            Input::Volume {
-                volume,
-                name,
-                sources,
-            } => (volume, name, sources),
-            Input::File { path, options, raw } => {
-                let (volume, sources) = match raw {
-                    None => io::read_with_sources(&path, &options)?,
-                    Some(spec) => io::read_raw_with_sources(&path, &spec)?,
-                };
-                (volume, path.display().to_string(), sources)
-            }
-        };
+        let (volume, name, sources) = read(input)?;
         // No output file may be one of the files just read (the header, a data file, a slice).
-        io::check_not_input(&io::output_files(&output.path, output.gzip), &sources)?;
-        io::check_output(&output.path, volume.dims(), &volume.geometry, output.gzip)?;
+        io::check_not_input(&outputs, &sources)?;
+        io::check_output(path, volume.dims(), &volume.geometry, gzip)?;
         let size = size_for(&volume).map_err(with_origin)?;
         let shape = if size != volume.dims() || limits.brick.is_some() {
             volume.check_finite().map_err(with_origin)?;
@@ -223,47 +305,100 @@ impl Plan {
             Engine::check(&volume, params).map_err(with_origin)?;
             Shape::Whole
         };
-        let source = Source::Memory(volume);
-        Ok(Plan {
-            source,
-            name,
-            origin,
-            params: params.clone(),
-            shape,
-            output,
-        })
+        let (dims, geometry) = (volume.dims(), volume.geometry.clone());
+        Ok((Source::Memory(volume), dims, geometry, name, shape))
+    }
+
+    /// A shard's sums plan: of the whole grid, or of one brick read by itself where it can be.
+    fn sums(
+        input: Input,
+        params: &Params,
+        (path, shard, part): (&Path, [usize; 2], Option<Part>),
+        origin: &Option<PathBuf>,
+    ) -> Result<Planned> {
+        let with_origin = |e: Error| origin_of(e, origin);
+        let layout = match part {
+            Some(_) => layout(&input)?,
+            None => None,
+        };
+        let (whole, name, sources) = match layout {
+            Some(ref l) => (None, l.path.display().to_string(), l.sources()),
+            None => {
+                let (volume, name, sources) = read(input)?;
+                (Some(volume), name, sources)
+            }
+        };
+        io::check_not_input(&[path.to_path_buf()], &sources)?;
+        io::probe_output(path)?;
+        let source: &dyn BrickSource = match (&layout, &whole) {
+            (Some(l), _) => l,
+            (None, Some(volume)) => volume,
+            (None, None) => unreachable!("a volume is read whole without a layout"),
+        };
+        let (dims, geometry) = (source.dims(), source.geometry().clone());
+        DirectionSet::icosphere(params.directions)?.shard(shard[0], shard[1])?;
+        let Some(part) = part else {
+            let volume = whole.expect("a whole-grid shard reads its volume whole");
+            Engine::check(&volume, params).map_err(with_origin)?;
+            return Ok((Source::Memory(volume), dims, geometry, name, Shape::Whole));
+        };
+        // The brick, grown by its halo, read and checked before a device is opened.
+        Engine::check_params(params, geometry.spacing).map_err(with_origin)?;
+        let plan = Brick::plan(dims, part.size, brick::halo(params, geometry.spacing)?)?;
+        if part.count != plan.len() || part.index >= part.count {
+            let n = plan.len();
+            return Err(Error::InvalidParameter(format!(
+                "{} {}/{}: {} {:?} cuts this grid into {n} bricks: give {} I/{n} with I from 0 \
+                 to {}",
+                Setting::Part.marker(),
+                part.index,
+                part.count,
+                Setting::Brick.marker(),
+                part.size,
+                Setting::Part.marker(),
+                n - 1
+            )));
+        }
+        let b = plan[part.index];
+        let grown = source.read_box(b.grown).map_err(with_origin)?;
+        grown.check_finite().map_err(with_origin)?;
+        let shape = Shape::Part {
+            part,
+            brick: b,
+            read_by_brick: layout.is_some(),
+        };
+        Ok((Source::Memory(grown), dims, geometry, name, shape))
     }
 
     /// Computes the planned run on `engine` (whose backend should be the one planned for) and
     /// publishes the output; `progress` hears (done, total) as sweeps finish.
     pub fn run(&self, engine: &Engine, progress: &mut dyn FnMut(usize, usize)) -> Result<Outcome> {
-        let with_origin = |e: Error| match &self.origin {
-            Some(p) => e.with_origin(p),
-            None => e,
+        let with_origin = |e: Error| origin_of(e, &self.origin);
+        if let Output::Sums { path, shard, .. } = &self.output {
+            let Source::Memory(volume) = &self.source else {
+                unreachable!("a shard's samples are in memory")
+            };
+            return self.run_sums(engine, volume, path, *shard, progress);
+        }
+        let Output::Light { path, gzip } = &self.output else {
+            unreachable!("sums are run above")
         };
         match (&self.shape, &self.source) {
             (Shape::Whole, Source::Memory(volume)) => {
                 let (light, stats) = engine
                     .run(volume, &self.params, Default::default(), progress)
                     .map_err(with_origin)?;
-                io::write(&self.output.path, &light.into_volume()?, self.output.gzip)?;
+                io::write(path, &light.into_volume()?, *gzip)?;
                 Ok(Outcome {
                     seconds: stats.seconds,
                     warnings: stats.warnings.clone(),
                     stats: Some(stats),
                 })
             }
-            (Shape::Whole, Source::Layout(_)) => {
-                unreachable!("a whole run holds its volume in memory")
-            }
             (Shape::Bricked { size, .. }, source) => {
                 let source = source.as_brick_source();
-                let mut out = io::bricked::BrickedOutput::create(
-                    &self.output.path,
-                    source.dims(),
-                    source.geometry(),
-                    self.output.gzip,
-                )?;
+                let mut out =
+                    io::bricked::BrickedOutput::create(path, self.dims, &self.geometry, *gzip)?;
                 let start = std::time::Instant::now();
                 brick::compute_bricks(
                     engine,
@@ -282,19 +417,77 @@ impl Plan {
                     warnings: engine.warnings().to_vec(),
                 })
             }
+            _ => unreachable!("a light volume's plan is whole or bricked"),
         }
     }
 
-    /// Whole or bricked, and how.
+    /// Computes a shard's sums (of the whole grid, or of a brick) and writes them.
+    fn run_sums(
+        &self,
+        engine: &Engine,
+        volume: &Volume,
+        path: &Path,
+        [index, count]: [usize; 2],
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Outcome> {
+        use crate::io::sums::{self, BrickPart, ShardSums};
+        let set = DirectionSet::icosphere(self.params.directions)?;
+        let subset = set.shard(index, count)?;
+        let options = RunOptions {
+            directions: Some(&subset),
+            ..Default::default()
+        };
+        let params = &self.params;
+        let (values, stats) = match self.shape {
+            Shape::Part { brick, .. } => {
+                let placement = brick.placement(self.dims);
+                engine.run_brick_sums(volume, &placement, params, options, progress)
+            }
+            _ => engine.run_sums(volume, params, options, progress),
+        }
+        .map_err(|e| origin_of(e, &self.origin))?;
+        let shard = [index, count];
+        let file = match self.shape {
+            Shape::Part { part, brick, .. } => {
+                let id = BrickPart {
+                    index: part.index,
+                    count: part.count,
+                    size: part.size,
+                    core: brick.core,
+                };
+                let (dims, geometry) = (self.dims, &self.geometry);
+                ShardSums::of_part(
+                    volume,
+                    dims,
+                    geometry,
+                    id,
+                    params,
+                    &set,
+                    shard,
+                    stats.backend,
+                    values,
+                )?
+            }
+            _ => ShardSums::of(volume, params, &set, shard, stats.backend, values)?,
+        };
+        sums::write(path, &file)?;
+        Ok(Outcome {
+            seconds: stats.seconds,
+            warnings: stats.warnings.clone(),
+            stats: Some(stats),
+        })
+    }
+
+    /// Whole, bricked or one brick, and how.
     pub fn shape(&self) -> Shape {
         self.shape
     }
 
-    /// The number of runs: 1 for a whole run, else the bricks.
+    /// The number of runs: 1 for a whole run or one brick, else the bricks.
     pub fn bricks(&self) -> usize {
         match self.shape {
-            Shape::Whole => 1,
             Shape::Bricked { bricks, .. } => bricks,
+            _ => 1,
         }
     }
 
@@ -303,19 +496,19 @@ impl Plan {
         &self.name
     }
 
-    /// The grid's size.
+    /// The whole grid's size.
     pub fn dims(&self) -> [usize; 3] {
-        self.source.as_brick_source().dims()
+        self.dims
     }
 
-    /// The grid's spacing.
+    /// The whole grid's spacing.
     pub fn spacing(&self) -> [f64; 3] {
-        self.source.as_brick_source().geometry().spacing
+        self.geometry.spacing
     }
 
-    /// The grid's voxels.
+    /// The whole grid's voxels.
     pub fn voxels(&self) -> u64 {
-        self.dims().iter().map(|&n| n as u64).product()
+        self.dims.iter().map(|&n| n as u64).product()
     }
 
     /// The parameters the plan runs with.
@@ -323,9 +516,20 @@ impl Plan {
         &self.params
     }
 
-    /// The output.
+    /// The file the run writes.
     pub fn output(&self) -> &Path {
-        &self.output.path
+        self.output.path()
+    }
+}
+
+/// What planning found: the samples, the whole grid's size and geometry, the input's name and
+/// the shape.
+type Planned = (Source, [usize; 3], Geometry, String, Shape);
+
+fn origin_of(e: Error, origin: &Option<PathBuf>) -> Error {
+    match origin {
+        Some(p) => e.with_origin(p),
+        None => e,
     }
 }
 
@@ -341,7 +545,7 @@ fn bricked_shape(
     // Bad input is refused before a device is opened (the samples are checked brick by brick).
     Engine::check_params(params, spacing)?;
     let halo = brick::halo(params, spacing)?;
-    let bricks = crate::grid::Brick::plan(source.dims(), size, halo)?.len();
+    let bricks = Brick::plan(source.dims(), size, halo)?.len();
     let memory_estimate = brick::bricked_memory(source, params, backend, size)?;
     Ok(Shape::Bricked {
         size,

@@ -1,14 +1,14 @@
 //! The run plan (`vicinity::run`, issue 31): a library caller gets what `vicinity compute` does.
 //! Its shape follows the limits (whole, bricked in memory, bricked from the file), its output is
 //! the whole run's light volume bit for bit in every shape (the CPU's bricked runs are exact,
-//! `tests/bricks.rs`), and it refuses what the command line refuses before writing anything.
+//! `tests/bricks.rs`), a shard's or a brick's sums are the engine's, and it refuses what the command line refuses before writing anything.
 
 mod common;
 
 use std::path::Path;
 
 use common::{random_volume, Rng};
-use vicinity::run::{Input, Limits, Output, Plan, Shape};
+use vicinity::run::{Input, Limits, Output, Part, Plan, Shape};
 use vicinity::{io, Backend, Engine, Params, Radius, Volume};
 
 fn params() -> Params {
@@ -42,7 +42,7 @@ fn files_in(dir: &Path) -> Vec<String> {
 }
 
 fn plan(input: Input, limits: Limits, output: &Path) -> vicinity::Result<Plan> {
-    let output = Output {
+    let output = Output::Light {
         path: output.to_path_buf(),
         gzip: false,
     };
@@ -98,7 +98,7 @@ fn every_shape_writes_the_whole_runs_light_volume() {
             assert_eq!((got, bricks, read_by_brick), (size, count, false));
             assert!(count > 1, "the bricks cut the grid");
         }
-        Shape::Whole => panic!("--brick plans a bricked run"),
+        other => panic!("a brick size plans a bricked run, not {other:?}"),
     }
     bricked.run(&cpu(), &mut |_, _| {}).unwrap();
     assert_eq!(light_of(&dir.path().join("bricked.nrrd")), want);
@@ -197,4 +197,80 @@ fn refusals_come_before_anything_is_written() {
     );
     assert_eq!(std::fs::read(&input).unwrap(), before);
     assert_eq!(files_in(dir.path()), ["input.nrrd", "nan.nrrd"]);
+}
+
+#[test]
+fn sums_of_a_shard_and_of_a_part_are_the_engines() {
+    let mut rng = Rng(11);
+    let volume = random_volume(&mut rng, 18, 3000);
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("input.nrrd");
+    io::write(&input, &volume, false).unwrap();
+    let set = vicinity::DirectionSet::icosphere(params().directions).unwrap();
+    let shard = set.shard(1, 3).unwrap();
+    let options = || vicinity::RunOptions {
+        directions: Some(&shard),
+        ..Default::default()
+    };
+    let sums_plan = |part, name: &str| {
+        let output = Output::Sums {
+            path: dir.path().join(name),
+            shard: [1, 3],
+            part,
+        };
+        Plan::new(
+            Input::file(&input),
+            &params(),
+            Backend::Cpu,
+            Limits::default(),
+            output,
+        )
+    };
+
+    let whole = sums_plan(None, "whole.sums").unwrap();
+    assert_eq!(whole.shape(), Shape::Whole);
+    whole.run(&cpu(), &mut |_, _| {}).unwrap();
+    let (want, _) = cpu()
+        .run_sums(&volume, &params(), options(), &mut |_, _| {})
+        .unwrap();
+    assert_eq!(
+        io::sums::read(&dir.path().join("whole.sums")).unwrap().sums,
+        want
+    );
+
+    // Brick 2 of the plan that bricks of 8 × 7 × 6 cut the grid into, read from the file alone.
+    let size = [8, 7, 6];
+    let halo = vicinity::brick::halo(&params(), volume.spacing()).unwrap();
+    let bricks = vicinity::grid::Brick::plan(volume.dims(), size, halo).unwrap();
+    assert!(bricks.len() > 2, "{} bricks", bricks.len());
+    let part = Part {
+        index: 2,
+        count: bricks.len(),
+        size,
+    };
+    let planned = sums_plan(Some(part), "part.sums").unwrap();
+    assert!(matches!(
+        planned.shape(),
+        Shape::Part { brick, read_by_brick: true, .. } if brick == bricks[2]
+    ));
+    planned.run(&cpu(), &mut |_, _| {}).unwrap();
+    let grown = vicinity::brick::sub_volume(&volume, bricks[2].grown).unwrap();
+    let placement = bricks[2].placement(volume.dims());
+    let (want, _) = cpu()
+        .run_brick_sums(&grown, &placement, &params(), options(), &mut |_, _| {})
+        .unwrap();
+    assert_eq!(
+        io::sums::read(&dir.path().join("part.sums")).unwrap().sums,
+        want
+    );
+
+    // A part count that is not the plan's is refused, naming the right one; nothing is written.
+    let wrong = Part {
+        count: bricks.len() + 1,
+        ..part
+    };
+    let err = sums_plan(Some(wrong), "wrong.sums").err().unwrap();
+    let expected = format!("cuts this grid into {} bricks", bricks.len());
+    assert!(err.to_string().contains(&expected), "{err}");
+    assert!(!dir.path().join("wrong.sums").exists());
 }

@@ -48,6 +48,8 @@ fn flag(setting: Setting) -> &'static str {
         Setting::Series => "--series",
         Setting::Directions => "--directions",
         Setting::RawLayout => "--raw-dims and --raw-type",
+        Setting::Part => "--part",
+        Setting::Brick => "--brick",
         _ => "an option",
     }
 }
@@ -343,23 +345,6 @@ pub fn run_input(
             options: select.options(),
             raw: raw.spec()?,
         },
-    })
-}
-
-/// Where INPUT's samples lie when they can be read a brick at a time (see
-/// [`vicinity::io::layout`]); None for the built-in volume and for inputs read whole
-/// (compressed data, DICOM series).
-pub fn open_layout(
-    input: &Option<PathBuf>,
-    select: &SelectArgs,
-    raw: &RawArgs,
-) -> Result<Option<vicinity::io::layout::RawLayout>, Failure> {
-    let Some(path) = input else {
-        return Ok(None);
-    };
-    Ok(match raw.spec()? {
-        None => vicinity::io::layout::open(path, &select.options())?,
-        Some(spec) => Some(vicinity::io::raw::layout(path, &spec)?),
     })
 }
 

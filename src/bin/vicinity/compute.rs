@@ -6,11 +6,10 @@ use std::path::PathBuf;
 use clap::Args;
 use serde_json::json;
 
-use vicinity::run::{Limits, Output, Plan, Shape};
+use vicinity::run::{Limits, Output, Part, Plan, Shape};
 
 use crate::args::{
-    open_layout, parse_triple_usize, read_input_with_sources, run_input, EngineArgs, Failure,
-    NeededArgs, RawArgs, SelectArgs,
+    parse_triple_usize, run_input, EngineArgs, Failure, NeededArgs, RawArgs, SelectArgs,
 };
 
 #[derive(Args)]
@@ -133,14 +132,6 @@ fn with_progress<T>(quiet: bool, run: impl FnOnce(&mut dyn FnMut(usize, usize)) 
     out
 }
 
-/// Names the input file in a library error that lacks it (non-finite samples).
-fn origin(input: &Option<PathBuf>) -> impl Fn(vicinity::Error) -> vicinity::Error + Copy + '_ {
-    move |e| match input {
-        Some(p) => e.with_origin(p),
-        None => e,
-    }
-}
-
 pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
     if let Some(sums) = args.sums.clone() {
         if args.shard.is_none() && args.part.is_none() {
@@ -162,7 +153,7 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
         memory_limit: args.memory_limit,
         brick: args.brick,
     };
-    let target = Output {
+    let target = Output::Light {
         path: output.clone(),
         gzip: args.gzip,
     };
@@ -178,7 +169,7 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
     match (&outcome.stats, plan.shape()) {
         (Some(stats), _) => report_whole(&args, &plan, stats, peak)?,
         (None, Shape::Bricked { .. }) => report_bricked(&args, &plan, &outcome, engine, peak)?,
-        (None, Shape::Whole) => unreachable!("a whole run reports its statistics"),
+        (None, _) => unreachable!("a whole run reports its statistics"),
     }
     Ok(())
 }
@@ -323,8 +314,6 @@ fn compute_shard(
     [index, count]: [usize; 2],
     path: &std::path::Path,
 ) -> Result<(), Failure> {
-    use vicinity::brick::{self, BrickSource};
-    use vicinity::io::sums;
     if args.memory_limit.is_some() || (args.brick.is_some() && args.part.is_none()) {
         return Err(Failure {
             code: 2,
@@ -334,110 +323,49 @@ fn compute_shard(
         });
     }
     let params = args.engine.params(args.needed.needed()?);
-    let with_origin = origin(&args.input);
-    let part = args.part.zip(args.brick);
-    let layout = match part {
-        Some(_) => open_layout(&args.input, &args.select, &args.raw)?,
-        None => None,
+    let part = args
+        .part
+        .zip(args.brick)
+        .map(|([index, count], size)| Part { index, count, size });
+    let target = Output::Sums {
+        path: path.to_path_buf(),
+        shard: [index, count],
+        part,
     };
-    let (whole, input_name, sources) = match &layout {
-        Some(l) => (None, l.path.display().to_string(), l.sources()),
-        None => {
-            let (volume, name, sources) =
-                read_input_with_sources(&args.input, &args.select, &args.raw)?;
-            (Some(volume), name, sources)
-        }
-    };
-    let source: &dyn BrickSource = match (&layout, &whole) {
-        (Some(l), _) => l,
-        (None, Some(volume)) => volume,
-        (None, None) => unreachable!("a volume is read whole without a layout"),
-    };
-    vicinity::io::check_not_input(&[path.to_path_buf()], &sources)?;
-    vicinity::io::probe_output(path)?;
-    let dims = source.dims();
-    let spacing = source.geometry().spacing;
-    // The brick, grown by its halo, read and checked before a device is opened.
-    let task = match (part, &whole) {
-        (None, Some(volume)) => {
-            vicinity::Engine::check(volume, &params).map_err(with_origin)?;
-            Task::Whole(volume)
-        }
-        (None, None) => unreachable!("a whole-grid shard reads its volume whole"),
-        (Some(([part, parts], size)), _) => {
-            vicinity::Engine::check_params(&params, spacing).map_err(with_origin)?;
-            let plan = brick::Brick::plan(dims, size, brick::halo(&params, spacing)?)?;
-            if parts != plan.len() || part >= parts {
-                return Err(crate::args::usage(format!(
-                    "--part {part}/{parts}: --brick {size:?} cuts this grid into {} bricks: give --part I/{} with I from 0 to {}",
-                    plan.len(),
-                    plan.len(),
-                    plan.len() - 1
-                )));
-            }
-            let b = plan[part];
-            let grown = source.read_box(b.grown).map_err(with_origin)?;
-            grown.check_finite().map_err(with_origin)?;
-            let id = sums::BrickPart {
-                index: part,
-                count: parts,
-                size,
-                core: b.core,
-            };
-            Task::Brick(Box::new(BrickTask {
-                brick: b,
-                grown,
-                id,
-            }))
-        }
-    };
-    let set = vicinity::DirectionSet::icosphere(params.directions)?;
-    let shard = set.shard(index, count)?;
+    let input = run_input(&args.input, &args.select, &args.raw)?;
+    let plan = Plan::new(
+        input,
+        &params,
+        args.engine.backend,
+        Limits::default(),
+        target,
+    )?;
     let engine = args.engine.engine()?;
-    let options = vicinity::RunOptions {
-        directions: Some(&shard),
-        ..Default::default()
-    };
-    let (values, stats) = with_progress(args.quiet, |progress| match &task {
-        Task::Whole(volume) => engine.run_sums(volume, &params, options, progress),
-        Task::Brick(brick) => {
-            let placement = brick.brick.placement(dims);
-            engine.run_brick_sums(&brick.grown, &placement, &params, options, progress)
-        }
-    })
-    .map_err(with_origin)?;
+    let outcome = with_progress(args.quiet, |progress| plan.run(engine, progress))?;
+    let stats = outcome
+        .stats
+        .as_ref()
+        .expect("a shard reports its statistics");
     let backend = stats.backend;
-    let file = match &task {
-        Task::Whole(volume) => {
-            sums::ShardSums::of(volume, &params, &set, [index, count], backend, values)?
-        }
-        Task::Brick(brick) => sums::ShardSums::of_part(
-            &brick.grown,
-            dims,
-            source.geometry(),
-            brick.id,
-            &params,
-            &set,
-            [index, count],
-            backend,
-            values,
-        )?,
+    let (described, read_by_brick) = match plan.shape() {
+        Shape::Part {
+            part,
+            brick,
+            read_by_brick,
+        } => (
+            Some((
+                format!(" brick {}/{} {:?},", part.index, part.count, brick.core),
+                json!({
+                    "part": [part.index, part.count],
+                    "box": brick.core,
+                    "grown": brick.grown,
+                }),
+            )),
+            read_by_brick,
+        ),
+        _ => (None, false),
     };
-    sums::write(path, &file)?;
-    let described = match &task {
-        Task::Whole(_) => None,
-        Task::Brick(brick) => Some((
-            format!(
-                " brick {}/{} {:?},",
-                brick.id.index, brick.id.count, brick.brick.core
-            ),
-            json!({
-                "part": [brick.id.index, brick.id.count],
-                "box": brick.brick.core,
-                "grown": brick.brick.grown,
-            }),
-        )),
-    };
+    let input_name = plan.input_name();
     if args.json {
         let mut report = json!({
             "input": input_name,
@@ -447,7 +375,7 @@ fn compute_shard(
             "directions": params.directions,
             "backend": backend.name(),
             "seconds": stats.seconds,
-            "input_read_by_brick": layout.is_some(),
+            "input_read_by_brick": read_by_brick,
             "peak_resident_bytes": peak_resident(),
         });
         if let (Some((_, extra)), Some(obj)) = (&described, report.as_object_mut()) {
@@ -459,25 +387,12 @@ fn compute_shard(
             "{input_name}:{} shard {index}/{count} ({} of {} sweeps), {backend} backend: {:.3} s -> {}",
             described.as_ref().map_or("", |(text, _)| text.as_str()),
             stats.sweeps,
-            set.pairs().len(),
+            params.directions / 2,
             stats.seconds,
             path.display()
         );
     }
     Ok(())
-}
-
-/// What a `--sums` run computes: a shard of the whole grid, or of one brick.
-enum Task<'a> {
-    Whole(&'a vicinity::Volume),
-    Brick(Box<BrickTask>),
-}
-
-/// One brick of a plan, its grown sub-volume, and how its sums file names it.
-struct BrickTask {
-    brick: vicinity::brick::Brick,
-    grown: vicinity::Volume,
-    id: vicinity::io::sums::BrickPart,
 }
 
 #[derive(Args)]
