@@ -41,7 +41,7 @@ use crate::io::layout::RawLayout;
 use crate::io::raw::RawSpec;
 use crate::io::{self, ReadOptions};
 use crate::params::{Backend, Params};
-use crate::volume::{Geometry, Volume};
+use crate::volume::{Geometry, LightVolume, Volume};
 
 /// What a run reads.
 pub enum Input {
@@ -87,6 +87,8 @@ pub enum Output {
     /// The light volume, a file in the format its name gives; `gzip` compresses its data (NRRD,
     /// MetaImage; a NIfTI is compressed by its `.nii.gz` name).
     Light { path: PathBuf, gzip: bool },
+    /// The light volume, returned in [`Outcome::light`] (a library caller's, Python's).
+    Memory,
     /// The partial sums of direction shard `shard` = [i, n] ([`crate::DirectionSet::shard`]) in
     /// a sums file ([`crate::io::sums`]) for a later merge: of the whole grid, or of one brick
     /// (`part`, read by itself from the file where its samples lie uncompressed).
@@ -98,10 +100,11 @@ pub enum Output {
 }
 
 impl Output {
-    /// The file the run writes.
-    pub fn path(&self) -> &Path {
+    /// The file the run writes (none for [`Output::Memory`]).
+    pub fn path(&self) -> Option<&Path> {
         match self {
-            Output::Light { path, .. } | Output::Sums { path, .. } => path,
+            Output::Light { path, .. } | Output::Sums { path, .. } => Some(path),
+            Output::Memory => None,
         }
     }
 }
@@ -180,6 +183,8 @@ pub struct Outcome {
     pub stats: Option<RunStats>,
     /// What a user should hear about (e.g. `auto` running on the CPU for want of a GPU).
     pub warnings: Vec<String>,
+    /// The light volume, for [`Output::Memory`].
+    pub light: Option<LightVolume>,
 }
 
 /// The input once read: the volume, its name and every file it was read from.
@@ -234,8 +239,9 @@ impl Plan {
                 // Refuse an unknown output name before reading anything.
                 io::Format::for_output_gzip(path, *gzip)?;
                 let (path, gzip) = (path.clone(), *gzip);
-                Plan::light(input, params, backend, limits, (&path, gzip), &origin)?
+                Plan::light(input, params, backend, limits, Some((&path, gzip)), &origin)?
             }
+            Output::Memory => Plan::light(input, params, backend, limits, None, &origin)?,
             Output::Sums { path, shard, part } => {
                 if limits != Limits::default() {
                     return Err(Error::InvalidParameter(
@@ -265,7 +271,7 @@ impl Plan {
         params: &Params,
         backend: Backend,
         limits: Limits,
-        (path, gzip): (&Path, bool),
+        file: Option<(&Path, bool)>,
         origin: &Option<PathBuf>,
     ) -> Result<Planned> {
         let with_origin = |e: Error| origin_of(e, origin);
@@ -276,9 +282,10 @@ impl Plan {
                 (None, None) => Ok(source.dims()),
             }
         };
-        let outputs = io::output_files(path, gzip);
-        // A bricked run of a file whose samples lie uncompressed reads it a brick at a time.
-        if limits.brick.is_some() || limits.memory_limit.is_some() {
+        let outputs = file.map_or(Vec::new(), |(path, gzip)| io::output_files(path, gzip));
+        // A bricked run of a file whose samples lie uncompressed, to a file, reads it a brick at
+        // a time.
+        if let (Some((path, _)), true) = (file, limits != Limits::default()) {
             if let Some(layout) = layout(&input)? {
                 let size = size_for(&layout).map_err(with_origin)?;
                 if size != layout.dims {
@@ -295,7 +302,9 @@ impl Plan {
         let (volume, name, sources) = read(input)?;
         // No output file may be one of the files just read (the header, a data file, a slice).
         io::check_not_input(&outputs, &sources)?;
-        io::check_output(path, volume.dims(), &volume.geometry, gzip)?;
+        if let Some((path, gzip)) = file {
+            io::check_output(path, volume.dims(), &volume.geometry, gzip)?;
+        }
         let size = size_for(&volume).map_err(with_origin)?;
         let shape = if size != volume.dims() || limits.brick.is_some() {
             volume.check_finite().map_err(with_origin)?;
@@ -380,25 +389,52 @@ impl Plan {
             };
             return self.run_sums(engine, volume, path, *shard, progress);
         }
-        let Output::Light { path, gzip } = &self.output else {
-            unreachable!("sums are run above")
+        let file = match &self.output {
+            Output::Light { path, gzip } => Some((path, *gzip)),
+            _ => None,
         };
         match (&self.shape, &self.source) {
             (Shape::Whole, Source::Memory(volume)) => {
                 let (light, stats) = engine
                     .run(volume, &self.params, Default::default(), progress)
                     .map_err(with_origin)?;
-                io::write(path, &light.into_volume()?, *gzip)?;
+                let light = match file {
+                    Some((path, gzip)) => {
+                        io::write(path, &light.into_volume()?, gzip)?;
+                        None
+                    }
+                    None => Some(light),
+                };
                 Ok(Outcome {
                     seconds: stats.seconds,
                     warnings: stats.warnings.clone(),
                     stats: Some(stats),
+                    light,
+                })
+            }
+            (Shape::Bricked { size, .. }, Source::Memory(volume)) if file.is_none() => {
+                let start = std::time::Instant::now();
+                let light = brick::compute_bricked(
+                    engine,
+                    volume,
+                    &self.params,
+                    Default::default(),
+                    *size,
+                    progress,
+                )
+                .map_err(with_origin)?;
+                Ok(Outcome {
+                    seconds: start.elapsed().as_secs_f64(),
+                    stats: None,
+                    warnings: engine.warnings().to_vec(),
+                    light: Some(light),
                 })
             }
             (Shape::Bricked { size, .. }, source) => {
+                let (path, gzip) = file.expect("a bricked run from a file writes a file");
                 let source = source.as_brick_source();
                 let mut out =
-                    io::bricked::BrickedOutput::create(path, self.dims, &self.geometry, *gzip)?;
+                    io::bricked::BrickedOutput::create(path, self.dims, &self.geometry, gzip)?;
                 let start = std::time::Instant::now();
                 brick::compute_bricks(
                     engine,
@@ -415,6 +451,7 @@ impl Plan {
                     seconds: start.elapsed().as_secs_f64(),
                     stats: None,
                     warnings: engine.warnings().to_vec(),
+                    light: None,
                 })
             }
             _ => unreachable!("a light volume's plan is whole or bricked"),
@@ -475,6 +512,7 @@ impl Plan {
             seconds: stats.seconds,
             warnings: stats.warnings.clone(),
             stats: Some(stats),
+            light: None,
         })
     }
 
@@ -516,8 +554,8 @@ impl Plan {
         &self.params
     }
 
-    /// The file the run writes.
-    pub fn output(&self) -> &Path {
+    /// The file the run writes (none for [`Output::Memory`]).
+    pub fn output(&self) -> Option<&Path> {
         self.output.path()
     }
 }

@@ -1,7 +1,8 @@
 //! The run plan (`vicinity::run`, issue 31): a library caller gets what `vicinity compute` does.
-//! Its shape follows the limits (whole, bricked in memory, bricked from the file), its output is
-//! the whole run's light volume bit for bit in every shape (the CPU's bricked runs are exact,
-//! `tests/bricks.rs`), a shard's or a brick's sums are the engine's, and it refuses what the command line refuses before writing anything.
+//! Its shape follows the limits (whole, bricked in memory, bricked from the file); its output (a
+//! file, or the light in memory) is the whole run's light volume bit for bit in every shape (the
+//! CPU's bricked runs are exact, `tests/bricks.rs`); a shard's or a brick's sums are the
+//! engine's; and it refuses what the command line refuses before writing anything.
 
 mod common;
 
@@ -102,6 +103,20 @@ fn every_shape_writes_the_whole_runs_light_volume() {
     }
     bricked.run(&cpu(), &mut |_, _| {}).unwrap();
     assert_eq!(light_of(&dir.path().join("bricked.nrrd")), want);
+
+    // To memory (a library caller's, Python's), whole and bricked.
+    for limits in [Limits::default(), limits] {
+        let plan = Plan::new(
+            in_memory(&volume),
+            &params(),
+            Backend::Cpu,
+            limits,
+            Output::Memory,
+        );
+        let outcome = plan.unwrap().run(&cpu(), &mut |_, _| {}).unwrap();
+        assert_eq!(outcome.light.unwrap().values, want, "{limits:?}");
+    }
+    assert_eq!(files_in(dir.path()), ["bricked.nrrd", "whole.nrrd"]);
 }
 
 #[test]

@@ -8,6 +8,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use vicinity::brick::Placement;
+use vicinity::run::{Input, Limits, Output, Plan};
 use vicinity::{
     Backend, DirectionSet, Engine, Error, Geometry, Needed, Occlusion, Params, Radius, RunOptions,
     Samples, StepHeuristic, Volume,
@@ -122,15 +123,20 @@ fn compute<'py>(
     let volume = volume(samples, dims, spacing)?;
     let params = params(options)?;
     let values = py.detach(|| -> vicinity::Result<Vec<f32>> {
-        Engine::check(&volume, &params)?;
+        // The library's run plan, as `vicinity compute` runs it, with the light kept in memory.
+        let input = Input::Volume {
+            volume,
+            name: "array".into(),
+            sources: Vec::new(),
+        };
+        let limits = Limits::default();
+        let plan = Plan::new(input, &params, params.backend, limits, Output::Memory)?;
         let engine = Engine::shared(params.backend)?;
-        let (light, _) = engine.run(
-            &volume,
-            &params,
-            RunOptions::default(),
-            &mut progress(show_progress),
-        )?;
-        Ok(light.values)
+        let outcome = plan.run(engine, &mut progress(show_progress))?;
+        Ok(outcome
+            .light
+            .expect("a run to memory returns its light")
+            .values)
     });
     Ok(PyArray1::from_vec(py, values.map_err(py_error)?))
 }

@@ -182,7 +182,11 @@ fn report_whole(
     peak: Option<u64>,
 ) -> Result<(), Failure> {
     let params = plan.params();
-    let (input_name, output, voxels) = (plan.input_name(), plan.output(), plan.voxels());
+    let (input_name, output, voxels) = (
+        plan.input_name(),
+        plan.output().expect("compute writes a file"),
+        plan.voxels(),
+    );
     let rate = stats.voxel_directions_per_second();
     let subset = stats.subset.as_ref();
     let gpu = stats.gpu.as_ref();
@@ -262,7 +266,7 @@ fn report_bricked(
     let params = plan.params();
     let (input_name, output, dims, spacing) = (
         plan.input_name(),
-        plan.output(),
+        plan.output().expect("compute writes a file"),
         plan.dims(),
         plan.spacing(),
     );
