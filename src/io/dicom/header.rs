@@ -1,0 +1,212 @@
+//! One slice's header: opening a file (with or without its preamble), refusing what dicom-rs
+//! would mis-read or over-allocate, and the fields a slice needs.
+
+use super::*;
+
+/// The first bytes of a slice read for its header: enough for any header we have seen, so a
+/// 10 GiB slice is not loaded whole to learn its size (a longer header falls back to the whole
+/// file).
+pub(super) const HEADER_PREFIX: u64 = 4 << 20;
+
+pub(super) fn open(path: &Path, header_only: bool) -> Result<DefaultDicomObject> {
+    let total = crate::io::file_len(path)?;
+    let mut bytes = None;
+    if total > HEADER_PREFIX {
+        // A large file: its header first, then (for the pixels) only as far as they end.
+        let (head, missing) = read_dicom_prefix(path, HEADER_PREFIX)?;
+        let pixel_end = check_lengths(path, &head, total as usize + missing)?;
+        if header_only {
+            if let Ok(obj) = OpenFileOptions::new()
+                .read_until(tags::PIXEL_DATA)
+                .from_reader(&head[..])
+            {
+                return Ok(obj);
+            }
+        } else if let Some(end) = pixel_end {
+            bytes = Some(read_dicom_prefix(path, end.saturating_sub(missing) as u64)?.0);
+        }
+    }
+    let bytes = match bytes {
+        Some(b) => b,
+        None => read_dicom_prefix(path, u64::MAX)?.0,
+    };
+    check_lengths(path, &bytes, bytes.len())?;
+    let options = OpenFileOptions::new();
+    let options = if header_only {
+        options.read_until(tags::PIXEL_DATA)
+    } else {
+        options
+    };
+    options
+        .from_reader(&bytes[..])
+        .map_err(|e| Error::format(path, format!("not a readable DICOM file: {}", chain(&e))))
+}
+
+pub(super) fn compressed_syntax(path: &Path, syntax: &str) -> Error {
+    Error::format(
+        path,
+        format!(
+            "transfer syntax {syntax} is not supported (JPEG-LS, deflate and others; RLE, JPEG and JPEG 2000 are read): decompress first (e.g. gdcmconv --raw)"
+        ),
+    )
+}
+
+/// An error and its causes, joined: dicom-rs puts the useful part in the sources.
+pub(super) fn chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        s += &format!(": {c}");
+        cause = c.source();
+    }
+    s
+}
+
+/// One slice's header, every attribute the series checks need, each refused by name.
+///
+/// Long (about 140 lines) on purpose: one read per DICOM attribute, in a flat list that is
+/// easier to check against the standard than helpers would be.
+pub(super) fn slice_header(path: &Path) -> Result<Found> {
+    let obj = open(path, true)?;
+    let syntax = obj
+        .meta()
+        .transfer_syntax()
+        .trim_end_matches(['\0', ' '])
+        .to_string();
+    let missing = |tag: &str| Error::format(path, format!("has no {tag}"));
+    let bad = |tag: &str, why: String| Error::format(path, format!("{tag}: {why}"));
+    let text = |tag, name: &str| -> Result<Option<String>> {
+        match obj.element_opt(tag) {
+            Ok(Some(e)) => e
+                .to_str()
+                .map(|s| Some(s.trim_end_matches(['\0', ' ']).trim().to_string()))
+                .map_err(|e| bad(name, e.to_string())),
+            Ok(None) => Ok(None),
+            Err(e) => Err(bad(name, e.to_string())),
+        }
+    };
+    let floats = |tag, name: &str, n: usize| -> Result<Option<Vec<f64>>> {
+        match obj.element_opt(tag) {
+            Ok(Some(e)) => {
+                let v = e.to_multi_float64().map_err(|e| bad(name, e.to_string()))?;
+                if v.len() != n || v.iter().any(|x| !x.is_finite()) {
+                    return Err(bad(name, format!("expected {n} finite numbers, got {v:?}")));
+                }
+                Ok(Some(v))
+            }
+            Ok(None) => Ok(None),
+            Err(e) => Err(bad(name, e.to_string())),
+        }
+    };
+    let uint = |tag, name: &str| -> Result<Option<u32>> {
+        match obj.element_opt(tag) {
+            Ok(Some(e)) => e
+                .to_int::<u32>()
+                .map(Some)
+                .map_err(|e| bad(name, e.to_string())),
+            Ok(None) => Ok(None),
+            Err(e) => Err(bad(name, e.to_string())),
+        }
+    };
+
+    // Objects that are not slices of a volume, skipped (not refused): a study export holds them.
+    let is_present = |tag| matches!(obj.element_opt(tag), Ok(Some(_)));
+    if !is_present(tags::ROWS) {
+        return Ok(Found::Other(
+            "objects without an image (reports, RT, presentation states)",
+        ));
+    }
+    if !is_present(tags::IMAGE_POSITION_PATIENT) || !is_present(tags::IMAGE_ORIENTATION_PATIENT) {
+        return Ok(Found::Other(
+            "images without a position (secondary captures)",
+        ));
+    }
+    let image_type = text(tags::IMAGE_TYPE, "ImageType")?.unwrap_or_default();
+    if image_type.to_ascii_uppercase().contains("LOCALIZER") {
+        return Ok(Found::Other("localizers (scouts)"));
+    }
+    if uint(tags::NUMBER_OF_FRAMES, "NumberOfFrames")?.unwrap_or(1) != 1 {
+        return Ok(Found::Other("multi-frame images"));
+    }
+    if uint(tags::SAMPLES_PER_PIXEL, "SamplesPerPixel")?.unwrap_or(1) != 1 {
+        return Ok(Found::Other("colour images"));
+    }
+    let series = text(tags::SERIES_INSTANCE_UID, "SeriesInstanceUID")?
+        .ok_or_else(|| missing("SeriesInstanceUID"))?;
+    let rows = uint(tags::ROWS, "Rows")?.ok_or_else(|| missing("Rows"))?;
+    let columns = uint(tags::COLUMNS, "Columns")?.ok_or_else(|| missing("Columns"))?;
+    if rows == 0 || columns == 0 {
+        return Err(Error::format(
+            path,
+            format!("is {columns}×{rows}: empty slice"),
+        ));
+    }
+    let bits_allocated =
+        uint(tags::BITS_ALLOCATED, "BitsAllocated")?.ok_or_else(|| missing("BitsAllocated"))?;
+    if ![8, 16, 32].contains(&bits_allocated) {
+        return Err(bad(
+            "BitsAllocated",
+            format!("{bits_allocated}: only 8, 16 and 32 are read"),
+        ));
+    }
+    let bits_stored = uint(tags::BITS_STORED, "BitsStored")?.unwrap_or(bits_allocated);
+    if !(1..=bits_allocated).contains(&bits_stored) {
+        return Err(bad(
+            "BitsStored",
+            format!("{bits_stored} with BitsAllocated {bits_allocated}"),
+        ));
+    }
+    let signed = uint(tags::PIXEL_REPRESENTATION, "PixelRepresentation")?.unwrap_or(0) == 1;
+    let position = floats(tags::IMAGE_POSITION_PATIENT, "ImagePositionPatient", 3)?
+        .ok_or_else(|| missing("ImagePositionPatient"))?;
+    let orientation = floats(
+        tags::IMAGE_ORIENTATION_PATIENT,
+        "ImageOrientationPatient",
+        6,
+    )?
+    .ok_or_else(|| missing("ImageOrientationPatient"))?;
+    let (row, col) = (
+        [orientation[0], orientation[1], orientation[2]],
+        [orientation[3], orientation[4], orientation[5]],
+    );
+    if (dot(row, row) - 1.0).abs() > 1e-3
+        || (dot(col, col) - 1.0).abs() > 1e-3
+        || dot(row, col).abs() > 1e-3
+    {
+        return Err(bad(
+            "ImageOrientationPatient",
+            "the row and column directions are not orthonormal".into(),
+        ));
+    }
+    let pixel_spacing =
+        floats(tags::PIXEL_SPACING, "PixelSpacing", 2)?.ok_or_else(|| missing("PixelSpacing"))?;
+    if pixel_spacing.iter().any(|&s| s <= 0.0) {
+        return Err(bad(
+            "PixelSpacing",
+            format!("{pixel_spacing:?} is not positive"),
+        ));
+    }
+    let slope = floats(tags::RESCALE_SLOPE, "RescaleSlope", 1)?.map_or(1.0, |v| v[0]);
+    let intercept = floats(tags::RESCALE_INTERCEPT, "RescaleIntercept", 1)?.map_or(0.0, |v| v[0]);
+    let thickness = floats(tags::SLICE_THICKNESS, "SliceThickness", 1)
+        .ok()
+        .flatten()
+        .map(|v| v[0]);
+    Ok(Found::Slice(Box::new(Slice {
+        path: path.to_path_buf(),
+        series,
+        description: text(tags::SERIES_DESCRIPTION, "SeriesDescription")?.unwrap_or_default(),
+        modality: text(tags::MODALITY, "Modality")?.unwrap_or_default(),
+        position: [position[0], position[1], position[2]],
+        orientation: std::array::from_fn(|i| orientation[i]),
+        pixel_spacing: [pixel_spacing[0], pixel_spacing[1]],
+        size: [columns as usize, rows as usize],
+        bits_allocated: bits_allocated as u16,
+        bits_stored: bits_stored as u16,
+        signed,
+        slope,
+        intercept,
+        thickness,
+        syntax,
+    })))
+}
