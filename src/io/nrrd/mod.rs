@@ -339,6 +339,35 @@ fn finish(path: &Path, dims: [usize; 3], samples: Samples, geometry: Geometry) -
 /// one list; splitting it would scatter that table.
 fn parse_header(path: &Path, bytes: &[u8]) -> Result<(Header, Option<usize>)> {
     let bad = |m: String| Error::format(path, m);
+    let (lines, data_start) = header_lines(path, bytes)?;
+    let mut h = Header::default();
+    for (i, line) in lines.iter().enumerate().skip(1) {
+        if line.starts_with('#') {
+            continue;
+        }
+        if line.contains(":=") && !line.contains(": ") {
+            continue; // key/value pair: not ours to interpret
+        }
+        let (key, value) = line.split_once(": ").ok_or_else(|| {
+            bad(format!(
+                "header line {} {line:?} is not \"field: value\"",
+                i + 1
+            ))
+        })?;
+        let value = value.trim();
+        let field = |m: &str| bad(format!("field \"{key}\": {m} (got {value:?})"));
+        let key = key.trim().to_ascii_lowercase();
+        if !layout_field(&mut h, &key, value, &field)? {
+            geometry_field(&mut h, &key, value, &field)?;
+        }
+    }
+    Ok((h, data_start))
+}
+
+/// The header's lines, up to the empty line that ends it (where the data start, when attached),
+/// with the magic line checked.
+fn header_lines(path: &Path, bytes: &[u8]) -> Result<(Vec<String>, Option<usize>)> {
+    let bad = |m: String| Error::format(path, m);
     let mut pos = 0;
     let mut lines = Vec::new();
     let mut data_start = None;
@@ -373,146 +402,152 @@ fn parse_header(path: &Path, bytes: &[u8]) -> Result<(Header, Option<usize>)> {
             )))
         }
     }
-    let mut h = Header::default();
-    for (i, line) in lines.iter().enumerate().skip(1) {
-        if line.starts_with('#') {
-            continue;
-        }
-        if line.contains(":=") && !line.contains(": ") {
-            continue; // key/value pair: not ours to interpret
-        }
-        let (key, value) = line.split_once(": ").ok_or_else(|| {
-            bad(format!(
-                "header line {} {line:?} is not \"field: value\"",
-                i + 1
-            ))
-        })?;
-        let value = value.trim();
-        let field = |m: &str| bad(format!("field \"{key}\": {m} (got {value:?})"));
-        match key.trim().to_ascii_lowercase().as_str() {
-            "type" => {
-                h.ty = Some(parse_type(&value.to_ascii_lowercase()).ok_or_else(|| {
-                    if value == "block" {
-                        field("type \"block\" is not a scalar type")
-                    } else {
-                        field("unknown type")
-                    }
-                })?)
-            }
-            "dimension" => {
-                let d: usize = value.parse().map_err(|_| field("not a whole number"))?;
-                if d == 0 || d > 16 {
-                    return Err(field("must be 1 to 16"));
+    Ok((lines, data_start))
+}
+
+/// Sets a field of how the samples are laid out (type, sizes, encoding, byte order, where the
+/// data are); false when `key` is none of those.
+fn layout_field(
+    h: &mut Header,
+    key: &str,
+    value: &str,
+    field: &dyn Fn(&str) -> Error,
+) -> Result<bool> {
+    match key {
+        "type" => {
+            h.ty = Some(parse_type(&value.to_ascii_lowercase()).ok_or_else(|| {
+                if value == "block" {
+                    field("type \"block\" is not a scalar type")
+                } else {
+                    field("unknown type")
                 }
-                h.dimension = Some(d);
+            })?)
+        }
+        "dimension" => {
+            let d: usize = value.parse().map_err(|_| field("not a whole number"))?;
+            if d == 0 || d > 16 {
+                return Err(field("must be 1 to 16"));
             }
-            "sizes" => {
-                h.sizes = Some(
-                    value
-                        .split_whitespace()
-                        .map(|s| s.parse::<usize>().ok().filter(|&n| n > 0))
-                        .collect::<Option<Vec<_>>>()
-                        .ok_or_else(|| field("sizes must be positive whole numbers"))?,
-                )
+            h.dimension = Some(d);
+        }
+        "sizes" => {
+            h.sizes = Some(
+                value
+                    .split_whitespace()
+                    .map(|s| s.parse::<usize>().ok().filter(|&n| n > 0))
+                    .collect::<Option<Vec<_>>>()
+                    .ok_or_else(|| field("sizes must be positive whole numbers"))?,
+            )
+        }
+        "encoding" => {
+            h.encoding = Some(match value.to_ascii_lowercase().as_str() {
+                "raw" => Encoding::Raw,
+                "gzip" | "gz" => Encoding::Gzip,
+                "ascii" | "text" | "txt" => Encoding::Ascii,
+                "bzip2" | "bz2" | "hex" | "zrl" => {
+                    return Err(field("unsupported encoding (use raw, gzip or ascii)"))
+                }
+                _ => return Err(field("unknown encoding")),
+            })
+        }
+        "endian" => {
+            h.big_endian = Some(match value {
+                "little" => false,
+                "big" => true,
+                _ => return Err(field("must be little or big")),
+            })
+        }
+        "data file" | "datafile" => {
+            if value.starts_with("LIST") || value.contains('%') {
+                return Err(field(
+                    "multi-file data (LIST or a name pattern) is not supported",
+                ));
             }
-            "encoding" => {
-                h.encoding = Some(match value.to_ascii_lowercase().as_str() {
-                    "raw" => Encoding::Raw,
-                    "gzip" | "gz" => Encoding::Gzip,
-                    "ascii" | "text" | "txt" => Encoding::Ascii,
-                    "bzip2" | "bz2" | "hex" | "zrl" => {
-                        return Err(field("unsupported encoding (use raw, gzip or ascii)"))
-                    }
-                    _ => return Err(field("unknown encoding")),
-                })
-            }
-            "endian" => {
-                h.big_endian = Some(match value {
-                    "little" => false,
-                    "big" => true,
-                    _ => return Err(field("must be little or big")),
-                })
-            }
-            "spacings" => {
-                h.spacings = Some(
-                    value
-                        .split_whitespace()
-                        .map(parse_f64)
-                        .collect::<Option<Vec<_>>>()
-                        .ok_or_else(|| field("not numbers"))?,
-                )
-            }
-            "axis mins" | "axismins" | "axis maxs" | "axismaxs" => {
-                let v = value
+            h.data_file = Some(value.to_string());
+        }
+        "line skip" | "lineskip" => {
+            h.line_skip = value.parse().map_err(|_| field("not a whole number"))?
+        }
+        "byte skip" | "byteskip" => {
+            h.byte_skip = value
+                .parse()
+                .ok()
+                .filter(|&b: &i64| b >= -1)
+                .ok_or_else(|| field("must be -1 or a whole number"))?
+        }
+        _ => return Ok(false),
+    }
+    Ok(true)
+}
+
+/// Sets a field of where the samples sit (spacings, axis extents, centering, space, directions,
+/// origin); others (kinds, units, labels, content, measurement frame, …) are ignored.
+fn geometry_field(
+    h: &mut Header,
+    key: &str,
+    value: &str,
+    field: &dyn Fn(&str) -> Error,
+) -> Result<()> {
+    match key {
+        "spacings" => {
+            h.spacings = Some(
+                value
                     .split_whitespace()
                     .map(parse_f64)
                     .collect::<Option<Vec<_>>>()
-                    .ok_or_else(|| field("not numbers"))?;
-                if key.to_ascii_lowercase().contains("min") {
-                    h.axis_mins = Some(v);
-                } else {
-                    h.axis_maxs = Some(v);
-                }
+                    .ok_or_else(|| field("not numbers"))?,
+            )
+        }
+        "axis mins" | "axismins" | "axis maxs" | "axismaxs" => {
+            let v = value
+                .split_whitespace()
+                .map(parse_f64)
+                .collect::<Option<Vec<_>>>()
+                .ok_or_else(|| field("not numbers"))?;
+            if key.to_ascii_lowercase().contains("min") {
+                h.axis_mins = Some(v);
+            } else {
+                h.axis_maxs = Some(v);
             }
-            "centers" | "centerings" => {
-                h.node_centered = Some(value.split_whitespace().map(|c| c == "node").collect())
-            }
-            "space directions" => {
-                h.space_directions = Some(
-                    value
-                        .split_whitespace()
-                        .map(|t| {
-                            if t == "none" {
-                                Ok(None)
-                            } else {
-                                parse_vector(t).map(Some).ok_or(())
-                            }
-                        })
-                        .collect::<std::result::Result<Vec<_>, ()>>()
-                        .map_err(|_| field("expected vectors like (1,0,0) or none"))?,
-                )
-            }
-            "space origin" => {
-                h.space_origin = Some(
-                    parse_vector(value).ok_or_else(|| field("expected a vector like (0,0,0)"))?,
-                )
-            }
-            "space" => {
-                h.space_dimension =
-                    Some(space_dimension(value).ok_or_else(|| field("unknown space"))?);
-                h.space = Some(value.to_string());
-            }
-            "space dimension" => {
-                h.space_dimension = Some(
-                    value
-                        .parse()
-                        .ok()
-                        .filter(|d| (1..=16).contains(d))
-                        .ok_or_else(|| field("not a whole number from 1 to 16"))?,
-                )
-            }
-            "data file" | "datafile" => {
-                if value.starts_with("LIST") || value.contains('%') {
-                    return Err(field(
-                        "multi-file data (LIST or a name pattern) is not supported",
-                    ));
-                }
-                h.data_file = Some(value.to_string());
-            }
-            "line skip" | "lineskip" => {
-                h.line_skip = value.parse().map_err(|_| field("not a whole number"))?
-            }
-            "byte skip" | "byteskip" => {
-                h.byte_skip = value
+        }
+        "centers" | "centerings" => {
+            h.node_centered = Some(value.split_whitespace().map(|c| c == "node").collect())
+        }
+        "space directions" => {
+            h.space_directions = Some(
+                value
+                    .split_whitespace()
+                    .map(|t| {
+                        if t == "none" {
+                            Ok(None)
+                        } else {
+                            parse_vector(t).map(Some).ok_or(())
+                        }
+                    })
+                    .collect::<std::result::Result<Vec<_>, ()>>()
+                    .map_err(|_| field("expected vectors like (1,0,0) or none"))?,
+            )
+        }
+        "space origin" => {
+            h.space_origin =
+                Some(parse_vector(value).ok_or_else(|| field("expected a vector like (0,0,0)"))?)
+        }
+        "space" => {
+            h.space_dimension = Some(space_dimension(value).ok_or_else(|| field("unknown space"))?);
+            h.space = Some(value.to_string());
+        }
+        "space dimension" => {
+            h.space_dimension = Some(
+                value
                     .parse()
                     .ok()
-                    .filter(|&b: &i64| b >= -1)
-                    .ok_or_else(|| field("must be -1 or a whole number"))?
-            }
-            _ => {} // kinds, units, centers, labels, content, measurement frame, …
+                    .filter(|d| (1..=16).contains(d))
+                    .ok_or_else(|| field("not a whole number from 1 to 16"))?,
+            )
         }
+        _ => {} // kinds, units, labels, content, measurement frame, …
     }
-    Ok((h, data_start))
+    Ok(())
 }
 
 fn space_dimension(space: &str) -> Option<usize> {
