@@ -73,98 +73,204 @@ pub(super) fn slice_header(path: &Path) -> Result<Found> {
         .transfer_syntax()
         .trim_end_matches(['\0', ' '])
         .to_string();
-    let missing = |tag: &str| Error::format(path, format!("has no {tag}"));
-    let bad = |tag: &str, why: String| Error::format(path, format!("{tag}: {why}"));
-    let text = |tag, name: &str| -> Result<Option<String>> {
-        match obj.element_opt(tag) {
+    let f = Fields { obj: &obj, path };
+    if let Some(kind) = not_a_slice(&f)? {
+        return Ok(Found::Other(kind));
+    }
+    let series = f
+        .text(tags::SERIES_INSTANCE_UID, "SeriesInstanceUID")?
+        .ok_or_else(|| f.missing("SeriesInstanceUID"))?;
+    let format = PixelFormat::of(&f)?;
+    let [position, orientation, pixel_spacing] = placement(&f)?;
+    let slope = f
+        .floats(tags::RESCALE_SLOPE, "RescaleSlope", 1)?
+        .map_or(1.0, |v| v[0]);
+    let intercept = f
+        .floats(tags::RESCALE_INTERCEPT, "RescaleIntercept", 1)?
+        .map_or(0.0, |v| v[0]);
+    let thickness = f
+        .floats(tags::SLICE_THICKNESS, "SliceThickness", 1)
+        .ok()
+        .flatten()
+        .map(|v| v[0]);
+    Ok(Found::Slice(Box::new(Slice {
+        path: path.to_path_buf(),
+        series,
+        description: f
+            .text(tags::SERIES_DESCRIPTION, "SeriesDescription")?
+            .unwrap_or_default(),
+        modality: f.text(tags::MODALITY, "Modality")?.unwrap_or_default(),
+        position: [position[0], position[1], position[2]],
+        orientation: std::array::from_fn(|i| orientation[i]),
+        pixel_spacing: [pixel_spacing[0], pixel_spacing[1]],
+        size: [format.columns as usize, format.rows as usize],
+        bits_allocated: format.bits_allocated as u16,
+        bits_stored: format.bits_stored as u16,
+        signed: format.signed,
+        slope,
+        intercept,
+        thickness,
+        syntax,
+    })))
+}
+
+/// A slice's header elements, read with errors that name the file and the element.
+struct Fields<'a> {
+    obj: &'a DefaultDicomObject,
+    path: &'a Path,
+}
+
+impl Fields<'_> {
+    fn missing(&self, tag: &str) -> Error {
+        Error::format(self.path, format!("has no {tag}"))
+    }
+
+    fn bad(&self, tag: &str, why: String) -> Error {
+        Error::format(self.path, format!("{tag}: {why}"))
+    }
+
+    fn is_present(&self, tag: dicom_core::Tag) -> bool {
+        matches!(self.obj.element_opt(tag), Ok(Some(_)))
+    }
+
+    fn text(&self, tag: dicom_core::Tag, name: &str) -> Result<Option<String>> {
+        match self.obj.element_opt(tag) {
             Ok(Some(e)) => e
                 .to_str()
                 .map(|s| Some(s.trim_end_matches(['\0', ' ']).trim().to_string()))
-                .map_err(|e| bad(name, e.to_string())),
+                .map_err(|e| self.bad(name, e.to_string())),
             Ok(None) => Ok(None),
-            Err(e) => Err(bad(name, e.to_string())),
+            Err(e) => Err(self.bad(name, e.to_string())),
         }
-    };
-    let floats = |tag, name: &str, n: usize| -> Result<Option<Vec<f64>>> {
-        match obj.element_opt(tag) {
+    }
+
+    fn floats(&self, tag: dicom_core::Tag, name: &str, n: usize) -> Result<Option<Vec<f64>>> {
+        match self.obj.element_opt(tag) {
             Ok(Some(e)) => {
-                let v = e.to_multi_float64().map_err(|e| bad(name, e.to_string()))?;
+                let v = e
+                    .to_multi_float64()
+                    .map_err(|e| self.bad(name, e.to_string()))?;
                 if v.len() != n || v.iter().any(|x| !x.is_finite()) {
-                    return Err(bad(name, format!("expected {n} finite numbers, got {v:?}")));
+                    return Err(self.bad(name, format!("expected {n} finite numbers, got {v:?}")));
                 }
                 Ok(Some(v))
             }
             Ok(None) => Ok(None),
-            Err(e) => Err(bad(name, e.to_string())),
+            Err(e) => Err(self.bad(name, e.to_string())),
         }
-    };
-    let uint = |tag, name: &str| -> Result<Option<u32>> {
-        match obj.element_opt(tag) {
+    }
+
+    fn uint(&self, tag: dicom_core::Tag, name: &str) -> Result<Option<u32>> {
+        match self.obj.element_opt(tag) {
             Ok(Some(e)) => e
                 .to_int::<u32>()
                 .map(Some)
-                .map_err(|e| bad(name, e.to_string())),
+                .map_err(|e| self.bad(name, e.to_string())),
             Ok(None) => Ok(None),
-            Err(e) => Err(bad(name, e.to_string())),
+            Err(e) => Err(self.bad(name, e.to_string())),
         }
-    };
+    }
+}
 
-    // Objects that are not slices of a volume, skipped (not refused): a study export holds them.
-    let is_present = |tag| matches!(obj.element_opt(tag), Ok(Some(_)));
-    if !is_present(tags::ROWS) {
-        return Ok(Found::Other(
+/// What kind of object, that is not a slice of a volume, this is: skipped (not refused), as a
+/// study export holds them.
+fn not_a_slice(f: &Fields) -> Result<Option<&'static str>> {
+    if !f.is_present(tags::ROWS) {
+        return Ok(Some(
             "objects without an image (reports, RT, presentation states)",
         ));
     }
-    if !is_present(tags::IMAGE_POSITION_PATIENT) || !is_present(tags::IMAGE_ORIENTATION_PATIENT) {
-        return Ok(Found::Other(
-            "images without a position (secondary captures)",
-        ));
+    if !f.is_present(tags::IMAGE_POSITION_PATIENT) || !f.is_present(tags::IMAGE_ORIENTATION_PATIENT)
+    {
+        return Ok(Some("images without a position (secondary captures)"));
     }
-    let image_type = text(tags::IMAGE_TYPE, "ImageType")?.unwrap_or_default();
+    let image_type = f.text(tags::IMAGE_TYPE, "ImageType")?.unwrap_or_default();
     if image_type.to_ascii_uppercase().contains("LOCALIZER") {
-        return Ok(Found::Other("localizers (scouts)"));
+        return Ok(Some("localizers (scouts)"));
     }
-    if uint(tags::NUMBER_OF_FRAMES, "NumberOfFrames")?.unwrap_or(1) != 1 {
-        return Ok(Found::Other("multi-frame images"));
+    if f.uint(tags::NUMBER_OF_FRAMES, "NumberOfFrames")?
+        .unwrap_or(1)
+        != 1
+    {
+        return Ok(Some("multi-frame images"));
     }
-    if uint(tags::SAMPLES_PER_PIXEL, "SamplesPerPixel")?.unwrap_or(1) != 1 {
-        return Ok(Found::Other("colour images"));
+    if f.uint(tags::SAMPLES_PER_PIXEL, "SamplesPerPixel")?
+        .unwrap_or(1)
+        != 1
+    {
+        return Ok(Some("colour images"));
     }
-    let series = text(tags::SERIES_INSTANCE_UID, "SeriesInstanceUID")?
-        .ok_or_else(|| missing("SeriesInstanceUID"))?;
-    let rows = uint(tags::ROWS, "Rows")?.ok_or_else(|| missing("Rows"))?;
-    let columns = uint(tags::COLUMNS, "Columns")?.ok_or_else(|| missing("Columns"))?;
-    if rows == 0 || columns == 0 {
-        return Err(Error::format(
-            path,
-            format!("is {columns}×{rows}: empty slice"),
-        ));
+    Ok(None)
+}
+
+/// How a slice stores its pixels.
+struct PixelFormat {
+    rows: u32,
+    columns: u32,
+    bits_allocated: u32,
+    bits_stored: u32,
+    signed: bool,
+}
+
+impl PixelFormat {
+    fn of(f: &Fields) -> Result<PixelFormat> {
+        let rows = f
+            .uint(tags::ROWS, "Rows")?
+            .ok_or_else(|| f.missing("Rows"))?;
+        let columns = f
+            .uint(tags::COLUMNS, "Columns")?
+            .ok_or_else(|| f.missing("Columns"))?;
+        if rows == 0 || columns == 0 {
+            return Err(Error::format(
+                f.path,
+                format!("is {columns}×{rows}: empty slice"),
+            ));
+        }
+        let bits_allocated = f
+            .uint(tags::BITS_ALLOCATED, "BitsAllocated")?
+            .ok_or_else(|| f.missing("BitsAllocated"))?;
+        if ![8, 16, 32].contains(&bits_allocated) {
+            return Err(f.bad(
+                "BitsAllocated",
+                format!("{bits_allocated}: only 8, 16 and 32 are read"),
+            ));
+        }
+        let bits_stored = f
+            .uint(tags::BITS_STORED, "BitsStored")?
+            .unwrap_or(bits_allocated);
+        if !(1..=bits_allocated).contains(&bits_stored) {
+            return Err(f.bad(
+                "BitsStored",
+                format!("{bits_stored} with BitsAllocated {bits_allocated}"),
+            ));
+        }
+        let signed = f
+            .uint(tags::PIXEL_REPRESENTATION, "PixelRepresentation")?
+            .unwrap_or(0)
+            == 1;
+        Ok(PixelFormat {
+            rows,
+            columns,
+            bits_allocated,
+            bits_stored,
+            signed,
+        })
     }
-    let bits_allocated =
-        uint(tags::BITS_ALLOCATED, "BitsAllocated")?.ok_or_else(|| missing("BitsAllocated"))?;
-    if ![8, 16, 32].contains(&bits_allocated) {
-        return Err(bad(
-            "BitsAllocated",
-            format!("{bits_allocated}: only 8, 16 and 32 are read"),
-        ));
-    }
-    let bits_stored = uint(tags::BITS_STORED, "BitsStored")?.unwrap_or(bits_allocated);
-    if !(1..=bits_allocated).contains(&bits_stored) {
-        return Err(bad(
-            "BitsStored",
-            format!("{bits_stored} with BitsAllocated {bits_allocated}"),
-        ));
-    }
-    let signed = uint(tags::PIXEL_REPRESENTATION, "PixelRepresentation")?.unwrap_or(0) == 1;
-    let position = floats(tags::IMAGE_POSITION_PATIENT, "ImagePositionPatient", 3)?
-        .ok_or_else(|| missing("ImagePositionPatient"))?;
-    let orientation = floats(
-        tags::IMAGE_ORIENTATION_PATIENT,
-        "ImageOrientationPatient",
-        6,
-    )?
-    .ok_or_else(|| missing("ImageOrientationPatient"))?;
+}
+
+/// ImagePositionPatient, ImageOrientationPatient (checked orthonormal) and PixelSpacing
+/// (checked positive).
+fn placement(f: &Fields) -> Result<[Vec<f64>; 3]> {
+    let position = f
+        .floats(tags::IMAGE_POSITION_PATIENT, "ImagePositionPatient", 3)?
+        .ok_or_else(|| f.missing("ImagePositionPatient"))?;
+    let orientation = f
+        .floats(
+            tags::IMAGE_ORIENTATION_PATIENT,
+            "ImageOrientationPatient",
+            6,
+        )?
+        .ok_or_else(|| f.missing("ImageOrientationPatient"))?;
     let (row, col) = (
         [orientation[0], orientation[1], orientation[2]],
         [orientation[3], orientation[4], orientation[5]],
@@ -173,40 +279,16 @@ pub(super) fn slice_header(path: &Path) -> Result<Found> {
         || (dot(col, col) - 1.0).abs() > 1e-3
         || dot(row, col).abs() > 1e-3
     {
-        return Err(bad(
+        return Err(f.bad(
             "ImageOrientationPatient",
             "the row and column directions are not orthonormal".into(),
         ));
     }
-    let pixel_spacing =
-        floats(tags::PIXEL_SPACING, "PixelSpacing", 2)?.ok_or_else(|| missing("PixelSpacing"))?;
+    let pixel_spacing = f
+        .floats(tags::PIXEL_SPACING, "PixelSpacing", 2)?
+        .ok_or_else(|| f.missing("PixelSpacing"))?;
     if pixel_spacing.iter().any(|&s| s <= 0.0) {
-        return Err(bad(
-            "PixelSpacing",
-            format!("{pixel_spacing:?} is not positive"),
-        ));
+        return Err(f.bad("PixelSpacing", format!("{pixel_spacing:?} is not positive")));
     }
-    let slope = floats(tags::RESCALE_SLOPE, "RescaleSlope", 1)?.map_or(1.0, |v| v[0]);
-    let intercept = floats(tags::RESCALE_INTERCEPT, "RescaleIntercept", 1)?.map_or(0.0, |v| v[0]);
-    let thickness = floats(tags::SLICE_THICKNESS, "SliceThickness", 1)
-        .ok()
-        .flatten()
-        .map(|v| v[0]);
-    Ok(Found::Slice(Box::new(Slice {
-        path: path.to_path_buf(),
-        series,
-        description: text(tags::SERIES_DESCRIPTION, "SeriesDescription")?.unwrap_or_default(),
-        modality: text(tags::MODALITY, "Modality")?.unwrap_or_default(),
-        position: [position[0], position[1], position[2]],
-        orientation: std::array::from_fn(|i| orientation[i]),
-        pixel_spacing: [pixel_spacing[0], pixel_spacing[1]],
-        size: [columns as usize, rows as usize],
-        bits_allocated: bits_allocated as u16,
-        bits_stored: bits_stored as u16,
-        signed,
-        slope,
-        intercept,
-        thickness,
-        syntax,
-    })))
+    Ok([position, orientation, pixel_spacing])
 }

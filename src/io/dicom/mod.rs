@@ -165,73 +165,14 @@ impl Directory {
         let dir = self.path.as_path();
         let bad = |m: String| Error::format(dir, m);
         let all = self.slices;
-        let mut uids: BTreeMap<&str, usize> = BTreeMap::new();
-        for s in &all {
-            *uids.entry(&s.series).or_default() += 1;
-        }
-        let listing = || {
-            uids.iter()
-                .map(|(u, n)| format!("{u} ({n} slices)"))
-                .collect::<Vec<_>>()
-                .join(", ")
-        };
-        // Without a choice, the only series, or the only one that is a volume (more than one
-        // slice) beside single images.
-        let volumes: Vec<&str> = uids
-            .iter()
-            .filter(|(_, &n)| n > 1)
-            .map(|(u, _)| *u)
-            .collect();
-        let uid = match series {
-            Some(want) if uids.contains_key(want) => want.to_string(),
-            Some(want) => return Err(bad(format!("no series {want}; found {}", listing()))),
-            None if uids.len() > 1 && volumes.len() == 1 => volumes[0].to_string(),
-            None if uids.len() > 1 => {
-                return Err(Error::setting(
-                    Some(dir),
-                    Setting::Series,
-                    format!(
-                        "holds {} series: choose one with {SETTING} UID: {}",
-                        uids.len(),
-                        listing()
-                    ),
-                ))
-            }
-            None => uids.keys().next().expect("scan finds a slice").to_string(),
-        };
+        let uid = choose_series(dir, &all, series)?;
         let mut slices: Vec<Slice> = all.into_iter().filter(|s| s.series == uid).collect();
         if let Some(s) = slices.iter().find(|s| !s.is_readable()) {
             return Err(compressed_syntax(&s.path, &s.syntax));
         }
 
-        // Every slice must share the first one's grid.
-        let first = &slices[0];
-        for s in &slices[1..] {
-            let what = if s.size != first.size {
-                Some(format!(
-                    "is {}×{}, {} is {}×{}",
-                    s.size[0],
-                    s.size[1],
-                    name(&first.path),
-                    first.size[0],
-                    first.size[1]
-                ))
-            } else if !close(&s.orientation, &first.orientation, 1e-4) {
-                Some("has another ImageOrientationPatient than the series' first slice".into())
-            } else if !close(&s.pixel_spacing, &first.pixel_spacing, 1e-6) {
-                Some("has another PixelSpacing than the series' first slice".into())
-            } else if (s.bits_allocated, s.bits_stored, s.signed)
-                != (first.bits_allocated, first.bits_stored, first.signed)
-            {
-                Some("stores pixels with other bits or sign than the series' first slice".into())
-            } else {
-                None
-            };
-            if let Some(what) = what {
-                return Err(Error::format(&s.path, what));
-            }
-        }
-        let o = first.orientation;
+        check_one_grid(&slices)?;
+        let o = slices[0].orientation;
         let row = [o[0], o[1], o[2]];
         let col = [o[3], o[4], o[5]];
         let normal = unit(cross(row, col));
@@ -240,59 +181,7 @@ impl Directory {
         slices.sort_by(|a, b| along(&a.position).total_cmp(&along(&b.position)));
         let first = &slices[0];
 
-        let spacing_z = if slices.len() == 1 {
-            slices[0].thickness.filter(|t| *t > 0.0).unwrap_or(1.0)
-        } else {
-            let steps: Vec<f64> = slices
-                .windows(2)
-                .map(|w| along(&w[1].position) - along(&w[0].position))
-                .collect();
-            let mean = steps.iter().sum::<f64>() / steps.len() as f64;
-            // The series' step is the median: a gap or a stray slice moves the mean, and the
-            // error would name a slice next to which nothing is wrong.
-            let mut sorted = steps.clone();
-            sorted.sort_by(f64::total_cmp);
-            let median = sorted[sorted.len() / 2];
-            for (w, step) in slices.windows(2).zip(&steps) {
-                if *step <= 1e-6 {
-                    return Err(Error::format(
-                        &w[1].path,
-                        format!(
-                            "has the same ImagePositionPatient along the slice normal as {}: duplicate slice",
-                            name(&w[0].path)
-                        ),
-                    ));
-                }
-                // Positions are decimal strings of a few digits: allow 1% or 0.01 mm.
-                let tolerance = (0.01 * median).max(0.01);
-                if (step - median).abs() > tolerance {
-                    let times = (step / median).round();
-                    let what = if times >= 2.0 && (step - times * median).abs() <= tolerance {
-                        let n = times as usize - 1;
-                        format!("{n} slice{} missing", if n == 1 { "" } else { "s" })
-                    } else {
-                        "uneven slice spacing".into()
-                    };
-                    return Err(Error::format(
-                        &w[1].path,
-                        format!(
-                            "{what}: {step:.4} mm from {} to {}, the series steps {median:.4} mm",
-                            name(&w[0].path),
-                            name(&w[1].path)
-                        ),
-                    ));
-                }
-                let delta: [f64; 3] = std::array::from_fn(|c| w[1].position[c] - w[0].position[c]);
-                let sideways: [f64; 3] = std::array::from_fn(|c| delta[c] - step * normal[c]);
-                if dot(sideways, sideways).sqrt() > (0.01 * step).max(0.01) {
-                    return Err(Error::format(
-                        &w[1].path,
-                        "slice positions move sideways to the slice normal (gantry tilt or a sheared series): not a regular grid",
-                    ));
-                }
-            }
-            mean
-        };
+        let spacing_z = slice_step(&slices, normal)?;
 
         let [columns, rows] = first.size;
         let dims = [columns, rows, slices.len()];
@@ -322,6 +211,138 @@ impl Directory {
         let volume = Volume::new(dims, samples, geometry).map_err(|e| bad(e.to_string()))?;
         Ok((volume, summary))
     }
+}
+
+/// The series to read: the one asked for, else the only one, else the only one that is a
+/// volume (more than one slice) beside single images.
+fn choose_series(dir: &Path, all: &[Slice], series: Option<&str>) -> Result<String> {
+    let bad = |m: String| Error::format(dir, m);
+    let mut uids: BTreeMap<&str, usize> = BTreeMap::new();
+    for s in all {
+        *uids.entry(&s.series).or_default() += 1;
+    }
+    let listing = || {
+        uids.iter()
+            .map(|(u, n)| format!("{u} ({n} slices)"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let volumes: Vec<&str> = uids
+        .iter()
+        .filter(|(_, &n)| n > 1)
+        .map(|(u, _)| *u)
+        .collect();
+    let uid = match series {
+        Some(want) if uids.contains_key(want) => want.to_string(),
+        Some(want) => return Err(bad(format!("no series {want}; found {}", listing()))),
+        None if uids.len() > 1 && volumes.len() == 1 => volumes[0].to_string(),
+        None if uids.len() > 1 => {
+            return Err(Error::setting(
+                Some(dir),
+                Setting::Series,
+                format!(
+                    "holds {} series: choose one with {SETTING} UID: {}",
+                    uids.len(),
+                    listing()
+                ),
+            ))
+        }
+        None => uids.keys().next().expect("scan finds a slice").to_string(),
+    };
+    Ok(uid)
+}
+
+/// Every slice shares the first one's grid: size, orientation, pixel spacing and storage.
+fn check_one_grid(slices: &[Slice]) -> Result<()> {
+    let first = &slices[0];
+    for s in &slices[1..] {
+        let what = if s.size != first.size {
+            Some(format!(
+                "is {}×{}, {} is {}×{}",
+                s.size[0],
+                s.size[1],
+                name(&first.path),
+                first.size[0],
+                first.size[1]
+            ))
+        } else if !close(&s.orientation, &first.orientation, 1e-4) {
+            Some("has another ImageOrientationPatient than the series' first slice".into())
+        } else if !close(&s.pixel_spacing, &first.pixel_spacing, 1e-6) {
+            Some("has another PixelSpacing than the series' first slice".into())
+        } else if (s.bits_allocated, s.bits_stored, s.signed)
+            != (first.bits_allocated, first.bits_stored, first.signed)
+        {
+            Some("stores pixels with other bits or sign than the series' first slice".into())
+        } else {
+            None
+        };
+        if let Some(what) = what {
+            return Err(Error::format(&s.path, what));
+        }
+    }
+    Ok(())
+}
+
+/// The step between slices sorted along `normal`: the thickness of a single slice, else the
+/// mean step, once every step is checked to be the series' median step (no duplicate, missing
+/// or uneven slice) and straight along the normal (no gantry tilt).
+fn slice_step(slices: &[Slice], normal: [f64; 3]) -> Result<f64> {
+    let along = |p: &[f64; 3]| dot(*p, normal);
+    let step = if slices.len() == 1 {
+        slices[0].thickness.filter(|t| *t > 0.0).unwrap_or(1.0)
+    } else {
+        let steps: Vec<f64> = slices
+            .windows(2)
+            .map(|w| along(&w[1].position) - along(&w[0].position))
+            .collect();
+        let mean = steps.iter().sum::<f64>() / steps.len() as f64;
+        // The series' step is the median: a gap or a stray slice moves the mean, and the
+        // error would name a slice next to which nothing is wrong.
+        let mut sorted = steps.clone();
+        sorted.sort_by(f64::total_cmp);
+        let median = sorted[sorted.len() / 2];
+        for (w, step) in slices.windows(2).zip(&steps) {
+            if *step <= 1e-6 {
+                return Err(Error::format(
+                    &w[1].path,
+                    format!(
+                        "has the same ImagePositionPatient along the slice normal as {}: duplicate slice",
+                        name(&w[0].path)
+                    ),
+                ));
+            }
+            // Positions are decimal strings of a few digits: allow 1% or 0.01 mm.
+            let tolerance = (0.01 * median).max(0.01);
+            if (step - median).abs() > tolerance {
+                let times = (step / median).round();
+                let what = if times >= 2.0 && (step - times * median).abs() <= tolerance {
+                    let n = times as usize - 1;
+                    format!("{n} slice{} missing", if n == 1 { "" } else { "s" })
+                } else {
+                    "uneven slice spacing".into()
+                };
+                return Err(Error::format(
+                    &w[1].path,
+                    format!(
+                        "{what}: {step:.4} mm from {} to {}, the series steps {median:.4} mm",
+                        name(&w[0].path),
+                        name(&w[1].path)
+                    ),
+                ));
+            }
+            let delta: [f64; 3] = std::array::from_fn(|c| w[1].position[c] - w[0].position[c]);
+            let sideways: [f64; 3] = std::array::from_fn(|c| delta[c] - step * normal[c]);
+            if dot(sideways, sideways).sqrt() > (0.01 * step).max(0.01) {
+                return Err(Error::format(
+                    &w[1].path,
+                    "slice positions move sideways to the slice normal (gantry tilt or a sheared series): not a regular grid",
+                ));
+            }
+        }
+        mean
+    };
+
+    Ok(step)
 }
 
 fn name(p: &Path) -> String {
