@@ -30,6 +30,7 @@
 //! # Ok::<(), vicinity::Error>(())
 //! ```
 
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 use crate::brick::{self, BrickSource};
@@ -44,11 +45,18 @@ use crate::params::{Backend, Params};
 use crate::volume::{Geometry, LightVolume, Volume};
 
 /// What a run reads.
-pub enum Input {
+pub enum Input<'a> {
     /// A volume already in memory, named `name` in reports; `sources` are the files it was read
     /// from (none for a volume made in memory), which no output may replace.
     Volume {
         volume: Volume,
+        name: String,
+        sources: Vec<PathBuf>,
+    },
+    /// As [`Input::Volume`], borrowed: the caller keeps the volume (a renderer that computes
+    /// the light of the volume it shows). A bricked run cuts its bricks from it.
+    Borrowed {
+        volume: &'a Volume,
         name: String,
         sources: Vec<PathBuf>,
     },
@@ -61,9 +69,9 @@ pub enum Input {
     },
 }
 
-impl Input {
+impl Input<'_> {
     /// A file read with the default options.
-    pub fn file(path: impl Into<PathBuf>) -> Input {
+    pub fn file(path: impl Into<PathBuf>) -> Input<'static> {
         Input::File {
             path: path.into(),
             options: ReadOptions::default(),
@@ -144,24 +152,24 @@ pub enum Shape {
 }
 
 /// What a run's input is held as.
-enum Source {
-    Memory(Volume),
+enum Source<'a> {
+    Memory(Cow<'a, Volume>),
     Layout(RawLayout),
 }
 
-impl Source {
+impl Source<'_> {
     fn as_brick_source(&self) -> &dyn BrickSource {
         match self {
-            Source::Memory(volume) => volume,
+            Source::Memory(volume) => volume.as_ref(),
             Source::Layout(layout) => layout,
         }
     }
 }
 
 /// A run, checked and planned; [`Plan::run`] computes it.
-pub struct Plan {
+pub struct Plan<'a> {
     /// The samples the run reads: the whole volume, a file's layout, or one grown brick.
-    source: Source,
+    source: Source<'a>,
     /// The whole grid's size and geometry.
     dims: [usize; 3],
     geometry: Geometry,
@@ -188,21 +196,26 @@ pub struct Outcome {
 }
 
 /// The input once read: the volume, its name and every file it was read from.
-type Read = (Volume, String, Vec<PathBuf>);
+type Read<'a> = (Cow<'a, Volume>, String, Vec<PathBuf>);
 
-fn read(input: Input) -> Result<Read> {
+fn read(input: Input<'_>) -> Result<Read<'_>> {
     Ok(match input {
         Input::Volume {
             volume,
             name,
             sources,
-        } => (volume, name, sources),
+        } => (Cow::Owned(volume), name, sources),
+        Input::Borrowed {
+            volume,
+            name,
+            sources,
+        } => (Cow::Borrowed(volume), name, sources),
         Input::File { path, options, raw } => {
             let (volume, sources) = match raw {
                 None => io::read_with_sources(&path, &options)?,
                 Some(spec) => io::read_raw_with_sources(&path, &spec)?,
             };
-            (volume, path.display().to_string(), sources)
+            (Cow::Owned(volume), path.display().to_string(), sources)
         }
     })
 }
@@ -214,25 +227,25 @@ fn layout(input: &Input) -> Result<Option<RawLayout>> {
             None => io::layout::open(path, options),
             Some(spec) => io::raw::layout(path, spec).map(Some),
         },
-        Input::Volume { .. } => Ok(None),
+        Input::Volume { .. } | Input::Borrowed { .. } => Ok(None),
     }
 }
 
-impl Plan {
+impl<'a> Plan<'a> {
     /// Checks the output's name, reads the input (or, for a bricked run of an uncompressed
     /// file, only its layout; for a brick's sums, only that brick grown by its halo), plans the
     /// run within `limits` for `backend`, and checks what can be checked before a device is
     /// opened. Nothing is written.
     pub fn new(
-        input: Input,
+        input: Input<'a>,
         params: &Params,
         backend: Backend,
         limits: Limits,
         output: Output,
-    ) -> Result<Plan> {
+    ) -> Result<Plan<'a>> {
         let origin = match &input {
             Input::File { path, .. } => Some(path.clone()),
-            Input::Volume { .. } => None,
+            Input::Volume { .. } | Input::Borrowed { .. } => None,
         };
         let plan = match &output {
             Output::Light { path, gzip } => {
@@ -267,13 +280,13 @@ impl Plan {
 
     /// A light volume's plan: whole, bricked in memory, or bricked from the file.
     fn light(
-        input: Input,
+        input: Input<'a>,
         params: &Params,
         backend: Backend,
         limits: Limits,
         file: Option<(&Path, bool)>,
         origin: &Option<PathBuf>,
-    ) -> Result<Planned> {
+    ) -> Result<Planned<'a>> {
         let with_origin = |e: Error| origin_of(e, origin);
         let size_for = |source: &dyn BrickSource| -> Result<[usize; 3]> {
             match (limits.brick, limits.memory_limit) {
@@ -305,10 +318,10 @@ impl Plan {
         if let Some((path, gzip)) = file {
             io::check_output(path, volume.dims(), &volume.geometry, gzip)?;
         }
-        let size = size_for(&volume).map_err(with_origin)?;
+        let size = size_for(volume.as_ref()).map_err(with_origin)?;
         let shape = if size != volume.dims() || limits.brick.is_some() {
             volume.check_finite().map_err(with_origin)?;
-            bricked_shape(&volume, params, backend, size, false).map_err(with_origin)?
+            bricked_shape(volume.as_ref(), params, backend, size, false).map_err(with_origin)?
         } else {
             // Bad input is refused before a device is opened (drivers may print on opening).
             Engine::check(&volume, params).map_err(with_origin)?;
@@ -320,11 +333,11 @@ impl Plan {
 
     /// A shard's sums plan: of the whole grid, or of one brick read by itself where it can be.
     fn sums(
-        input: Input,
+        input: Input<'a>,
         params: &Params,
         (path, shard, part): (&Path, [usize; 2], Option<Part>),
         origin: &Option<PathBuf>,
-    ) -> Result<Planned> {
+    ) -> Result<Planned<'a>> {
         let with_origin = |e: Error| origin_of(e, origin);
         let layout = match part {
             Some(_) => layout(&input)?,
@@ -341,7 +354,7 @@ impl Plan {
         io::probe_output(path)?;
         let source: &dyn BrickSource = match (&layout, &whole) {
             (Some(l), _) => l,
-            (None, Some(volume)) => volume,
+            (None, Some(volume)) => volume.as_ref(),
             (None, None) => unreachable!("a volume is read whole without a layout"),
         };
         let (dims, geometry) = (source.dims(), source.geometry().clone());
@@ -376,7 +389,13 @@ impl Plan {
             brick: b,
             read_by_brick: layout.is_some(),
         };
-        Ok((Source::Memory(grown), dims, geometry, name, shape))
+        Ok((
+            Source::Memory(Cow::Owned(grown)),
+            dims,
+            geometry,
+            name,
+            shape,
+        ))
     }
 
     /// Computes the planned run on `engine` (whose backend should be the one planned for) and
@@ -562,7 +581,7 @@ impl Plan {
 
 /// What planning found: the samples, the whole grid's size and geometry, the input's name and
 /// the shape.
-type Planned = (Source, [usize; 3], Geometry, String, Shape);
+type Planned<'a> = (Source<'a>, [usize; 3], Geometry, String, Shape);
 
 fn origin_of(e: Error, origin: &Option<PathBuf>) -> Error {
     match origin {

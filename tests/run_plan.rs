@@ -42,7 +42,7 @@ fn files_in(dir: &Path) -> Vec<String> {
     names
 }
 
-fn plan(input: Input, limits: Limits, output: &Path) -> vicinity::Result<Plan> {
+fn plan<'a>(input: Input<'a>, limits: Limits, output: &Path) -> vicinity::Result<Plan<'a>> {
     let output = Output::Light {
         path: output.to_path_buf(),
         gzip: false,
@@ -50,7 +50,7 @@ fn plan(input: Input, limits: Limits, output: &Path) -> vicinity::Result<Plan> {
     Plan::new(input, &params(), Backend::Cpu, limits, output)
 }
 
-fn in_memory(volume: &Volume) -> Input {
+fn in_memory(volume: &Volume) -> Input<'static> {
     Input::Volume {
         volume: volume.clone(),
         name: "random".into(),
@@ -104,17 +104,19 @@ fn every_shape_writes_the_whole_runs_light_volume() {
     bricked.run(&cpu(), &mut |_, _| {}).unwrap();
     assert_eq!(light_of(&dir.path().join("bricked.nrrd")), want);
 
-    // To memory (a library caller's, Python's), whole and bricked.
+    // To memory (a library caller's, Python's, the renderer's), whole and bricked, from a volume
+    // owned by the plan or lent to it.
     for limits in [Limits::default(), limits] {
-        let plan = Plan::new(
-            in_memory(&volume),
-            &params(),
-            Backend::Cpu,
-            limits,
-            Output::Memory,
-        );
-        let outcome = plan.unwrap().run(&cpu(), &mut |_, _| {}).unwrap();
-        assert_eq!(outcome.light.unwrap().values, want, "{limits:?}");
+        let lent = Input::Borrowed {
+            volume: &volume,
+            name: "lent".into(),
+            sources: Vec::new(),
+        };
+        for input in [in_memory(&volume), lent] {
+            let plan = Plan::new(input, &params(), Backend::Cpu, limits, Output::Memory);
+            let outcome = plan.unwrap().run(&cpu(), &mut |_, _| {}).unwrap();
+            assert_eq!(outcome.light.unwrap().values, want, "{limits:?}");
+        }
     }
     assert_eq!(files_in(dir.path()), ["bricked.nrrd", "whole.nrrd"]);
 }

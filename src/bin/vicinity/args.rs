@@ -330,7 +330,7 @@ pub fn run_input(
     input: &Option<PathBuf>,
     select: &SelectArgs,
     raw: &RawArgs,
-) -> Result<vicinity::run::Input, Failure> {
+) -> Result<vicinity::run::Input<'static>, Failure> {
     Ok(match input {
         None => {
             let (volume, name, sources) = read_input_with_sources(input, select, raw)?;

@@ -185,12 +185,32 @@ fn light_for(
     ))
 }
 
+/// The light volume a view needs, by the library's run plan, kept in memory (the volume is
+/// lent, as the renderer shows it afterwards).
 fn compute_with_stats(
     volume: &Volume,
     params: &Params,
     engine: &Engine,
 ) -> Result<(LightVolume, vicinity::RunStats), Failure> {
-    Ok(engine.run(volume, params, Default::default(), &mut |_, _| {})?)
+    use vicinity::run::{Input, Limits, Output, Plan};
+    let input = Input::Borrowed {
+        volume,
+        name: String::new(),
+        sources: Vec::new(),
+    };
+    let plan = Plan::new(
+        input,
+        params,
+        engine.backend(),
+        Limits::default(),
+        Output::Memory,
+    )?;
+    let outcome = plan.run(engine, &mut |_, _| {})?;
+    let light = outcome.light.expect("a run to memory returns its light");
+    Ok((
+        light,
+        outcome.stats.expect("a whole run reports its statistics"),
+    ))
 }
 
 /// Captioned images.
