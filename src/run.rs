@@ -251,8 +251,7 @@ impl<'a> Plan<'a> {
             Output::Light { path, gzip } => {
                 // Refuse an unknown output name before reading anything.
                 io::Format::for_output_gzip(path, *gzip)?;
-                let (path, gzip) = (path.clone(), *gzip);
-                Plan::light(input, params, backend, limits, Some((&path, gzip)), &origin)?
+                Plan::light(input, params, backend, limits, Some((path, *gzip)), &origin)?
             }
             Output::Memory => Plan::light(input, params, backend, limits, None, &origin)?,
             Output::Sums { path, shard, part } => {
@@ -261,8 +260,7 @@ impl<'a> Plan<'a> {
                         "partial sums are of one brick at a time: give a Part, not Limits".into(),
                     ));
                 }
-                let (path, shard, part) = (path.clone(), *shard, *part);
-                Plan::sums(input, params, (&path, shard, part), &origin)?
+                Plan::sums(input, params, (path, *shard, *part), &origin)?
             }
         };
         let (source, dims, geometry, name, shape) = plan;

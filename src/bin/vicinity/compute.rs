@@ -145,7 +145,8 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
         .output
         .clone()
         .expect("clap requires -o without --sums");
-    // Refuse an unknown output name before spending the run.
+    // Refuse an unknown output name before `--tf` or the built-in volume is read (the plan
+    // checks it again, for library callers).
     vicinity::io::Format::for_output_gzip(&output, args.gzip)?;
     let params = args.engine.params(args.needed.needed()?);
     let input = run_input(&args.input, &args.select, &args.raw)?;
@@ -154,7 +155,7 @@ pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
         brick: args.brick,
     };
     let target = Output::Light {
-        path: output.clone(),
+        path: output,
         gzip: args.gzip,
     };
     let plan = Plan::new(input, &params, args.engine.backend, limits, target)?;

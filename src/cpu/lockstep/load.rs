@@ -4,8 +4,8 @@
 use super::*;
 
 /// The first and last step of a group (relative) where some lane needs light, from the run's
-/// need bits; `needs` gets, for each step between, whether any lane does. None when no lane
-/// needs any.
+/// need bits; `needs` gets, for each of the group's steps, whether any lane does. None when no
+/// lane needs any.
 #[inline(always)]
 pub(super) fn needed_steps<R>(
     x: &Ctx<R>,
@@ -29,12 +29,14 @@ pub(super) fn needed_steps<R>(
             b & active_bits(t)
         }
     };
-    let first = (t0..t1).find(|&t| at(t) != 0)?;
-    let last = (first..t1).rev().find(|&t| at(t) != 0)?;
-    for t in first..=last {
-        needs[(t - t0) as usize] = at(t) != 0;
+    let mut steps: Option<[usize; 2]> = None;
+    for (r, t) in (t0..t1).enumerate() {
+        needs[r] = at(t) != 0;
+        if needs[r] {
+            steps = Some([steps.map_or(r, |[first, _]| first), r]);
+        }
     }
-    Some([(first - t0) as usize, (last - t0) as usize])
+    steps
 }
 
 /// The first and last step of a group (relative) where some lane needs light: its normal is
