@@ -285,7 +285,7 @@ pub mod gpu {
     ) -> Result<(RunTimes, Vec<f32>)> {
         use crate::gpu::sweep::Sweeps;
         let twelve = DirectionSet::icosphere(12)?;
-        compute_light(gpu, field, &twelve, resolved, options, &mut |_, _| {})?;
+        compute_light(gpu, field, &twelve, resolved, options, None, &mut |_, _| {})?;
         let scopes = crate::gpu::device::Scopes::open(gpu);
         let run = (|| {
             let start = Instant::now();
@@ -293,7 +293,7 @@ pub mod gpu {
             gpu.wait()?;
             let prepare = start.elapsed().as_secs_f64();
             let start = Instant::now();
-            let overflowed = sweeps.run(gpu, &mut |_, _| {})?;
+            let overflowed = sweeps.run(gpu, None, &mut |_, _| {})?;
             let swept = start.elapsed().as_secs_f64();
             let start = Instant::now();
             let buffers = crate::gpu::finalize::finalize(gpu, &sweeps, field.len())?;
@@ -325,9 +325,17 @@ pub mod gpu {
         options: GpuOptions,
     ) -> Result<f64> {
         let twelve = DirectionSet::icosphere(12)?;
-        compute_light(gpu, field, &twelve, resolved, options, &mut |_, _| {})?;
+        compute_light(gpu, field, &twelve, resolved, options, None, &mut |_, _| {})?;
         let start = Instant::now();
-        let light = compute_light(gpu, field, directions, resolved, options, &mut |_, _| {})?;
+        let light = compute_light(
+            gpu,
+            field,
+            directions,
+            resolved,
+            options,
+            None,
+            &mut |_, _| {},
+        )?;
         gpu.wait()?;
         let seconds = start.elapsed().as_secs_f64();
         drop(light);

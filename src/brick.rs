@@ -155,6 +155,7 @@ pub fn compute_bricks(
     )?;
     let count = bricks.len();
     for (i, brick) in bricks.iter().enumerate() {
+        crate::cancel::check(options.cancel)?;
         let sub = source.read_box(brick.grown)?;
         sub.check_finite()?;
         let placement = brick.placement(whole);

@@ -12,6 +12,7 @@
 use std::borrow::Cow;
 use std::time::Instant;
 
+use crate::cancel::Cancel;
 use crate::directions::DirectionSet;
 use crate::error::{Error, Result};
 use crate::field::Field;
@@ -78,7 +79,8 @@ impl RunStats {
     }
 }
 
-/// How one run differs from the default: another direction set, a forced GPU ring depth.
+/// How one run differs from the default: another direction set, a forced GPU ring depth, a
+/// cancel switch.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct RunOptions<'a> {
     /// Any symmetric direction set instead of the icosphere of `params.directions`.
@@ -86,6 +88,9 @@ pub struct RunOptions<'a> {
     /// Force the GPU's on-chip ring to this many entries (walks that need more are redone
     /// exactly from global memory): a speed option, never an accuracy one. The CPU ignores it.
     pub ring_depth: Option<u32>,
+    /// Stops the run before its next sweep once set ([`Error::Cancelled`]; in a bricked run,
+    /// before its next brick too).
+    pub cancel: Option<&'a Cancel>,
 }
 
 /// A backend, opened: computes light volumes and renders images.
@@ -333,9 +338,17 @@ impl Engine {
                     kernel: crate::gpu::sweep::SweepKernel::preferred(gpu),
                     ..Default::default()
                 };
-                crate::gpu::compute_sums(gpu, field, directions, resolved, gpu_options, progress)?
+                crate::gpu::compute_sums(
+                    gpu,
+                    field,
+                    directions,
+                    resolved,
+                    gpu_options,
+                    options.cancel,
+                    progress,
+                )?
             }
-            _ => crate::cpu::sums_of(field, directions, resolved, progress),
+            _ => crate::cpu::sums_of(field, directions, resolved, options.cancel, progress)?,
         };
         stats.seconds = start.elapsed().as_secs_f64();
         Ok((sums, stats))
@@ -371,6 +384,7 @@ impl Engine {
                     directions,
                     resolved,
                     gpu_options,
+                    options.cancel,
                     progress,
                 )?;
                 stats.gpu = Some(GpuStats {
@@ -380,7 +394,7 @@ impl Engine {
                 });
                 crate::gpu::read_light(gpu, &light)?
             }
-            _ => crate::cpu::light(field, directions, resolved, progress),
+            _ => crate::cpu::light(field, directions, resolved, options.cancel, progress)?,
         };
         stats.seconds = start.elapsed().as_secs_f64();
         Ok((values, stats))
@@ -462,6 +476,7 @@ impl Engine {
                 kernel: crate::gpu::sweep::SweepKernel::preferred(gpu),
                 ..Default::default()
             },
+            None,
             &mut |_, _| {},
         )?;
         let texture = crate::gpu::light_texture(gpu, &light, format)?;

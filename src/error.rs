@@ -41,6 +41,9 @@ pub enum Error {
     /// back, whatever the backend choice.
     #[error("GPU {0}")]
     Gpu(#[from] GpuError),
+    /// The run's [`crate::cancel::Cancel`] switch was set: it stopped, writing nothing.
+    #[error("the run was cancelled")]
+    Cancelled,
 }
 
 /// How a GPU run failed. Messages name the adapter's limit or wgpu's words; they name no CLI flag

@@ -89,19 +89,25 @@ impl Brick {
         for &z in &zs {
             for &y in &ys {
                 for &x in &xs {
-                    let core = [x, y, z];
-                    let grown = std::array::from_fn(|a| {
-                        let [lo, hi] = core[a];
-                        [
-                            lo.saturating_sub(halo[a]),
-                            hi.saturating_add(halo[a]).min(whole[a] - 1),
-                        ]
-                    });
-                    bricks.push(Brick { core, grown });
+                    bricks.push(Brick::around([x, y, z], whole, halo));
                 }
             }
         }
         Ok(bricks)
+    }
+
+    /// The brick of `core` (inclusive bounds inside a grid of `whole`, not empty) grown by
+    /// `halo` and clipped to the grid: what a task that cut the grid itself (a Dask chunk)
+    /// reads to compute `core`.
+    pub fn around(core: Bounds, whole: [usize; 3], halo: [usize; 3]) -> Brick {
+        let grown = std::array::from_fn(|a| {
+            let [lo, hi] = core[a];
+            [
+                lo.saturating_sub(halo[a]),
+                hi.saturating_add(halo[a]).min(whole[a] - 1),
+            ]
+        });
+        Brick { core, grown }
     }
 
     /// The sub-volume's size.

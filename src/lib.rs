@@ -25,6 +25,7 @@
 
 pub mod bench;
 pub mod brick;
+pub mod cancel;
 pub mod cpu;
 pub mod directions;
 pub mod engine;
@@ -47,6 +48,7 @@ pub mod tf;
 pub mod volume;
 
 pub use brick::{Brick, Placement};
+pub use cancel::Cancel;
 pub use directions::DirectionSet;
 pub use engine::{
     available_memory, check_memory, compute, compute_with_directions, compute_with_progress,

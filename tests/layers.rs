@@ -16,7 +16,7 @@ const LAYERS: &[(&str, &[&str])] = &[
     ("errors", &["error"]),
     (
         "samples and primitives",
-        &["volume", "directions", "files", "heuristic"],
+        &["volume", "directions", "files", "heuristic", "cancel"],
     ),
     (
         "grids, subsets, lines, transfer functions",

@@ -6,10 +6,10 @@
 
 mod common;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use common::{random_volume, Rng};
-use vicinity::run::{Input, Limits, Output, Part, Plan, Shape};
+use vicinity::run::{Input, Limits, Merge, Output, Part, Plan, Shape};
 use vicinity::{io, Backend, Engine, Params, Radius, Volume};
 
 fn params() -> Params {
@@ -290,4 +290,258 @@ fn sums_of_a_shard_and_of_a_part_are_the_engines() {
     let expected = format!("cuts this grid into {} bricks", bricks.len());
     assert!(err.to_string().contains(&expected), "{err}");
     assert!(!dir.path().join("wrong.sums").exists());
+}
+
+/// The sums of every shard (of the whole grid, or of every brick), written by sums plans.
+fn write_sums(input: &Path, dir: &Path, size: Option<[usize; 3]>, shards: usize) -> Vec<PathBuf> {
+    let whole = io::read(input).unwrap();
+    let halo = vicinity::brick::halo(&params(), whole.spacing()).unwrap();
+    let bricks = size.map_or(1, |s| {
+        vicinity::grid::Brick::plan(whole.dims(), s, halo)
+            .unwrap()
+            .len()
+    });
+    let mut files = Vec::new();
+    for index in 0..bricks {
+        for shard in 0..shards {
+            let path = dir.join(format!("{index}-{shard}.sums"));
+            let output = Output::Sums {
+                path: path.clone(),
+                shard: [shard, shards],
+                part: size.map(|size| Part {
+                    index,
+                    count: bricks,
+                    size,
+                }),
+            };
+            let plan = Plan::new(
+                Input::file(input),
+                &params(),
+                Backend::Cpu,
+                Limits::default(),
+                output,
+            )
+            .unwrap();
+            plan.run(&cpu(), &mut |_, _| {}).unwrap();
+            files.push(path);
+        }
+    }
+    // Any order.
+    files.reverse();
+    files
+}
+
+#[test]
+fn a_merge_gives_the_whole_runs_light_in_memory_and_in_a_file() {
+    let mut rng = Rng(5);
+    let volume = random_volume(&mut rng, 16, 3000);
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("input.nrrd");
+    io::write(&input, &volume, false).unwrap();
+    let want = cpu().compute(&volume, &params()).unwrap().values;
+    let parts = tempfile::tempdir().unwrap();
+    let shards = tempfile::tempdir().unwrap();
+
+    // A bricked run's parts (two shards of each brick): the whole run's light bit for bit.
+    let size = volume.dims().map(|n| n.div_ceil(2));
+    let files = write_sums(&input, parts.path(), Some(size), 2);
+    let merge = Merge::new(files.clone(), Output::Memory).unwrap();
+    assert!(merge.is_bricked() && merge.files() == files.len());
+    assert_eq!(merge.dims(), volume.dims());
+    let light = merge.run().unwrap().light.unwrap();
+    assert_eq!(light.values, want);
+    assert_eq!(light.geometry, volume.geometry);
+    let path = dir.path().join("parts.nrrd");
+    let file = Output::Light {
+        path: path.clone(),
+        gzip: false,
+    };
+    Merge::new(files, file).unwrap().run().unwrap();
+    assert_eq!(light_of(&path), want);
+
+    // Whole-grid shards: the sums added in shard order, in memory as in the file.
+    let files = write_sums(&input, shards.path(), None, 3);
+    let merge = Merge::new(files.clone(), Output::Memory).unwrap();
+    assert!(!merge.is_bricked());
+    let light = merge.run().unwrap().light.unwrap();
+    for (a, b) in light.values.iter().zip(&want) {
+        assert!((a - b).abs() <= 1e-6, "merged {a} vs whole {b}");
+    }
+    let path = dir.path().join("shards.nii");
+    let file = Output::Light {
+        path: path.clone(),
+        gzip: false,
+    };
+    Merge::new(files.clone(), file).unwrap().run().unwrap();
+    assert_eq!(light_of(&path), light.values);
+
+    // Refused before anything is written: a missing shard, an output that is one of the sums.
+    let err = Merge::new(files[1..].to_vec(), Output::Memory)
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("missing: 2"), "{err}");
+    let onto = Output::Light {
+        path: files[0].clone(),
+        gzip: false,
+    };
+    assert!(Merge::new(files.clone(), onto).is_err());
+    assert_eq!(files_in(shards.path()).len(), 3);
+}
+
+#[test]
+fn a_cancelled_run_stops_at_the_next_sweep_and_publishes_nothing() {
+    let volume = vicinity::synthetic::phantom(12);
+    let dir = tempfile::tempdir().unwrap();
+    let mut engines = vec![("cpu", cpu())];
+    if let Ok(gpu) = Engine::new(Backend::Gpu) {
+        engines.push(("gpu", gpu));
+    }
+    for (name, engine) in &engines {
+        let whole = Limits::default();
+        let bricked = Limits {
+            memory_limit: None,
+            brick: Some([6, 12, 12]),
+        };
+        // The CPU hears of every sweep; the GPU of its submissions as the device finishes them
+        // (all of one brick's may be heard at once), and stops before its next submission.
+        let cases: &[Limits] = match *name {
+            "cpu" => &[whole, bricked],
+            _ => &[bricked],
+        };
+        for &limits in cases {
+            let cancel = vicinity::Cancel::new();
+            let path = dir.path().join("light.nrrd");
+            let planned = plan(in_memory(&volume), limits, &path)
+                .unwrap()
+                .with_cancel(cancel.clone());
+            assert!(planned.bricks() == 1 || planned.bricks() == 2);
+            let mut heard = Vec::new();
+            // Cancelled as the first sweeps are heard of: nothing after them runs.
+            let result = planned.run(engine, &mut |done, total| {
+                heard.push((done, total));
+                cancel.cancel();
+            });
+            let what = format!("{name} {limits:?}: {heard:?}");
+            assert!(matches!(result, Err(vicinity::Error::Cancelled)), "{what}");
+            match *name {
+                "cpu" => assert_eq!(heard.len(), 1, "{what}"),
+                _ => assert!(!heard.is_empty(), "{what}"),
+            }
+            let (done, total) = heard[heard.len() - 1];
+            assert!(done < total, "{what}");
+            assert!(files_in(dir.path()).is_empty(), "{what}");
+        }
+        // Set before the run: it does not start.
+        let cancel = vicinity::Cancel::new();
+        cancel.cancel();
+        let planned = plan(in_memory(&volume), whole, &dir.path().join("light.nrrd"))
+            .unwrap()
+            .with_cancel(cancel);
+        let mut heard = 0;
+        let err = planned.run(engine, &mut |_, _| heard += 1).err().unwrap();
+        assert!(
+            matches!(err, vicinity::Error::Cancelled) && heard == 0,
+            "{name}"
+        );
+        assert!(files_in(dir.path()).is_empty(), "{name}");
+    }
+    // A merge cancelled before it runs writes nothing.
+    let cancel = vicinity::Cancel::new();
+    cancel.cancel();
+    let input = dir.path().join("input.nrrd");
+    io::write(&input, &volume, false).unwrap();
+    let sums = tempfile::tempdir().unwrap();
+    let files = write_sums(&input, sums.path(), None, 2);
+    let out = dir.path().join("merged.nrrd");
+    let merge = Merge::new(
+        files,
+        Output::Light {
+            path: out,
+            gzip: false,
+        },
+    )
+    .unwrap()
+    .with_cancel(cancel);
+    assert!(matches!(merge.run(), Err(vicinity::Error::Cancelled)));
+    assert_eq!(files_in(dir.path()), ["input.nrrd"]);
+}
+
+#[test]
+fn a_placed_brick_and_a_shard_in_memory_are_the_whole_runs() {
+    let mut rng = Rng(17);
+    let volume = random_volume(&mut rng, 18, 4000);
+    let want = cpu().compute(&volume, &params()).unwrap();
+    let dims = volume.dims();
+    // A chunk as Dask cuts it: the middle third of each axis, grown by the library's halo.
+    let core = dims.map(|n| [n / 3, (2 * n / 3).max(n / 3)]);
+    let halo = vicinity::brick::halo(&params(), volume.spacing()).unwrap();
+    let brick = vicinity::grid::Brick::around(core, dims, halo);
+    let grown = vicinity::grid::sub_volume(&volume, brick.grown).unwrap();
+    let input = Input::Placed {
+        volume: grown,
+        placement: brick.placement(dims),
+        name: "chunk".into(),
+    };
+    let placed = Plan::new(
+        input,
+        &params(),
+        Backend::Cpu,
+        Limits::default(),
+        Output::Memory,
+    )
+    .unwrap();
+    assert_eq!(placed.shape(), Shape::Placed(brick.placement(dims)));
+    let light = placed.run(&cpu(), &mut |_, _| {}).unwrap().light.unwrap();
+    assert_eq!(
+        light.values,
+        vicinity::grid::copy_box(&want.values, dims, core)
+    );
+    let first = core.map(|[lo, _]| lo);
+    assert_eq!(
+        light.geometry,
+        vicinity::grid::shifted(&volume.geometry, first)
+    );
+
+    // One shard's sums, kept in memory: the engine's.
+    let set = vicinity::DirectionSet::icosphere(params().directions).unwrap();
+    let shard = set.shard(2, 3).unwrap();
+    let options = vicinity::RunOptions {
+        directions: Some(&shard),
+        ..Default::default()
+    };
+    let (sums, _) = cpu()
+        .run_sums(&volume, &params(), options, &mut |_, _| {})
+        .unwrap();
+    let output = Output::MemorySums {
+        shard: [2, 3],
+        part: None,
+    };
+    let plan = Plan::new(
+        in_memory(&volume),
+        &params(),
+        Backend::Cpu,
+        Limits::default(),
+        output,
+    )
+    .unwrap();
+    assert_eq!(
+        plan.run(&cpu(), &mut |_, _| {}).unwrap().sums.unwrap(),
+        sums
+    );
+
+    // A placed brick runs whole and gives light, not sums.
+    let placed = |output| {
+        let input = Input::Placed {
+            volume: volume.clone(),
+            placement: vicinity::grid::Placement::whole(dims),
+            name: "chunk".into(),
+        };
+        Plan::new(input, &params(), Backend::Cpu, Limits::default(), output)
+    };
+    let sums_out = Output::MemorySums {
+        shard: [0, 1],
+        part: None,
+    };
+    assert!(placed(sums_out).is_err());
+    assert!(placed(Output::Memory).is_ok());
 }

@@ -10,8 +10,8 @@ use pyo3::types::PyDict;
 use vicinity::brick::Placement;
 use vicinity::run::{Input, Limits, Output, Plan};
 use vicinity::{
-    Backend, DirectionSet, Engine, Error, Geometry, Needed, Occlusion, Params, Radius, RunOptions,
-    Samples, StepHeuristic, Volume,
+    Backend, Cancel, Engine, Error, Geometry, Needed, Occlusion, Params, Radius, Samples,
+    StepHeuristic, Volume,
 };
 
 /// A library error as the Python exception a caller expects, with the same message.
@@ -122,6 +122,10 @@ fn compute<'py>(
 ) -> PyResult<Bound<'py, PyArray1<f32>>> {
     let volume = volume(samples, dims, spacing)?;
     let params = params(options)?;
+    // An interrupt (Ctrl-C, Jupyter's stop button) cancels the run at its next sweep and is
+    // raised as it came.
+    let cancel = Cancel::new();
+    let mut interrupt = None;
     let values = py.detach(|| -> vicinity::Result<Vec<f32>> {
         // The library's run plan, as `vicinity compute` runs it, with the light kept in memory.
         let input = Input::Volume {
@@ -130,15 +134,26 @@ fn compute<'py>(
             sources: Vec::new(),
         };
         let limits = Limits::default();
-        let plan = Plan::new(input, &params, params.backend, limits, Output::Memory)?;
+        let plan = Plan::new(input, &params, params.backend, limits, Output::Memory)?
+            .with_cancel(cancel.clone());
         let engine = Engine::shared(params.backend)?;
-        let outcome = plan.run(engine, &mut progress(show_progress))?;
+        let mut shown = progress(show_progress);
+        let outcome = plan.run(engine, &mut |done, total| {
+            shown(done, total);
+            if let Err(e) = Python::attach(|py| py.check_signals()) {
+                interrupt = Some(e);
+                cancel.cancel();
+            }
+        })?;
         Ok(outcome
             .light
             .expect("a run to memory returns its light")
             .values)
     });
-    Ok(PyArray1::from_vec(py, values.map_err(py_error)?))
+    match (values, interrupt) {
+        (Err(Error::Cancelled), Some(e)) => Err(e),
+        (values, _) => Ok(PyArray1::from_vec(py, values.map_err(py_error)?)),
+    }
 }
 
 /// The values of a brick's core (x fastest): `samples` is the brick grown by its halo, at
@@ -164,16 +179,19 @@ fn compute_brick<'py>(
         core,
     };
     let values = py.detach(|| -> vicinity::Result<Vec<f32>> {
-        Engine::check_inputs(&volume, &params)?;
-        let engine = Engine::shared(params.backend)?;
-        let (values, _) = engine.run_brick(
-            &volume,
-            &placement,
-            &params,
-            RunOptions::default(),
-            &mut |_, _| {},
-        )?;
-        Ok(values)
+        // The run plan of a brick Dask cut: its core's light.
+        let input = Input::Placed {
+            volume,
+            placement,
+            name: "block".into(),
+        };
+        let limits = Limits::default();
+        let plan = Plan::new(input, &params, params.backend, limits, Output::Memory)?;
+        let outcome = plan.run(Engine::shared(params.backend)?, &mut |_, _| {})?;
+        Ok(outcome
+            .light
+            .expect("a placed run returns its light")
+            .values)
     });
     Ok(PyArray1::from_vec(py, values.map_err(py_error)?))
 }
@@ -194,14 +212,19 @@ fn shard_sums<'py>(
     let volume = volume(samples, dims, spacing)?;
     let params = params(options)?;
     let sums = py.detach(|| -> vicinity::Result<Vec<f64>> {
-        Engine::check(&volume, &params)?;
-        let shard = DirectionSet::icosphere(params.directions)?.shard(index, count)?;
-        let engine = Engine::shared(params.backend)?;
-        let options = RunOptions {
-            directions: Some(&shard),
-            ..Default::default()
+        // The run plan of one direction shard, its sums kept in memory.
+        let input = Input::Volume {
+            volume,
+            name: "array".into(),
+            sources: Vec::new(),
         };
-        let (sums, _) = engine.run_sums(&volume, &params, options, &mut |_, _| {})?;
+        let output = Output::MemorySums {
+            shard: [index, count],
+            part: None,
+        };
+        let plan = Plan::new(input, &params, params.backend, Limits::default(), output)?;
+        let outcome = plan.run(Engine::shared(params.backend)?, &mut |_, _| {})?;
+        let sums = outcome.sums.expect("a sums run to memory returns its sums");
         Ok(sums.into_iter().flatten().collect())
     });
     Ok(PyArray1::from_vec(py, sums.map_err(py_error)?))
@@ -225,6 +248,25 @@ fn finish<'py>(
         .map(|p| vicinity::cpu::finalize::ratio([p[0], p[1]]))
         .collect();
     Ok(PyArray1::from_vec(py, values))
+}
+
+/// The box (inclusive x, y, z ranges) a task reads to compute the brick `core` (inclusive ranges)
+/// of a grid of `whole` for these options on `spacing`: `core` grown by the halo, clipped.
+#[pyfunction]
+fn grown(
+    core: [[usize; 2]; 3],
+    whole: [usize; 3],
+    spacing: [f64; 3],
+    options: &Bound<'_, PyDict>,
+) -> PyResult<[[usize; 2]; 3]> {
+    let fits = (0..3).all(|a| core[a][0] <= core[a][1] && core[a][1] < whole[a]);
+    if !fits {
+        return Err(PyValueError::new_err(format!(
+            "brick {core:?} is not a box of a grid of {whole:?}"
+        )));
+    }
+    let halo = vicinity::brick::halo(&params(options)?, spacing).map_err(py_error)?;
+    Ok(vicinity::grid::Brick::around(core, whole, halo).grown)
 }
 
 /// The halo (x, y, z voxels) a brick needs for these options on `spacing`.
@@ -303,6 +345,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(shard_sums, m)?)?;
     m.add_function(wrap_pyfunction!(finish, m)?)?;
     m.add_function(wrap_pyfunction!(halo, m)?)?;
+    m.add_function(wrap_pyfunction!(grown, m)?)?;
     m.add_function(wrap_pyfunction!(read, m)?)?;
     m.add_function(wrap_pyfunction!(write, m)?)?;
     Ok(())

@@ -201,3 +201,41 @@ def test_the_gil_is_released_while_computing():
     done.set()
     thread.join()
     assert during > 5, f"the other thread ran {during} times during compute"
+
+
+def test_an_interrupt_cancels_compute_at_its_next_sweep(capfd):
+    # Ctrl-C (here simulated from another thread once the call is running) stops the run at its
+    # next sweep and raises KeyboardInterrupt: the progress line ends short of the last sweep.
+    # Without the cancel, the call would run all 321 sweeps and the interrupt would come after.
+    import _thread
+    import re
+    import threading
+
+    volume = _volume(shape=(80, 128, 128))  # all 321 sweeps: about 4 s on a 2-core VM
+    timer = threading.Timer(0.3, _thread.interrupt_main)
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            vicinity.compute(volume, directions=642, backend="cpu", progress=True)
+    finally:
+        timer.cancel()
+    heard = re.findall(r"sweeps (\d+)/(\d+)", capfd.readouterr().err)
+    assert heard, "the run had started: some sweeps were reported"
+    done, total = map(int, heard[-1])
+    assert total == 321 and done < total, heard[-1]
+    # The module still works after an interrupt.
+    light = vicinity.compute(_volume(), directions=12, backend="cpu")
+    assert light.shape == _volume().shape
+
+
+def test_dask_chunks_read_the_librarys_grown_box():
+    # The box a chunk's task reads is the library's (Brick::around): the chunk grown by the
+    # halo r / spacing per axis, clipped to the array.
+    kwargs = dict(spacing=(0.5, 1.0, 2.0), radius=4, radius_mm=None, directions=42,
+                  occlusion="partial", step_heuristic=True, backend="cpu", iso=None)
+    hz, hy, hx = vicinity.halo((0.5, 1.0, 2.0), 4, axes="zyx")
+    assert (hz, hy, hx) == (1, 2, 4)  # r = 4 smallest-spacing widths = 2 mm: 2/2, 2/1, 2/0.5
+    lo, hi = vicinity._grown([3, 0, 10], [5, 6, 7], (20, 6, 19), kwargs)
+    assert lo == [2, 0, 6] and hi == [9, 6, 19]
+    with pytest.raises(ValueError, match="not a box"):
+        vicinity._grown([3, 0, 10], [5, 6, 17], (20, 6, 19), kwargs)

@@ -130,6 +130,17 @@ def halo(spacing=(1.0, 1.0, 1.0), radius=100, radius_mm=None, axes="zyx"):
     return (hz, hy, hx) if axes == "zyx" else (hx, hy, hz)
 
 
+def _grown(lo, size, whole, kwargs):
+    """The box (first and one-past-last index per [z, y, x] axis) a task reads to compute the
+    chunk at ``lo`` of ``size`` in an array of shape ``whole``: the library's grown brick."""
+    options = _options(**{k: v for k, v in kwargs.items() if k != "spacing"})
+    core = [[lo[a], lo[a] + size[a] - 1] for a in (2, 1, 0)]
+    grown = _native.grown(core, tuple(int(whole[a]) for a in (2, 1, 0)),
+                          _spacing(kwargs["spacing"]), options)
+    zyx = [grown[a] for a in (2, 1, 0)]
+    return [g[0] for g in zyx], [g[1] + 1 for g in zyx]
+
+
 def compute_brick(
     block,
     offset,

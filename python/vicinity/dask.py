@@ -1,8 +1,9 @@
 """Vicinity shading of Dask arrays, exactly: bricks with halos, and direction shards.
 
 ``compute(array, ...)`` treats each chunk as a brick: its task reads the chunk grown by the halo
-(``vicinity.halo``: r / spacing voxels per axis, clipped to the array, no padding) and computes
-the chunk's light, which equals the whole in-memory run there (bit for bit on the CPU). The
+(the library's box for it, ``vicinity._grown``: r / spacing voxels per axis, clipped to the
+array, no padding) and computes the chunk's light through the library's run plan (a placed
+brick), which equals the whole in-memory run there (bit for bit on the CPU). The
 result is a lazy Dask array with the input's chunks. It runs on any scheduler (threads,
 ``distributed.LocalCluster``, dask-jobqueue on Slurm, Kubernetes).
 
@@ -11,8 +12,8 @@ sits) written out with ``da.map_blocks`` over slices of the input, so that a chu
 the halo needs no rechunking and each task knows its place in the whole array exactly.
 
 With ``shards=N`` and a single chunk (a small volume, many directions), the direction set is cut
-into N shards instead, each a task, and their sums are added by a tree reduction before the one
-division.
+into N shards instead, each a task (the run plan of one shard, its sums kept in memory), and
+their sums are added by a tree reduction before the one division.
 """
 
 import numpy as np
@@ -57,19 +58,17 @@ def compute(
     )
     if shards > 1:
         return _sharded(array, int(shards), kwargs)
-    depth = vicinity.halo(spacing, radius, radius_mm, axes="zyx")
     whole = array.shape
     starts = [np.cumsum((0,) + c[:-1]) for c in array.chunks]
     rows = []
-    for iz, (z0, nz) in enumerate(zip(starts[0], array.chunks[0])):
+    for z0, nz in zip(starts[0], array.chunks[0]):
         row = []
-        for iy, (y0, ny) in enumerate(zip(starts[1], array.chunks[1])):
+        for y0, ny in zip(starts[1], array.chunks[1]):
             line = []
-            for ix, (x0, nx) in enumerate(zip(starts[2], array.chunks[2])):
-                lo = [z0, y0, x0]
+            for x0, nx in zip(starts[2], array.chunks[2]):
+                lo = [int(z0), int(y0), int(x0)]
                 size = [nz, ny, nx]
-                grown_lo = [max(0, lo[a] - depth[a]) for a in range(3)]
-                grown_hi = [min(whole[a], lo[a] + size[a] + depth[a]) for a in range(3)]
+                grown_lo, grown_hi = vicinity._grown(lo, size, whole, kwargs)
                 grown = array[tuple(slice(grown_lo[a], grown_hi[a]) for a in range(3))]
                 core = tuple(
                     slice(lo[a] - grown_lo[a], lo[a] - grown_lo[a] + size[a]) for a in range(3)

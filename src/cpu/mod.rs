@@ -9,19 +9,24 @@ pub mod render;
 pub mod sums;
 pub mod sweep;
 
+use crate::cancel::Cancel;
 use crate::directions::DirectionSet;
+use crate::error::Result;
 use crate::field::Field;
 use crate::params::Resolved;
 
 /// All sweeps on the CPU, then the ratio: Ẽ of every voxel of `field`, calling
-/// `progress(done, total)` after each sweep.
+/// `progress(done, total)` after each sweep; [`crate::Error::Cancelled`] before the next sweep
+/// once `cancel` is set.
 pub fn light(
     field: &Field,
     directions: &DirectionSet,
     resolved: &Resolved,
+    cancel: Option<&Cancel>,
     progress: &mut dyn FnMut(usize, usize),
-) -> Vec<f32> {
-    finalize::finalize(&sums_of(field, directions, resolved, progress))
+) -> Result<Vec<f32>> {
+    let sums = sums_of(field, directions, resolved, cancel, progress)?;
+    Ok(finalize::finalize(&sums))
 }
 
 /// The two sums (Σ L·c, Σ L_max·c) of every voxel of `field` over the sweeps of `directions`,
@@ -30,17 +35,19 @@ pub fn sums_of(
     field: &Field,
     directions: &DirectionSet,
     resolved: &Resolved,
+    cancel: Option<&Cancel>,
     progress: &mut dyn FnMut(usize, usize),
-) -> Vec<sweep::Accum> {
+) -> Result<Vec<sweep::Accum>> {
     let sweeper = sweep::Sweeper::new(field, resolved);
     let mut sums = sums::Sums::new(field.dims);
     let pairs = sweep_order(directions.pairs(), field);
     let total = pairs.len();
     for (i, &w) in pairs.iter().enumerate() {
+        crate::cancel::check(cancel)?;
         sweeper.sweep(w, &mut sums);
         progress(i + 1, total);
     }
-    sums.into_plain()
+    Ok(sums.into_plain())
 }
 
 /// The order the CPU sweeps `pairs` in: those along x first, then the others, each in the

@@ -26,6 +26,7 @@ pub use resources::{read_buffer, Chunks};
 pub use sweep::{GpuOptions, MAX_RING_DEPTH};
 pub use texels::{light_texture, LightFormat};
 
+use crate::cancel::Cancel;
 use crate::directions::DirectionSet;
 use crate::error::Result;
 use crate::field::Field;
@@ -51,7 +52,8 @@ pub struct DeviceLight {
     pub texture: wgpu::Texture,
 }
 
-/// Runs every sweep on the GPU, then the ratio; the result stays in device buffers. Errors are
+/// Runs every sweep on the GPU, then the ratio; the result stays in device buffers; `cancel`
+/// stops it before its next submission ([`crate::Error::Cancelled`]). Errors are
 /// typed ([`crate::GpuError`]): a validation error, out-of-memory or a lost device is never a
 /// partial result.
 pub fn compute_light(
@@ -60,6 +62,7 @@ pub fn compute_light(
     directions: &DirectionSet,
     resolved: &Resolved,
     options: GpuOptions,
+    cancel: Option<&Cancel>,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<GpuLight> {
     run_sweeps(
@@ -68,7 +71,7 @@ pub fn compute_light(
         directions,
         resolved,
         options,
-        progress,
+        (cancel, progress),
         |sweeps, overflowed| {
             let buffers = finalize::finalize(gpu, sweeps, field.len())?;
             Ok(GpuLight {
@@ -82,21 +85,21 @@ pub fn compute_light(
     )
 }
 
-/// Runs every sweep, then `then` on the accumulators (and the count of overflowed walks),
-/// inside error scopes: what they catch explains a failure better than its consequences do.
+/// Runs every sweep (with a cancel switch and a progress callback), then `then` on the
+/// accumulators (and the count of overflowed walks), inside error scopes: what they catch explains a failure better than its consequences do.
 pub(crate) fn run_sweeps<T>(
     gpu: &Gpu,
     field: &Field,
     directions: &DirectionSet,
     resolved: &Resolved,
     options: GpuOptions,
-    progress: &mut dyn FnMut(usize, usize),
+    (cancel, progress): (Option<&Cancel>, &mut dyn FnMut(usize, usize)),
     then: impl FnOnce(&sweep::Sweeps, u64) -> Result<T>,
 ) -> Result<T> {
     let scopes = device::Scopes::open(gpu);
     let run = (|| {
         let sweeps = sweep::Sweeps::new(gpu, field, directions, resolved, options)?;
-        let overflowed = sweeps.run(gpu, progress)?;
+        let overflowed = sweeps.run(gpu, cancel, progress)?;
         then(&sweeps, overflowed)
     })();
     scopes.finish(gpu, "sweep")?;
@@ -111,6 +114,7 @@ pub fn compute_sums(
     directions: &DirectionSet,
     resolved: &Resolved,
     options: GpuOptions,
+    cancel: Option<&Cancel>,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Vec<[f64; 2]>> {
     run_sweeps(
@@ -119,7 +123,7 @@ pub fn compute_sums(
         directions,
         resolved,
         options,
-        progress,
+        (cancel, progress),
         |sweeps, _| {
             let sums: Vec<[f32; 2]> = read_chunks(gpu, &sweeps.accum, field.len())?;
             Ok(sums.into_iter().map(|p| p.map(f64::from)).collect())
@@ -135,7 +139,15 @@ pub fn compute_values(
     resolved: &Resolved,
     options: GpuOptions,
 ) -> Result<(Vec<f32>, GpuLight)> {
-    let light = compute_light(gpu, field, directions, resolved, options, &mut |_, _| {})?;
+    let light = compute_light(
+        gpu,
+        field,
+        directions,
+        resolved,
+        options,
+        None,
+        &mut |_, _| {},
+    )?;
     Ok((read_light(gpu, &light)?, light))
 }
 

@@ -22,6 +22,7 @@ use super::resources::{
     bind, bind_buffers, empty, grid, layout_entry, pack16, read_buffer, storage, uniform, Chunks,
     READ, UNIFORM, WORKGROUP, WRITE,
 };
+use crate::cancel::Cancel;
 use crate::directions::DirectionSet;
 use crate::error::{GpuError, Result};
 use crate::field::{Field, Ranks};
@@ -354,8 +355,14 @@ impl Sweeps {
     /// dispatched indirectly, in
     /// submissions of [`SWEEPS_PER_SUBMIT`] sweeps that nothing waits for; `progress(done, total)` follows them as the device reports
     /// them done. One blocking wait at the end reads the counters (and the passes' timestamps,
-    /// where the device has them) back. Returns the number of walks the fallback redid.
-    pub fn run(&self, gpu: &Gpu, progress: &mut dyn FnMut(usize, usize)) -> Result<u64> {
+    /// where the device has them) back. Returns the number of walks the fallback redid, or
+    /// [`crate::Error::Cancelled`] before the next submission once `cancel` is set.
+    pub fn run(
+        &self,
+        gpu: &Gpu,
+        cancel: Option<&Cancel>,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<u64> {
         let total = self.params.len();
         let indices: Vec<usize> = (0..total).collect();
         let mut host = HostCounts::default();
@@ -364,6 +371,7 @@ impl Sweeps {
         let done = Arc::new(AtomicUsize::new(0));
         let mut reported = 0;
         for batch in indices.chunks(SWEEPS_PER_SUBMIT) {
+            crate::cancel::check(cancel)?;
             let mut encoder = gpu
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {

@@ -97,7 +97,7 @@ fn after_run<T>(
         directions,
         resolved,
         options,
-        &mut quiet,
+        (None, &mut quiet),
         |s, _| then(s),
     )
 }

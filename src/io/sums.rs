@@ -489,13 +489,17 @@ pub fn check_shards(shards: Vec<(PathBuf, ShardSums)>) -> Result<Vec<(PathBuf, S
 }
 
 /// Finishes a bricked run's parts (checked by [`check_shards`], read with or without their
-/// sums) into `output`, one brick at a time: each brick's shards are read, added in shard order
-/// and divided, and the brick's light is written to its box.
+/// sums) into `sink`, one brick at a time: each brick's shards are read, added in shard order
+/// and divided, and the brick's light goes to its box (`sink(values, core)`, as
+/// [`crate::io::bricked::BrickedOutput::write_box`] takes them). `cancel` stops it before the
+/// next brick.
 pub fn merge_parts(
     parts: &[(PathBuf, ShardSums)],
-    output: &mut crate::io::bricked::BrickedOutput,
+    cancel: Option<&crate::cancel::Cancel>,
+    sink: &mut dyn FnMut(&[f32], crate::grid::Bounds) -> Result<()>,
 ) -> Result<()> {
     for brick in parts.chunk_by(|a, b| a.1.part.map(|p| p.index) == b.1.part.map(|p| p.index)) {
+        crate::cancel::check(cancel)?;
         let core = brick[0].1.part.expect("parts").core;
         let mut total = vec![[0.0f64; 2]; brick[0].1.part.expect("parts").voxels()];
         for (path, header) in brick {
@@ -512,7 +516,7 @@ pub fn merge_parts(
                 t[1] += p[1];
             }
         }
-        output.write_box(&crate::cpu::finalize::finalize(&total), core)?;
+        sink(&crate::cpu::finalize::finalize(&total), core)?;
     }
     Ok(())
 }

@@ -213,7 +213,7 @@ fn cases<'a>(
             let dirs = DirectionSet::icosphere(options.reference)?;
             let run = RunOptions {
                 directions: Some(&dirs),
-                ring_depth: None,
+                ..Default::default()
             };
             let (light, _) = Engine::cpu().run(&input.volume, &params, run, &mut |_, _| {})?;
             cases.push(Case {
@@ -271,6 +271,7 @@ pub fn run(
                             Variant::Ring(d) => Some(d),
                             Variant::Default => None,
                         },
+                        cancel: None,
                     };
                     let (light, stats) =
                         engine.run(case.volume, &case.params, run, &mut |_, _| {})?;

@@ -28,6 +28,7 @@ impl From<Error> for Failure {
                 _ => 1,
             },
             Error::BackendUnavailable(_) | Error::Gpu(_) | Error::OutOfMemory { .. } => 1,
+            Error::Cancelled => 130,
             _ => 2,
         };
         let hint = match &e {

@@ -415,47 +415,22 @@ pub struct MergeArgs {
 }
 
 /// `vicinity merge`: checks that the shards are those of one run, each once, adds them in shard
-/// order and writes the light volume.
+/// order and writes the light volume ([`vicinity::run::Merge`]).
 pub fn merge(args: MergeArgs) -> Result<(), Failure> {
-    use vicinity::io::sums;
-    vicinity::io::Format::for_output_gzip(&args.output, args.gzip)?;
-    let outputs = vicinity::io::output_files(&args.output, args.gzip);
-    vicinity::io::check_not_input(&outputs, &args.sums)?;
-    let headers = args
-        .sums
-        .iter()
-        .map(|p| Ok((p.clone(), sums::read_header(p)?)))
-        .collect::<vicinity::Result<Vec<_>>>()?;
-    let headers = sums::check_shards(headers)?;
-    let first = &headers[0].1;
-    if first.part.is_some() {
-        // A bricked run's parts: one brick at a time into the output.
-        let mut out = vicinity::io::bricked::BrickedOutput::create(
-            &args.output,
-            first.dims,
-            &first.geometry,
-            args.gzip,
-        )?;
-        sums::merge_parts(&headers, &mut out)?;
-        out.finish()?;
-        note!(
-            "merged {} parts -> {}",
-            headers.len(),
-            args.output.display()
-        );
-        return Ok(());
-    }
-    let shards = headers
-        .into_iter()
-        .map(|(p, _)| Ok((p.clone(), sums::read(&p)?)))
-        .collect::<vicinity::Result<Vec<_>>>()?;
-    let shards = sums::check_shards(shards)?;
-    let light = sums::merge(&shards);
-    vicinity::io::check_output(&args.output, light.dims, &light.geometry, args.gzip)?;
-    vicinity::io::write(&args.output, &light.into_volume()?, args.gzip)?;
+    let output = Output::Light {
+        path: args.output.clone(),
+        gzip: args.gzip,
+    };
+    let merge = vicinity::run::Merge::new(args.sums, output)?;
+    merge.run()?;
+    let what = if merge.is_bricked() {
+        "parts"
+    } else {
+        "shards"
+    };
     note!(
-        "merged {} shards -> {}",
-        shards.len(),
+        "merged {} {what} -> {}",
+        merge.files(),
         args.output.display()
     );
     Ok(())

@@ -30,14 +30,19 @@
 //! # Ok::<(), vicinity::Error>(())
 //! ```
 
+mod merge;
+
+pub use merge::Merge;
+
 use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 use crate::brick::{self, BrickSource};
+use crate::cancel::Cancel;
 use crate::directions::DirectionSet;
 use crate::engine::{Engine, RunOptions, RunStats};
 use crate::error::{Error, Result, Setting};
-use crate::grid::Brick;
+use crate::grid::{Brick, Placement};
 use crate::io::layout::RawLayout;
 use crate::io::raw::RawSpec;
 use crate::io::{self, ReadOptions};
@@ -59,6 +64,14 @@ pub enum Input<'a> {
         volume: &'a Volume,
         name: String,
         sources: Vec<PathBuf>,
+    },
+    /// A brick the caller cut (a Dask chunk grown by its halo, [`crate::grid::Brick::around`]),
+    /// at `placement` in the whole grid: the run computes the light of the placement's core,
+    /// equal to the whole run's there, and returns or writes that core alone.
+    Placed {
+        volume: Volume,
+        placement: Placement,
+        name: String,
     },
     /// A volume file or DICOM folder, read with `options`, or a headerless file laid out as
     /// `raw` says.
@@ -105,6 +118,12 @@ pub enum Output {
         shard: [usize; 2],
         part: Option<Part>,
     },
+    /// As [`Output::Sums`], returned in [`Outcome::sums`] instead of written (a Dask task's,
+    /// to be added to the other shards' before the ratio, [`crate::cpu::finalize::ratio`]).
+    MemorySums {
+        shard: [usize; 2],
+        part: Option<Part>,
+    },
 }
 
 impl Output {
@@ -112,7 +131,7 @@ impl Output {
     pub fn path(&self) -> Option<&Path> {
         match self {
             Output::Light { path, .. } | Output::Sums { path, .. } => Some(path),
-            Output::Memory => None,
+            Output::Memory | Output::MemorySums { .. } => None,
         }
     }
 }
@@ -131,6 +150,8 @@ pub struct Part {
 pub enum Shape {
     /// The whole grid in one run.
     Whole,
+    /// A brick the caller cut ([`Input::Placed`]), its core computed.
+    Placed(Placement),
     /// Bricks of at most `size`, each grown by `halo`.
     Bricked {
         size: [usize; 3],
@@ -178,10 +199,12 @@ pub struct Plan<'a> {
     params: Params,
     shape: Shape,
     output: Output,
+    /// Stops the run before its next sweep or brick ([`Plan::with_cancel`]).
+    cancel: Option<Cancel>,
 }
 
 /// What a run did.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct Outcome {
     /// Wall time of the computation: the engine's (excluding file I/O) for a whole run or a
     /// shard, the bricks' with their reads and writes for a bricked one.
@@ -191,8 +214,10 @@ pub struct Outcome {
     pub stats: Option<RunStats>,
     /// What a user should hear about (e.g. `auto` running on the CPU for want of a GPU).
     pub warnings: Vec<String>,
-    /// The light volume, for [`Output::Memory`].
+    /// The light volume, for [`Output::Memory`] (of a placed brick, its core's).
     pub light: Option<LightVolume>,
+    /// The two sums (Σ L·c, Σ L_max·c) of every voxel, for [`Output::MemorySums`].
+    pub sums: Option<Vec<[f64; 2]>>,
 }
 
 /// The input once read: the volume, its name and every file it was read from.
@@ -210,6 +235,7 @@ fn read(input: Input<'_>) -> Result<Read<'_>> {
             name,
             sources,
         } => (Cow::Borrowed(volume), name, sources),
+        Input::Placed { volume, name, .. } => (Cow::Owned(volume), name, Vec::new()),
         Input::File { path, options, raw } => {
             let (volume, sources) = match raw {
                 None => io::read_with_sources(&path, &options)?,
@@ -227,7 +253,7 @@ fn layout(input: &Input) -> Result<Option<RawLayout>> {
             None => io::layout::open(path, options),
             Some(spec) => io::raw::layout(path, spec).map(Some),
         },
-        Input::Volume { .. } | Input::Borrowed { .. } => Ok(None),
+        Input::Volume { .. } | Input::Borrowed { .. } | Input::Placed { .. } => Ok(None),
     }
 }
 
@@ -245,22 +271,25 @@ impl<'a> Plan<'a> {
     ) -> Result<Plan<'a>> {
         let origin = match &input {
             Input::File { path, .. } => Some(path.clone()),
-            Input::Volume { .. } | Input::Borrowed { .. } => None,
+            Input::Volume { .. } | Input::Borrowed { .. } | Input::Placed { .. } => None,
         };
         let plan = match &output {
+            _ if matches!(input, Input::Placed { .. }) => {
+                Plan::placed(input, params, limits, &output)?
+            }
             Output::Light { path, gzip } => {
                 // Refuse an unknown output name before reading anything.
                 io::Format::for_output_gzip(path, *gzip)?;
                 Plan::light(input, params, backend, limits, Some((path, *gzip)), &origin)?
             }
             Output::Memory => Plan::light(input, params, backend, limits, None, &origin)?,
-            Output::Sums { path, shard, part } => {
+            Output::Sums { .. } | Output::MemorySums { .. } => {
                 if limits != Limits::default() {
                     return Err(Error::InvalidParameter(
                         "partial sums are of one brick at a time: give a Part, not Limits".into(),
                     ));
                 }
-                Plan::sums(input, params, (path, *shard, *part), &origin)?
+                Plan::sums(input, params, &output, &origin)?
             }
         };
         let (source, dims, geometry, name, shape) = plan;
@@ -273,7 +302,65 @@ impl<'a> Plan<'a> {
             params: params.clone(),
             shape,
             output,
+            cancel: None,
         })
+    }
+
+    /// The plan with a cancel switch: once it is set, from any thread, [`Plan::run`] stops
+    /// before its next sweep (or brick) with [`Error::Cancelled`] and publishes nothing.
+    pub fn with_cancel(mut self, cancel: Cancel) -> Plan<'a> {
+        self.cancel = Some(cancel);
+        self
+    }
+
+    fn options(&self) -> RunOptions<'_> {
+        RunOptions {
+            cancel: self.cancel.as_ref(),
+            ..Default::default()
+        }
+    }
+
+    /// A placed brick's plan: its core's light, to memory or to a file.
+    fn placed(
+        input: Input<'a>,
+        params: &Params,
+        limits: Limits,
+        output: &Output,
+    ) -> Result<Planned<'a>> {
+        let Input::Placed {
+            volume,
+            placement,
+            name,
+        } = input
+        else {
+            unreachable!("a placed plan's input is placed")
+        };
+        if limits != Limits::default() {
+            return Err(Error::InvalidParameter(
+                "a placed brick runs whole: give no Limits".into(),
+            ));
+        }
+        placement.validate(volume.dims())?;
+        let first = placement.core.map(|[lo, _]| lo);
+        match output {
+            Output::Light { path, gzip } => {
+                io::Format::for_output_gzip(path, *gzip)?;
+                let dims = placement.core.map(|[lo, hi]| hi + 1 - lo);
+                let geometry = crate::grid::shifted(&volume.geometry, first);
+                io::check_output(path, dims, &geometry, *gzip)?;
+            }
+            Output::Memory => {}
+            Output::Sums { .. } | Output::MemorySums { .. } => {
+                return Err(Error::InvalidParameter(
+                    "a placed brick gives its core's light; for sums give a Part".into(),
+                ))
+            }
+        }
+        Engine::check(&volume, params)?;
+        let geometry = volume.geometry.clone();
+        let shape = Shape::Placed(placement);
+        let source = Source::Memory(Cow::Owned(volume));
+        Ok((source, placement.whole, geometry, name, shape))
     }
 
     /// A light volume's plan: whole, bricked in memory, or bricked from the file.
@@ -333,9 +420,14 @@ impl<'a> Plan<'a> {
     fn sums(
         input: Input<'a>,
         params: &Params,
-        (path, shard, part): (&Path, [usize; 2], Option<Part>),
+        output: &Output,
         origin: &Option<PathBuf>,
     ) -> Result<Planned<'a>> {
+        let (path, shard, part) = match output {
+            Output::Sums { path, shard, part } => (Some(path.as_path()), *shard, *part),
+            Output::MemorySums { shard, part } => (None, *shard, *part),
+            _ => unreachable!("a sums plan writes sums"),
+        };
         let with_origin = |e: Error| origin_of(e, origin);
         let layout = match part {
             Some(_) => layout(&input)?,
@@ -348,8 +440,10 @@ impl<'a> Plan<'a> {
                 (Some(volume), name, sources)
             }
         };
-        io::check_not_input(&[path.to_path_buf()], &sources)?;
-        io::probe_output(path)?;
+        if let Some(path) = path {
+            io::check_not_input(&[path.to_path_buf()], &sources)?;
+            io::probe_output(path)?;
+        }
         let source: &dyn BrickSource = match (&layout, &whole) {
             (Some(l), _) => l,
             (None, Some(volume)) => volume.as_ref(),
@@ -400,96 +494,111 @@ impl<'a> Plan<'a> {
     /// publishes the output; `progress` hears (done, total) as sweeps finish.
     pub fn run(&self, engine: &Engine, progress: &mut dyn FnMut(usize, usize)) -> Result<Outcome> {
         let with_origin = |e: Error| origin_of(e, &self.origin);
-        if let Output::Sums { path, shard, .. } = &self.output {
-            let Source::Memory(volume) = &self.source else {
-                unreachable!("a shard's samples are in memory")
-            };
-            return self.run_sums(engine, volume, path, *shard, progress);
-        }
         let file = match &self.output {
-            Output::Light { path, gzip } => Some((path, *gzip)),
+            Output::Light { path, gzip } => Some((path.as_path(), *gzip)),
             _ => None,
         };
         match (&self.shape, &self.source) {
+            _ if matches!(self.output, Output::Sums { .. } | Output::MemorySums { .. }) => {
+                let Source::Memory(volume) = &self.source else {
+                    unreachable!("a shard's samples are in memory")
+                };
+                self.run_sums(engine, volume, progress).map_err(with_origin)
+            }
             (Shape::Whole, Source::Memory(volume)) => {
                 let (light, stats) = engine
-                    .run(volume, &self.params, Default::default(), progress)
+                    .run(volume, &self.params, self.options(), progress)
                     .map_err(with_origin)?;
-                let light = match file {
-                    Some((path, gzip)) => {
-                        io::write(path, &light.into_volume()?, gzip)?;
-                        None
-                    }
-                    None => Some(light),
+                Ok(Outcome {
+                    seconds: stats.seconds,
+                    warnings: stats.warnings.clone(),
+                    stats: Some(stats),
+                    light: publish(light, file)?,
+                    sums: None,
+                })
+            }
+            (Shape::Placed(placement), Source::Memory(volume)) => {
+                let (values, stats) =
+                    engine.run_brick(volume, placement, &self.params, self.options(), progress)?;
+                let first = placement.core.map(|[lo, _]| lo);
+                let light = LightVolume {
+                    dims: placement.core.map(|[lo, hi]| hi + 1 - lo),
+                    geometry: crate::grid::shifted(&volume.geometry, first),
+                    values,
                 };
                 Ok(Outcome {
                     seconds: stats.seconds,
                     warnings: stats.warnings.clone(),
                     stats: Some(stats),
-                    light,
-                })
-            }
-            (Shape::Bricked { size, .. }, Source::Memory(volume)) if file.is_none() => {
-                let start = std::time::Instant::now();
-                let light = brick::compute_bricked(
-                    engine,
-                    volume,
-                    &self.params,
-                    Default::default(),
-                    *size,
-                    progress,
-                )
-                .map_err(with_origin)?;
-                Ok(Outcome {
-                    seconds: start.elapsed().as_secs_f64(),
-                    stats: None,
-                    warnings: engine.warnings().to_vec(),
-                    light: Some(light),
+                    light: publish(light, file)?,
+                    sums: None,
                 })
             }
             (Shape::Bricked { size, .. }, source) => {
-                let (path, gzip) = file.expect("a bricked run from a file writes a file");
-                let source = source.as_brick_source();
-                let mut out =
-                    io::bricked::BrickedOutput::create(path, self.dims, &self.geometry, gzip)?;
                 let start = std::time::Instant::now();
-                brick::compute_bricks(
-                    engine,
-                    source,
-                    &self.params,
-                    Default::default(),
-                    *size,
-                    progress,
-                    &mut |core, b| out.write_box(core, b),
-                )
-                .map_err(with_origin)?;
-                out.finish()?;
+                let light = self
+                    .run_bricked(engine, source, *size, file, progress)
+                    .map_err(with_origin)?;
                 Ok(Outcome {
                     seconds: start.elapsed().as_secs_f64(),
-                    stats: None,
                     warnings: engine.warnings().to_vec(),
-                    light: None,
+                    light,
+                    ..Default::default()
                 })
             }
-            _ => unreachable!("a light volume's plan is whole or bricked"),
+            _ => unreachable!("a light volume's plan is whole, placed or bricked"),
         }
     }
 
-    /// Computes a shard's sums (of the whole grid, or of a brick) and writes them.
+    /// A bricked run: to memory (its light returned) or to `file`, brick by brick.
+    fn run_bricked(
+        &self,
+        engine: &Engine,
+        source: &Source,
+        size: [usize; 3],
+        file: Option<(&Path, bool)>,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Option<LightVolume>> {
+        let (params, options) = (&self.params, self.options());
+        let Some((path, gzip)) = file else {
+            let Source::Memory(volume) = source else {
+                unreachable!("a bricked run to memory holds its volume")
+            };
+            let light = brick::compute_bricked(engine, volume, params, options, size, progress)?;
+            return Ok(Some(light));
+        };
+        let mut out = io::bricked::BrickedOutput::create(path, self.dims, &self.geometry, gzip)?;
+        brick::compute_bricks(
+            engine,
+            source.as_brick_source(),
+            params,
+            options,
+            size,
+            progress,
+            &mut |core, b| out.write_box(core, b),
+        )?;
+        out.finish()?;
+        Ok(None)
+    }
+
+    /// Computes a shard's sums (of the whole grid, or of a brick) and writes or returns them.
     fn run_sums(
         &self,
         engine: &Engine,
         volume: &Volume,
-        path: &Path,
-        [index, count]: [usize; 2],
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<Outcome> {
         use crate::io::sums::{self, BrickPart, ShardSums};
+        let (path, shard) = match &self.output {
+            Output::Sums { path, shard, .. } => (Some(path), *shard),
+            Output::MemorySums { shard, .. } => (None, *shard),
+            _ => unreachable!("a sums plan's output is sums"),
+        };
         let set = DirectionSet::icosphere(self.params.directions)?;
-        let subset = set.shard(index, count)?;
+        let subset = set.shard(shard[0], shard[1])?;
         let options = RunOptions {
             directions: Some(&subset),
-            ..Default::default()
+            ..self.options()
         };
         let params = &self.params;
         let (values, stats) = match self.shape {
@@ -498,9 +607,17 @@ impl<'a> Plan<'a> {
                 engine.run_brick_sums(volume, &placement, params, options, progress)
             }
             _ => engine.run_sums(volume, params, options, progress),
-        }
-        .map_err(|e| origin_of(e, &self.origin))?;
-        let shard = [index, count];
+        }?;
+        let mut outcome = Outcome {
+            seconds: stats.seconds,
+            warnings: stats.warnings.clone(),
+            ..Default::default()
+        };
+        let Some(path) = path else {
+            outcome.sums = Some(values);
+            outcome.stats = Some(stats);
+            return Ok(outcome);
+        };
         let file = match self.shape {
             Shape::Part { part, brick, .. } => {
                 let id = BrickPart {
@@ -525,12 +642,8 @@ impl<'a> Plan<'a> {
             _ => ShardSums::of(volume, params, &set, shard, stats.backend, values)?,
         };
         sums::write(path, &file)?;
-        Ok(Outcome {
-            seconds: stats.seconds,
-            warnings: stats.warnings.clone(),
-            stats: Some(stats),
-            light: None,
-        })
+        outcome.stats = Some(stats);
+        Ok(outcome)
     }
 
     /// Whole, bricked or one brick, and how.
@@ -580,6 +693,17 @@ impl<'a> Plan<'a> {
 /// What planning found: the samples, the whole grid's size and geometry, the input's name and
 /// the shape.
 type Planned<'a> = (Source<'a>, [usize; 3], Geometry, String, Shape);
+
+/// Writes `light` to `file` (None returned), or returns it.
+fn publish(light: LightVolume, file: Option<(&Path, bool)>) -> Result<Option<LightVolume>> {
+    match file {
+        Some((path, gzip)) => {
+            io::write(path, &light.into_volume()?, gzip)?;
+            Ok(None)
+        }
+        None => Ok(Some(light)),
+    }
+}
 
 fn origin_of(e: Error, origin: &Option<PathBuf>) -> Error {
     match origin {
