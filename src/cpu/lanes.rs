@@ -478,9 +478,8 @@ mod tests {
         [f(0), f(1)].concat()[..lanes].to_vec()
     }
 
-    #[inline(always)]
-    fn check<A: Simd>() {
-        type P = Portable;
+    /// Two operands of 16 lanes: the extremes and small values, in different orders.
+    fn operands() -> ([i32; 16], [i32; 16]) {
         let values = [0, 1, -1, 7, i32::MIN, i32::MAX, 1 << 20, -(1 << 20)];
         let rotated = |k: usize| {
             let mut v = values;
@@ -489,25 +488,24 @@ mod tests {
         };
         let a: [i32; 16] = [values, rotated(5)].concat().try_into().unwrap();
         let b: [i32; 16] = [rotated(3), rotated(1)].concat().try_into().unwrap();
+        (a, b)
+    }
+
+    /// Every operation of `A` against the portable one, and its masks.
+    #[inline(always)]
+    fn check<A: Simd>() {
+        check_ops::<A>();
+        check_masks::<A>();
+    }
+
+    /// Each lane-wise operation of `A` gives the portable one's lanes.
+    #[inline(always)]
+    fn check_ops<A: Simd>() {
+        type P = Portable;
+        let (a, b) = operands();
         let n = [0, 1, 2, 5, 31, 3, 4, 30, 7, 0, 31, 16, 1, 9, 2, 8];
-        let index = [
-            0,
-            5,
-            99,
-            100,
-            -1,
-            50,
-            7,
-            1 << 30,
-            98,
-            1,
-            2,
-            3,
-            101,
-            -7,
-            64,
-            33,
-        ];
+        #[rustfmt::skip]
+        let index = [0, 5, 99, 100, -1, 50, 7, 1 << 30, 98, 1, 2, 3, 101, -7, 64, 33];
         let eight =
             |v: &[i32; 16], h: usize| -> [i32; 8] { v[h * 8..h * 8 + 8].try_into().unwrap() };
         let (va, vb, vn) = (A::load(&a), A::load(&b), A::load(&n));
@@ -569,11 +567,20 @@ mod tests {
         for (name, got, want) in pairs {
             assert_eq!(got, want, "{name}");
         }
+    }
+
+    /// `any`, `bits` and `compress` of `A`'s masks.
+    #[inline(always)]
+    fn check_masks<A: Simd>() {
+        type P = Portable;
+        let (a, b) = operands();
+        let (va, vb, l) = (A::load(&a), A::load(&b), A::LANES);
+        let eight = |v: &[i32; 16]| -> [i32; 8] { v[..8].try_into().unwrap() };
         assert!(A::any(va) && !A::any(A::splat(0)) && !P::any(P::splat(0)));
         let m = A::gt(va, vb);
         let want: u32 = (0..l).filter(|&i| a[i] > b[i]).map(|i| 1 << i).sum();
         assert_eq!(A::bits(m), want);
-        assert_eq!(P::bits(P::gt(eight(&a, 0), eight(&b, 0))), want & 0xff);
+        assert_eq!(P::bits(P::gt(eight(&a), eight(&b))), want & 0xff);
         // One lane set, in each position: `any` and `bits` see it.
         for i in 0..l {
             let mut one = [0; 16];

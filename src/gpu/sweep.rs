@@ -267,23 +267,12 @@ impl Sweeps {
             / WORKGROUP
             * WORKGROUP)
             .max(WORKGROUP);
-        let step_test = resolved.step_test.as_ref();
         let globals = Globals {
-            voxel_count: field.len() as u32,
-            binary: (resolved.occlusion == Occlusion::Binary) as u32,
-            heuristic: step_test.is_some() as u32,
-            tangent_q: step_test.map_or(0, |t| t.tangent),
-            max_steps: step_test.map_or(0, |t| t.max_steps as u32),
             fallback_threads,
             fallback_depth: max_len,
-            loop_budget: if gpu.is_software() {
-                SOFTWARE_LOOP_BUDGET
-            } else {
-                u32::MAX
-            },
             chunk_voxels: chunks.voxels as u32,
             lut_offset: tables.lut_offset,
-            floor: field.floor,
+            ..globals(gpu, field, resolved)
         };
         let (sweep, fallback) = pipelines(gpu, field, resolved, options, ring_depth, &chunks)?;
         let align = limits.min_uniform_buffer_offset_alignment.max(256) as usize;
@@ -295,37 +284,22 @@ impl Sweeps {
             planar: options.kernel.planar_normals(),
         };
         let buffers = upload(gpu, field, &tables, &chunks, plan);
-        let group = bind_group(
-            gpu,
-            &sweep.layout,
-            &globals,
-            &buffers,
-            &buffers.chunks,
-            false,
-        );
-        let fallback_group = bind_group(
-            gpu,
-            &sweep.layout,
-            &globals,
-            &buffers,
-            &buffers.chunks,
-            true,
-        );
-        let transposed = if tables.sweeps.iter().any(|s| s.transposed == 1) {
-            let copy = upload_chunks(gpu, field, &chunks, true, true);
-            Some(Transposed {
-                group: bind_group(gpu, &sweep.layout, &globals, &buffers, &copy, false),
-                fallback_group: bind_group(gpu, &sweep.layout, &globals, &buffers, &copy, true),
-                merge: merge_pipeline(gpu)?,
-                dims: uniform(
-                    gpu,
-                    "vicinity.merge_dims",
-                    bytemuck::cast_slice(&[field.dims[0] as u32, field.dims[1] as u32, 0, 0]),
-                ),
-                accum: copy.into_iter().map(|[_, _, a]| a).collect(),
-            })
-        } else {
-            None
+        let bind = |fallback| {
+            bind_group(
+                gpu,
+                &sweep.layout,
+                &globals,
+                &buffers,
+                &buffers.chunks,
+                fallback,
+            )
+        };
+        let (group, fallback_group) = (bind(false), bind(true));
+        let transposed = match tables.sweeps.iter().any(|s| s.transposed == 1) {
+            true => Some(Transposed::new(
+                gpu, field, &chunks, &sweep, &globals, &buffers,
+            )?),
+            false => None,
         };
         Ok(Sweeps {
             chunks,
@@ -720,6 +694,29 @@ fn upload_chunks(
         .collect()
 }
 
+/// What every run's globals hold of the field and the parameters (the chunk, table and
+/// fallback sizes are the run's).
+fn globals(gpu: &Gpu, field: &Field, resolved: &Resolved) -> Globals {
+    let step_test = resolved.step_test.as_ref();
+    Globals {
+        voxel_count: field.len() as u32,
+        binary: (resolved.occlusion == Occlusion::Binary) as u32,
+        heuristic: step_test.is_some() as u32,
+        tangent_q: step_test.map_or(0, |t| t.tangent),
+        max_steps: step_test.map_or(0, |t| t.max_steps as u32),
+        fallback_threads: 0,
+        fallback_depth: 0,
+        loop_budget: if gpu.is_software() {
+            SOFTWARE_LOOP_BUDGET
+        } else {
+            u32::MAX
+        },
+        chunk_voxels: 0,
+        lut_offset: 0,
+        floor: field.floor,
+    }
+}
+
 /// The y-fastest copy the lockstep kernel's x-dominant sweeps walk, and the merge of its sums.
 struct Transposed {
     group: wgpu::BindGroup,
@@ -732,6 +729,29 @@ struct Transposed {
 }
 
 impl Transposed {
+    /// Uploads the y-fastest copy of `field`'s per-voxel arrays and binds it beside `buffers`.
+    fn new(
+        gpu: &Gpu,
+        field: &Field,
+        chunks: &Chunks,
+        sweep: &Pipeline,
+        globals: &wgpu::Buffer,
+        buffers: &Buffers,
+    ) -> Result<Transposed> {
+        let copy = upload_chunks(gpu, field, chunks, true, true);
+        Ok(Transposed {
+            group: bind_group(gpu, &sweep.layout, globals, buffers, &copy, false),
+            fallback_group: bind_group(gpu, &sweep.layout, globals, buffers, &copy, true),
+            merge: merge_pipeline(gpu)?,
+            dims: uniform(
+                gpu,
+                "vicinity.merge_dims",
+                bytemuck::cast_slice(&[field.dims[0] as u32, field.dims[1] as u32, 0, 0]),
+            ),
+            accum: copy.into_iter().map(|[_, _, a]| a).collect(),
+        })
+    }
+
     /// Records the merge of every chunk's y-fastest sums into `accum`; returns the dispatches.
     fn merge_into(
         &self,

@@ -639,44 +639,11 @@ impl<'a> Model<'a> {
     ) -> Option<u32> {
         let m = l.len;
         let reverse = s.sense == 1;
-        let sense = if reverse { -1.0f32 } else { 1.0 };
-        let omega = [s.omega_x, s.omega_y, s.omega_z];
-        let window = s.lag.min(s.reach);
-        let (mut bottom, mut top) = (0u32, 0u32);
-        let fallback = matches!(stack, Stack::Spill(_));
+        let mut span = (0u32, 0u32);
         for p in (p_lo..=p_hi).rev() {
             c.at(2, p_hi - p);
-            let mut trims = 0;
-            while bottom < top && stack.pos(bottom, Site::TrimPos, c) > p + s.reach {
-                bottom += 1;
-                trims += 1;
-                c.pass = trims;
-            }
-            c.pass = 0;
-            let q = p + s.lag + 1;
-            let mut rq = 0;
-            if q < m {
-                let j = if reverse { m - 1 - q } else { q };
-                let idx = self.voxel(s, l, j, Site::AheadVoxel, c);
-                rq = self.rank(s, idx, Site::AheadRank, c);
-            }
-            if q < m && (!self.subset || rq >= self.floor) {
-                let mut pops = 0;
-                while top > bottom && stack.rank(top - 1, Site::PopRank, c) <= rq {
-                    top -= 1;
-                    pops += 1;
-                    c.pass = pops;
-                }
-                c.pass = 0;
-                if q > p + s.reach {
-                    bottom = top;
-                } else {
-                    if !fallback && top - bottom == self.depth {
-                        return Some(p);
-                    }
-                    stack.set(top, q, rq, c);
-                    top += 1;
-                }
+            if !self.advance((s, l), p, &mut span, &mut stack, c) {
+                return Some(p);
             }
             if p as i64 > limit {
                 continue;
@@ -694,53 +661,120 @@ impl<'a> Model<'a> {
             if self.subset && n[0] > SKIP_NORMAL_ABOVE {
                 continue;
             }
-            let flat = n == [0.0; 3];
-            let weight = if flat {
+            let sense = if reverse { -1.0f32 } else { 1.0 };
+            let weight = if n == [0.0; 3] {
                 1.0
             } else {
-                sense * (n[0] * omega[0] + n[1] * omega[1] + n[2] * omega[2])
+                sense * (n[0] * s.omega_x + n[1] * s.omega_y + n[2] * s.omega_z)
             };
             // Not `weight > 0`: a NaN weight continues in the kernel too.
             if weight <= 0.0 {
                 continue;
             }
-            let ahead = m - 1 - p;
-            let nq = n.map(|x| (x * FIXED_ONE as f32).round_ties_even() as i32);
-            let mut blocker = 0;
-            for k in 1..=window.min(ahead) {
-                c.pass = k - 1;
-                let jv = if reverse { m - 1 - (p + k) } else { p + k };
-                let v = self.voxel(s, l, jv, Site::WindowVoxel, c);
-                if self.rank(s, v, Site::WindowRank, c) < ru {
-                    continue;
-                }
-                if self.heuristic && !flat && self.excused(s, l, (j, jv), nq, c) {
-                    continue;
-                }
-                blocker = k;
-                break;
-            }
-            c.pass = 0;
-            if blocker == 0 {
-                for i in (bottom + 1..=top).rev() {
-                    c.pass = top - i;
-                    if stack.rank(i - 1, Site::ScanRank, c) >= ru {
-                        stack.pos(i - 1, Site::ScanPos, c);
-                        break;
-                    }
-                }
-            }
-            c.pass = 0;
+            self.search((s, l), (p, j, ru), n, span, &stack, c);
             c.trace(Site::SumLoad, 2 * idx);
             c.trace(Site::SumStore, 2 * idx);
             // The lockstep kernel reads and writes both sums in one access (PAIRED).
-            if !fallback && self.kernel == SweepKernel::Lockstep {
+            if matches!(stack, Stack::Ring(_)) && self.kernel == SweepKernel::Lockstep {
                 continue;
             }
             c.trace(Site::MaxLoad, 2 * idx + 1);
             c.trace(Site::MaxStore, 2 * idx + 1);
         }
         None
+    }
+
+    /// One step's stack upkeep before the voxel at `p`: trims the entries beyond the reach,
+    /// then pushes the voxel `lag + 1` ahead (popping the entries it hides) where it can
+    /// occlude; false where the ring is full (the walk overflows at `p`).
+    fn advance(
+        &self,
+        (s, l): (&SweepParams, Line),
+        p: u32,
+        (bottom, top): &mut (u32, u32),
+        stack: &mut Stack,
+        c: &mut Cursor<impl FnMut(Access)>,
+    ) -> bool {
+        let m = l.len;
+        let mut trims = 0;
+        while *bottom < *top && stack.pos(*bottom, Site::TrimPos, c) > p + s.reach {
+            *bottom += 1;
+            trims += 1;
+            c.pass = trims;
+        }
+        c.pass = 0;
+        let q = p + s.lag + 1;
+        let mut rq = 0;
+        if q < m {
+            let j = if s.sense == 1 { m - 1 - q } else { q };
+            let idx = self.voxel(s, l, j, Site::AheadVoxel, c);
+            rq = self.rank(s, idx, Site::AheadRank, c);
+        }
+        if q >= m || (self.subset && rq < self.floor) {
+            return true;
+        }
+        let mut pops = 0;
+        while *top > *bottom && stack.rank(*top - 1, Site::PopRank, c) <= rq {
+            *top -= 1;
+            pops += 1;
+            c.pass = pops;
+        }
+        c.pass = 0;
+        if q > p + s.reach {
+            *bottom = *top;
+        } else {
+            if matches!(stack, Stack::Ring(_)) && *top - *bottom == self.depth {
+                return false;
+            }
+            stack.set(*top, q, rq, c);
+            *top += 1;
+        }
+        true
+    }
+
+    /// The search for what occludes the voxel at `p` (index `j`, rank `ru`, normal `n`): the
+    /// window's `lag` voxels ahead, then, where none blocks, the stack's entries from the top,
+    /// down to the first of rank at least `ru`.
+    fn search(
+        &self,
+        (s, l): (&SweepParams, Line),
+        (p, j, ru): (u32, u32, u32),
+        n: [f32; 3],
+        (bottom, top): (u32, u32),
+        stack: &Stack,
+        c: &mut Cursor<impl FnMut(Access)>,
+    ) {
+        let m = l.len;
+        let reverse = s.sense == 1;
+        let window = s.lag.min(s.reach);
+        let flat = n == [0.0; 3];
+        let ahead = m - 1 - p;
+        let nq = n.map(|x| (x * FIXED_ONE as f32).round_ties_even() as i32);
+        let mut blocker = 0;
+        for k in 1..=window.min(ahead) {
+            c.pass = k - 1;
+            let jv = if reverse { m - 1 - (p + k) } else { p + k };
+            let v = self.voxel(s, l, jv, Site::WindowVoxel, c);
+            if self.rank(s, v, Site::WindowRank, c) < ru {
+                continue;
+            }
+            if self.heuristic && !flat && self.excused(s, l, (j, jv), nq, c) {
+                continue;
+            }
+            blocker = k;
+            break;
+        }
+        c.pass = 0;
+        if blocker == 0 {
+            for i in (bottom + 1..=top).rev() {
+                c.pass = top - i;
+                if stack.rank(i - 1, Site::ScanRank, c) >= ru {
+                    stack.pos(i - 1, Site::ScanPos, c);
+                    break;
+                }
+            }
+        }
+        c.pass = 0;
     }
 }
 

@@ -142,117 +142,131 @@ struct Meta {
     compressed_size: Option<String>,
 }
 
-/// Checks the header's fields and gathers what they say of the samples, for a grid of at most
-/// `limit` voxels.
-///
-/// Long (about 150 lines) on purpose: one lookup per header key, then the checks between keys;
-/// the key table reads best in one place.
-fn describe(
-    path: &Path,
-    fields: &[(String, String)],
-    options: &ReadOptions,
-    limit: usize,
-) -> Result<Meta> {
-    let bad = |m: String| Error::format(path, m);
-    let get = |key: &str| {
-        fields
+/// A header's fields, looked up by key as MetaIO does (case-insensitively), with the errors
+/// naming the file.
+struct Fields<'a> {
+    path: &'a Path,
+    fields: &'a [(String, String)],
+}
+
+impl<'a> Fields<'a> {
+    fn bad(&self, message: String) -> Error {
+        Error::format(self.path, message)
+    }
+
+    fn get(&self, key: &str) -> Option<&'a str> {
+        self.fields
             .iter()
             .find(|(k, _)| k.eq_ignore_ascii_case(key))
             .map(|(_, v)| v.as_str())
-    };
-    let numbers = |key: &str, n: usize| -> Result<Option<Vec<f64>>> {
-        let Some(v) = get(key) else { return Ok(None) };
+    }
+
+    /// `n` finite numbers, or None where the key is absent.
+    fn numbers(&self, key: &str, n: usize) -> Result<Option<Vec<f64>>> {
+        let Some(v) = self.get(key) else {
+            return Ok(None);
+        };
         let parsed: Option<Vec<f64>> = v.split_whitespace().map(|t| t.parse().ok()).collect();
         match parsed {
             Some(p) if p.len() == n && p.iter().all(|x| x.is_finite()) => Ok(Some(p)),
-            _ => Err(bad(format!("{key} = {v:?}: expected {n} finite numbers"))),
+            _ => Err(self.bad(format!("{key} = {v:?}: expected {n} finite numbers"))),
         }
-    };
-    let flag = |key: &str| -> Result<bool> {
-        match get(key) {
+    }
+
+    /// True or False (absent: false).
+    fn flag(&self, key: &str) -> Result<bool> {
+        match self.get(key) {
             None => Ok(false),
             Some(v) if v.eq_ignore_ascii_case("true") => Ok(true),
             Some(v) if v.eq_ignore_ascii_case("false") => Ok(false),
-            Some(v) => Err(bad(format!("{key} = {v:?}: expected True or False"))),
-        }
-    };
-
-    if let Some(t) = get("ObjectType") {
-        if !t.eq_ignore_ascii_case("Image") {
-            return Err(bad(format!("ObjectType = {t}: only Image is read")));
+            Some(v) => Err(self.bad(format!("{key} = {v:?}: expected True or False"))),
         }
     }
-    let ndims: usize = match get("NDims").map(str::parse) {
-        Some(Ok(n)) if (1..=4).contains(&n) => n,
-        Some(_) => return Err(bad("NDims must be 1, 2, 3 or 4".into())),
-        None => return Err(bad("NDims is missing".into())),
-    };
-    let sizes: Vec<usize> = match get("DimSize") {
-        Some(v) => v
-            .split_whitespace()
-            .map(|t| t.parse::<usize>().ok().filter(|&n| n > 0))
-            .collect::<Option<Vec<_>>>()
-            .filter(|s| s.len() == ndims)
-            .ok_or_else(|| {
-                bad(format!(
-                    "DimSize = {v:?}: expected {ndims} positive integers"
-                ))
-            })?,
-        None => return Err(bad("DimSize is missing".into())),
-    };
-    let channels = get("ElementNumberOfChannels").unwrap_or("1");
-    if channels.trim() != "1" {
-        return Err(bad(format!(
-            "ElementNumberOfChannels = {channels}: only scalar images are read"
-        )));
-    }
-    let ty_name = get("ElementType").ok_or_else(|| bad("ElementType is missing".into()))?;
-    let ty = element_type(ty_name).ok_or_else(|| {
-        bad(format!(
-            "ElementType {ty_name} is not supported (use MET_UCHAR … MET_INT, MET_FLOAT or MET_DOUBLE)"
-        ))
-    })?;
-    let big_endian = flag("BinaryDataByteOrderMSB")? || flag("ElementByteOrderMSB")?;
-    if get("BinaryData").is_some() && !flag("BinaryData")? {
-        return Err(bad(
-            "BinaryData = False (ASCII data) is not supported".into()
-        ));
-    }
-    let compressed = flag("CompressedData")?;
 
-    let mut dims = [1usize; 3];
-    dims[..ndims.min(3)].copy_from_slice(&sizes[..ndims.min(3)]);
-    let frames = if ndims == 4 { sizes[3] } else { 1 };
-    let frame = super::choose_frame(path, frames, options.frame)?;
-    let count = checked_voxel_count_within(dims, limit).map_err(|e| bad(e.to_string()))?;
-    let (frame_bytes, needed) = super::frame_extent(path, count, ty.size(), frame)?;
+    /// The first of `keys` present, as `n` numbers.
+    fn first_numbers(&self, keys: [&str; 3], n: usize) -> Result<Option<Vec<f64>>> {
+        keys.into_iter()
+            .find(|k| self.get(k).is_some())
+            .map(|k| self.numbers(k, n))
+            .transpose()
+            .map(Option::flatten)
+    }
 
-    let mut geometry = Geometry::default();
-    let spacing = match numbers("ElementSpacing", ndims)? {
-        Some(s) => Some(s),
-        None => numbers("ElementSize", ndims)?,
-    };
-    if let Some(s) = spacing {
-        for (axis, &v) in s.iter().take(3).enumerate() {
-            if v <= 0.0 {
-                return Err(bad(format!("ElementSpacing {v} is not positive")));
+    /// NDims and DimSize: the axes and their sizes.
+    fn sizes(&self) -> Result<(usize, Vec<usize>)> {
+        if let Some(t) = self.get("ObjectType") {
+            if !t.eq_ignore_ascii_case("Image") {
+                return Err(self.bad(format!("ObjectType = {t}: only Image is read")));
             }
-            geometry.spacing[axis] = v;
         }
+        let ndims: usize = match self.get("NDims").map(str::parse) {
+            Some(Ok(n)) if (1..=4).contains(&n) => n,
+            Some(_) => return Err(self.bad("NDims must be 1, 2, 3 or 4".into())),
+            None => return Err(self.bad("NDims is missing".into())),
+        };
+        let sizes: Vec<usize> = match self.get("DimSize") {
+            Some(v) => v
+                .split_whitespace()
+                .map(|t| t.parse::<usize>().ok().filter(|&n| n > 0))
+                .collect::<Option<Vec<_>>>()
+                .filter(|s| s.len() == ndims)
+                .ok_or_else(|| {
+                    self.bad(format!(
+                        "DimSize = {v:?}: expected {ndims} positive integers"
+                    ))
+                })?,
+            None => return Err(self.bad("DimSize is missing".into())),
+        };
+        Ok((ndims, sizes))
     }
-    let offset = ["Offset", "Position", "Origin"]
-        .into_iter()
-        .find(|k| get(k).is_some())
-        .map(|k| numbers(k, ndims))
-        .transpose()?
-        .flatten();
-    let matrix = ["TransformMatrix", "Rotation", "Orientation"]
-        .into_iter()
-        .find(|k| get(k).is_some())
-        .map(|k| numbers(k, ndims * ndims))
-        .transpose()?
-        .flatten();
-    if ndims >= 3 {
+
+    /// The sample type, whether it is big-endian, and whether the data are compressed.
+    fn samples(&self) -> Result<(ScalarType, bool, bool)> {
+        let channels = self.get("ElementNumberOfChannels").unwrap_or("1");
+        if channels.trim() != "1" {
+            return Err(self.bad(format!(
+                "ElementNumberOfChannels = {channels}: only scalar images are read"
+            )));
+        }
+        let ty_name = self
+            .get("ElementType")
+            .ok_or_else(|| self.bad("ElementType is missing".into()))?;
+        let ty = element_type(ty_name).ok_or_else(|| {
+            self.bad(format!(
+                "ElementType {ty_name} is not supported (use MET_UCHAR … MET_INT, MET_FLOAT or MET_DOUBLE)"
+            ))
+        })?;
+        let big_endian =
+            self.flag("BinaryDataByteOrderMSB")? || self.flag("ElementByteOrderMSB")?;
+        if self.get("BinaryData").is_some() && !self.flag("BinaryData")? {
+            return Err(self.bad("BinaryData = False (ASCII data) is not supported".into()));
+        }
+        Ok((ty, big_endian, self.flag("CompressedData")?))
+    }
+
+    /// Spacing, origin and axes of a grid of `ndims` axes (origin and axes only of 3 or more).
+    fn geometry(&self, ndims: usize) -> Result<Geometry> {
+        let mut geometry = Geometry::default();
+        let spacing = match self.numbers("ElementSpacing", ndims)? {
+            Some(s) => Some(s),
+            None => self.numbers("ElementSize", ndims)?,
+        };
+        if let Some(s) = spacing {
+            for (axis, &v) in s.iter().take(3).enumerate() {
+                if v <= 0.0 {
+                    return Err(self.bad(format!("ElementSpacing {v} is not positive")));
+                }
+                geometry.spacing[axis] = v;
+            }
+        }
+        let offset = self.first_numbers(["Offset", "Position", "Origin"], ndims)?;
+        let matrix = self.first_numbers(
+            ["TransformMatrix", "Rotation", "Orientation"],
+            ndims * ndims,
+        )?;
+        if ndims < 3 {
+            return Ok(geometry);
+        }
         if let Some(o) = offset {
             geometry.origin = [o[0], o[1], o[2]];
         }
@@ -268,25 +282,52 @@ fn describe(
                         .sum::<f64>()
                         .sqrt();
                 if !len.is_finite() || len <= 0.0 {
-                    return Err(bad(format!("TransformMatrix axis {axis} has no length")));
+                    return Err(self.bad(format!("TransformMatrix axis {axis} has no length")));
                 }
                 geometry.axes[axis] = col.map(|x| x / len);
             }
         }
         geometry.space = Some(SPACE.into());
+        Ok(geometry)
     }
 
-    let data_file =
-        get("ElementDataFile").ok_or_else(|| bad("ElementDataFile is missing".into()))?;
-    let data_file = if data_file == "LOCAL" {
-        None
-    } else if data_file.eq_ignore_ascii_case("LIST") || data_file.contains('%') {
-        return Err(bad(format!(
-            "ElementDataFile = {data_file}: slice lists and file patterns are not supported"
-        )));
-    } else {
-        Some(path.parent().unwrap_or(Path::new(".")).join(data_file))
-    };
+    /// The detached data file; None for `LOCAL`.
+    fn data_file(&self) -> Result<Option<PathBuf>> {
+        let data_file = self
+            .get("ElementDataFile")
+            .ok_or_else(|| self.bad("ElementDataFile is missing".into()))?;
+        if data_file == "LOCAL" {
+            Ok(None)
+        } else if data_file.eq_ignore_ascii_case("LIST") || data_file.contains('%') {
+            Err(self.bad(format!(
+                "ElementDataFile = {data_file}: slice lists and file patterns are not supported"
+            )))
+        } else {
+            Ok(Some(
+                self.path.parent().unwrap_or(Path::new(".")).join(data_file),
+            ))
+        }
+    }
+}
+
+/// Checks the header's fields and gathers what they say of the samples, for a grid of at most
+/// `limit` voxels: one lookup per key, in the order MetaIO reads them.
+fn describe(
+    path: &Path,
+    fields: &[(String, String)],
+    options: &ReadOptions,
+    limit: usize,
+) -> Result<Meta> {
+    let fields = Fields { path, fields };
+    let (ndims, sizes) = fields.sizes()?;
+    let (ty, big_endian, compressed) = fields.samples()?;
+    let mut dims = [1usize; 3];
+    dims[..ndims.min(3)].copy_from_slice(&sizes[..ndims.min(3)]);
+    let frames = if ndims == 4 { sizes[3] } else { 1 };
+    let frame = super::choose_frame(path, frames, options.frame)?;
+    let count = checked_voxel_count_within(dims, limit).map_err(|e| fields.bad(e.to_string()))?;
+    let (frame_bytes, needed) = super::frame_extent(path, count, ty.size(), frame)?;
+    let geometry = fields.geometry(ndims)?;
     Ok(Meta {
         dims,
         ty,
@@ -297,9 +338,9 @@ fn describe(
         needed,
         frame_bytes,
         compressed,
-        data_file,
-        header_size: get("HeaderSize").map(str::to_string),
-        compressed_size: get("CompressedDataSize").map(str::to_string),
+        data_file: fields.data_file()?,
+        header_size: fields.get("HeaderSize").map(str::to_string),
+        compressed_size: fields.get("CompressedDataSize").map(str::to_string),
     })
 }
 

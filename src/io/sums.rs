@@ -252,90 +252,123 @@ pub fn read_header(path: &Path) -> Result<ShardSums> {
     Ok(shard)
 }
 
+/// A sums file's header lines, by key, with the errors naming the file.
+struct Header<'a> {
+    path: &'a Path,
+    fields: std::collections::HashMap<&'a str, &'a str>,
+}
+
+/// `N` whitespace-separated values.
+fn values<T: std::str::FromStr, const N: usize>(s: &str) -> Option<[T; N]> {
+    let parts: Vec<T> = s
+        .split_whitespace()
+        .map(|x| x.parse().ok())
+        .collect::<Option<_>>()?;
+    parts.try_into().ok()
+}
+
+/// `I/N` with I < N.
+fn fraction(s: &str) -> Option<[usize; 2]> {
+    s.split_once('/')
+        .and_then(|(i, n)| Some([i.parse().ok()?, n.parse().ok()?]))
+        .filter(|&[i, n]| i < n)
+}
+
+impl<'a> Header<'a> {
+    /// The header of `bytes` (up to the empty line, which ends at the returned offset).
+    fn parse(path: &'a Path, bytes: &'a [u8]) -> Result<(Header<'a>, usize)> {
+        let bad = |m: &str| Error::format(path, format!("not a vicinity sums file ({m})"));
+        let end = bytes
+            .windows(2)
+            .take(MAX_HEADER)
+            .position(|w| w == b"\n\n")
+            .ok_or_else(|| bad("no header ending in an empty line"))?;
+        let header = std::str::from_utf8(&bytes[..end]).map_err(|_| bad("header is not text"))?;
+        let mut lines = header.lines();
+        if lines.next() != Some(MAGIC) {
+            return Err(bad(&format!("it does not start with {MAGIC:?}")));
+        }
+        let mut fields = std::collections::HashMap::new();
+        for line in lines {
+            let (key, value) = line.split_once(": ").ok_or_else(|| {
+                Error::format(path, format!("header line {line:?} is not `key: value`"))
+            })?;
+            fields.insert(key, value);
+        }
+        Ok((Header { path, fields }, end + 2))
+    }
+
+    fn bad(&self, message: String) -> Error {
+        Error::format(self.path, message)
+    }
+
+    fn field(&self, key: &str) -> Result<&'a str> {
+        self.fields
+            .get(key)
+            .copied()
+            .ok_or_else(|| self.bad(format!("header has no {key:?} line")))
+    }
+
+    fn of(&self, key: &str, what: &str) -> Error {
+        self.bad(format!("header {key:?}: expected {what}"))
+    }
+
+    fn geometry(&self) -> Result<Geometry> {
+        let of = |key, what| self.of(key, what);
+        let axes: [f64; 9] =
+            values(self.field("axes")?).ok_or_else(|| of("axes", "nine numbers"))?;
+        let geometry = Geometry {
+            spacing: values(self.field("spacing")?)
+                .ok_or_else(|| of("spacing", "three numbers"))?,
+            origin: values(self.field("origin")?).ok_or_else(|| of("origin", "three numbers"))?,
+            axes: [0, 1, 2].map(|a| [axes[3 * a], axes[3 * a + 1], axes[3 * a + 2]]),
+            space: self.fields.get("space").map(|s| s.to_string()),
+            nifti_codes: match self.fields.get("nifti codes") {
+                Some(s) => Some(values(s).ok_or_else(|| of("nifti codes", "two codes"))?),
+                None => None,
+            },
+        };
+        geometry.validate().map_err(|e| self.bad(e.to_string()))?;
+        Ok(geometry)
+    }
+
+    /// The brick part of a grid of `dims`, where the header has one.
+    fn part(&self, dims: [usize; 3]) -> Result<Option<BrickPart>> {
+        let Some(line) = self.fields.get("part") else {
+            return Ok(None);
+        };
+        let of_part = || self.of("part", "I/N and three brick sizes, with a box");
+        let (index, size) = line.split_once(' ').ok_or_else(of_part)?;
+        let [index, count] = fraction(index).ok_or_else(of_part)?;
+        let size: [usize; 3] = values(size).ok_or_else(of_part)?;
+        let b: [usize; 6] =
+            values(self.field("box")?).ok_or_else(|| self.of("box", "six bounds"))?;
+        let core = [[b[0], b[1]], [b[2], b[3]], [b[4], b[5]]];
+        if (0..3).any(|a| core[a][0] > core[a][1] || core[a][1] >= dims[a]) {
+            return Err(self.of("box", "bounds inside the grid"));
+        }
+        Ok(Some(BrickPart {
+            index,
+            count,
+            size,
+            core,
+        }))
+    }
+}
+
 /// A sums file from its bytes; with `with_data`, the sums too (else the bytes may stop after
 /// the header).
 fn parse(path: &Path, bytes: &[u8], with_data: bool) -> Result<ShardSums> {
-    let bad = |m: String| Error::format(path, m);
-    let end = bytes
-        .windows(2)
-        .take(MAX_HEADER)
-        .position(|w| w == b"\n\n")
-        .ok_or_else(|| {
-            bad("not a vicinity sums file (no header ending in an empty line)".into())
-        })?;
-    let header = std::str::from_utf8(&bytes[..end])
-        .map_err(|_| bad("not a vicinity sums file (header is not text)".into()))?;
-    let mut lines = header.lines();
-    if lines.next() != Some(MAGIC) {
-        return Err(bad(format!(
-            "not a vicinity sums file (it does not start with {MAGIC:?})"
-        )));
-    }
-    let mut fields = std::collections::HashMap::new();
-    for line in lines {
-        let (key, value) = line
-            .split_once(": ")
-            .ok_or_else(|| bad(format!("header line {line:?} is not `key: value`")))?;
-        fields.insert(key, value);
-    }
-    let field = |key: &str| {
-        fields
-            .get(key)
-            .copied()
-            .ok_or_else(|| bad(format!("header has no {key:?} line")))
-    };
-    fn parse<T: std::str::FromStr, const N: usize>(s: &str) -> Option<[T; N]> {
-        let parts: Vec<T> = s
-            .split_whitespace()
-            .map(|x| x.parse().ok())
-            .collect::<Option<_>>()?;
-        parts.try_into().ok()
-    }
-    let of = |key: &str, what: &str| bad(format!("header {key:?}: expected {what}"));
-    let dims: [usize; 3] = parse(field("dims")?).ok_or_else(|| of("dims", "three sizes"))?;
+    let (header, start) = Header::parse(path, bytes)?;
+    let bad = |m: String| header.bad(m);
+    let dims: [usize; 3] =
+        values(header.field("dims")?).ok_or_else(|| header.of("dims", "three sizes"))?;
     let n = checked_voxel_count_within(dims, crate::volume::MAX_BRICKED_VOXELS)
         .map_err(|e| bad(e.to_string()))?;
-    let axes: [f64; 9] = parse(field("axes")?).ok_or_else(|| of("axes", "nine numbers"))?;
-    let geometry = Geometry {
-        spacing: parse(field("spacing")?).ok_or_else(|| of("spacing", "three numbers"))?,
-        origin: parse(field("origin")?).ok_or_else(|| of("origin", "three numbers"))?,
-        axes: [0, 1, 2].map(|a| [axes[3 * a], axes[3 * a + 1], axes[3 * a + 2]]),
-        space: fields.get("space").map(|s| s.to_string()),
-        nifti_codes: match fields.get("nifti codes") {
-            Some(s) => Some(parse(s).ok_or_else(|| of("nifti codes", "two codes"))?),
-            None => None,
-        },
-    };
-    geometry.validate().map_err(|e| bad(e.to_string()))?;
-    let shard: [usize; 2] = field("shard")?
-        .split_once('/')
-        .and_then(|(i, n)| Some([i.parse().ok()?, n.parse().ok()?]))
-        .filter(|&[i, n]| i < n)
-        .ok_or_else(|| of("shard", "I/N with 0 ≤ I < N"))?;
-    let part = match fields.get("part") {
-        None => None,
-        Some(line) => {
-            let of_part = || of("part", "I/N and three brick sizes, with a box");
-            let (index, size) = line.split_once(' ').ok_or_else(of_part)?;
-            let [index, count]: [usize; 2] = index
-                .split_once('/')
-                .and_then(|(i, n)| Some([i.parse().ok()?, n.parse().ok()?]))
-                .filter(|&[i, n]| i < n)
-                .ok_or_else(of_part)?;
-            let size: [usize; 3] = parse(size).ok_or_else(of_part)?;
-            let b: [usize; 6] = parse(field("box")?).ok_or_else(|| of("box", "six bounds"))?;
-            let core = [[b[0], b[1]], [b[2], b[3]], [b[4], b[5]]];
-            if (0..3).any(|a| core[a][0] > core[a][1] || core[a][1] >= dims[a]) {
-                return Err(of("box", "bounds inside the grid"));
-            }
-            Some(BrickPart {
-                index,
-                count,
-                size,
-                core,
-            })
-        }
-    };
+    let geometry = header.geometry()?;
+    let shard =
+        fraction(header.field("shard")?).ok_or_else(|| header.of("shard", "I/N with 0 ≤ I < N"))?;
+    let part = header.part(dims)?;
     if part.is_none() {
         checked_voxel_count(dims).map_err(|e| bad(e.to_string()))?;
     }
@@ -343,18 +376,23 @@ fn parse(path: &Path, bytes: &[u8], with_data: bool) -> Result<ShardSums> {
     let mut out = ShardSums {
         dims,
         geometry,
-        samples: field("samples")?.to_string(),
-        parameters: field("parameters")?.to_string(),
-        directions: field("directions")?.to_string(),
+        samples: header.field("samples")?.to_string(),
+        parameters: header.field("parameters")?.to_string(),
+        directions: header.field("directions")?.to_string(),
         shard,
         part,
-        backend: field("backend")?.to_string(),
+        backend: header.field("backend")?.to_string(),
         sums: Vec::new(),
     };
-    let data = &bytes[(end + 2).min(bytes.len())..];
-    if !with_data {
-        return Ok(out);
+    if with_data {
+        out.sums = sums_of(path, &bytes[start.min(bytes.len())..], n)?;
     }
+    Ok(out)
+}
+
+/// The `n` pairs of sums of a data part (16 bytes each), each finite and not negative.
+fn sums_of(path: &Path, data: &[u8], n: usize) -> Result<Vec<[f64; 2]>> {
+    let bad = |m: String| Error::format(path, m);
     if data.len() != n * 16 {
         return Err(bad(format!(
             "holds {} bytes of sums where {n} voxels need {} (truncated or not this size)",
@@ -373,8 +411,7 @@ fn parse(path: &Path, bytes: &[u8], with_data: bool) -> Result<ShardSums> {
         }
         sums.push(s);
     }
-    out.sums = sums;
-    Ok(out)
+    Ok(sums)
 }
 
 /// Checks that `shards` (read from `paths`, with or without their sums) are the shards of one
@@ -386,53 +423,10 @@ pub fn check_shards(shards: Vec<(PathBuf, ShardSums)>) -> Result<Vec<(PathBuf, S
     let Some((first_path, first)) = shards.first() else {
         return Err(Error::InvalidParameter("no sums files given".into()));
     };
+    check_one_run(&shards)?;
     let count = first.shard[1];
-    let plan_of = |s: &ShardSums| s.part.map(|p| (p.count, p.size));
-    let sample_type = |s: &ShardSums| s.samples.split(' ').next().unwrap_or("").to_string();
     let plan = plan_of(first);
-    for (path, s) in &shards[1..] {
-        let volume = match plan {
-            None => s.samples != first.samples,
-            Some(_) => sample_type(s) != sample_type(first),
-        };
-        let differs = [
-            ("grid size", s.dims != first.dims),
-            ("geometry", s.geometry != first.geometry),
-            ("volume", volume),
-            ("set of parameters", s.parameters != first.parameters),
-            ("direction set", s.directions != first.directions),
-            ("shard count", s.shard[1] != count),
-            ("brick plan", plan_of(s) != plan),
-        ];
-        if let Some((what, _)) = differs.iter().find(|(_, d)| *d) {
-            return Err(Error::format(
-                path,
-                format!(
-                    "is not a shard of the same run as {} (another {what})",
-                    first_path.display()
-                ),
-            ));
-        }
-    }
-    let cores = match plan {
-        None => vec![None],
-        Some((bricks, size)) => {
-            let cores: Vec<_> = crate::grid::Brick::plan(first.dims, size, [0; 3])?
-                .iter()
-                .map(|b| Some(b.core))
-                .collect();
-            if cores.len() != bricks {
-                return Err(Error::format(
-                    first_path,
-                    format!(
-                        "says its plan has {bricks} bricks; bricks of {size:?} cut the grid into {}",
-                        cores.len()
-                    ),
-                ));
-            }
-            cores
-        }
-    };
+    let cores = plan_cores(first_path, first)?;
     let name = |part: usize, shard: usize| match plan {
         None => format!("shard {shard}/{count}"),
         Some((bricks, _)) => format!("brick {part}/{bricks}, shard {shard}/{count}"),
@@ -486,6 +480,67 @@ pub fn check_shards(shards: Vec<(PathBuf, ShardSums)>) -> Result<Vec<(PathBuf, S
         )));
     }
     Ok(slots.into_iter().flatten().collect())
+}
+
+/// A bricked run's plan (bricks, brick size), from a part's header.
+fn plan_of(s: &ShardSums) -> Option<(usize, [usize; 3])> {
+    s.part.map(|p| (p.count, p.size))
+}
+
+/// Refuses a file that is not of the same run as the first: another grid, geometry, volume
+/// (for a bricked run's parts, another sample type), parameters, direction set, shard count or
+/// brick plan.
+fn check_one_run(shards: &[(PathBuf, ShardSums)]) -> Result<()> {
+    let (first_path, first) = &shards[0];
+    let sample_type = |s: &ShardSums| s.samples.split(' ').next().unwrap_or("").to_string();
+    let plan = plan_of(first);
+    for (path, s) in &shards[1..] {
+        let volume = match plan {
+            None => s.samples != first.samples,
+            Some(_) => sample_type(s) != sample_type(first),
+        };
+        let differs = [
+            ("grid size", s.dims != first.dims),
+            ("geometry", s.geometry != first.geometry),
+            ("volume", volume),
+            ("set of parameters", s.parameters != first.parameters),
+            ("direction set", s.directions != first.directions),
+            ("shard count", s.shard[1] != first.shard[1]),
+            ("brick plan", plan_of(s) != plan),
+        ];
+        if let Some((what, _)) = differs.iter().find(|(_, d)| *d) {
+            return Err(Error::format(
+                path,
+                format!(
+                    "is not a shard of the same run as {} (another {what})",
+                    first_path.display()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The core of every brick of the first file's plan (one None for whole-grid shards), checked
+/// against the brick count it states.
+fn plan_cores(first_path: &Path, first: &ShardSums) -> Result<Vec<Option<crate::grid::Bounds>>> {
+    let Some((bricks, size)) = plan_of(first) else {
+        return Ok(vec![None]);
+    };
+    let cores: Vec<_> = crate::grid::Brick::plan(first.dims, size, [0; 3])?
+        .iter()
+        .map(|b| Some(b.core))
+        .collect();
+    if cores.len() != bricks {
+        return Err(Error::format(
+            first_path,
+            format!(
+                "says its plan has {bricks} bricks; bricks of {size:?} cut the grid into {}",
+                cores.len()
+            ),
+        ));
+    }
+    Ok(cores)
 }
 
 /// Finishes a bricked run's parts (checked by [`check_shards`], read with or without their

@@ -22,6 +22,7 @@ macro_rules! note {
 mod args;
 mod bench;
 mod compute;
+mod gpu_bench;
 mod info;
 mod render;
 mod report;
@@ -56,7 +57,7 @@ enum Command {
     /// Time the CPU sweep (per sweep, r-independence, speed-up over the brute-force oracle).
     Bench(bench::BenchArgs),
     /// Time the GPU backend against the CPU and a device-to-device copy (see scripts/gpu-bench.sh).
-    GpuBench(bench::GpuBenchArgs),
+    GpuBench(gpu_bench::GpuBenchArgs),
     /// What the GPU sweep kernel asks of memory, per site and sweep class, from the trace model
     /// (no GPU needed): sectors per request, bytes per voxel and sweep, lanes busy, host counts.
     GpuTrace(trace::GpuTraceArgs),
@@ -105,7 +106,7 @@ fn main() -> ExitCode {
         Command::Info(args) => info::info(args),
         Command::Convert(args) => info::convert(args),
         Command::Bench(args) => bench::bench(args),
-        Command::GpuBench(args) => bench::gpu_bench(args),
+        Command::GpuBench(args) => gpu_bench::gpu_bench(args),
         Command::GpuTrace(args) => trace::gpu_trace(args),
         Command::Render(args) => render::render(*args),
         Command::Slices(args) => render::slices(args),

@@ -94,8 +94,6 @@ pub fn gpu_trace(args: GpuTraceArgs) -> Result<(), Failure> {
 #[cfg(feature = "gpu")]
 fn trace_kernel(args: &GpuTraceArgs, choice: KernelArg) -> Result<serde_json::Value, Failure> {
     use vicinity::field::Field;
-    use vicinity::gpu::layout::{Site, Space};
-    use vicinity::gpu::sweep::SweepKernel;
     use vicinity::gpu::trace::{self, SweepClass, SweepTrace};
     use vicinity::DirectionSet;
 
@@ -121,39 +119,12 @@ fn trace_kernel(args: &GpuTraceArgs, choice: KernelArg) -> Result<serde_json::Va
         ring_depth: Some(run_model.depth),
         ..choice.options()
     };
-    let kernel = options.kernel;
     let model = trace::Model::new(&field, &dirs, &resolved, options);
     let started = std::time::Instant::now();
     let traces = trace::trace_sweeps(&field, &dirs, &resolved, options);
     let seconds = started.elapsed().as_secs_f64();
     let voxels = volume.len() as f64;
-    let per = |x: u64, sweeps: usize| x as f64 / (voxels * sweeps as f64);
 
-    // A row of figures per voxel and sweep for `group` (the sweeps it adds up).
-    let row = |name: String, group: &[&SweepTrace]| {
-        let t = SweepTrace::total(group.iter().copied()).expect("a group has a sweep");
-        let n = group.len();
-        let site = |s: Site| t.ring[Site::ALL.iter().position(|&x| x == s).unwrap()];
-        let ratio = |s: Site| {
-            let x = site(s);
-            x.sectors as f64 / x.requests.max(1) as f64
-        };
-        json!({
-            "class": name,
-            "sweeps": n,
-            "global_bytes": per(trace::SECTOR * t.global_sectors(), n),
-            "local_bytes": per(trace::SECTOR * t.local_sectors(), n),
-            "workgroup_requests": per(t.workgroup_requests(), n),
-            "requests": per(t.requests(), n),
-            "rank_sectors_per_request": ratio(Site::Rank),
-            "normal_sectors_per_request": ratio(Site::NormalX),
-            "sum_sectors_per_request": ratio(Site::SumLoad),
-            "lane_utilisation": t.lane_utilisation(),
-            "warps_per_sweep": t.warps as f64 / n as f64,
-            "dram_bytes_estimate": per(t.dram_bytes(), n),
-            "overflowed_walks": t.overflowed,
-        })
-    };
     let mut classes: Vec<SweepClass> = traces.iter().map(|t| t.class).collect();
     classes.sort();
     classes.dedup();
@@ -161,48 +132,28 @@ fn trace_kernel(args: &GpuTraceArgs, choice: KernelArg) -> Result<serde_json::Va
         .iter()
         .map(|&c| {
             let group: Vec<&SweepTrace> = traces.iter().filter(|t| t.class == c).collect();
-            row(c.name(), &group)
+            class_row(c.name(), &group, voxels)
         })
         .collect();
     let mix_traces: Vec<&SweepTrace> = traces[..count].iter().collect();
-    let mix_row = row(format!("direction mix ({count} sweeps)"), &mix_traces);
+    let mix_row = class_row(
+        format!("direction mix ({count} sweeps)"),
+        &mix_traces,
+        voxels,
+    );
     rows.push(mix_row.clone());
     let mix = SweepTrace::total(mix_traces.iter().copied()).expect("the mix has a sweep");
-    let sites: Vec<_> = Site::ALL
-        .iter()
-        .enumerate()
-        .map(|(i, s)| {
-            let (r, f) = (mix.ring[i], mix.fallback[i]);
-            let memory = match s.space() {
-                Space::Stack if kernel == SweepKernel::Lockstep => "stack (workgroup)",
-                Space::Stack => "ring (private)",
-                Space::Tables => "tables",
-                Space::Ranks => "ranks",
-                Space::Normals => "normals",
-                Space::Sums => "sums",
-            };
-            json!({
-                "site": s.name(),
-                "memory": memory,
-                "store": s.is_store(),
-                "accesses": per(r.accesses + f.accesses, count),
-                "requests": per(r.requests + f.requests, count),
-                "sectors_per_request": r.sectors as f64 / r.requests.max(1) as f64,
-                "bytes": per(trace::SECTOR * (r.sectors + f.sectors), count),
-            })
-        })
-        .collect();
+    let sites = site_rows(&mix, options.kernel, count, voxels);
     // The whole run's host figures (its every sweep's tables, none of them traced).
     let host = run_model.host_counts(options);
     let run_voxel_sweeps = voxels * pairs.len() as f64;
     let dram = mix_row["dram_bytes_estimate"].as_f64().unwrap_or(0.0) * run_voxel_sweeps;
     let estimate_s = dram / (args.bandwidth * 1e12);
-    let k = resolved.lag(0);
     let report = json!({
         "kernel": choice.name(),
         "volume": format!("phantom {0}³", args.size),
         "radius": args.radius,
-        "window_k": k,
+        "window_k": resolved.lag(0),
         "ring_depth": model.depth,
         "run_sweeps": pairs.len(),
         "classes": rows,
@@ -220,24 +171,107 @@ fn trace_kernel(args: &GpuTraceArgs, choice: KernelArg) -> Result<serde_json::Va
         },
         "model_seconds": seconds,
     });
-    if args.json {
-        return Ok(report);
+    if !args.json {
+        print_report(args, &report, traces.len())?;
     }
+    Ok(report)
+}
+
+/// A row of figures per voxel and sweep for `group` (the sweeps it adds up) of a volume of
+/// `voxels`.
+#[cfg(feature = "gpu")]
+fn class_row(
+    name: String,
+    group: &[&vicinity::gpu::trace::SweepTrace],
+    voxels: f64,
+) -> serde_json::Value {
+    use vicinity::gpu::layout::Site;
+    use vicinity::gpu::trace::{self, SweepTrace};
+    let t = SweepTrace::total(group.iter().copied()).expect("a group has a sweep");
+    let n = group.len();
+    let per = |x: u64| x as f64 / (voxels * n as f64);
+    let site = |s: Site| t.ring[Site::ALL.iter().position(|&x| x == s).unwrap()];
+    let ratio = |s: Site| {
+        let x = site(s);
+        x.sectors as f64 / x.requests.max(1) as f64
+    };
+    json!({
+        "class": name,
+        "sweeps": n,
+        "global_bytes": per(trace::SECTOR * t.global_sectors()),
+        "local_bytes": per(trace::SECTOR * t.local_sectors()),
+        "workgroup_requests": per(t.workgroup_requests()),
+        "requests": per(t.requests()),
+        "rank_sectors_per_request": ratio(Site::Rank),
+        "normal_sectors_per_request": ratio(Site::NormalX),
+        "sum_sectors_per_request": ratio(Site::SumLoad),
+        "lane_utilisation": t.lane_utilisation(),
+        "warps_per_sweep": t.warps as f64 / n as f64,
+        "dram_bytes_estimate": per(t.dram_bytes()),
+        "overflowed_walks": t.overflowed,
+    })
+}
+
+/// Each access site's figures per voxel and sweep over the `count` sweeps of the mix.
+#[cfg(feature = "gpu")]
+fn site_rows(
+    mix: &vicinity::gpu::trace::SweepTrace,
+    kernel: vicinity::gpu::sweep::SweepKernel,
+    count: usize,
+    voxels: f64,
+) -> Vec<serde_json::Value> {
+    use vicinity::gpu::layout::{Site, Space};
+    use vicinity::gpu::sweep::SweepKernel;
+    let per = |x: u64| x as f64 / (voxels * count as f64);
+    Site::ALL
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let (r, f) = (mix.ring[i], mix.fallback[i]);
+            let memory = match s.space() {
+                Space::Stack if kernel == SweepKernel::Lockstep => "stack (workgroup)",
+                Space::Stack => "ring (private)",
+                Space::Tables => "tables",
+                Space::Ranks => "ranks",
+                Space::Normals => "normals",
+                Space::Sums => "sums",
+            };
+            json!({
+                "site": s.name(),
+                "memory": memory,
+                "store": s.is_store(),
+                "accesses": per(r.accesses + f.accesses),
+                "requests": per(r.requests + f.requests),
+                "sectors_per_request": r.sectors as f64 / r.requests.max(1) as f64,
+                "bytes": per(vicinity::gpu::trace::SECTOR * (r.sectors + f.sectors)),
+            })
+        })
+        .collect()
+}
+
+/// The report as tables: the classes, the sites, the host counts and the estimate.
+#[cfg(feature = "gpu")]
+fn print_report(
+    args: &GpuTraceArgs,
+    report: &serde_json::Value,
+    traced: usize,
+) -> Result<(), Failure> {
+    let f = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap_or(0.0);
+    let run_sweeps = report["run_sweeps"].as_u64().unwrap_or(0);
     out!(
-        "## trace model of the {} kernel: phantom {}³, r = {}, K = {k}, stack depth {}, {} sweeps of a {}-direction run; {} traced in {seconds:.1} s",
-        choice.name(),
+        "## trace model of the {} kernel: phantom {}³, r = {}, K = {}, stack depth {}, {run_sweeps} sweeps of a {}-direction run; {traced} traced in {:.1} s",
+        report["kernel"].as_str().unwrap_or(""),
         args.size,
         args.radius,
-        model.depth,
-        pairs.len(),
+        report["window_k"],
+        report["ring_depth"],
         args.directions,
-        traces.len()
+        f(report, "model_seconds"),
     );
     out!("Per voxel and sweep (both senses); sectors are 32 B, grouped per warp of 32 lanes, step and pass (exact under that grouping). DRAM is an estimate.");
     out!("| sweeps | n | global B requested | stack: local B, workgroup requests | requests | sectors/request rank, normal, sum | lanes busy | warps/sweep | DRAM B (estimate) | overflowed walks |");
     out!("|---|---|---|---|---|---|---|---|---|---|");
-    let f = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap_or(0.0);
-    for r in &rows {
+    for r in report["classes"].as_array().into_iter().flatten() {
         out!(
             "| {} | {} | {:.0} | {:.0}, {:.2} | {:.1} | {:.1}, {:.1}, {:.1} | {:.0}% | {:.0} | {:.0} | {} |",
             r["class"].as_str().unwrap_or(""),
@@ -259,7 +293,7 @@ fn trace_kernel(args: &GpuTraceArgs, choice: KernelArg) -> Result<serde_json::Va
     out!("Sites, direction mix, per voxel and sweep:");
     out!("| site | memory | accesses | requests | sectors/request | bytes |");
     out!("|---|---|---|---|---|---|");
-    for s in &sites {
+    for s in report["sites"].as_array().into_iter().flatten() {
         if f(s, "accesses") == 0.0 {
             continue;
         }
@@ -279,22 +313,23 @@ fn trace_kernel(args: &GpuTraceArgs, choice: KernelArg) -> Result<serde_json::Va
         );
     }
     out!("");
+    let host = &report["host"];
     out!(
-        "host, {} sweeps: {} dispatches, {} clears, {} submits, {} blocking waits",
-        pairs.len(),
-        host.dispatches,
-        host.clears,
-        host.submits,
-        host.waits
+        "host, {run_sweeps} sweeps: {} dispatches, {} clears, {} submits, {} blocking waits",
+        host["dispatches"],
+        host["clears"],
+        host["submits"],
+        host["waits"]
     );
+    let estimate = &report["estimate"];
     out!(
         "estimate: {:.1} GB from DRAM for the run, {:.3} s if DRAM-bound at {} TB/s (an estimate, not a measurement)",
-        dram / 1e9,
-        estimate_s,
+        f(estimate, "dram_bytes_run") / 1e9,
+        f(estimate, "dram_bound_seconds"),
         args.bandwidth
     );
     out!("");
-    Ok(report)
+    Ok(())
 }
 
 #[cfg(not(feature = "gpu"))]
