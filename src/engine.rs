@@ -460,12 +460,35 @@ impl Engine {
         params: &Params,
         format: crate::gpu::LightFormat,
     ) -> Result<crate::gpu::DeviceLight> {
+        self.run_on_device(
+            volume,
+            params,
+            RunOptions::default(),
+            format,
+            &mut |_, _| {},
+        )
+    }
+
+    /// As [`Engine::compute_on_device`], with `options` (a direction set, a ring depth, a
+    /// cancel switch) and `progress(done, total)` as sweeps finish.
+    #[cfg(feature = "gpu")]
+    pub fn run_on_device(
+        &self,
+        volume: &Volume,
+        params: &Params,
+        options: RunOptions,
+        format: crate::gpu::LightFormat,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<crate::gpu::DeviceLight> {
         let gpu = self.gpu().ok_or_else(|| {
             Error::BackendUnavailable(
                 "a light texture needs a GPU engine, and this engine runs on the CPU".into(),
             )
         })?;
-        let directions = DirectionSet::icosphere(params.directions)?;
+        let directions = match options.directions {
+            Some(d) => Cow::Borrowed(d),
+            None => Cow::Owned(DirectionSet::icosphere(params.directions)?),
+        };
         let prepared = Prepared::new(volume, params, None)?;
         let light = crate::gpu::compute_light(
             gpu,
@@ -474,10 +497,11 @@ impl Engine {
             &prepared.resolved,
             crate::gpu::GpuOptions {
                 kernel: crate::gpu::sweep::SweepKernel::preferred(gpu),
+                ring_depth: options.ring_depth,
                 ..Default::default()
             },
-            None,
-            &mut |_, _| {},
+            options.cancel,
+            progress,
         )?;
         let texture = crate::gpu::light_texture(gpu, &light, format)?;
         Ok(crate::gpu::DeviceLight { light, texture })

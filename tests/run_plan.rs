@@ -545,3 +545,55 @@ fn a_placed_brick_and_a_shard_in_memory_are_the_whole_runs() {
     assert!(placed(sums_out).is_err());
     assert!(placed(Output::Memory).is_ok());
 }
+
+#[cfg(feature = "gpu")]
+#[test]
+fn a_light_volume_left_on_the_device_is_the_engines() {
+    use vicinity::gpu::LightFormat;
+    let volume = vicinity::synthetic::phantom(14);
+    let device = Output::Device {
+        format: LightFormat::R32Float,
+    };
+    let planned = |limits, output| {
+        let params = Params {
+            backend: Backend::Gpu,
+            ..params()
+        };
+        Plan::new(in_memory(&volume), &params, Backend::Gpu, limits, output)
+    };
+    // Computed whole, or not at all.
+    let bricked = Limits {
+        memory_limit: None,
+        brick: Some([7, 14, 14]),
+    };
+    let err = planned(bricked, device.clone()).err().unwrap();
+    assert!(err.to_string().contains("whole"), "{err}");
+    // A CPU engine has no device to leave it on.
+    let err = planned(Limits::default(), device.clone())
+        .unwrap()
+        .run(&cpu(), &mut |_, _| {})
+        .err()
+        .unwrap();
+    assert!(
+        matches!(err, vicinity::Error::BackendUnavailable(_)),
+        "{err}"
+    );
+    let Ok(gpu) = Engine::new(Backend::Gpu) else {
+        eprintln!("no GPU adapter (not even lavapipe): the device output is untested here");
+        return;
+    };
+    let mut heard = 0;
+    let outcome = planned(Limits::default(), device)
+        .unwrap()
+        .run(&gpu, &mut |_, _| heard += 1)
+        .unwrap();
+    assert!(heard > 0 && outcome.light.is_none());
+    let on_device = outcome.device.unwrap();
+    assert_eq!(on_device.texture.size().depth_or_array_layers, 14);
+    let values = vicinity::gpu::read_light(gpu.gpu().unwrap(), &on_device.light).unwrap();
+    let params = Params {
+        backend: Backend::Gpu,
+        ..params()
+    };
+    assert_eq!(values, gpu.compute(&volume, &params).unwrap().values);
+}

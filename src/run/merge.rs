@@ -37,9 +37,9 @@ impl Merge {
             io::Format::for_output_gzip(path, *gzip)?;
             io::check_not_input(&io::output_files(path, *gzip), &sums)?;
         }
-        if let Output::Sums { .. } = output {
+        if !matches!(output, Output::Light { .. } | Output::Memory) {
             return Err(Error::InvalidParameter(
-                "a merge writes a light volume (a file or memory), not sums".into(),
+                "a merge writes a light volume to a file or to memory".into(),
             ));
         }
         let headers = sums

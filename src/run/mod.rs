@@ -118,6 +118,10 @@ pub enum Output {
         shard: [usize; 2],
         part: Option<Part>,
     },
+    /// The light volume left on the engine's GPU as a buffer and a 3D texture of `format`
+    /// ([`Engine::compute_on_device`]), in [`Outcome::device`]: a renderer's. A whole run only.
+    #[cfg(feature = "gpu")]
+    Device { format: crate::gpu::LightFormat },
     /// As [`Output::Sums`], returned in [`Outcome::sums`] instead of written (a Dask task's,
     /// to be added to the other shards' before the ratio, [`crate::cpu::finalize::ratio`]).
     MemorySums {
@@ -132,6 +136,8 @@ impl Output {
         match self {
             Output::Light { path, .. } | Output::Sums { path, .. } => Some(path),
             Output::Memory | Output::MemorySums { .. } => None,
+            #[cfg(feature = "gpu")]
+            Output::Device { .. } => None,
         }
     }
 }
@@ -204,7 +210,7 @@ pub struct Plan<'a> {
 }
 
 /// What a run did.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Default)]
 pub struct Outcome {
     /// Wall time of the computation: the engine's (excluding file I/O) for a whole run or a
     /// shard, the bricks' with their reads and writes for a bricked one.
@@ -218,6 +224,9 @@ pub struct Outcome {
     pub light: Option<LightVolume>,
     /// The two sums (Σ L·c, Σ L_max·c) of every voxel, for [`Output::MemorySums`].
     pub sums: Option<Vec<[f64; 2]>>,
+    /// The light volume on the device, for [`Output::Device`].
+    #[cfg(feature = "gpu")]
+    pub device: Option<crate::gpu::DeviceLight>,
 }
 
 /// The input once read: the volume, its name and every file it was read from.
@@ -283,6 +292,18 @@ impl<'a> Plan<'a> {
                 Plan::light(input, params, backend, limits, Some((path, *gzip)), &origin)?
             }
             Output::Memory => Plan::light(input, params, backend, limits, None, &origin)?,
+            #[cfg(feature = "gpu")]
+            Output::Device { .. } => {
+                let planned = Plan::light(input, params, backend, limits, None, &origin)?;
+                if planned.4 != Shape::Whole {
+                    return Err(Error::InvalidParameter(
+                        "a light volume left on the device is computed whole: give no brick \
+                         size, and a memory limit it fits"
+                            .into(),
+                    ));
+                }
+                planned
+            }
             Output::Sums { .. } | Output::MemorySums { .. } => {
                 if limits != Limits::default() {
                     return Err(Error::InvalidParameter(
@@ -353,6 +374,12 @@ impl<'a> Plan<'a> {
             Output::Sums { .. } | Output::MemorySums { .. } => {
                 return Err(Error::InvalidParameter(
                     "a placed brick gives its core's light; for sums give a Part".into(),
+                ))
+            }
+            #[cfg(feature = "gpu")]
+            Output::Device { .. } => {
+                return Err(Error::InvalidParameter(
+                    "a placed brick's light comes back to memory or a file, not a device".into(),
                 ))
             }
         }
@@ -505,6 +532,25 @@ impl<'a> Plan<'a> {
                 };
                 self.run_sums(engine, volume, progress).map_err(with_origin)
             }
+            #[cfg(feature = "gpu")]
+            (Shape::Whole, Source::Memory(volume))
+                if matches!(self.output, Output::Device { .. }) =>
+            {
+                let Output::Device { format } = self.output else {
+                    unreachable!("matched")
+                };
+                let start = std::time::Instant::now();
+                let params = &self.params;
+                let device = engine
+                    .run_on_device(volume, params, self.options(), format, progress)
+                    .map_err(with_origin)?;
+                Ok(Outcome {
+                    seconds: start.elapsed().as_secs_f64(),
+                    warnings: engine.warnings().to_vec(),
+                    device: Some(device),
+                    ..Default::default()
+                })
+            }
             (Shape::Whole, Source::Memory(volume)) => {
                 let (light, stats) = engine
                     .run(volume, &self.params, self.options(), progress)
@@ -514,7 +560,7 @@ impl<'a> Plan<'a> {
                     warnings: stats.warnings.clone(),
                     stats: Some(stats),
                     light: publish(light, file)?,
-                    sums: None,
+                    ..Default::default()
                 })
             }
             (Shape::Placed(placement), Source::Memory(volume)) => {
@@ -531,7 +577,7 @@ impl<'a> Plan<'a> {
                     warnings: stats.warnings.clone(),
                     stats: Some(stats),
                     light: publish(light, file)?,
-                    sums: None,
+                    ..Default::default()
                 })
             }
             (Shape::Bricked { size, .. }, source) => {
