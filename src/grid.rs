@@ -31,9 +31,15 @@ impl Placement {
         }
     }
 
-    /// Refuses a placement that does not fit a sub-volume of `dims`: the sub-volume must lie
-    /// inside the whole grid and the core inside the sub-volume, each range non-empty.
+    /// Refuses a placement that does not fit a sub-volume of `dims`: the whole grid must be one
+    /// a bricked run accepts ([`crate::volume::MAX_BRICKED_VOXELS`], at most
+    /// [`crate::volume::MAX_AXIS`] per axis: the line tables span its axes), the sub-volume must
+    /// lie inside it and the core inside the sub-volume, each range non-empty.
     pub fn validate(&self, dims: [usize; 3]) -> Result<()> {
+        crate::volume::checked_voxel_count_within(self.whole, crate::volume::MAX_BRICKED_VOXELS)
+            .map_err(|e| {
+                Error::InvalidParameter(format!("brick placement: the whole grid: {e}"))
+            })?;
         for a in 0..3 {
             let [lo, hi] = self.core[a];
             let fits = self.offset[a]

@@ -225,7 +225,7 @@ impl Geometry {
     /// finite, an origin coordinate not finite or beyond it, an axis not finite or not of unit
     /// length, or axes not orthogonal (a sheared grid, which ITK refuses: both within 0.1%, as
     /// DICOM orientations are stored to few digits). Public fields let any value in; writers
-    /// call this first.
+    /// call this first. A `space` must be a name NRRD defines ([`space_dimension`]).
     pub fn validate(&self) -> Result<()> {
         let [lo, hi] = GEOMETRY_RANGE;
         let bad = |m: String| Err(Error::InvalidVolume(m));
@@ -262,8 +262,44 @@ impl Geometry {
                 ));
             }
         }
+        // Written into headers as it is: a name NRRD defines, never a line break or a stranger.
+        if let Some(space) = self
+            .space
+            .as_deref()
+            .filter(|s| space_dimension(s).is_none())
+        {
+            return bad(format!(
+                "space {space:?} is not a NRRD space (e.g. \"left-posterior-superior\", \"RAS\")"
+            ));
+        }
         Ok(())
     }
+}
+
+/// The dimension of a NRRD space name (case-insensitive; the names NRRD0005 defines), or None
+/// for a name it does not define.
+pub fn space_dimension(space: &str) -> Option<usize> {
+    Some(match space.to_ascii_lowercase().as_str() {
+        "right-anterior-superior"
+        | "ras"
+        | "left-anterior-superior"
+        | "las"
+        | "left-posterior-superior"
+        | "lps"
+        | "scanner-xyz"
+        | "3d-right-handed"
+        | "3d-left-handed" => 3,
+        "right-anterior-superior-time"
+        | "ras-time"
+        | "left-anterior-superior-time"
+        | "las-time"
+        | "left-posterior-superior-time"
+        | "lps-time"
+        | "scanner-xyz-time"
+        | "3d-right-handed-time"
+        | "3d-left-handed-time" => 4,
+        _ => return None,
+    })
 }
 
 impl Default for Geometry {

@@ -25,6 +25,28 @@ fn py_error(e: Error) -> PyErr {
     }
 }
 
+/// Runs `f`, turning a panic (a bug in vicinity) into an error instead of a `PanicException`,
+/// which `except Exception` does not catch.
+fn unpanicked<T>(f: impl FnOnce() -> vicinity::Result<T>) -> Result<vicinity::Result<T>, String> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).map_err(|panic| {
+        panic
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "a panic".into())
+    })
+}
+
+/// The Python result of an [`unpanicked`] call: a panic is a `RuntimeError` naming it.
+fn settle<T>(result: Result<vicinity::Result<T>, String>) -> PyResult<T> {
+    match result {
+        Ok(r) => r.map_err(py_error),
+        Err(panic) => Err(PyRuntimeError::new_err(format!(
+            "internal error in vicinity (please report it): {panic}"
+        ))),
+    }
+}
+
 /// The samples of a 1-D contiguous array of one of the eight sample types.
 fn samples(array: &Bound<'_, PyUntypedArray>) -> PyResult<Samples> {
     macro_rules! take {
@@ -126,33 +148,35 @@ fn compute<'py>(
     // raised as it came.
     let cancel = Cancel::new();
     let mut interrupt = None;
-    let values = py.detach(|| -> vicinity::Result<Vec<f32>> {
-        // The library's run plan, as `vicinity compute` runs it, with the light kept in memory.
-        let input = Input::Volume {
-            volume,
-            name: "array".into(),
-            sources: Vec::new(),
-        };
-        let limits = Limits::default();
-        let plan = Plan::new(input, &params, params.backend, limits, Output::Memory)?
-            .with_cancel(cancel.clone());
-        let engine = Engine::shared(params.backend)?;
-        let mut shown = progress(show_progress);
-        let outcome = plan.run(engine, &mut |done, total| {
-            shown(done, total);
-            if let Err(e) = Python::attach(|py| py.check_signals()) {
-                interrupt = Some(e);
-                cancel.cancel();
-            }
-        })?;
-        Ok(outcome
-            .light
-            .expect("a run to memory returns its light")
-            .values)
+    let values = py.detach(|| {
+        unpanicked(|| -> vicinity::Result<Vec<f32>> {
+            // The library's run plan, as `vicinity compute` runs it, with the light kept in memory.
+            let input = Input::Volume {
+                volume,
+                name: "array".into(),
+                sources: Vec::new(),
+            };
+            let limits = Limits::default();
+            let plan = Plan::new(input, &params, params.backend, limits, Output::Memory)?
+                .with_cancel(cancel.clone());
+            let engine = Engine::shared(params.backend)?;
+            let mut shown = progress(show_progress);
+            let outcome = plan.run(engine, &mut |done, total| {
+                shown(done, total);
+                if let Err(e) = Python::attach(|py| py.check_signals()) {
+                    interrupt = Some(e);
+                    cancel.cancel();
+                }
+            })?;
+            Ok(outcome
+                .light
+                .expect("a run to memory returns its light")
+                .values)
+        })
     });
     match (values, interrupt) {
-        (Err(Error::Cancelled), Some(e)) => Err(e),
-        (values, _) => Ok(PyArray1::from_vec(py, values.map_err(py_error)?)),
+        (Ok(Err(Error::Cancelled)), Some(e)) => Err(e),
+        (values, _) => Ok(PyArray1::from_vec(py, settle(values)?)),
     }
 }
 
@@ -178,22 +202,24 @@ fn compute_brick<'py>(
         whole,
         core,
     };
-    let values = py.detach(|| -> vicinity::Result<Vec<f32>> {
-        // The run plan of a brick Dask cut: its core's light.
-        let input = Input::Placed {
-            volume,
-            placement,
-            name: "block".into(),
-        };
-        let limits = Limits::default();
-        let plan = Plan::new(input, &params, params.backend, limits, Output::Memory)?;
-        let outcome = plan.run(Engine::shared(params.backend)?, &mut |_, _| {})?;
-        Ok(outcome
-            .light
-            .expect("a placed run returns its light")
-            .values)
+    let values = py.detach(|| {
+        unpanicked(|| -> vicinity::Result<Vec<f32>> {
+            // The run plan of a brick Dask cut: its core's light.
+            let input = Input::Placed {
+                volume,
+                placement,
+                name: "block".into(),
+            };
+            let limits = Limits::default();
+            let plan = Plan::new(input, &params, params.backend, limits, Output::Memory)?;
+            let outcome = plan.run(Engine::shared(params.backend)?, &mut |_, _| {})?;
+            Ok(outcome
+                .light
+                .expect("a placed run returns its light")
+                .values)
+        })
     });
-    Ok(PyArray1::from_vec(py, values.map_err(py_error)?))
+    Ok(PyArray1::from_vec(py, settle(values)?))
 }
 
 /// The two sums per voxel (Σ L·c, Σ L_max·c; flat, 2 per voxel) of direction shard `index` of
@@ -211,23 +237,25 @@ fn shard_sums<'py>(
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let volume = volume(samples, dims, spacing)?;
     let params = params(options)?;
-    let sums = py.detach(|| -> vicinity::Result<Vec<f64>> {
-        // The run plan of one direction shard, its sums kept in memory.
-        let input = Input::Volume {
-            volume,
-            name: "array".into(),
-            sources: Vec::new(),
-        };
-        let output = Output::MemorySums {
-            shard: [index, count],
-            part: None,
-        };
-        let plan = Plan::new(input, &params, params.backend, Limits::default(), output)?;
-        let outcome = plan.run(Engine::shared(params.backend)?, &mut |_, _| {})?;
-        let sums = outcome.sums.expect("a sums run to memory returns its sums");
-        Ok(sums.into_iter().flatten().collect())
+    let sums = py.detach(|| {
+        unpanicked(|| -> vicinity::Result<Vec<f64>> {
+            // The run plan of one direction shard, its sums kept in memory.
+            let input = Input::Volume {
+                volume,
+                name: "array".into(),
+                sources: Vec::new(),
+            };
+            let output = Output::MemorySums {
+                shard: [index, count],
+                part: None,
+            };
+            let plan = Plan::new(input, &params, params.backend, Limits::default(), output)?;
+            let outcome = plan.run(Engine::shared(params.backend)?, &mut |_, _| {})?;
+            let sums = outcome.sums.expect("a sums run to memory returns its sums");
+            Ok(sums.into_iter().flatten().collect())
+        })
     });
-    Ok(PyArray1::from_vec(py, sums.map_err(py_error)?))
+    Ok(PyArray1::from_vec(py, settle(sums)?))
 }
 
 /// Ẽ from summed shards (flat, 2 per voxel).

@@ -239,3 +239,27 @@ def test_dask_chunks_read_the_librarys_grown_box():
     assert lo == [2, 0, 6] and hi == [9, 6, 19]
     with pytest.raises(ValueError, match="not a box"):
         vicinity._grown([3, 0, 10], [5, 6, 17], (20, 6, 19), kwargs)
+
+
+def test_dask_chunks_smaller_than_the_halo_are_rechunked_first():
+    # Chunks of 1 voxel with a halo of 3: the tasks would each read 7³ voxels for one. The
+    # array is rechunked to chunks of at least the halo, and the light is still exact.
+    import dask.array as da
+
+    volume = _volume(seed=4, shape=(20, 17, 23))
+    lazy = da.from_array(volume, chunks=1)
+    light = vicinity.dask.compute(lazy, radius=3, directions=12, backend="cpu")
+    assert all(min(c[:-1] or c) >= 3 for c in light.chunks), light.chunks
+    want = vicinity.compute(volume, radius=3, directions=12, backend="cpu")
+    got = light.compute(scheduler="threads")
+    assert np.array_equal(got.view(np.uint32), want.view(np.uint32))
+
+
+@pytest.mark.parametrize("whole", [(2**28, 16, 16), (2**62, 16, 16), (2**40, 2**40, 2**40)])
+def test_compute_brick_refuses_a_whole_grid_beyond_the_limits(whole):
+    # A (2**28, 16, 16) grid took minutes and tens of GB building its line tables; a larger
+    # one panicked across the FFI (PanicException, which `except Exception` misses).
+    block = np.zeros((4, 4, 4), np.float32)
+    with pytest.raises(ValueError, match="whole grid"):
+        vicinity.compute_brick(block, (0, 0, 0), whole, (slice(0, 4),) * 3,
+                               directions=12, backend="cpu", radius=2)

@@ -4,12 +4,13 @@
 (the library's box for it, ``vicinity._grown``: r / spacing voxels per axis, clipped to the
 array, no padding) and computes the chunk's light through the library's run plan (a placed
 brick), which equals the whole in-memory run there (bit for bit on the CPU). The
-result is a lazy Dask array with the input's chunks. It runs on any scheduler (threads,
+result is a lazy Dask array with the input's chunks (an axis whose chunks are smaller than the
+halo is first rechunked to chunks of at least the halo). It runs on any scheduler (threads,
 ``distributed.LocalCluster``, dask-jobqueue on Slurm, Kubernetes).
 
 This is ``map_overlap``'s pattern (depth = halo, ``boundary="none"``, each block told where it
-sits) written out with ``da.map_blocks`` over slices of the input, so that a chunk smaller than
-the halo needs no rechunking and each task knows its place in the whole array exactly.
+sits) written out with ``da.map_blocks`` over slices of the input, so that each task knows its
+place in the whole array exactly.
 
 With ``shards=N`` and a single chunk (a small volume, many directions), the direction set is cut
 into N shards instead, each a task (the run plan of one shard, its sums kept in memory), and
@@ -58,6 +59,7 @@ def compute(
     )
     if shards > 1:
         return _sharded(array, int(shards), kwargs)
+    array = _at_least_the_halo(array, spacing, radius, radius_mm)
     whole = array.shape
     starts = [np.cumsum((0,) + c[:-1]) for c in array.chunks]
     rows = []
@@ -78,6 +80,19 @@ def compute(
             row.append(line)
         rows.append(row)
     return da.block(rows)
+
+
+def _at_least_the_halo(array, spacing, radius, radius_mm):
+    """The array with every axis whose chunks are smaller than the halo rechunked to chunks of
+    at least the halo: each task reads its chunk grown by the halo, so chunks far smaller than
+    it would make a graph of many tasks each reading nearly the whole neighbourhood."""
+    depth = vicinity.halo(spacing, radius, radius_mm, axes="zyx")
+    small = {
+        a: max(depth[a], max(array.chunks[a]))
+        for a in range(3)
+        if min(array.chunks[a][:-1] or array.chunks[a]) < min(depth[a], array.shape[a])
+    }
+    return array.rechunk(small) if small else array
 
 
 def _sharded(array, count, kwargs):

@@ -67,7 +67,8 @@ pub struct BrickPart {
 }
 
 impl BrickPart {
-    fn voxels(&self) -> usize {
+    /// The voxels of its core.
+    pub fn voxels(&self) -> usize {
         self.core.iter().map(|[lo, hi]| hi + 1 - lo).product()
     }
 }
@@ -219,8 +220,37 @@ pub fn write(path: &Path, shard: &ShardSums) -> Result<()> {
 /// Reads a shard's sums, refusing a file that is not one, a truncated or overlong data part, and
 /// sums that are negative or not finite.
 pub fn read(path: &Path) -> Result<ShardSums> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let (file, _) = open_regular(path)?;
+    let mut bytes = Vec::new();
+    use std::io::Read;
+    (&file)
+        .read_to_end(&mut bytes)
+        .map_err(|e| Error::io(path, e))?;
     parse(path, &bytes, true)
+}
+
+/// The file at `path` and its length, refused unless it is a regular file (a FIFO would block
+/// a merge forever, a directory is no sums file).
+fn open_regular(path: &Path) -> Result<(std::fs::File, u64)> {
+    let not_regular = || {
+        Error::format(
+            path,
+            "is not a regular file (a directory, a pipe or a device): not a sums file",
+        )
+    };
+    // Checked before opening too: opening a FIFO blocks until something writes to it.
+    if !std::fs::metadata(path)
+        .map_err(|e| Error::io(path, e))?
+        .is_file()
+    {
+        return Err(not_regular());
+    }
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let meta = file.metadata().map_err(|e| Error::io(path, e))?;
+    if !meta.is_file() {
+        return Err(not_regular());
+    }
+    Ok((file, meta.len()))
 }
 
 /// As [`read`], without the sums (left empty): the header alone, from the file's first bytes, and
@@ -228,8 +258,7 @@ pub fn read(path: &Path) -> Result<ShardSums> {
 pub fn read_header(path: &Path) -> Result<ShardSums> {
     use std::io::Read;
     let mut head = Vec::new();
-    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
+    let (file, len) = open_regular(path)?;
     file.take(MAX_HEADER as u64 + 2)
         .read_to_end(&mut head)
         .map_err(|e| Error::io(path, e))?;
@@ -238,12 +267,12 @@ pub fn read_header(path: &Path) -> Result<ShardSums> {
     let voxels = shard
         .part
         .map_or(shard.dims.iter().product(), |p| p.voxels());
-    if len - end != voxels as u64 * 16 {
+    if len.saturating_sub(end) != voxels as u64 * 16 {
         return Err(Error::format(
             path,
             format!(
                 "holds {} bytes of sums where {voxels} voxels need {} (truncated or not this size)",
-                len - end,
+                len.saturating_sub(end),
                 voxels * 16
             ),
         ));
@@ -293,7 +322,12 @@ impl<'a> Header<'a> {
             let (key, value) = line.split_once(": ").ok_or_else(|| {
                 Error::format(path, format!("header line {line:?} is not `key: value`"))
             })?;
-            fields.insert(key, value);
+            if fields.insert(key, value).is_some() {
+                return Err(Error::format(
+                    path,
+                    format!("header has two {key:?} lines: which one is meant?"),
+                ));
+            }
         }
         Ok((Header { path, fields }, end + 2))
     }
@@ -404,9 +438,11 @@ fn sums_of(path: &Path, data: &[u8], n: usize) -> Result<Vec<[f64; 2]>> {
     for (i, chunk) in data.chunks_exact(16).enumerate() {
         let at = |k: usize| f64::from_le_bytes(chunk[8 * k..8 * k + 8].try_into().unwrap());
         let s = [at(0), at(1)];
-        if !s.iter().all(|x| x.is_finite() && *x >= 0.0) {
+        // Each direction's L·c is at most its L_max·c, and both are added in one order, so
+        // the first sum never exceeds the second (rounding is monotone).
+        if !(s.iter().all(|x| x.is_finite() && *x >= 0.0) && s[0] <= s[1]) {
             return Err(bad(format!(
-                "voxel {i} has sums {s:?}: sums are finite and not negative"
+                "voxel {i} has sums {s:?}: sums are finite, not negative, and Σ L·c ≤ Σ L_max·c"
             )));
         }
         sums.push(s);
@@ -547,51 +583,72 @@ fn plan_cores(first_path: &Path, first: &ShardSums) -> Result<Vec<Option<crate::
 /// sums) into `sink`, one brick at a time: each brick's shards are read, added in shard order
 /// and divided, and the brick's light goes to its box (`sink(values, core)`, as
 /// [`crate::io::bricked::BrickedOutput::write_box`] takes them). `cancel` stops it before the
-/// next brick.
+/// next file.
 pub fn merge_parts(
     parts: &[(PathBuf, ShardSums)],
     cancel: Option<&crate::cancel::Cancel>,
     sink: &mut dyn FnMut(&[f32], crate::grid::Bounds) -> Result<()>,
 ) -> Result<()> {
     for brick in parts.chunk_by(|a, b| a.1.part.map(|p| p.index) == b.1.part.map(|p| p.index)) {
-        crate::cancel::check(cancel)?;
-        let core = brick[0].1.part.expect("parts").core;
-        let mut total = vec![[0.0f64; 2]; brick[0].1.part.expect("parts").voxels()];
-        for (path, header) in brick {
-            let s = read(path)?;
-            let unchanged = s.part == header.part
-                && s.shard == header.shard
-                && s.samples == header.samples
-                && s.parameters == header.parameters;
-            if !unchanged {
-                return Err(Error::format(path, "changed while it was being merged"));
-            }
-            for (t, p) in total.iter_mut().zip(&s.sums) {
-                t[0] += p[0];
-                t[1] += p[1];
-            }
-        }
-        sink(&crate::cpu::finalize::finalize(&total), core)?;
+        let part = brick[0].1.part.expect("parts");
+        let light = merge_group(brick, part.voxels(), cancel)?;
+        sink(&light, part.core)?;
     }
     Ok(())
 }
 
-/// Adds the sums of `shards` (already checked, in shard order) and takes the ratio: the light
-/// volume of the whole run.
-pub fn merge(shards: &[(PathBuf, ShardSums)]) -> crate::volume::LightVolume {
+/// Adds the sums of `shards` (checked by [`check_shards`], read with or without their sums, in
+/// shard order), one file at a time, and takes the ratio: the light volume of the whole run.
+pub fn merge(
+    shards: &[(PathBuf, ShardSums)],
+    cancel: Option<&crate::cancel::Cancel>,
+) -> Result<crate::volume::LightVolume> {
     let first = &shards[0].1;
-    let mut total = vec![[0.0f64; 2]; first.sums.len()];
-    for (_, s) in shards {
+    let voxels = crate::volume::checked_voxel_count(first.dims)?;
+    Ok(crate::volume::LightVolume {
+        dims: first.dims,
+        geometry: first.geometry.clone(),
+        values: merge_group(shards, voxels, cancel)?,
+    })
+}
+
+/// Ẽ of the `voxels` voxels that the files of `group` (one brick's shards, or the whole grid's)
+/// hold sums of: each file read in turn (checked unchanged since its header was read) and added
+/// into one total, which must stay finite (each file's sums are finite and Σ L·c ≤ Σ L_max·c;
+/// their totals overflow only where the files are not one run's).
+fn merge_group(
+    group: &[(PathBuf, ShardSums)],
+    voxels: usize,
+    cancel: Option<&crate::cancel::Cancel>,
+) -> Result<Vec<f32>> {
+    let mut total = vec![[0.0f64; 2]; voxels];
+    for (path, header) in group {
+        crate::cancel::check(cancel)?;
+        let s = read(path)?;
+        let unchanged = s.part == header.part
+            && s.shard == header.shard
+            && s.samples == header.samples
+            && s.parameters == header.parameters;
+        if !unchanged || s.sums.len() != voxels {
+            return Err(Error::format(path, "changed while it was being merged"));
+        }
         for (t, p) in total.iter_mut().zip(&s.sums) {
             t[0] += p[0];
             t[1] += p[1];
         }
     }
-    crate::volume::LightVolume {
-        dims: first.dims,
-        geometry: first.geometry.clone(),
-        values: crate::cpu::finalize::finalize(&total),
+    if let Some(i) = total.iter().position(|t| !t[1].is_finite()) {
+        return Err(Error::format(
+            &group[0].0,
+            format!(
+                "the sums of voxel {i} over {} files add up to {:?}, beyond the range of f64: \
+                 these are not the shards of one run",
+                group.len(),
+                total[i]
+            ),
+        ));
     }
+    Ok(crate::cpu::finalize::finalize(&total))
 }
 
 #[cfg(test)]

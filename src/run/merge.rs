@@ -4,11 +4,28 @@
 use std::path::PathBuf;
 
 use super::{Outcome, Output};
-use crate::cancel::{self, Cancel};
+use crate::cancel::Cancel;
 use crate::error::{Error, Result};
 use crate::io::sums::{self, ShardSums};
 use crate::io::{self, bricked::BrickedOutput};
 use crate::volume::{Geometry, LightVolume};
+
+/// Peak memory of a merge: one total and one file (its bytes and its sums) at a time, of the
+/// whole grid or of the largest brick, the light of that, and the whole light where it is
+/// returned in memory.
+fn memory_needed(shards: &[(PathBuf, ShardSums)], output: &Output) -> u64 {
+    let grid = shards[0].1.dims.iter().map(|&n| n as u64).product::<u64>();
+    let group = shards
+        .iter()
+        .map(|(_, s)| s.part.map_or(grid, |p| p.voxels() as u64))
+        .max()
+        .unwrap_or(0);
+    let whole = match (output, shards[0].1.part) {
+        (Output::Memory, Some(_)) => grid * 4,
+        _ => 0,
+    };
+    group.saturating_mul(16 + 32 + 4).saturating_add(whole)
+}
 
 /// The merge of a sharded run, checked: [`Merge::run`] adds the shards and publishes the light.
 ///
@@ -48,6 +65,10 @@ impl Merge {
             .collect::<Result<Vec<_>>>()?;
         let shards = sums::check_shards(headers)?;
         let first = &shards[0].1;
+        crate::engine::check_memory(
+            memory_needed(&shards, &output),
+            crate::engine::available_memory(),
+        )?;
         match &output {
             // A bricked run's output is checked as it is created, in `run`.
             Output::Light { path, gzip } if first.part.is_none() => {
@@ -119,7 +140,7 @@ impl Merge {
                 })
             }
             (output, false) => {
-                let light = self.merge_whole(cancel)?;
+                let light = sums::merge(&self.shards, cancel)?;
                 match output {
                     Output::Light { path, gzip } => {
                         io::write(path, &light.into_volume()?, *gzip)?;
@@ -134,23 +155,5 @@ impl Merge {
             light,
             ..Default::default()
         })
-    }
-
-    /// The light of whole-grid shards: each read with its sums, checked again as the one run,
-    /// then added.
-    fn merge_whole(&self, cancel: Option<&Cancel>) -> Result<LightVolume> {
-        let shards = self
-            .shards
-            .iter()
-            .map(|(path, header)| {
-                cancel::check(cancel)?;
-                let s = sums::read(path)?;
-                if s.shard != header.shard || s.samples != header.samples {
-                    return Err(Error::format(path, "changed while it was being merged"));
-                }
-                Ok((path.clone(), s))
-            })
-            .collect::<Result<Vec<_>>>()?;
-        Ok(sums::merge(&sums::check_shards(shards)?))
     }
 }

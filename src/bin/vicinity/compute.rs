@@ -133,6 +133,17 @@ fn with_progress<T>(quiet: bool, run: impl FnOnce(&mut dyn FnMut(usize, usize)) 
 }
 
 pub fn compute(args: ComputeArgs) -> Result<(), Failure> {
+    // A job array's task that forgot --sums would compute the whole run, once per task.
+    if args.sums.is_none() && (args.shard.is_some() || args.part.is_some()) {
+        let flag = if args.shard.is_some() {
+            "--shard"
+        } else {
+            "--part"
+        };
+        return Err(crate::args::usage(format!(
+            "{flag} computes partial sums for `vicinity merge`: give --sums FILE.sums (not -o)"
+        )));
+    }
     if let Some(sums) = args.sums.clone() {
         if args.shard.is_none() && args.part.is_none() {
             return Err(crate::args::usage(

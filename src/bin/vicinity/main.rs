@@ -80,7 +80,12 @@ fn main() -> ExitCode {
     let _ = ctrlc::set_handler(|| {
         vicinity::io::remove_temporaries();
         note!("vicinity: interrupted; outputs not yet complete were removed");
-        std::process::exit(130);
+        // `_exit`, not `process::exit`: the latter runs the C libraries' exit handlers and
+        // static destructors while other threads (Mesa's shader compiler among them) still
+        // use what they free, which crashed a lavapipe run now and then (issue 32). The
+        // temporaries are gone; nothing else needs flushing.
+        // SAFETY: `_exit` ends the process at once; it takes no pointers.
+        unsafe { libc::_exit(130) }
     });
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,

@@ -551,27 +551,7 @@ fn geometry_field(
 }
 
 fn space_dimension(space: &str) -> Option<usize> {
-    Some(match space.to_ascii_lowercase().as_str() {
-        "right-anterior-superior"
-        | "ras"
-        | "left-anterior-superior"
-        | "las"
-        | "left-posterior-superior"
-        | "lps"
-        | "scanner-xyz"
-        | "3d-right-handed"
-        | "3d-left-handed" => 3,
-        "right-anterior-superior-time"
-        | "ras-time"
-        | "left-anterior-superior-time"
-        | "las-time"
-        | "left-posterior-superior-time"
-        | "lps-time"
-        | "scanner-xyz-time"
-        | "3d-right-handed-time"
-        | "3d-left-handed-time" => 4,
-        _ => return None,
-    })
+    crate::volume::space_dimension(space)
 }
 
 fn parse_f64(s: &str) -> Option<f64> {

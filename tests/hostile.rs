@@ -1,0 +1,204 @@
+//! The second hostile trial (issue 32): each attack that broke a guarantee, kept as a test that
+//! failed before its fix. Lost or wrong results first, then inputs that hung or aborted.
+#![cfg(feature = "cli")]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+const QUICK: [&str; 5] = ["--backend", "cpu", "--directions", "12", "-q"];
+
+/// Runs the binary, killing it after 60 s (a hang is a failure, not a stuck CI).
+fn vicinity(args: &[&str]) -> Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_vicinity"))
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the binary runs");
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > Duration::from_secs(60) {
+            child.kill().unwrap();
+            panic!("{args:?} did not finish within 60 s");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Exit 2 with one line of error on stderr holding every one of `words`.
+fn refused(o: &Output, words: &[&str]) {
+    let err = stderr(o);
+    let lines: Vec<&str> = err
+        .lines()
+        .filter(|l| !l.contains("XDG_RUNTIME_DIR"))
+        .collect();
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(lines.len(), 1, "one line: {err}");
+    for w in words {
+        assert!(lines[0].contains(w), "{w:?} not in {:?}", lines[0]);
+    }
+}
+
+fn headsq() -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("data/headsq.nrrd")
+        .display()
+        .to_string()
+}
+
+/// The sums files of `shards` direction shards of headsq.
+fn shards(dir: &Path, shards: usize) -> Vec<PathBuf> {
+    (0..shards)
+        .map(|i| {
+            let path = dir.join(format!("{i}.sums"));
+            let shard = format!("{i}/{shards}");
+            let input = headsq();
+            let mut args = vec!["compute", &input, "--shard", &shard];
+            let p = path.display().to_string();
+            args.extend(["--sums", &p]);
+            args.extend(QUICK);
+            let o = vicinity(&args);
+            assert!(o.status.success(), "{}", stderr(&o));
+            path
+        })
+        .collect()
+}
+
+/// Overwrites the two sums of voxel `voxel` of a sums file.
+fn set_sums(path: &Path, voxel: usize, sums: [f64; 2]) {
+    let mut bytes = std::fs::read(path).unwrap();
+    let start = bytes.windows(2).position(|w| w == b"\n\n").unwrap() + 2 + 16 * voxel;
+    bytes[start..start + 8].copy_from_slice(&sums[0].to_le_bytes());
+    bytes[start + 8..start + 16].copy_from_slice(&sums[1].to_le_bytes());
+    std::fs::write(path, bytes).unwrap();
+}
+
+fn merge(files: &[PathBuf], output: &Path) -> Output {
+    let names: Vec<String> = files.iter().map(|p| p.display().to_string()).collect();
+    let mut args: Vec<&str> = vec!["merge"];
+    args.extend(names.iter().map(String::as_str));
+    let out = output.display().to_string();
+    args.extend(["-o", &out]);
+    vicinity(&args)
+}
+
+/// Item 3: `--shard I/N` (or `--part`) without `--sums` used to compute the whole volume and
+/// exit 0, so a job array that forgot `--sums` ran the whole job N times.
+#[test]
+fn a_shard_without_sums_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("light.nrrd");
+    let (o, input) = (out.display().to_string(), headsq());
+    for extra in [["--shard", "0/2"], ["--part", "0/2"]] {
+        let mut args = vec!["compute", &input, "-o", &o];
+        args.extend(extra);
+        args.extend(["--brick", "32,32,32"]);
+        args.extend(QUICK);
+        refused(&vicinity(&args), &[extra[0], "--sums"]);
+        assert!(!out.exists());
+    }
+}
+
+/// Item 2: sums that are each finite but whose totals overflow merged into an all-NaN light
+/// volume with exit 0; a first sum above the second was clamped to 1.
+#[test]
+fn sums_that_cannot_be_one_runs_are_refused_before_anything_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let files = shards(dir.path(), 2);
+    let out = dir.path().join("light.nrrd");
+    let good = merge(&files, &out);
+    assert!(good.status.success(), "{}", stderr(&good));
+    std::fs::remove_file(&out).unwrap();
+
+    // Each file finite, their total beyond f64.
+    for f in &files {
+        set_sums(f, 7, [1.7e308, 1.7e308]);
+    }
+    refused(
+        &merge(&files, &out),
+        &["0.sums", "voxel 7", "not the shards of one run"],
+    );
+    assert!(!out.exists());
+
+    // Σ L·c above Σ L_max·c: no direction gives that.
+    set_sums(&files[0], 7, [2.0, 1.0]);
+    refused(
+        &merge(&files, &out),
+        &["0.sums", "voxel 7", "Σ L·c ≤ Σ L_max·c"],
+    );
+    assert!(!out.exists());
+}
+
+/// Item 9 and the messages: a FIFO given as a sums file hung `merge` forever, a directory exited
+/// 1, and a pipe "held 18446744073709551293 bytes".
+#[test]
+fn only_regular_files_are_read_as_sums() {
+    let dir = tempfile::tempdir().unwrap();
+    let files = shards(dir.path(), 2);
+    let out = dir.path().join("light.nrrd");
+    let fifo = dir.path().join("fifo.sums");
+    let made = Command::new("mkfifo").arg(&fifo).status().unwrap();
+    assert!(made.success());
+    let folder = dir.path().join("folder.sums");
+    std::fs::create_dir(&folder).unwrap();
+    for odd in [&fifo, &folder] {
+        let name = odd.file_name().unwrap().to_str().unwrap();
+        let set = [files[0].clone(), odd.clone()];
+        refused(&merge(&set, &out), &[name, "not a regular file"]);
+        assert!(!out.exists());
+    }
+}
+
+/// Rewrites the header of a sums file (its data part kept).
+fn edit_header(path: &Path, edit: impl Fn(&str) -> String) {
+    let bytes = std::fs::read(path).unwrap();
+    let end = bytes.windows(2).position(|w| w == b"\n\n").unwrap();
+    let header = edit(std::str::from_utf8(&bytes[..end]).unwrap());
+    std::fs::write(path, [header.as_bytes(), &bytes[end..]].concat()).unwrap();
+}
+
+/// Item 4: a space name was written into headers unchecked (a newline in it made a NRRD that
+/// pynrrd refuses), a sums header's `space: evil` merged into a file `info` refuses, and a
+/// duplicate sums header key was accepted (the last one won).
+#[test]
+fn a_space_must_be_a_nrrd_space_and_a_header_key_comes_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut volume = vicinity::synthetic::phantom(6);
+    volume.geometry.space = Some("left-posterior-superior\nkinds: evil".into());
+    let path = dir.path().join("odd.nrrd");
+    let err = vicinity::io::write(&path, &volume, false).err().unwrap();
+    assert!(err.to_string().contains("not a NRRD space"), "{err}");
+    assert!(!path.exists());
+    volume.geometry.space = Some("RAS".into());
+    vicinity::io::write(&path, &volume, false).unwrap();
+
+    let files = shards(dir.path(), 2);
+    let out = dir.path().join("light.nrrd");
+    let with_space = |h: &str, space: &str| {
+        let kept: Vec<&str> = h.lines().filter(|l| !l.starts_with("space: ")).collect();
+        format!("{}\nspace: {space}", kept.join("\n"))
+    };
+    for f in &files {
+        edit_header(f, |h| with_space(h, "evil"));
+    }
+    refused(
+        &merge(&files, &out),
+        &["0.sums", "\"evil\" is not a NRRD space"],
+    );
+    for f in &files {
+        edit_header(f, |h| with_space(h, "right-anterior-superior"));
+    }
+    let ok = merge(&files, &out);
+    assert!(ok.status.success(), "{}", stderr(&ok));
+    std::fs::remove_file(&out).unwrap();
+    edit_header(&files[1], |h| format!("{h}\nshard: 0/2"));
+    refused(&merge(&files, &out), &["1.sums", "two \"shard\" lines"]);
+    assert!(!out.exists());
+}
