@@ -14,7 +14,9 @@
 
 use crate::engine::{memory_needed_for, Engine, RunOptions};
 use crate::error::{Error, Result};
-pub use crate::grid::{copy_box, paste_box, shifted, sub_volume, Bounds, Brick, Placement};
+pub use crate::grid::{
+    copy_box, paste_box, shifted, sub_volume, Bounds, Brick, BrickPlan, Placement,
+};
 use crate::io::layout::RawLayout;
 use crate::params::{Backend, Params};
 use crate::volume::{Geometry, LightVolume, ScalarType, Volume, MAX_VOXELS};
@@ -135,12 +137,8 @@ pub fn compute_bricks(
     sink: &mut dyn FnMut(&[f32], Bounds) -> Result<()>,
 ) -> Result<usize> {
     let whole = source.dims();
-    let bricks = Brick::plan(whole, size, halo(params, source.geometry().spacing)?)?;
-    let largest = bricks
-        .iter()
-        .map(|b| b.dims())
-        .max_by_key(|d| d.iter().map(|&n| n as u64).product::<u64>())
-        .unwrap_or([0; 3]);
+    let bricks = BrickPlan::new(whole, size, halo(params, source.geometry().spacing)?)?;
+    let largest = bricks.largest();
     let voxels = largest.iter().map(|&n| n as u64).product::<u64>();
     if voxels > MAX_VOXELS as u64 {
         let [x, y, z] = largest;

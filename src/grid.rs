@@ -77,29 +77,10 @@ pub struct Brick {
 
 impl Brick {
     /// Cuts a grid of `whole` into bricks of at most `size` voxels per axis (the last ones
-    /// smaller), each grown by `halo` and clipped to the grid; x fastest.
+    /// smaller), each grown by `halo` and clipped to the grid; x fastest. Every brick, in one
+    /// vector: [`BrickPlan`] gives them one at a time, holding none.
     pub fn plan(whole: [usize; 3], size: [usize; 3], halo: [usize; 3]) -> Result<Vec<Brick>> {
-        if size.contains(&0) || whole.contains(&0) {
-            return Err(Error::InvalidParameter(format!(
-                "brick size {size:?} on a grid of {whole:?}: every size must be at least 1"
-            )));
-        }
-        let cuts = |a: usize| -> Vec<[usize; 2]> {
-            (0..whole[a])
-                .step_by(size[a])
-                .map(|lo| [lo, (lo + size[a]).min(whole[a]) - 1])
-                .collect()
-        };
-        let [xs, ys, zs] = [cuts(0), cuts(1), cuts(2)];
-        let mut bricks = Vec::with_capacity(xs.len() * ys.len() * zs.len());
-        for &z in &zs {
-            for &y in &ys {
-                for &x in &xs {
-                    bricks.push(Brick::around([x, y, z], whole, halo));
-                }
-            }
-        }
-        Ok(bricks)
+        Ok(BrickPlan::new(whole, size, halo)?.iter().collect())
     }
 
     /// The brick of `core` (inclusive bounds inside a grid of `whole`, not empty) grown by
@@ -131,6 +112,89 @@ impl Brick {
                 [self.core[a][0] - lo, self.core[a][1] - lo]
             }),
         }
+    }
+}
+
+/// The bricks that cut a grid, each made when it is asked for: a plan of a billion bricks
+/// holds no memory ([`Brick::plan`]'s order, x fastest).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BrickPlan {
+    whole: [usize; 3],
+    size: [usize; 3],
+    halo: [usize; 3],
+    /// Bricks along each axis.
+    counts: [usize; 3],
+    len: usize,
+}
+
+impl BrickPlan {
+    /// The plan of bricks of at most `size` on a grid of `whole`, grown by `halo`; refused
+    /// where a size is 0 or the bricks cannot be counted.
+    pub fn new(whole: [usize; 3], size: [usize; 3], halo: [usize; 3]) -> Result<BrickPlan> {
+        if size.contains(&0) || whole.contains(&0) {
+            return Err(Error::InvalidParameter(format!(
+                "brick size {size:?} on a grid of {whole:?}: every size must be at least 1"
+            )));
+        }
+        let counts: [usize; 3] = std::array::from_fn(|a| whole[a].div_ceil(size[a]));
+        let len = counts
+            .iter()
+            .try_fold(1usize, |n, &c| n.checked_mul(c))
+            .ok_or_else(|| {
+                Error::InvalidParameter(format!(
+                    "bricks of {size:?} cut a grid of {whole:?} into more bricks than can be counted"
+                ))
+            })?;
+        Ok(BrickPlan {
+            whole,
+            size,
+            halo,
+            counts,
+            len,
+        })
+    }
+
+    /// The number of bricks.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Never: a grid has a voxel, so a plan has a brick.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Brick `i` (below [`BrickPlan::len`]).
+    pub fn get(&self, i: usize) -> Brick {
+        assert!(i < self.len, "brick {i} of a plan of {}", self.len);
+        let [cx, cy, _] = self.counts;
+        let at = [i % cx, i / cx % cy, i / (cx * cy)];
+        let core = std::array::from_fn(|a| {
+            let lo = at[a] * self.size[a];
+            [lo, (lo + self.size[a]).min(self.whole[a]) - 1]
+        });
+        Brick::around(core, self.whole, self.halo)
+    }
+
+    /// Every brick, in order.
+    pub fn iter(&self) -> impl Iterator<Item = Brick> + '_ {
+        (0..self.len).map(|i| self.get(i))
+    }
+
+    /// The size of the largest grown brick: per axis, the longest grown cut (the axes' cuts
+    /// combine freely, so some brick has all three). One pass over each axis's cuts.
+    pub fn largest(&self) -> [usize; 3] {
+        std::array::from_fn(|a| {
+            let (w, size, halo) = (self.whole[a], self.size[a], self.halo[a]);
+            (0..self.counts[a])
+                .map(|k| {
+                    let lo = k * size;
+                    let hi = (lo + size).min(w) - 1;
+                    hi.saturating_add(halo).min(w - 1) + 1 - lo.saturating_sub(halo)
+                })
+                .max()
+                .unwrap_or(0)
+        })
     }
 }
 

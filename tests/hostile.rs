@@ -202,3 +202,83 @@ fn a_space_must_be_a_nrrd_space_and_a_header_key_comes_once() {
     refused(&merge(&files, &out), &["1.sums", "two \"shard\" lines"]);
     assert!(!out.exists());
 }
+
+/// Runs the binary under `prlimit --as=BYTES`: an allocation the fix avoided aborts it.
+fn vicinity_limited(address_space: u64, args: &[&str]) -> Output {
+    Command::new("prlimit")
+        .arg(format!("--as={address_space}"))
+        .arg(env!("CARGO_BIN_EXE_vicinity"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// Item 6: a brick plan was built as one vector: `--brick 1,1,1` on a 1024³ input aborted
+/// allocating 103 GB before the first brick, and a crafted 400-byte sums file aborted `merge`
+/// the same way. Plans are counted and made a brick at a time now.
+#[test]
+fn a_plan_of_a_billion_bricks_holds_no_memory() {
+    let dir = tempfile::tempdir().unwrap();
+    // A sparse 1 GiB raw file: 1024³ samples of zero, none of them on disk.
+    let raw = dir.path().join("big.raw");
+    std::fs::File::create(&raw)
+        .unwrap()
+        .set_len(1 << 30)
+        .unwrap();
+    let (input, sums) = (raw.display().to_string(), dir.path().join("one.sums"));
+    let out = sums.display().to_string();
+    let part = format!("{}/{}", 12_345_678, 1u64 << 30);
+    let args = [
+        "compute",
+        &input,
+        "--raw-dims",
+        "1024,1024,1024",
+        "--raw-type",
+        "u8",
+        "--brick",
+        "1,1,1",
+        "--part",
+        &part,
+        "--sums",
+        &out,
+        "--radius",
+        "2",
+        "--backend",
+        "cpu",
+        "--directions",
+        "12",
+        "-q",
+    ];
+    let o = vicinity_limited(2 << 30, &args);
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    // Its sums file claims 2³⁰ bricks: merging it alone names the first missing ones.
+    let o = merge(std::slice::from_ref(&sums), &dir.path().join("light.nrrd"));
+    refused(
+        &o,
+        &[
+            "1 of 1073741824 parts given",
+            "missing: brick 0/1073741824",
+            "more",
+        ],
+    );
+    // A crafted header claiming 2⁴⁰ bricks of a 2⁴⁰-voxel grid: refused as quickly.
+    edit_header(&sums, |h| {
+        h.lines()
+            .map(|l| match l.split_once(": ").map(|(k, _)| k) {
+                Some("dims") => "dims: 1048576 1048576 1".to_string(),
+                Some("part") => format!("part: 0/{} 1 1 1", 1u64 << 40),
+                Some("box") => "box: 0 0 0 0 0 0".to_string(),
+                _ => l.to_string(),
+            })
+            .collect::<Vec<_>>()
+            .join("\n")
+    });
+    let names = [
+        sums.display().to_string(),
+        "-o".into(),
+        dir.path().join("l.nrrd").display().to_string(),
+    ];
+    let o = vicinity_limited(1 << 30, &["merge", &names[0], &names[1], &names[2]]);
+    refused(&o, &["1 of 1099511627776 parts given"]);
+}

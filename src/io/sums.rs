@@ -462,60 +462,82 @@ pub fn check_shards(shards: Vec<(PathBuf, ShardSums)>) -> Result<Vec<(PathBuf, S
     check_one_run(&shards)?;
     let count = first.shard[1];
     let plan = plan_of(first);
-    let cores = plan_cores(first_path, first)?;
+    let bricks = check_plan(first_path, first)?;
     let name = |part: usize, shard: usize| match plan {
         None => format!("shard {shard}/{count}"),
         Some((bricks, _)) => format!("brick {part}/{bricks}, shard {shard}/{count}"),
     };
-    let mut slots: Vec<Option<(PathBuf, ShardSums)>> = vec![None; cores.len() * count];
+    // Each file's place in the plan, brick by brick and shard by shard; the places are
+    // sorted, not slotted, so a header claiming 10¹² bricks allocates nothing.
+    let mut placed = Vec::with_capacity(shards.len());
     for (path, s) in shards {
         let part = s.part.map_or(0, |p| p.index);
-        if s.part.map(|p| p.core) != cores[part] {
-            return Err(Error::format(
-                &path,
-                format!("covers a box that is not brick {part} of its plan"),
-            ));
+        if let Some(plan) = &bricks {
+            if s.part.map(|p| p.core) != Some(plan.get(part).core) {
+                return Err(Error::format(
+                    &path,
+                    format!("covers a box that is not brick {part} of its plan"),
+                ));
+            }
         }
-        let same_brick = (0..count).find_map(|k| slots[part * count + k].as_ref());
-        if let Some((other, _)) = same_brick.filter(|(_, o)| o.samples != s.samples) {
+        placed.push(((part, s.shard[0]), (path, s)));
+    }
+    placed.sort_by_key(|(at, _)| *at);
+    for pair in placed.windows(2) {
+        let ((at, (other, o)), (next, (path, s))) = (&pair[0], &pair[1]);
+        if at == next {
             return Err(Error::format(
-                &path,
-                format!(
-                    "is not a part of the same run as {} (another volume in brick {part})",
-                    other.display()
-                ),
-            ));
-        }
-        let slot = &mut slots[part * count + s.shard[0]];
-        if let Some((other, _)) = slot {
-            return Err(Error::format(
-                &path,
+                path,
                 format!(
                     "is {}, as {} is: each shard once",
-                    name(part, s.shard[0]),
+                    name(at.0, at.1),
                     other.display()
                 ),
             ));
         }
-        *slot = Some((path, s));
+        if at.0 == next.0 && o.samples != s.samples {
+            return Err(Error::format(
+                path,
+                format!(
+                    "is not a part of the same run as {} (another volume in brick {})",
+                    other.display(),
+                    at.0
+                ),
+            ));
+        }
     }
-    let missing: Vec<String> = (0..slots.len())
-        .filter(|&i| slots[i].is_none())
-        .map(|i| match plan {
-            None => i.to_string(),
-            Some(_) => name(i / count, i % count),
-        })
-        .collect();
-    if !missing.is_empty() {
+    let total = bricks.map_or(1, |p| p.len()).saturating_mul(count);
+    if placed.len() < total {
+        // The places with no file, in order: the first few named.
+        const NAMED: usize = 10;
+        let mut missing = Vec::new();
+        let mut given = placed.iter().map(|(at, _)| at.0 * count + at.1).peekable();
+        for i in 0..total {
+            if given.peek() == Some(&i) {
+                given.next();
+                continue;
+            }
+            missing.push(match plan {
+                None => i.to_string(),
+                Some(_) => name(i / count, i % count),
+            });
+            if missing.len() == NAMED {
+                break;
+            }
+        }
+        let unnamed = total - placed.len() - missing.len();
+        let more = match unnamed {
+            0 => String::new(),
+            n => format!(" and {n} more"),
+        };
         let what = if plan.is_some() { "parts" } else { "shards" };
         return Err(Error::InvalidParameter(format!(
-            "{} of {} {what} given; missing: {}",
-            slots.len() - missing.len(),
-            slots.len(),
+            "{} of {total} {what} given; missing: {}{more}",
+            placed.len(),
             missing.join(", ")
         )));
     }
-    Ok(slots.into_iter().flatten().collect())
+    Ok(placed.into_iter().map(|(_, file)| file).collect())
 }
 
 /// A bricked run's plan (bricks, brick size), from a part's header.
@@ -557,26 +579,23 @@ fn check_one_run(shards: &[(PathBuf, ShardSums)]) -> Result<()> {
     Ok(())
 }
 
-/// The core of every brick of the first file's plan (one None for whole-grid shards), checked
-/// against the brick count it states.
-fn plan_cores(first_path: &Path, first: &ShardSums) -> Result<Vec<Option<crate::grid::Bounds>>> {
+/// The first file's brick plan (None for whole-grid shards), checked against the brick count
+/// it states.
+fn check_plan(first_path: &Path, first: &ShardSums) -> Result<Option<crate::grid::BrickPlan>> {
     let Some((bricks, size)) = plan_of(first) else {
-        return Ok(vec![None]);
+        return Ok(None);
     };
-    let cores: Vec<_> = crate::grid::Brick::plan(first.dims, size, [0; 3])?
-        .iter()
-        .map(|b| Some(b.core))
-        .collect();
-    if cores.len() != bricks {
+    let plan = crate::grid::BrickPlan::new(first.dims, size, [0; 3])?;
+    if plan.len() != bricks {
         return Err(Error::format(
             first_path,
             format!(
                 "says its plan has {bricks} bricks; bricks of {size:?} cut the grid into {}",
-                cores.len()
+                plan.len()
             ),
         ));
     }
-    Ok(cores)
+    Ok(Some(plan))
 }
 
 /// Finishes a bricked run's parts (checked by [`check_shards`], read with or without their

@@ -42,7 +42,7 @@ use crate::cancel::Cancel;
 use crate::directions::DirectionSet;
 use crate::engine::{Engine, RunOptions, RunStats};
 use crate::error::{Error, Result, Setting};
-use crate::grid::{Brick, Placement};
+use crate::grid::{Brick, BrickPlan, Placement};
 use crate::io::layout::RawLayout;
 use crate::io::raw::RawSpec;
 use crate::io::{self, ReadOptions};
@@ -485,7 +485,7 @@ impl<'a> Plan<'a> {
         };
         // The brick, grown by its halo, read and checked before a device is opened.
         Engine::check_params(params, geometry.spacing).map_err(with_origin)?;
-        let plan = Brick::plan(dims, part.size, brick::halo(params, geometry.spacing)?)?;
+        let plan = BrickPlan::new(dims, part.size, brick::halo(params, geometry.spacing)?)?;
         if part.count != plan.len() || part.index >= part.count {
             let n = plan.len();
             return Err(Error::InvalidParameter(format!(
@@ -500,7 +500,7 @@ impl<'a> Plan<'a> {
                 n - 1
             )));
         }
-        let b = plan[part.index];
+        let b = plan.get(part.index);
         let grown = source.read_box(b.grown).map_err(with_origin)?;
         grown.check_finite().map_err(with_origin)?;
         let shape = Shape::Part {
@@ -770,7 +770,7 @@ fn bricked_shape(
     // Bad input is refused before a device is opened (the samples are checked brick by brick).
     Engine::check_params(params, spacing)?;
     let halo = brick::halo(params, spacing)?;
-    let bricks = Brick::plan(source.dims(), size, halo)?.len();
+    let bricks = BrickPlan::new(source.dims(), size, halo)?.len();
     let memory_estimate = brick::bricked_memory(source, params, backend, size)?;
     Ok(Shape::Bricked {
         size,
