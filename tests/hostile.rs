@@ -282,3 +282,27 @@ fn a_plan_of_a_billion_bricks_holds_no_memory() {
     let o = vicinity_limited(1 << 30, &["merge", &names[0], &names[1], &names[2]]);
     refused(&o, &["1 of 1099511627776 parts given"]);
 }
+
+/// The messages: clap's "required arguments were not provided" was cut to one line without
+/// the arguments' names, and `.MHD`/`.MHA`/`.Nii` outputs were written though ITK and nibabel
+/// cannot open them by that name.
+#[test]
+fn messages_name_what_is_missing_and_outputs_have_names_readers_open() {
+    refused(&vicinity(&["merge"]), &["--output", "<SUMS>"]);
+    let dir = tempfile::tempdir().unwrap();
+    let input = headsq();
+    for name in [
+        "light.MHD",
+        "light.Mha",
+        "light.Nii",
+        "light.nii.GZ",
+        "light.NRRD",
+    ] {
+        let out = dir.path().join(name);
+        let o = out.display().to_string();
+        let mut args = vec!["compute", &input, "-o", &o];
+        args.extend(QUICK);
+        refused(&vicinity(&args), &[name, "lowercase"]);
+        assert!(std::fs::read_dir(dir.path()).unwrap().next().is_none());
+    }
+}

@@ -3,6 +3,7 @@ errors as exceptions (never a crash), and Dask (bricks and direction shards, on 
 of two worker processes) equal to the in-memory run."""
 
 import os
+import re
 import pathlib
 import subprocess
 import sys
@@ -263,3 +264,14 @@ def test_compute_brick_refuses_a_whole_grid_beyond_the_limits(whole):
     with pytest.raises(ValueError, match="whole grid"):
         vicinity.compute_brick(block, (0, 0, 0), whole, (slice(0, 4),) * 3,
                                directions=12, backend="cpu", radius=2)
+
+
+@pytest.mark.parametrize("kwargs, words", [
+    (dict(step_heuristic="no"), "step_heuristic='no'"),
+    (dict(directions=-12), "directions=-12"),
+    (dict(directions=12.5), "directions=12.5"),
+])
+def test_options_of_the_wrong_kind_raise_a_value_error(kwargs, words):
+    # "no" was taken as True, and a negative direction count raised OverflowError.
+    with pytest.raises(ValueError, match=re.escape(words)):
+        vicinity.compute(_volume(), backend="cpu", **kwargs)

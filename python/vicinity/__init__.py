@@ -29,6 +29,13 @@ _NATIVE = {np.dtype(t) for t in ("u1", "i1", "u2", "i2", "u4", "i4", "f4", "f8")
 def _options(radius, radius_mm, directions, occlusion, step_heuristic, backend, iso):
     if iso is not None:
         iso = [float(v) for v in np.atleast_1d(iso)]
+    # bool("no") is True: only a real boolean says yes or no.
+    if not isinstance(step_heuristic, (bool, np.bool_)):
+        raise ValueError(f"step_heuristic={step_heuristic!r}: expected True or False")
+    if isinstance(directions, (bool, np.bool_)) or int(directions) != directions or directions < 1:
+        raise ValueError(
+            f"directions={directions!r}: expected an icosphere size (12, 42, 162, 642, 2562, 10242)"
+        )
     return {
         "radius": None if radius is None else float(radius),
         "radius_mm": None if radius_mm is None else float(radius_mm),

@@ -95,7 +95,21 @@ impl Format {
     /// would not open as what we write is refused: `.nrrd.gz` (a gzip-wrapped NRRD no NRRD
     /// reader opens; gzip goes inside a `.nrrd` with `--gzip`).
     pub fn for_output(path: &Path) -> Result<Format> {
-        let name = path.to_string_lossy().to_ascii_lowercase();
+        let exact = path.to_string_lossy();
+        let name = exact.to_ascii_lowercase();
+        let known = [".nrrd", ".nii", ".nii.gz", ".mha", ".mhd", ".nrrd.gz"];
+        if let Some(ext) = known
+            .iter()
+            .find(|e| name.ends_with(*e) && !exact.ends_with(*e))
+        {
+            return Err(Error::format(
+                path,
+                format!(
+                    "name it with a lowercase {ext}: ITK and nibabel choose their reader by the \
+                     name's case"
+                ),
+            ));
+        }
         if name.ends_with(".nrrd.gz") {
             Err(Error::format(
                 path,

@@ -33,6 +33,9 @@ impl From<Error> for Failure {
         };
         let hint = match &e {
             Error::Gpu(vicinity::GpuError::Limit(_)) => "; use --backend cpu",
+            Error::OutOfMemory { .. } => {
+                "; --memory-limit SIZE or --brick X,Y,Z computes it in bricks that fit"
+            }
             _ => "",
         };
         Failure {

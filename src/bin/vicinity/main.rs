@@ -99,9 +99,7 @@ fn main() -> ExitCode {
         // A bad flag or value is bad input like any other: one line naming it, exit 2 (clap's
         // first line names the flag and the value; its usage lines follow).
         Err(e) => {
-            let text = e.to_string();
-            let first = text.lines().next().unwrap_or("error: bad arguments");
-            note!("vicinity: {first}");
+            note!("vicinity: {}", one_line(&e.to_string()));
             return ExitCode::from(2);
         }
     };
@@ -124,6 +122,18 @@ fn main() -> ExitCode {
             note!("vicinity: error: {}", f.message.replace('\n', " "));
             ExitCode::from(f.code)
         }
+    }
+}
+
+/// clap's message in one line: its first line, with the lines that complete it (the missing
+/// arguments' names) joined on; the usage and help lines after a blank line are left out.
+fn one_line(text: &str) -> String {
+    let mut lines = text.lines().take_while(|l| !l.trim().is_empty());
+    let first = lines.next().unwrap_or("error: bad arguments").trim_end();
+    let rest: Vec<&str> = lines.map(str::trim).collect();
+    match rest.is_empty() {
+        true => first.to_string(),
+        false => format!("{first} {}", rest.join(", ")),
     }
 }
 
