@@ -556,8 +556,9 @@ pub fn memory_needed_for(
     voxels * (sample + rank + 12 + 16 + 4 + subset + y_first) + (64 << 20)
 }
 
-/// Memory this process can still take: Linux's MemAvailable, lowered to what a cgroup (v2)
-/// limit leaves. None where neither can be read (the check is then skipped).
+/// Memory this process can still take: Linux's MemAvailable, lowered to what the memory
+/// limits of its cgroups leave ([`cgroup_headroom`]: v1 or v2, its own cgroup and every one
+/// above it). None where none of them can be read (the check is then skipped).
 pub fn available_memory() -> Option<u64> {
     let meminfo = std::fs::read_to_string("/proc/meminfo").ok();
     let available = meminfo.as_deref().and_then(|m| {
@@ -567,19 +568,65 @@ pub fn available_memory() -> Option<u64> {
             .and_then(|kb| kb.parse::<u64>().ok())
             .map(|kb| kb << 10)
     });
-    let read = |name: &str| {
-        std::fs::read_to_string(format!("/sys/fs/cgroup/{name}"))
-            .ok()
-            .and_then(|s| s.trim().parse::<u64>().ok())
-    };
-    let cgroup = match (read("memory.max"), read("memory.current")) {
-        (Some(max), Some(current)) => Some(max.saturating_sub(current)),
-        _ => None,
-    };
+    let own = std::fs::read_to_string("/proc/self/cgroup").unwrap_or_default();
+    let cgroup = cgroup_headroom(std::path::Path::new("/sys/fs/cgroup"), &own);
     match (available, cgroup) {
         (Some(a), Some(c)) => Some(a.min(c)),
         (a, c) => a.or(c),
     }
+}
+
+/// What the memory limits of a process's cgroups leave (limit − usage, the least over its own
+/// cgroup and each above it), given where the cgroup filesystems are mounted (`root`) and the
+/// process's `/proc/self/cgroup`: cgroup v2 (`memory.max`, `memory.current`, at `root` or at
+/// `root/unified`) and v1 (`memory.limit_in_bytes`, `memory.usage_in_bytes` under
+/// `root/memory`). A container that shows its own cgroup as the mount's root is read there.
+/// None where no limit is set or none can be read.
+pub fn cgroup_headroom(root: &std::path::Path, own: &str) -> Option<u64> {
+    let number = |path: std::path::PathBuf| -> Option<u64> {
+        std::fs::read_to_string(path).ok()?.trim().parse().ok()
+    };
+    // A v1 "no limit" is a page-rounded 2⁶³ − 1.
+    let limited = |limit: u64| limit < 1 << 62;
+    let mut least: Option<u64> = None;
+    let mut consider = |dir: std::path::PathBuf, v1: bool| {
+        let (limit, usage) = match v1 {
+            true => ("memory.limit_in_bytes", "memory.usage_in_bytes"),
+            false => ("memory.max", "memory.current"),
+        };
+        if let (Some(max), Some(used)) = (number(dir.join(limit)), number(dir.join(usage))) {
+            if limited(max) {
+                let left = max.saturating_sub(used);
+                least = Some(least.map_or(left, |l| l.min(left)));
+            }
+        }
+    };
+    for line in own.lines() {
+        let mut fields = line.splitn(3, ':');
+        let (_, controllers, path) = match (fields.next(), fields.next(), fields.next()) {
+            (Some(id), Some(c), Some(p)) => (id, c, p),
+            _ => continue,
+        };
+        let v1 = controllers.split(',').any(|c| c == "memory");
+        if !v1 && !controllers.is_empty() {
+            continue;
+        }
+        let mounts = match v1 {
+            true => vec![root.join("memory")],
+            false => vec![root.to_path_buf(), root.join("unified")],
+        };
+        for mount in mounts {
+            // The cgroup and each one above it, up to the mount's root.
+            let mut dir = std::path::PathBuf::from(path.trim_start_matches('/'));
+            loop {
+                consider(mount.join(&dir), v1);
+                if !dir.pop() {
+                    break;
+                }
+            }
+        }
+    }
+    least
 }
 
 /// Refuses a run that needs more than is available (nothing is refused when that is unknown).

@@ -306,3 +306,62 @@ fn messages_name_what_is_missing_and_outputs_have_names_readers_open() {
         assert!(std::fs::read_dir(dir.path()).unwrap().next().is_none());
     }
 }
+
+/// Item 12: the memory check read only MemAvailable and the root cgroup-v2 file, missing
+/// cgroup v1 and nested cgroups (a job's limit sits in its own cgroup, often below the root).
+#[test]
+fn the_memory_check_reads_every_cgroup_above_the_process() {
+    use vicinity::engine::cgroup_headroom;
+    let root = tempfile::tempdir().unwrap();
+    let write = |dir: &str, files: &[(&str, u64)]| {
+        let d = root.path().join(dir);
+        std::fs::create_dir_all(&d).unwrap();
+        for (name, value) in files {
+            std::fs::write(d.join(name), format!("{value}\n")).unwrap();
+        }
+    };
+    let gib = 1u64 << 30;
+    // v1, nested: the job's own limit (2 GiB, 0.5 used) under a parent's (8 GiB, 7 used).
+    write(
+        "memory/slurm/job_7",
+        &[
+            ("memory.limit_in_bytes", 2 * gib),
+            ("memory.usage_in_bytes", gib / 2),
+        ],
+    );
+    write(
+        "memory/slurm",
+        &[
+            ("memory.limit_in_bytes", 8 * gib),
+            ("memory.usage_in_bytes", 7 * gib),
+        ],
+    );
+    write(
+        "memory",
+        &[
+            ("memory.limit_in_bytes", 9223372036854771712),
+            ("memory.usage_in_bytes", gib),
+        ],
+    );
+    let v1 = "12:memory:/slurm/job_7\n11:cpu,cpuacct:/slurm/job_7\n0::/";
+    assert_eq!(cgroup_headroom(root.path(), v1), Some(gib));
+    // v2, nested, in the unified mount: the tighter of the job's and its parent's.
+    write(
+        "user.slice/job",
+        &[("memory.max", 4 * gib), ("memory.current", 3 * gib)],
+    );
+    let v2 = "0::/user.slice/job";
+    assert_eq!(cgroup_headroom(root.path(), v2), Some(gib));
+    std::fs::write(root.path().join("user.slice/job/memory.max"), "max\n").unwrap();
+    assert_eq!(cgroup_headroom(root.path(), v2), None, "no limit set");
+    // A container sees its own cgroup as the mount's root: its limit is read there.
+    let container = "4:memory:/docker/abc\n";
+    assert_eq!(
+        cgroup_headroom(root.path(), container),
+        None,
+        "root unlimited"
+    );
+    let root_limit = root.path().join("memory/memory.limit_in_bytes");
+    std::fs::write(root_limit, format!("{}\n", 3 * gib)).unwrap();
+    assert_eq!(cgroup_headroom(root.path(), container), Some(2 * gib));
+}
