@@ -148,7 +148,13 @@ pub fn compute_bricks(
         )));
     }
     crate::engine::check_memory(
-        brick_memory(voxels, source.sample_type(), params, engine.backend()),
+        brick_memory(
+            voxels,
+            whole,
+            source.sample_type(),
+            params,
+            engine.backend(),
+        ),
         crate::engine::available_memory(),
     )?;
     let count = bricks.len();
@@ -167,8 +173,26 @@ pub fn compute_bricks(
 /// Peak memory of one grown brick of `voxels` samples of type `ty`: the sub-volume, the run's
 /// working state ([`memory_needed_for`]) and the core's values twice (returned, and as bytes
 /// on their way to a file).
-fn brick_memory(voxels: u64, ty: ScalarType, params: &Params, backend: Backend) -> u64 {
-    voxels * (ty.size() as u64 + 8) + memory_needed_for(voxels, ty, params, backend)
+fn brick_memory(
+    voxels: u64,
+    whole: [usize; 3],
+    ty: ScalarType,
+    params: &Params,
+    backend: Backend,
+) -> u64 {
+    voxels * (ty.size() as u64 + 8)
+        + memory_needed_for(voxels, ty, params, backend)
+        + line_tables_memory(whole)
+}
+
+/// A bound on what a brick's line tables hold: they are the whole grid's lines cut to the
+/// brick ([`crate::field::Field::lines`]), so they span the whole grid's axes however small the
+/// brick: 16 bytes per step of the dominant axis and 32 per key of the other two (whose keys
+/// span their extents plus the line's drift), the table and its cut copy. Negligible on a
+/// cube; most of a brick's memory on a 16 × 16 × 2²⁴ grid.
+fn line_tables_memory(whole: [usize; 3]) -> u64 {
+    let sum: u64 = whole.iter().map(|&n| n as u64).sum();
+    2 * (16 + 2 * 32) * sum
 }
 
 /// Peak host memory of a bricked run of `source` with bricks of `size` whose output is written
@@ -182,7 +206,8 @@ pub fn bricked_memory(
 ) -> Result<u64> {
     let halo = halo(params, source.geometry().spacing)?;
     let voxels = grown_voxels(source.dims(), size, halo);
-    Ok(source.held_bytes() + brick_memory(voxels, source.sample_type(), params, backend))
+    let ty = source.sample_type();
+    Ok(source.held_bytes() + brick_memory(voxels, source.dims(), ty, params, backend))
 }
 
 /// Voxels of the largest brick of `size` on a grid of `dims` grown by `halo` (clipped to the
@@ -219,7 +244,7 @@ pub fn brick_size_within(
     let mut size = dims;
     loop {
         let grown = grown_voxels(dims, size, halo);
-        let needed = source.held_bytes() + brick_memory(grown, ty, params, backend);
+        let needed = source.held_bytes() + brick_memory(grown, dims, ty, params, backend);
         if needed <= limit && grown <= MAX_VOXELS as u64 {
             return Ok(size);
         }

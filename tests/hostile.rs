@@ -365,3 +365,41 @@ fn the_memory_check_reads_every_cgroup_above_the_process() {
     std::fs::write(root_limit, format!("{}\n", 3 * gib)).unwrap();
     assert_eq!(cgroup_headroom(root.path(), container), Some(2 * gib));
 }
+
+/// Item 12: `--memory-limit` was not honoured on elongated grids (16 × 16 × 2²⁴ under 200 MiB
+/// peaked at 1.16 GB): a brick's line tables span the whole grid's axes and were not counted.
+/// Now they are, and a limit they alone exceed is refused before anything runs.
+#[test]
+fn a_brick_counts_the_line_tables_of_an_elongated_grid() {
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("long.raw");
+    std::fs::File::create(&raw)
+        .unwrap()
+        .set_len((16 * 16) << 24)
+        .unwrap();
+    let (input, out) = (
+        raw.display().to_string(),
+        dir.path().join("light.nrrd").display().to_string(),
+    );
+    let args = [
+        "compute",
+        &input,
+        "--raw-dims",
+        "16,16,16777216",
+        "--raw-type",
+        "u8",
+        "-o",
+        &out,
+        "--memory-limit",
+        "200MiB",
+        "--radius",
+        "2",
+        "--backend",
+        "cpu",
+        "--directions",
+        "12",
+        "-q",
+    ];
+    refused(&vicinity(&args), &["memory limit of 200", "too small"]);
+    assert!(!Path::new(&out).exists());
+}
