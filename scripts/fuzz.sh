@@ -11,7 +11,7 @@ cd "$(dirname "$0")/../fuzz"
 seconds="${1:-20}"
 shift || true
 targets=("$@")
-[ ${#targets[@]} -gt 0 ] || targets=(nrrd nifti metaimage dicom)
+[ ${#targets[@]} -gt 0 ] || targets=(nrrd nifti metaimage dicom sums)
 export RUSTC_BOOTSTRAP=1
 command -v cargo-fuzz >/dev/null || cargo install --locked cargo-fuzz@0.13.2
 cargo fuzz build -O

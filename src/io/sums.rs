@@ -229,6 +229,11 @@ pub fn read(path: &Path) -> Result<ShardSums> {
     parse(path, &bytes, true)
 }
 
+/// A sums file from its bytes, as [`read`] parses it (`path` names it in errors): for fuzzing.
+pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<ShardSums> {
+    parse(path, bytes, true)
+}
+
 /// The file at `path` and its length, refused unless it is a regular file (a FIFO would block
 /// a merge forever, a directory is no sums file).
 fn open_regular(path: &Path) -> Result<(std::fs::File, u64)> {
