@@ -423,17 +423,26 @@ pub fn checked_voxel_count_within(dims: [usize; 3], limit: usize) -> Result<usiz
             dims[0], dims[1], dims[2]
         )));
     }
-    let count = dims
-        .iter()
-        .try_fold(1usize, |acc, &d| acc.checked_mul(d))
-        .filter(|&n| n <= limit)
-        .ok_or_else(|| {
-            Error::InvalidVolume(format!(
-                "sizes {}×{}×{} exceed the limit of {limit} voxels",
+    let count = dims.iter().try_fold(1usize, |acc, &d| acc.checked_mul(d));
+    match count {
+        Some(n) if n <= limit => Ok(n),
+        // A grid a bricked run takes, refused for a run held whole: say so.
+        Some(n) if n <= MAX_BRICKED_VOXELS && limit < MAX_BRICKED_VOXELS => {
+            Err(Error::InvalidVolume(format!(
+                "sizes {}×{}×{} exceed the limit of {limit} voxels of a volume held whole; a \
+                 bricked run takes up to {MAX_BRICKED_VOXELS}",
                 dims[0], dims[1], dims[2]
-            ))
-        })?;
-    Ok(count)
+            )))
+        }
+        // Beyond what any run takes (the limits are MAX_VOXELS or MAX_BRICKED_VOXELS).
+        _ => Err(Error::InvalidVolume(format!(
+            "sizes {}×{}×{} exceed the limit of {} voxels of any run",
+            dims[0],
+            dims[1],
+            dims[2],
+            limit.max(MAX_BRICKED_VOXELS)
+        ))),
+    }
 }
 
 fn check_spacing(spacing: [f64; 3]) -> Result<()> {

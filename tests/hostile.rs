@@ -403,3 +403,41 @@ fn a_brick_counts_the_line_tables_of_an_elongated_grid() {
     refused(&vicinity(&args), &["memory limit of 200", "too small"]);
     assert!(!Path::new(&out).exists());
 }
+
+/// The messages: a grid beyond 2⁴⁰ voxels was refused citing the 2³⁰ limit of a volume held
+/// whole, as if a bricked run could not take one between the two.
+#[test]
+fn a_grid_too_large_is_refused_citing_the_limit_that_applies() {
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("one.raw");
+    std::fs::write(&raw, [0u8]).unwrap();
+    let (input, out) = (
+        raw.display().to_string(),
+        dir.path().join("light.nrrd").display().to_string(),
+    );
+    let run = |dims: &str| {
+        let args = [
+            "compute",
+            &input,
+            "--raw-dims",
+            dims,
+            "--raw-type",
+            "u8",
+            "-o",
+            &out,
+            "-q",
+        ];
+        vicinity(&args)
+    };
+    refused(
+        &run("16384,16384,8192"),
+        &["exceed the limit of 1099511627776 voxels of any run"],
+    );
+    refused(
+        &run("16384,16384,2048"),
+        &[
+            "1073741824 voxels of a volume held whole",
+            "bricked run takes up to 1099511627776",
+        ],
+    );
+}

@@ -275,3 +275,13 @@ def test_options_of_the_wrong_kind_raise_a_value_error(kwargs, words):
     # "no" was taken as True, and a negative direction count raised OverflowError.
     with pytest.raises(ValueError, match=re.escape(words)):
         vicinity.compute(_volume(), backend="cpu", **kwargs)
+
+
+@pytest.mark.parametrize("dtype", [">f4", ">f8", ">i2", ">u2"])
+def test_big_endian_arrays_give_the_light_of_their_values(dtype):
+    # A big-endian float array was refused as "not a float array".
+    volume = _volume(seed=6)
+    native = volume.astype(np.dtype(dtype).newbyteorder("="))
+    want = vicinity.compute(native, radius=4, directions=12, backend="cpu")
+    got = vicinity.compute(native.astype(dtype), radius=4, directions=12, backend="cpu")
+    assert np.array_equal(got.view(np.uint32), want.view(np.uint32))

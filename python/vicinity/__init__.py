@@ -51,6 +51,9 @@ def _samples(array):
     """The array with a sample type the engine reads, converting exactly or refusing."""
     if array.dtype in _NATIVE:
         return array
+    # A big-endian array (as FITS and some DICOM tools give): the same values in native order.
+    if not array.dtype.isnative and array.dtype.newbyteorder("=") in _NATIVE:
+        return array.astype(array.dtype.newbyteorder("="))
     if array.dtype == np.bool_:
         return array.astype(np.uint8)
     if array.dtype == np.float16:
