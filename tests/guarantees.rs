@@ -4,47 +4,20 @@
 //! and no radius hangs a run. Each case failed before its fix (issue 16).
 #![cfg(feature = "cli")]
 
+mod common;
+
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+use common::process::{vicinity_limited, vicinity_within};
 use vicinity::{Geometry, Samples, Volume};
 
 const QUICK: [&str; 5] = ["--backend", "cpu", "--directions", "12", "-q"];
 
-/// Runs the binary, killing it after `limit` (a hang is a failure, not a stuck CI).
-fn vicinity_within(args: &[&str], limit: Duration) -> Output {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_vicinity"))
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("the binary runs");
-    let start = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if start.elapsed() > limit {
-            child.kill().unwrap();
-            panic!("{args:?} did not finish within {limit:?}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.wait_with_output().unwrap()
-}
-
 fn vicinity(args: &[&str]) -> Output {
     vicinity_within(args, Duration::from_secs(120))
-}
-
-/// Runs the binary under `prlimit --as=BYTES`: an allocation the fix avoided aborts it.
-fn vicinity_limited(address_space: u64, args: &[&str]) -> Output {
-    Command::new("prlimit")
-        .arg(format!("--as={address_space}"))
-        .arg(env!("CARGO_BIN_EXE_vicinity"))
-        .args(args)
-        .output()
-        .unwrap()
 }
 
 /// `compute INPUT -o OUT` with [`QUICK`] under an address-space limit.

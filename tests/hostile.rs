@@ -2,30 +2,19 @@
 //! failed before its fix. Lost or wrong results first, then inputs that hung or aborted.
 #![cfg(feature = "cli")]
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Command, Output};
+use std::time::Duration;
+
+use common::process::{vicinity_limited, vicinity_within};
 
 const QUICK: [&str; 5] = ["--backend", "cpu", "--directions", "12", "-q"];
 
 /// Runs the binary, killing it after 60 s (a hang is a failure, not a stuck CI).
 fn vicinity(args: &[&str]) -> Output {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_vicinity"))
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("the binary runs");
-    let start = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if start.elapsed() > Duration::from_secs(60) {
-            child.kill().unwrap();
-            panic!("{args:?} did not finish within 60 s");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.wait_with_output().unwrap()
+    vicinity_within(args, Duration::from_secs(60))
 }
 
 fn stderr(o: &Output) -> String {
@@ -201,16 +190,6 @@ fn a_space_must_be_a_nrrd_space_and_a_header_key_comes_once() {
     edit_header(&files[1], |h| format!("{h}\nshard: 0/2"));
     refused(&merge(&files, &out), &["1.sums", "two \"shard\" lines"]);
     assert!(!out.exists());
-}
-
-/// Runs the binary under `prlimit --as=BYTES`: an allocation the fix avoided aborts it.
-fn vicinity_limited(address_space: u64, args: &[&str]) -> Output {
-    Command::new("prlimit")
-        .arg(format!("--as={address_space}"))
-        .arg(env!("CARGO_BIN_EXE_vicinity"))
-        .args(args)
-        .output()
-        .unwrap()
 }
 
 /// Item 6: a brick plan was built as one vector: `--brick 1,1,1` on a 1024³ input aborted

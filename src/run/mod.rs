@@ -229,6 +229,19 @@ pub struct Outcome {
     pub device: Option<crate::gpu::DeviceLight>,
 }
 
+impl Outcome {
+    /// The outcome of one engine run: its time, warnings and statistics, and the light.
+    fn of(stats: RunStats, light: Option<LightVolume>) -> Outcome {
+        Outcome {
+            seconds: stats.seconds,
+            warnings: stats.warnings.clone(),
+            stats: Some(stats),
+            light,
+            ..Default::default()
+        }
+    }
+}
+
 /// The input once read: the volume, its name and every file it was read from.
 type Read<'a> = (Cow<'a, Volume>, String, Vec<PathBuf>);
 
@@ -555,13 +568,7 @@ impl<'a> Plan<'a> {
                 let (light, stats) = engine
                     .run(volume, &self.params, self.options(), progress)
                     .map_err(with_origin)?;
-                Ok(Outcome {
-                    seconds: stats.seconds,
-                    warnings: stats.warnings.clone(),
-                    stats: Some(stats),
-                    light: publish(light, file)?,
-                    ..Default::default()
-                })
+                Ok(Outcome::of(stats, publish(light, file)?))
             }
             (Shape::Placed(placement), Source::Memory(volume)) => {
                 let (values, stats) =
@@ -572,13 +579,7 @@ impl<'a> Plan<'a> {
                     geometry: crate::grid::shifted(&volume.geometry, first),
                     values,
                 };
-                Ok(Outcome {
-                    seconds: stats.seconds,
-                    warnings: stats.warnings.clone(),
-                    stats: Some(stats),
-                    light: publish(light, file)?,
-                    ..Default::default()
-                })
+                Ok(Outcome::of(stats, publish(light, file)?))
             }
             (Shape::Bricked { size, .. }, source) => {
                 let start = std::time::Instant::now();
@@ -654,15 +655,11 @@ impl<'a> Plan<'a> {
             }
             _ => engine.run_sums(volume, params, options, progress),
         }?;
-        let mut outcome = Outcome {
-            seconds: stats.seconds,
-            warnings: stats.warnings.clone(),
-            ..Default::default()
-        };
         let Some(path) = path else {
-            outcome.sums = Some(values);
-            outcome.stats = Some(stats);
-            return Ok(outcome);
+            return Ok(Outcome {
+                sums: Some(values),
+                ..Outcome::of(stats, None)
+            });
         };
         let file = match self.shape {
             Shape::Part { part, brick, .. } => {
@@ -688,8 +685,7 @@ impl<'a> Plan<'a> {
             _ => ShardSums::of(volume, params, &set, shard, stats.backend, values)?,
         };
         sums::write(path, &file)?;
-        outcome.stats = Some(stats);
-        Ok(outcome)
+        Ok(Outcome::of(stats, None))
     }
 
     /// Whole, bricked or one brick, and how.

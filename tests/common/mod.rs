@@ -1,6 +1,9 @@
 //! Helpers shared by the integration tests: a seeded generator and random volumes.
 #![allow(dead_code)]
 
+#[cfg(feature = "cli")]
+pub mod process;
+
 use glam::DVec3;
 use vicinity::{Geometry, Samples, Volume};
 
