@@ -210,9 +210,13 @@ def test_an_interrupt_cancels_compute_at_its_next_sweep(capfd):
     # Without the cancel, the call would run all 321 sweeps and the interrupt would come after.
     import _thread
     import re
+    import signal
     import threading
 
     volume = _volume(shape=(80, 128, 128))  # all 321 sweeps: about 4 s on a 2-core VM
+    # Python's own Ctrl-C handler, as an interactive session has it (a process started in the
+    # background inherits SIGINT ignored, and then an interrupt does nothing at all).
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     timer = threading.Timer(0.3, _thread.interrupt_main)
     timer.start()
     try:
@@ -220,6 +224,7 @@ def test_an_interrupt_cancels_compute_at_its_next_sweep(capfd):
             vicinity.compute(volume, directions=642, backend="cpu", progress=True)
     finally:
         timer.cancel()
+        signal.signal(signal.SIGINT, previous)
     heard = re.findall(r"sweeps (\d+)/(\d+)", capfd.readouterr().err)
     assert heard, "the run had started: some sweeps were reported"
     done, total = map(int, heard[-1])
