@@ -8,10 +8,15 @@
 //!   the output's folder (the `tempfile` crate), synced, then renamed into place: a failure or a
 //!   concurrent run never leaves a partial or mixed file, and a link planted under a guessable name
 //!   cannot redirect the write. A temporary file is removed when its write fails.
-//! - A two-file output (a MetaImage `.mhd` header and its data file) is published as a pair: both
-//!   are written first; then, holding an advisory lock on the folder so concurrent publishers take
-//!   turns, the data file is renamed into place (what was there kept aside) and the header after
-//!   it. If the header cannot be placed, the new data file is removed and the old one restored.
+//! - A two-file output (a MetaImage `.mhd` header and its data file) is published so that one
+//!   rename commits it ([`publish_pair`]): the data file is written and synced first, then, holding
+//!   an advisory lock on the folder so concurrent publishers take turns, it is renamed to the first
+//!   free name (`o.raw`, `o.1.raw`, …: never over a file), the folder synced, the header written
+//!   naming it and renamed over the old header, the folder synced again, and only then the old
+//!   header's data file removed. At every instant, a kill included, the header at the output path
+//!   names a whole data file: the old pair's or the new one's. A kill can leave behind only files
+//!   no header names (a `.NAME.*.tmp` temporary, a data file placed but not yet named, an old data
+//!   file not yet removed).
 //! - [`check_not_input`] refuses an output that is one of the run's input files, before any work.
 //! - Temporary files in flight are registered, so that [`remove_temporaries`] (the CLI calls it on
 //!   SIGINT, SIGTERM and SIGHUP) removes them; it waits for a publish in progress to finish first,
@@ -70,6 +75,25 @@ impl Staged {
         // Persisted or removed by the failed persist's drop: no longer in flight either way.
         live().retain(|p| *p != tmp);
         result
+    }
+}
+
+impl Staged {
+    /// Renames it to `path` only if nothing is there (the caller holds [`PUBLISH`]); on failure
+    /// gives it back, still staged.
+    fn persist_new(mut self, path: &Path) -> std::result::Result<(), (Staged, std::io::Error)> {
+        let file = self.0.take().expect("a staged file");
+        let tmp = file.path().to_path_buf();
+        match file.persist_noclobber(path) {
+            Ok(_) => {
+                live().retain(|p| *p != tmp);
+                Ok(())
+            }
+            Err(e) => {
+                self.0 = Some(e.file);
+                Err((self, e.error))
+            }
+        }
     }
 }
 
@@ -144,17 +168,6 @@ pub fn write_atomic(
     tmp.persist(path).map_err(|e| Error::io(path, e))
 }
 
-/// Publishes `header` and its data file `data` (in the same folder) as a pair: see the module
-/// docs.
-pub fn write_pair(
-    header: &Path,
-    header_bytes: &[u8],
-    data: &Path,
-    data_bytes: &[u8],
-) -> Result<()> {
-    publish_pair(header, header_bytes, data, &Payload::Bytes(data_bytes))
-}
-
 /// The sample bytes a writer puts after its header: in memory, or the first `len` bytes of a
 /// file (a bricked run's output, [`super::bricked::BrickedOutput`]).
 pub(crate) enum Payload<'a> {
@@ -192,44 +205,66 @@ impl Payload<'_> {
     }
 }
 
-/// As [`write_pair`], the data file's bytes from `data_bytes`.
-pub(crate) fn publish_pair(
-    header: &Path,
-    header_bytes: &[u8],
-    data: &Path,
-    data_bytes: &Payload,
-) -> Result<()> {
-    let new_data = staged(data, |w| data_bytes.copy_to(w))?;
-    let new_header = staged(header, |w| w.write_all(header_bytes))?;
+/// A two-file output: a header naming its data file, whose name is chosen as it is published.
+pub(crate) struct Pair<'a> {
+    pub header: &'a Path,
+    /// The names to try for the data file, in order; the first that is free is taken.
+    pub data_names: &'a dyn Fn(usize) -> PathBuf,
+    /// The header's bytes, given the data file's name.
+    pub header_bytes: &'a dyn Fn(&str) -> Vec<u8>,
+    /// The data file that the header now at `header` names, where this writer made it: removed
+    /// once the new pair is in place.
+    pub replaced: &'a dyn Fn() -> Option<PathBuf>,
+}
+
+/// How many data file names [`publish_pair`] tries before giving up.
+const DATA_NAMES: usize = 1000;
+
+/// Publishes `pair` with `data` as its data file's bytes; see the module docs. The one rename
+/// that commits is the header's: until it, the old header (if any) names its old, untouched data
+/// file; after it, the new header names a data file that was already complete and synced.
+pub(crate) fn publish_pair(pair: &Pair, data: &Payload) -> Result<()> {
+    let header = pair.header;
+    let mut new_data = staged(&(pair.data_names)(0), |w| data.copy_to(w))?;
     let (dir, _) = split(header)?;
     let folder = std::fs::File::open(dir).map_err(|e| Error::io(dir, e))?;
     folder.lock().map_err(|e| Error::io(dir, e))?;
     let _publish = publishing();
-    // What is at `data` now is kept aside until the header is in place.
-    let kept = match std::fs::symlink_metadata(data) {
-        Ok(_) => {
-            let aside = temp_beside(data, ".old")?.into_temp_path();
-            std::fs::rename(data, &aside).map_err(|e| Error::io(data, e))?;
-            Some(aside)
+    let replaced = (pair.replaced)();
+    // The data file goes in under a name nothing holds (never replacing a file).
+    let mut placed = None;
+    for i in 0..DATA_NAMES {
+        let name = (pair.data_names)(i);
+        match new_data.persist_new(&name) {
+            Ok(()) => {
+                placed = Some(name);
+                break;
+            }
+            Err((file, e)) if e.kind() == std::io::ErrorKind::AlreadyExists => new_data = file,
+            Err((_, e)) => return Err(Error::io(&name, e)),
         }
-        Err(_) => None,
-    };
-    let restore = |kept: Option<tempfile::TempPath>| {
-        if let Some(aside) = kept {
-            let _ = aside.persist(data);
-        }
-    };
-    if let Err(e) = new_data.persist(data) {
-        restore(kept);
-        return Err(Error::io(data, e));
     }
-    if let Err(e) = new_header.persist(header) {
-        let _ = std::fs::remove_file(data);
-        restore(kept);
-        return Err(Error::io(header, e));
+    let data_path = placed.ok_or_else(|| {
+        Error::format(
+            header,
+            format!("no free name for its data file among {DATA_NAMES} tried"),
+        )
+    })?;
+    let file_name = data_path.file_name().unwrap_or_default().to_string_lossy();
+    let place_header = || -> Result<()> {
+        folder.sync_all().map_err(|e| Error::io(dir, e))?;
+        let new_header = staged(header, |w| w.write_all(&(pair.header_bytes)(&file_name)))?;
+        new_header.persist(header).map_err(|e| Error::io(header, e))
+    };
+    if let Err(e) = place_header() {
+        // Nothing names the new data file: the old pair stands as it was.
+        let _ = std::fs::remove_file(&data_path);
+        return Err(e);
     }
-    // Dropping the kept file's path removes it: the pair is the new one.
-    drop(kept);
+    folder.sync_all().map_err(|e| Error::io(dir, e))?;
+    if let Some(old) = replaced.filter(|old| *old != data_path) {
+        let _ = std::fs::remove_file(old);
+    }
     Ok(())
 }
 

@@ -100,8 +100,10 @@ fn an_output_that_is_the_input_is_refused_and_the_input_kept() {
     }
 }
 
+/// An `.mhd` output whose usual data file name (`ct.raw`) is the run's input: the new data file
+/// takes a free name (`ct.1.raw`), so the input is never touched.
 #[test]
-fn an_mhd_whose_data_file_is_the_input_is_refused() {
+fn an_mhd_beside_an_input_of_its_data_file_name_leaves_the_input_untouched() {
     let dir = tempfile::tempdir().unwrap();
     // A headerless input named like the .mhd's data file.
     let raw = dir.path().join("ct.raw");
@@ -112,10 +114,11 @@ fn an_mhd_whose_data_file_is_the_input_is_refused() {
         &dir.path().join("ct.mhd"),
         &["--raw-dims", "32,32,32", "--raw-type", "u8"],
     );
-    assert_refused(&o, "is an input of this run");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(std::fs::read(&raw).unwrap(), bytes);
-    assert!(!dir.path().join("ct.mhd").exists());
-    // A detached NRRD whose data file is scan.raw, written as scan.mhd.
+    let header = std::fs::read_to_string(dir.path().join("ct.mhd")).unwrap();
+    assert!(header.contains("ElementDataFile = ct.1.raw\n"), "{header}");
+    // A detached NRRD whose data file is scan.raw, written as scan.mhd: the same.
     let nhdr = dir.path().join("scan.nhdr");
     std::fs::write(
         &nhdr,
@@ -123,24 +126,25 @@ fn an_mhd_whose_data_file_is_the_input_is_refused() {
     )
     .unwrap();
     std::fs::copy(&raw, dir.path().join("scan.raw")).unwrap();
-    assert_refused(
-        &compute(&nhdr, &dir.path().join("scan.mhd"), &[]),
-        "is an input of this run",
-    );
+    let o = compute(&nhdr, &dir.path().join("scan.mhd"), &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(std::fs::read(dir.path().join("scan.raw")).unwrap(), bytes);
-    // With --gzip the data file is scan.zraw, which is no input: that run goes ahead.
+    // Written again over its own pair, it removes its own data file, never the input.
     let o = compute(&nhdr, &dir.path().join("scan.mhd"), &["--gzip"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(std::fs::read(dir.path().join("scan.raw")).unwrap(), bytes);
+    assert!(!dir.path().join("scan.1.raw").exists());
+    let header = std::fs::read_to_string(dir.path().join("scan.mhd")).unwrap();
+    assert!(header.contains("ElementDataFile = scan.zraw\n"), "{header}");
 }
 
 #[test]
-fn a_failed_mhd_write_restores_the_data_file_it_replaced() {
+fn a_failed_mhd_write_leaves_the_data_files_as_they_were() {
     let dir = tempfile::tempdir().unwrap();
     // The header cannot be placed: a folder holds its name.
     std::fs::create_dir(dir.path().join("out.mhd")).unwrap();
     std::fs::write(dir.path().join("out.raw"), "precious").unwrap();
-    // The library's pair publish fails on the header and puts the old data file back.
+    // The library's pair publish fails on the header and leaves out.raw as it was.
     let e = vicinity::io::write(&dir.path().join("out.mhd"), &filled([4, 4, 4], 0.5), false)
         .unwrap_err();
     assert!(matches!(e, vicinity::Error::Io { .. }), "{e}");
@@ -149,6 +153,8 @@ fn a_failed_mhd_write_restores_the_data_file_it_replaced() {
         "precious"
     );
     assert_eq!(hidden(dir.path()), Vec::<String>::new(), "temporaries left");
+    // The data file placed for it (out.1.raw: out.raw was taken) is removed again.
+    assert!(!dir.path().join("out.1.raw").exists());
     // The CLI finds the folder before computing anything.
     let o = compute(&headsq(), &dir.path().join("out.mhd"), &[]);
     assert_refused(&o, "is a folder");

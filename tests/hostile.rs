@@ -80,6 +80,145 @@ fn merge(files: &[PathBuf], output: &Path) -> Output {
 
 /// Item 3: `--shard I/N` (or `--part`) without `--sums` used to compute the whole volume and
 /// exit 0, so a job array that forgot `--sums` ran the whole job N times.
+/// Runs `compute headsq -o OUT` (radius `radius`) under `strace`, the process killed (SIGKILL, as
+/// the OOM killer or a power cut would end it) at the `when`-th call of `syscall`. None where
+/// strace is not installed (CI installs it: there its absence fails).
+fn killed_at(syscall: &str, when: usize, dir: &Path, radius: &str) -> Option<Output> {
+    let strace = Command::new("strace").arg("-V").output();
+    if strace.is_err() {
+        assert!(std::env::var_os("CI").is_none(), "strace is not installed");
+        eprintln!("strace is not installed: the kill-injection trial is not run");
+        return None;
+    }
+    let inject = format!("inject={syscall}:signal=KILL:when={when}");
+    let (input, out) = (headsq(), dir.join("o.mhd").display().to_string());
+    let mut args = vec!["compute", &input, "-o", &out, "--radius", radius];
+    args.extend(QUICK);
+    Command::new("strace")
+        .args(["-f", "-qq", "-o", "/dev/null", "-e", &inject])
+        .arg(env!("CARGO_BIN_EXE_vicinity"))
+        .args(&args)
+        .output()
+        .ok()
+}
+
+/// Item 1: replacing a `.mhd` pair is crash-atomic. Killed at every rename, link, unlink and
+/// fsync the publish makes, in turn, the header at the output path names a whole data file
+/// holding the old light volume or the new one, bit for bit (before, a kill between the data
+/// file's rename and the header's left the old header naming a missing file, or beside the new
+/// data).
+#[test]
+fn a_pair_killed_at_any_step_of_its_publish_is_the_old_pair_or_the_new() {
+    let work = tempfile::tempdir().unwrap();
+    let compute = |dir: &Path, radius: &str| {
+        let (input, out) = (headsq(), dir.join("o.mhd").display().to_string());
+        let mut args = vec!["compute", &input, "-o", &out, "--radius", radius];
+        args.extend(QUICK);
+        let o = vicinity(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        vicinity::io::read(&dir.join("o.mhd")).unwrap()
+    };
+    let new = compute(work.path(), "6");
+    let (mut old_seen, mut new_seen) = (0, 0);
+    for syscall in [
+        "rename",
+        "renameat",
+        "renameat2",
+        "link",
+        "linkat",
+        "unlink",
+        "unlinkat",
+        "fsync",
+    ] {
+        for when in 1..=4 {
+            let dir = tempfile::tempdir().unwrap();
+            let old = compute(dir.path(), "3");
+            assert_ne!(old.samples(), new.samples());
+            let Some(o) = killed_at(syscall, when, dir.path(), "6") else {
+                return;
+            };
+            let what = format!("killed at {syscall} #{when}");
+            let now = vicinity::io::read(&dir.path().join("o.mhd"))
+                .unwrap_or_else(|e| panic!("{what}: the pair is broken: {e}"));
+            if now.samples() == old.samples() {
+                assert!(
+                    !o.status.success(),
+                    "{what}: exit 0 but the old pair stands"
+                );
+                old_seen += 1;
+            } else {
+                assert!(
+                    now.samples() == new.samples(),
+                    "{what}: neither old nor new"
+                );
+                new_seen += usize::from(!o.status.success());
+            }
+        }
+    }
+    // The kills fell both before and after the commit (else the trial proved nothing).
+    assert!(
+        old_seen >= 2 && new_seen >= 1,
+        "old {old_seen}, new {new_seen}"
+    );
+}
+
+/// Item 1: a new data file takes a free name, so it never replaces a file; replacing a pair
+/// removes the old data file only where the old header named it by this writer's names, and
+/// refuses where that file is an input.
+#[test]
+fn a_pair_replaces_no_data_file_it_did_not_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |f: &str| dir.path().join(f);
+    let run = |input: &Path, extra: &[&str]| {
+        let (input, out) = (
+            input.display().to_string(),
+            p("o.mhd").display().to_string(),
+        );
+        let mut args = vec!["compute", &input, "-o", &out];
+        args.extend(QUICK);
+        args.extend(extra);
+        vicinity(&args)
+    };
+    // A user's file at o.raw, no header: the pair is o.mhd + o.1.raw and o.raw is untouched.
+    std::fs::write(p("o.raw"), "precious").unwrap();
+    let o = run(Path::new(&headsq()), &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read_to_string(p("o.raw")).unwrap(), "precious");
+    let header = std::fs::read_to_string(p("o.mhd")).unwrap();
+    assert!(header.ends_with("ElementDataFile = o.1.raw\n"), "{header}");
+    // Replaced again: the new data file is o.2.raw (o.raw is taken), and o.1.raw is removed.
+    let o = run(Path::new(&headsq()), &["--radius", "4"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut names: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(names, ["o.2.raw", "o.mhd", "o.raw"]);
+    // A header (ITK's, a user's) naming another volume's data file: replacing it keeps that file.
+    std::fs::write(p("scan.raw"), "scan").unwrap();
+    std::fs::write(
+        p("o.mhd"),
+        "NDims = 3\nDimSize = 2 2 1\nElementType = MET_UCHAR\nElementDataFile = scan.raw\n",
+    )
+    .unwrap();
+    let o = run(Path::new(&headsq()), &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read_to_string(p("scan.raw")).unwrap(), "scan");
+    // The old pair's data file is this run's input: refused before any work, both kept.
+    let input = p("o.2.raw");
+    std::fs::write(
+        p("o.mhd"),
+        "NDims = 3\nDimSize = 2 2 2\nElementType = MET_UCHAR\nElementDataFile = o.2.raw\n",
+    )
+    .unwrap();
+    let size = std::fs::metadata(&input).unwrap().len();
+    let dims = format!("{},1,1", size);
+    let o = run(&input, &["--raw-dims", &dims, "--raw-type", "u8"]);
+    refused(&o, &["o.2.raw", "is an input of this run"]);
+    assert_eq!(std::fs::metadata(&input).unwrap().len(), size);
+}
+
 #[test]
 fn a_shard_without_sums_is_refused() {
     let dir = tempfile::tempdir().unwrap();

@@ -6,7 +6,7 @@
 //! `TransformMatrix` lists the world direction of each index axis in turn (the first three
 //! numbers are the direction of increasing i), as ITK's MetaImageIO reads and writes it.
 
-use std::io::Write;
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
 use super::{Codec, ReadOptions};
@@ -441,21 +441,55 @@ fn parse_header(path: &Path, bytes: &[u8]) -> Result<(Vec<(String, String)>, usi
     Err(bad("ElementDataFile is missing: not a MetaImage header"))
 }
 
-/// Writes a volume as MetaImage in ITK's frame: `.mha` with the data inside, `.mhd` with the data
-/// in a `.raw` (or, compressed, `.zraw`) file beside it. Both files are written atomically.
-/// The data file an `.mhd` header at `path` names: `<stem>.raw`, or `<stem>.zraw` compressed.
-/// None for `.mha` (data inside).
-pub fn data_file(path: &Path, compress: bool) -> Option<PathBuf> {
+/// The `i`-th name a data file of an `.mhd` header at `path` may take: `<stem>.raw` (or
+/// `<stem>.zraw` compressed), then `<stem>.1.raw`, `<stem>.2.raw`, …: the first free one is
+/// taken, so replacing a pair never replaces a data file. None for `.mha` (data inside).
+pub fn data_file(path: &Path, compress: bool, i: usize) -> Option<PathBuf> {
     let detached = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("mhd"));
     detached.then(|| {
         let stem = path.file_stem().unwrap_or_default().to_string_lossy();
-        let name = format!("{stem}.{}", if compress { "zraw" } else { "raw" });
+        let ext = if compress { "zraw" } else { "raw" };
+        let name = match i {
+            0 => format!("{stem}.{ext}"),
+            _ => format!("{stem}.{i}.{ext}"),
+        };
         path.parent().unwrap_or(Path::new("")).join(name)
     })
 }
 
+/// The data file that the `.mhd` header now at `path` names, where it is one of the names
+/// [`data_file`] gives (so one this writer, or ITK, made for that header): what replacing the
+/// pair removes. A data file of another name (another volume's, a user's) is never removed.
+pub fn replaced_data_file(path: &Path) -> Option<PathBuf> {
+    data_file(path, false, 0)?;
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)
+        .ok()?
+        .take(MAX_HEADER as u64 + 4096)
+        .read_to_end(&mut bytes)
+        .ok()?;
+    let (fields, _) = parse_header(path, &bytes).ok()?;
+    let (_, named) = fields.last()?;
+    let stem = path.file_stem()?.to_string_lossy().into_owned();
+    let ours = ["raw", "zraw"].iter().any(|ext| {
+        named
+            .strip_prefix(&format!("{stem}."))
+            .and_then(|rest| {
+                rest.strip_suffix(&format!(".{ext}"))
+                    .or((rest == *ext).then_some(""))
+            })
+            .is_some_and(|n| {
+                n.is_empty() || (n.bytes().all(|b| b.is_ascii_digit()) && !n.starts_with('0'))
+            })
+    });
+    ours.then(|| path.parent().unwrap_or(Path::new("")).join(named))
+}
+
+/// Writes a volume as MetaImage in ITK's frame: `.mha` with the data inside, `.mhd` with the data
+/// in a `.raw` (or, compressed, `.zraw`) file beside it ([`data_file`]). Both are published
+/// atomically: at every instant the header names a whole data file, the old one or the new.
 pub fn write(path: &Path, volume: &Volume, compress: bool) -> Result<()> {
     super::check_writable(path, volume.dims(), volume.len(), &volume.geometry)?;
     let data = volume.samples().to_bytes(false);
@@ -480,14 +514,6 @@ pub(crate) fn write_payload(
     payload: &Payload,
     compress: bool,
 ) -> Result<()> {
-    let g = super::geometry_in(geometry, SPACE);
-    let list = |v: &[f64]| {
-        v.iter()
-            .map(|x| format!("{x}"))
-            .collect::<Vec<_>>()
-            .join(" ")
-    };
-    let matrix: Vec<f64> = g.axes.iter().flatten().copied().collect();
     let zlib = |out: &mut dyn Write| -> std::io::Result<()> {
         let mut enc = flate2::write::ZlibEncoder::new(out, flate2::Compression::new(6));
         payload.copy_to(&mut enc)?;
@@ -516,21 +542,54 @@ pub(crate) fn write_payload(
         }
     };
     let data = if compress { &data } else { payload };
-    let data_path = data_file(path, compress);
-    let data_name = data_path.as_ref().map(|p| {
-        p.file_name()
-            .unwrap_or_default()
-            .to_string_lossy()
-            .into_owned()
-    });
+    let header = |data_name: &str| {
+        metaimage_header(geometry, dims, ty, compress.then(|| data.len()), data_name)
+    };
+    if data_file(path, compress, 0).is_some() {
+        let pair = crate::files::Pair {
+            header: path,
+            data_names: &|i| data_file(path, compress, i).expect("an .mhd path"),
+            header_bytes: &|name| header(name).into_bytes(),
+            replaced: &|| replaced_data_file(path),
+        };
+        crate::files::publish_pair(&pair, data)
+    } else {
+        let header = header("LOCAL");
+        super::write_atomic(path, |out| {
+            out.write_all(header.as_bytes())?;
+            data.copy_to(out)
+        })
+    }
+}
+
+/// A MetaImage header for the samples, naming `data_name` as their file (`LOCAL`: after it).
+fn metaimage_header(
+    geometry: &Geometry,
+    dims: [usize; 3],
+    ty: ScalarType,
+    compressed: Option<u64>,
+    data_name: &str,
+) -> String {
+    let g = super::geometry_in(geometry, SPACE);
+    let list = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    let matrix: Vec<f64> = g.axes.iter().flatten().copied().collect();
     let mut header = String::new();
     header += "ObjectType = Image\nNDims = 3\nBinaryData = True\nBinaryDataByteOrderMSB = False\n";
     header += &format!(
         "CompressedData = {}\n",
-        if compress { "True" } else { "False" }
+        if compressed.is_some() {
+            "True"
+        } else {
+            "False"
+        }
     );
-    if compress {
-        header += &format!("CompressedDataSize = {}\n", data.len());
+    if let Some(size) = compressed {
+        header += &format!("CompressedDataSize = {size}\n");
     }
     header += &format!("TransformMatrix = {}\n", list(&matrix));
     header += &format!("Offset = {}\n", list(&g.origin));
@@ -538,15 +597,6 @@ pub(crate) fn write_payload(
     header += &format!("ElementSpacing = {}\n", list(&g.spacing));
     header += &format!("DimSize = {} {} {}\n", dims[0], dims[1], dims[2]);
     header += &format!("ElementType = {}\n", element_type_name(ty));
-    header += &format!(
-        "ElementDataFile = {}\n",
-        data_name.as_deref().unwrap_or("LOCAL")
-    );
-    match data_path {
-        Some(data_path) => crate::files::publish_pair(path, header.as_bytes(), &data_path, data),
-        None => super::write_atomic(path, |out| {
-            out.write_all(header.as_bytes())?;
-            data.copy_to(out)
-        }),
-    }
+    header += &format!("ElementDataFile = {data_name}\n");
+    header
 }

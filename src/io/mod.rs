@@ -13,7 +13,7 @@ pub mod raw;
 pub mod sums;
 
 pub use crate::files::{
-    check_not_input, probe_output, read_file, remove_temporaries, write_atomic, write_pair,
+    check_not_input, probe_output, read_file, remove_temporaries, write_atomic,
 };
 pub(crate) use crate::files::{file_len, input_error, read_prefix, regular};
 
@@ -211,17 +211,16 @@ pub fn check_output(path: &Path, dims: [usize; 3], geometry: &Geometry, gzip: bo
             ));
         }
     }
-    for file in output_files(path, gzip) {
-        probe_output(&file)?;
-    }
+    probe_output(path)?;
     Ok(())
 }
 
-/// Every file [`write`] creates or replaces for `path`: the file itself and, for a MetaImage
-/// `.mhd`, its data file.
-pub fn output_files(path: &Path, gzip: bool) -> Vec<PathBuf> {
+/// Every existing file [`write`] would replace or remove for `path`: the file itself and, for a
+/// MetaImage `.mhd` over an earlier pair, that pair's data file (a new data file takes a free
+/// name, so it replaces nothing).
+pub fn output_files(path: &Path) -> Vec<PathBuf> {
     let mut files = vec![path.to_path_buf()];
-    files.extend(metaimage::data_file(path, gzip));
+    files.extend(metaimage::replaced_data_file(path));
     files
 }
 

@@ -52,7 +52,7 @@ impl Merge {
     pub fn new(sums: Vec<PathBuf>, output: Output) -> Result<Merge> {
         if let Output::Light { path, gzip } = &output {
             io::Format::for_output_gzip(path, *gzip)?;
-            io::check_not_input(&io::output_files(path, *gzip), &sums)?;
+            io::check_not_input(&io::output_files(path), &sums)?;
         }
         if !matches!(output, Output::Light { .. } | Output::Memory) {
             return Err(Error::InvalidParameter(

@@ -420,7 +420,7 @@ impl<'a> Plan<'a> {
                 (None, None) => Ok(source.dims()),
             }
         };
-        let outputs = file.map_or(Vec::new(), |(path, gzip)| io::output_files(path, gzip));
+        let outputs = file.map_or(Vec::new(), |(path, _)| io::output_files(path));
         // A bricked run of a file whose samples lie uncompressed, to a file, reads it a brick at
         // a time.
         if let (Some((path, _)), true) = (file, limits != Limits::default()) {

@@ -291,7 +291,7 @@ pub fn check_output_before_run(
     volume: &Volume,
     sources: &[PathBuf],
 ) -> Result<(), Failure> {
-    vicinity::io::check_not_input(&vicinity::io::output_files(output, gzip), sources)?;
+    vicinity::io::check_not_input(&vicinity::io::output_files(output), sources)?;
     vicinity::io::check_output(output, volume.dims(), &volume.geometry, gzip)?;
     Ok(())
 }
