@@ -102,6 +102,16 @@ pub struct Engine {
     warnings: Vec<String>,
 }
 
+/// The GPU settings of a run: its ring depth, and the sweep kernel `gpu` prefers.
+#[cfg(feature = "gpu")]
+fn gpu_options(gpu: &crate::gpu::Gpu, options: &RunOptions) -> crate::gpu::GpuOptions {
+    crate::gpu::GpuOptions {
+        ring_depth: options.ring_depth,
+        kernel: crate::gpu::sweep::SweepKernel::preferred(gpu),
+        ..Default::default()
+    }
+}
+
 impl Engine {
     /// The CPU engine.
     pub fn cpu() -> Engine {
@@ -333,11 +343,7 @@ impl Engine {
         let sums = match self.gpu_handle() {
             #[cfg(feature = "gpu")]
             Some(gpu) => {
-                let gpu_options = crate::gpu::GpuOptions {
-                    ring_depth: options.ring_depth,
-                    kernel: crate::gpu::sweep::SweepKernel::preferred(gpu),
-                    ..Default::default()
-                };
+                let gpu_options = gpu_options(gpu, &options);
                 crate::gpu::compute_sums(
                     gpu,
                     field,
@@ -373,11 +379,7 @@ impl Engine {
         let values = match self.gpu_handle() {
             #[cfg(feature = "gpu")]
             Some(gpu) => {
-                let gpu_options = crate::gpu::GpuOptions {
-                    ring_depth: options.ring_depth,
-                    kernel: crate::gpu::sweep::SweepKernel::preferred(gpu),
-                    ..Default::default()
-                };
+                let gpu_options = gpu_options(gpu, &options);
                 let light = crate::gpu::compute_light(
                     gpu,
                     field,
@@ -495,11 +497,7 @@ impl Engine {
             &prepared.field,
             &directions,
             &prepared.resolved,
-            crate::gpu::GpuOptions {
-                kernel: crate::gpu::sweep::SweepKernel::preferred(gpu),
-                ring_depth: options.ring_depth,
-                ..Default::default()
-            },
+            gpu_options(gpu, &options),
             options.cancel,
             progress,
         )?;
