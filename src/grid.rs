@@ -9,6 +9,12 @@ use crate::volume::{Geometry, Samples, Volume};
 /// An inclusive voxel range per axis.
 pub type Bounds = [[usize; 2]; 3];
 
+/// The box two boxes share, if any.
+pub fn overlap(a: &Bounds, b: &Bounds) -> Option<Bounds> {
+    let both: Bounds = std::array::from_fn(|i| [a[i][0].max(b[i][0]), a[i][1].min(b[i][1])]);
+    both.iter().all(|[lo, hi]| lo <= hi).then_some(both)
+}
+
 /// Where a sub-volume sits in the whole grid, and which of its voxels a brick computes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Placement {
@@ -154,6 +160,16 @@ impl BrickPlan {
         })
     }
 
+    /// The whole grid's size.
+    pub fn whole(&self) -> [usize; 3] {
+        self.whole
+    }
+
+    /// The bricks' size (the last along an axis may be smaller).
+    pub fn size(&self) -> [usize; 3] {
+        self.size
+    }
+
     /// The number of bricks.
     pub fn len(&self) -> usize {
         self.len
@@ -174,6 +190,33 @@ impl BrickPlan {
             [lo, (lo + self.size[a]).min(self.whole[a]) - 1]
         });
         Brick::around(core, self.whole, self.halo)
+    }
+
+    /// The bricks beside brick `i` (below [`BrickPlan::len`]): one step away along one, two or
+    /// three axes (faces, edges, corners: up to 26), in plan order.
+    pub fn neighbours(&self, i: usize) -> Vec<usize> {
+        let [cx, cy, _] = self.counts;
+        let at = [i % cx, i / cx % cy, i / (cx * cy)];
+        let mut out = Vec::new();
+        for dz in -1..=1isize {
+            for dy in -1..=1isize {
+                for dx in -1..=1isize {
+                    let step = [dx, dy, dz];
+                    let n: Option<Vec<usize>> = (0..3)
+                        .map(|a| {
+                            at[a]
+                                .checked_add_signed(step[a])
+                                .filter(|&c| c < self.counts[a])
+                        })
+                        .collect();
+                    match n {
+                        Some(n) if step != [0; 3] => out.push(n[0] + cx * (n[1] + cy * n[2])),
+                        _ => {}
+                    }
+                }
+            }
+        }
+        out
     }
 
     /// Every brick, in order.
@@ -264,6 +307,28 @@ pub fn paste_box<T: Copy>(values: &[T], into: &mut [T], dims: [usize; 3], bounds
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn neighbours_are_the_bricks_one_step_away_and_overlaps_are_shared_boxes() {
+        // 3 × 2 × 4 bricks: a brick's neighbours are those whose brick coordinates differ by at
+        // most 1 on every axis (not all 0), counted here by brute force over the plan.
+        let plan = BrickPlan::new([9, 4, 16], [3, 2, 4], [1, 1, 1]).unwrap();
+        let at = |i: usize| [i % 3, i / 3 % 2, i / 6];
+        for i in 0..plan.len() {
+            let expected: Vec<usize> = (0..plan.len())
+                .filter(|&j| j != i && (0..3).all(|a| at(i)[a].abs_diff(at(j)[a]) <= 1))
+                .collect();
+            assert_eq!(plan.neighbours(i), expected, "brick {i}");
+        }
+        assert_eq!(plan.neighbours(0).len(), 7);
+        assert_eq!(plan.neighbours(1 + 6).len(), 17);
+        let a = [[0, 4], [2, 3], [5, 9]];
+        assert_eq!(
+            overlap(&a, &[[4, 8], [0, 2], [9, 9]]),
+            Some([[4, 4], [2, 2], [9, 9]])
+        );
+        assert_eq!(overlap(&a, &[[5, 8], [0, 9], [0, 9]]), None);
+    }
 
     #[test]
     fn a_plan_covers_every_voxel_once_and_grows_within_the_grid() {

@@ -219,6 +219,47 @@ fn a_pair_replaces_no_data_file_it_did_not_name() {
     assert_eq!(std::fs::metadata(&input).unwrap().len(), size);
 }
 
+/// Item 5: the parts of a bricked run computed from two volumes of one size (a task re-run on an
+/// updated scan) are refused by `merge`, naming both files: neighbouring parts compare digests of
+/// the samples their grown bricks share (before, they merged with exit 0).
+#[test]
+fn parts_of_another_volume_of_the_same_size_do_not_merge() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |f: &str| dir.path().join(f);
+    // The "updated scan": headsq with one voxel changed, at brick 0's corner beside bricks 1–7.
+    let mut updated = vicinity::io::read(Path::new(&headsq())).unwrap();
+    let vicinity::Samples::I16(v) = updated.samples() else {
+        panic!("headsq is int16")
+    };
+    let mut v = v.clone();
+    let at = 31 + 64 * (31 + 64 * 46);
+    v[at] = v[at].wrapping_add(100);
+    let geometry = updated.geometry.clone();
+    updated = vicinity::Volume::from_samples([64, 64, 93], vicinity::Samples::I16(v)).unwrap();
+    updated.geometry = geometry;
+    vicinity::io::write(&p("updated.nrrd"), &updated, false).unwrap();
+    let part = |input: &str, brick: usize| {
+        let (part, out) = (format!("{brick}/8"), p(&format!("{brick}.sums")));
+        let out = out.display().to_string();
+        let mut args = vec!["compute", input, "--brick", "32,32,47", "--part", &part];
+        args.extend(["--sums", &out]);
+        args.extend(QUICK);
+        let o = vicinity(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        PathBuf::from(out)
+    };
+    let old = headsq();
+    let new = p("updated.nrrd").display().to_string();
+    let mut files: Vec<PathBuf> = (0..8).map(|b| part(&old, b)).collect();
+    let o = merge(&files, &p("light.nrrd"));
+    assert!(o.status.success(), "{}", stderr(&o));
+    // Brick 5 re-run on the updated scan: its samples differ from brick 0's in their overlap.
+    files[5] = part(&new, 5);
+    let o = merge(&files, &p("mixed.nrrd"));
+    refused(&o, &["5.sums", "0.sums", "bricks 0 and 5", "overlap"]);
+    assert!(!p("mixed.nrrd").exists());
+}
+
 #[test]
 fn a_shard_without_sums_is_refused() {
     let dir = tempfile::tempdir().unwrap();

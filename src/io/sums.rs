@@ -15,6 +15,8 @@
 //! shard: 2/8
 //! part: 5/64 512 512 512                   (only for one brick's part: index/count, brick size)
 //! box: 512 1023 0 511 0 511                (only with part: the brick's core, inclusive x y z)
+//! overlaps: 4:0f1e2d3c4b5a6978 6:…         (only with part: per neighbouring brick, FNV-1a 64 of
+//!                                            the samples both grown bricks hold; `none` if none)
 //! backend: cpu
 //!
 //! <2 f64 little-endian per voxel (of the box, for a part), Σ L·c then Σ L_max·c, x fastest>
@@ -23,7 +25,9 @@
 //! The header is text, one `key: value` per line, ended by an empty line; every number is
 //! written so that it reads back exactly. Shards of one run agree on every line but `shard`,
 //! `part`, `box` and `backend` (and, for parts, `samples`, a digest of the brick's own grown
-//! samples, which parts of one brick share); [`check_shards`] refuses any other mix.
+//! samples, which parts of one brick share, and `overlaps`); [`check_shards`] refuses any other
+//! mix, and parts of neighbouring bricks whose digests of their shared samples differ (parts of
+//! different volumes of one size, or of a volume changed between the runs).
 
 use std::path::{Path, PathBuf};
 
@@ -50,6 +54,9 @@ pub struct ShardSums {
     /// The brick these sums cover, for one brick's part of a bricked run.
     pub part: Option<BrickPart>,
     pub backend: String,
+    /// For a brick's part: each neighbouring brick ([`crate::grid::BrickPlan::neighbours`])
+    /// and the digest of the samples both grown bricks hold (empty for a whole-grid shard).
+    pub overlaps: Vec<(usize, u64)>,
     /// Σ L·c and Σ L_max·c per voxel (of the part's box), x fastest.
     pub sums: Vec<[f64; 2]>,
 }
@@ -84,7 +91,7 @@ impl ShardSums {
         backend: crate::params::Backend,
         sums: Vec<[f64; 2]>,
     ) -> Result<ShardSums> {
-        let samples = samples_digest(volume, "");
+        let samples = samples_digest(volume);
         ShardSums::with_samples(volume, samples, params, directions, shard, backend, sums)
     }
 
@@ -114,58 +121,101 @@ impl ShardSums {
             shard,
             part: None,
             backend: backend.name().to_string(),
+            overlaps: Vec::new(),
             sums,
         })
     }
 
-    /// As [`ShardSums::of`] for one brick's part: `grown` is the brick's sub-volume, `whole` and
-    /// `geometry` the whole grid's, `sums` the core's.
+    /// As [`ShardSums::of`] for brick `index` of `plan`: `grown` is the brick's sub-volume (its
+    /// grown box), `geometry` the whole grid's, `sums` the core's.
     #[allow(clippy::too_many_arguments)]
     pub fn of_part(
         grown: &Volume,
-        whole: [usize; 3],
+        plan: &crate::grid::BrickPlan,
+        index: usize,
         geometry: &Geometry,
-        part: BrickPart,
         params: &crate::params::Params,
         directions: &crate::directions::DirectionSet,
         shard: [usize; 2],
         backend: crate::params::Backend,
         sums: Vec<[f64; 2]>,
     ) -> Result<ShardSums> {
-        let samples = samples_digest(grown, " brick");
+        let bytes = grown.samples().to_bytes(false);
+        let ty = grown.samples().scalar_type();
+        let samples = format!("{} brick {:016x}", ty.name(), fnv(FNV_START, &bytes));
         let mut out =
             ShardSums::with_samples(grown, samples, params, directions, shard, backend, sums)?;
-        out.dims = whole;
+        let brick = plan.get(index);
+        out.dims = plan.whole();
         out.geometry = geometry.clone();
-        out.part = Some(part);
+        out.part = Some(BrickPart {
+            index,
+            count: plan.len(),
+            size: plan.size(),
+            core: brick.core,
+        });
+        out.overlaps = plan
+            .neighbours(index)
+            .into_iter()
+            .filter_map(|n| {
+                let shared = crate::grid::overlap(&brick.grown, &plan.get(n).grown)?;
+                Some((n, box_digest(&bytes, ty.size(), &brick.grown, &shared)))
+            })
+            .collect();
         Ok(out)
     }
 }
 
-/// FNV-1a, 64 bits.
-fn fnv(bytes: impl IntoIterator<Item = u8>) -> u64 {
-    bytes.into_iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
-        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
-    })
+const FNV_START: u64 = 0xcbf2_9ce4_8422_2325;
+
+/// The FNV-1a digest of the samples in `shared` (whole-grid bounds inside `grown`), of `bytes`:
+/// the little-endian samples of the box `grown`, `size` bytes each, x fastest.
+fn box_digest(
+    bytes: &[u8],
+    size: usize,
+    grown: &crate::grid::Bounds,
+    shared: &crate::grid::Bounds,
+) -> u64 {
+    let extent = |a: usize| grown[a][1] + 1 - grown[a][0];
+    let [nx, ny] = [extent(0), extent(1)];
+    debug_assert_eq!(
+        bytes.len(),
+        nx * ny * extent(2) * size,
+        "the grown box's samples"
+    );
+    let x = (shared[0][0] - grown[0][0]) * size..(shared[0][1] + 1 - grown[0][0]) * size;
+    let mut h = FNV_START;
+    for z in shared[2][0]..=shared[2][1] {
+        for y in shared[1][0]..=shared[1][1] {
+            let row = ((z - grown[2][0]) * ny + (y - grown[1][0])) * nx * size;
+            h = fnv(h, &bytes[row + x.start..row + x.end]);
+        }
+    }
+    h
 }
 
-/// The `samples` line for `volume`: its type, `label`, and the digest of its samples.
-fn samples_digest(volume: &Volume, label: &str) -> String {
+/// FNV-1a, 64 bits, of `bytes` after the bytes that gave `h` ([`FNV_START`] for none).
+fn fnv<'a>(h: u64, bytes: impl IntoIterator<Item = &'a u8>) -> u64 {
+    bytes
+        .into_iter()
+        .fold(h, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+}
+
+/// The `samples` line for `volume`: its type and the digest of its samples.
+fn samples_digest(volume: &Volume) -> String {
     let s = volume.samples();
-    format!(
-        "{}{label} {:016x}",
-        s.scalar_type().name(),
-        fnv(s.to_bytes(false))
-    )
+    let digest = fnv(FNV_START, &s.to_bytes(false));
+    format!("{} {digest:016x}", s.scalar_type().name())
 }
 
 /// The `directions` line for a direction set of `pairs`.
 fn directions_digest(pairs: &[glam::DVec3]) -> String {
-    let bytes = pairs
+    let bytes: Vec<u8> = pairs
         .iter()
         .flat_map(|p| [p.x, p.y, p.z])
-        .flat_map(|c| c.to_le_bytes());
-    format!("{} {:016x}", 2 * pairs.len(), fnv(bytes))
+        .flat_map(|c| c.to_le_bytes())
+        .collect();
+    format!("{} {:016x}", 2 * pairs.len(), fnv(FNV_START, &bytes))
 }
 
 fn numbers<T: std::fmt::Debug>(values: &[T]) -> String {
@@ -204,6 +254,15 @@ pub fn write(path: &Path, shard: &ShardSums) -> Result<()> {
             numbers(&p.size),
             numbers(&p.core.concat())
         );
+        let overlaps: Vec<String> = shard
+            .overlaps
+            .iter()
+            .map(|(n, d)| format!("{n}:{d:016x}"))
+            .collect();
+        header += &match overlaps.is_empty() {
+            true => "overlaps: none\n".to_string(),
+            false => format!("overlaps: {}\n", overlaps.join(" ")),
+        };
     }
     header += &format!("backend: {}\n\n", shard.backend);
     crate::io::write_atomic(path, |w| {
@@ -393,6 +452,32 @@ impl<'a> Header<'a> {
             core,
         }))
     }
+
+    /// A part's `overlaps`: up to 26 neighbouring bricks of a plan of `count`, each once, and
+    /// their digests.
+    fn overlaps(&self, count: usize) -> Result<Vec<(usize, u64)>> {
+        let line = self.field("overlaps")?;
+        let of = || {
+            self.of(
+                "overlaps",
+                "`none` or up to 26 BRICK:DIGEST, each brick once",
+            )
+        };
+        if line == "none" {
+            return Ok(Vec::new());
+        }
+        let mut out = Vec::new();
+        for item in line.split(' ') {
+            let (n, d) = item.split_once(':').ok_or_else(of)?;
+            let n: usize = n.parse().map_err(|_| of())?;
+            let d = u64::from_str_radix(d, 16).map_err(|_| of())?;
+            if n >= count || out.len() == 26 || out.iter().any(|&(m, _)| m == n) {
+                return Err(of());
+            }
+            out.push((n, d));
+        }
+        Ok(out)
+    }
 }
 
 /// A sums file from its bytes; with `with_data`, the sums too (else the bytes may stop after
@@ -412,6 +497,10 @@ fn parse(path: &Path, bytes: &[u8], with_data: bool) -> Result<ShardSums> {
         checked_voxel_count(dims).map_err(|e| bad(e.to_string()))?;
     }
     let n = part.map_or(n, |p| p.voxels());
+    let overlaps = match part {
+        Some(p) => header.overlaps(p.count)?,
+        None => Vec::new(),
+    };
     let mut out = ShardSums {
         dims,
         geometry,
@@ -421,6 +510,7 @@ fn parse(path: &Path, bytes: &[u8], with_data: bool) -> Result<ShardSums> {
         shard,
         part,
         backend: header.field("backend")?.to_string(),
+        overlaps,
         sums: Vec::new(),
     };
     if with_data {
@@ -542,7 +632,44 @@ pub fn check_shards(shards: Vec<(PathBuf, ShardSums)>) -> Result<Vec<(PathBuf, S
             missing.join(", ")
         )));
     }
-    Ok(placed.into_iter().map(|(_, file)| file).collect())
+    let placed: Vec<(PathBuf, ShardSums)> = placed.into_iter().map(|(_, file)| file).collect();
+    if plan.is_some() {
+        check_overlaps(&placed)?;
+    }
+    Ok(placed)
+}
+
+/// Refuses parts of neighbouring bricks that hold different samples where their grown boxes
+/// overlap: parts computed from different volumes of one size (or from a volume changed between
+/// the runs). `parts` are every part of a plan, in brick order.
+fn check_overlaps(parts: &[(PathBuf, ShardSums)]) -> Result<()> {
+    let brick = |s: &ShardSums| s.part.map_or(0, |p| p.index);
+    // The first shard of each brick, by brick (the shards of one brick hold the same samples).
+    let firsts: Vec<&(PathBuf, ShardSums)> = parts
+        .chunk_by(|a, b| brick(&a.1) == brick(&b.1))
+        .map(|group| &group[0])
+        .collect();
+    for (path, s) in &firsts {
+        let a = brick(s);
+        for &(b, digest) in &s.overlaps {
+            let Ok(at) = firsts.binary_search_by_key(&b, |(_, t)| brick(t)) else {
+                continue;
+            };
+            let (other, t) = firsts[at];
+            if !t.overlaps.contains(&(a, digest)) {
+                return Err(Error::format(
+                    path,
+                    format!(
+                        "is not a part of the same volume as {}: bricks {a} and {b} hold different \
+                         samples where they overlap (parts of another volume of this size, or \
+                         of one changed between the runs)",
+                        other.display()
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// A bricked run's plan (bricks, brick size), from a part's header.
@@ -698,6 +825,7 @@ mod tests {
             shard: [3, 8],
             part: None,
             backend: "gpu".into(),
+            overlaps: Vec::new(),
             sums: (0..6).map(|i| [i as f64 / 7.0, 1e300 * i as f64]).collect(),
         };
         write(&path, &shard).unwrap();
@@ -716,6 +844,7 @@ mod tests {
                 size: [1, 1, 3],
                 core: [[1, 1], [0, 0], [0, 2]],
             }),
+            overlaps: vec![(0, 0x0123_4567_89ab_cdef)],
             sums: (0..3).map(|i| [i as f64, 2.0 * i as f64]).collect(),
             ..plain
         };

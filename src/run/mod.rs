@@ -635,7 +635,7 @@ impl<'a> Plan<'a> {
         volume: &Volume,
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<Outcome> {
-        use crate::io::sums::{self, BrickPart, ShardSums};
+        use crate::io::sums::{self, ShardSums};
         let (path, shard) = match &self.output {
             Output::Sums { path, shard, .. } => (Some(path), *shard),
             Output::MemorySums { shard, .. } => (None, *shard),
@@ -662,19 +662,14 @@ impl<'a> Plan<'a> {
             });
         };
         let file = match self.shape {
-            Shape::Part { part, brick, .. } => {
-                let id = BrickPart {
-                    index: part.index,
-                    count: part.count,
-                    size: part.size,
-                    core: brick.core,
-                };
-                let (dims, geometry) = (self.dims, &self.geometry);
+            Shape::Part { part, .. } => {
+                let halo = crate::brick::halo(params, self.geometry.spacing)?;
+                let plan = crate::grid::BrickPlan::new(self.dims, part.size, halo)?;
                 ShardSums::of_part(
                     volume,
-                    dims,
-                    geometry,
-                    id,
+                    &plan,
+                    part.index,
+                    &self.geometry,
                     params,
                     &set,
                     shard,
