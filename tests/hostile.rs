@@ -600,3 +600,49 @@ fn a_grid_too_large_is_refused_citing_the_limit_that_applies() {
         ],
     );
 }
+
+/// Item 13: `info` on a file too large to read whole scans it by slabs for its range, which
+/// takes minutes on a TiB: on a terminal it draws the scan's progress (before: nothing until the
+/// end), with `-q` or off a terminal it draws nothing. The terminal is `script`'s pseudo-terminal.
+#[test]
+fn info_shows_the_progress_of_a_long_scan_on_a_terminal() {
+    if Command::new("script").arg("--version").output().is_err() {
+        assert!(std::env::var_os("CI").is_none(), "script is not installed");
+        eprintln!("script (util-linux) is not installed: the terminal trial is not run");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // A sparse raw file of 1024 × 1024 × 1025 zeros: past the 2³⁰ voxels of a whole read.
+    let raw = dir.path().join("big.raw");
+    let file = std::fs::File::create(&raw).unwrap();
+    file.set_len(1024 * 1024 * 1025).unwrap();
+    let header = dir.path().join("big.nhdr");
+    std::fs::write(
+        &header,
+        "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 1024 1024 1025\nencoding: raw\ndata file: big.raw\n",
+    )
+    .unwrap();
+    let on_terminal = |extra: &str| {
+        let command = format!(
+            "{} info {} {extra}",
+            env!("CARGO_BIN_EXE_vicinity"),
+            header.display()
+        );
+        let o = Command::new("script")
+            .args(["-qec", &command, "/dev/null"])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let shown = on_terminal("");
+    assert!(shown.contains("scanning for the range: "), "{shown}");
+    assert!(shown.contains("/1,074,790,400 voxels"), "{shown}");
+    assert!(shown.contains("range: 0 .. 0"), "{shown}");
+    let quiet = on_terminal("-q");
+    assert!(!quiet.contains("scanning"), "{quiet}");
+    assert!(quiet.contains("range: 0 .. 0"), "{quiet}");
+    let o = vicinity(&["info", header.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("scanning"), "{}", stderr(&o));
+}

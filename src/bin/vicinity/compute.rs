@@ -103,15 +103,11 @@ fn peak_resident() -> Option<u64> {
     Some(kb << 10)
 }
 
-fn progress_bar(quiet: bool) -> Option<indicatif::ProgressBar> {
+/// A progress bar drawn with `template` on stderr where it is a terminal (none when `quiet`).
+pub(crate) fn progress_bar(quiet: bool, template: &str) -> Option<indicatif::ProgressBar> {
     (!quiet && std::io::stderr().is_terminal()).then(|| {
         let bar = indicatif::ProgressBar::new(0);
-        bar.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{spinner} sweeps {pos}/{len} {wide_bar} {eta}",
-            )
-            .expect("valid template"),
-        );
+        bar.set_style(indicatif::ProgressStyle::with_template(template).expect("valid template"));
         bar
     })
 }
@@ -119,7 +115,7 @@ fn progress_bar(quiet: bool) -> Option<indicatif::ProgressBar> {
 /// Runs `run` with a progress callback that drives a bar of sweeps on a terminal (none when
 /// `quiet`), cleared when it returns.
 fn with_progress<T>(quiet: bool, run: impl FnOnce(&mut dyn FnMut(usize, usize)) -> T) -> T {
-    let bar = progress_bar(quiet);
+    let bar = progress_bar(quiet, "{spinner} sweeps {pos}/{len} {wide_bar} {eta}");
     let out = run(&mut |done, total| {
         if let Some(bar) = &bar {
             bar.set_length(total as u64);

@@ -18,6 +18,10 @@ pub struct InfoArgs {
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
+    /// No progress bar (drawn only on a terminal, while a file too large to read whole is
+    /// scanned for its range).
+    #[arg(short, long)]
+    quiet: bool,
 }
 
 pub fn info(args: InfoArgs) -> Result<(), Failure> {
@@ -38,7 +42,12 @@ pub fn info(args: InfoArgs) -> Result<(), Failure> {
         .map(Summary::of)
     } else {
         lines.push(format!("format: {}", format.name()));
-        Some(Summary::of_file(path, &args.select.options(), &mut lines)?)
+        Some(Summary::of_file(
+            path,
+            &args.select.options(),
+            args.quiet,
+            &mut lines,
+        )?)
     };
     let mut report = json!({
         "file": path.display().to_string(),
@@ -128,6 +137,7 @@ impl Summary {
     fn of_file(
         path: &Path,
         options: &vicinity::io::ReadOptions,
+        quiet: bool,
         lines: &mut Vec<String>,
     ) -> Result<Summary, Failure> {
         let whole_error = match vicinity::io::read_with(path, options) {
@@ -141,12 +151,25 @@ impl Summary {
         let [nx, ny, nz] = layout.dims;
         let slab = ((1usize << 24) / (nx * ny)).clamp(1, nz);
         let mut range: Option<(f64, f64)> = None;
+        // A scan of up to 2⁴⁰ voxels (a TiB or more) takes minutes: its progress, by voxels.
+        let template =
+            "{spinner} scanning for the range: {human_pos}/{human_len} voxels {wide_bar} {eta}";
+        let bar = crate::compute::progress_bar(quiet, template);
+        if let Some(bar) = &bar {
+            bar.set_length(layout.voxels() as u64);
+        }
         for z0 in (0..nz).step_by(slab) {
             let z1 = (z0 + slab).min(nz) - 1;
             let part = layout.read_box([[0, nx - 1], [0, ny - 1], [z0, z1]])?;
             if let Some((lo, hi)) = part.samples().range() {
                 range = Some(range.map_or((lo, hi), |(a, b)| (a.min(lo), b.max(hi))));
             }
+            if let Some(bar) = &bar {
+                bar.set_position(((z1 + 1) * nx * ny) as u64);
+            }
+        }
+        if let Some(bar) = bar {
+            bar.finish_and_clear();
         }
         lines.push(format!(
             "read: by brick only (past the {} voxels of a whole read; `compute --memory-limit` or \
