@@ -252,9 +252,17 @@ pub fn brick_size_within(
             .max_by_key(|&a| (size[a], 3 - a))
             .expect("three axes");
         if size[longest] == 1 {
+            let driver = match backend {
+                Backend::Cpu => String::new(),
+                _ => format!(
+                    ", {} of it a GPU driver's (`--backend cpu` holds {})",
+                    human(crate::engine::fixed_memory(backend)),
+                    human(crate::engine::fixed_memory(Backend::Cpu))
+                ),
+            };
             return Err(Error::InvalidParameter(format!(
                 "a memory limit of {} is too small: {} is held throughout, and the smallest \
-                 bricks (halo {halo:?}) need {}",
+                 bricks (halo {halo:?}) need {}{driver}",
                 human(limit),
                 human(source.held_bytes()),
                 human(needed)

@@ -551,7 +551,19 @@ pub fn memory_needed_for(
     } else {
         rank + 12
     };
-    voxels * (sample + rank + 12 + 16 + 4 + subset + y_first) + (64 << 20)
+    voxels * (sample + rank + 12 + 16 + 4 + subset + y_first) + fixed_memory(backend)
+}
+
+/// What a run holds whatever its size, beyond the process as started. On the CPU a few MiB (the
+/// thread pool's stacks and scratch; measured: a 32³ run peaks at 8.5 MB resident, the process
+/// idle at 5 MB). On a GPU the driver's own: lavapipe's 32³ run peaks at 118 MB resident (a
+/// hardware driver's host side is not measured here). `Auto` probes the GPU drivers, which loads
+/// them (a 32³ `auto` run on the CPU peaks at 81 MB): it is counted as the GPU.
+pub fn fixed_memory(backend: Backend) -> u64 {
+    match backend {
+        Backend::Gpu | Backend::Auto => 128 << 20,
+        _ => 8 << 20,
+    }
 }
 
 /// Memory this process can still take: Linux's MemAvailable, lowered to what the memory

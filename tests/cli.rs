@@ -748,10 +748,10 @@ fn report_writes_csv_markdown_and_plot() {
     }
 }
 
-/// `--memory-limit` that the whole run would exceed computes in bricks (at least 8 here), keeps
-/// the process's peak memory under the limit (as the run reports it from the OS, and as GNU time
-/// measures it where installed) and writes the same light volume, byte for byte, as the whole
-/// run; `--brick` does too. The input is gzip-compressed, so it is read whole and the bricks are
+/// `--memory-limit` that the whole run would exceed computes in bricks, keeps the process's peak
+/// memory under the estimate the bricks were sized by and that under the limit (as the run
+/// reports it from the OS, and as GNU time measures it where installed), and writes the same
+/// light volume, byte for byte, as the whole run; `--brick` does too. The input is gzip-compressed, so it is read whole and the bricks are
 /// cut from memory (a raw one is read brick by brick: the next test).
 #[test]
 fn memory_limit_computes_in_bricks_within_the_limit_and_equals_the_whole_run() {
@@ -769,12 +769,14 @@ fn memory_limit_computes_in_bricks_within_the_limit_and_equals_the_whole_run() {
         "the whole run ({whole_peak} B) must exceed the limit to test it"
     );
     let bricked = run(&["--memory-limit", "150MiB"], &out("bricked.nrrd"));
-    assert!(bricked["bricks"].as_u64().unwrap() >= 8, "{bricked}");
+    assert!(bricked["bricks"].as_u64().unwrap() > 1, "{bricked}");
     assert_eq!(bricked["input_read_by_brick"], false, "{bricked}");
+    // The peak is within the estimate the bricks were sized by, and that within the limit.
     let peak = bricked["peak_resident_bytes"].as_u64().unwrap();
+    let estimate = bricked["memory_estimate_bytes"].as_u64().unwrap();
     assert!(
-        peak <= limit,
-        "peak {peak} B over the limit {limit} B: {bricked}"
+        peak <= estimate && estimate <= limit,
+        "peak {peak} B, estimate {estimate} B, limit {limit} B: {bricked}"
     );
     let read = |p: &str| std::fs::read(p).unwrap();
     assert!(

@@ -646,3 +646,39 @@ fn info_shows_the_progress_of_a_long_scan_on_a_terminal() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(!stderr(&o).contains("scanning"), "{}", stderr(&o));
 }
+
+/// Messages: a 64 MiB limit was refused on a 32³ volume whose CPU run peaks at 8 MB (every run
+/// was charged 64 MiB of fixed cost). The CPU's fixed cost is its own now: the run goes ahead
+/// whole, its peak under the limit; `auto`, which loads the GPU drivers to probe them, is charged
+/// a driver's and refused, naming `--backend cpu`.
+#[test]
+fn a_small_volume_runs_on_the_cpu_under_a_small_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("v32.raw");
+    let bytes: Vec<u8> = (0..32 * 32 * 32).map(|i| (i * 37 % 251) as u8).collect();
+    std::fs::write(&raw, bytes).unwrap();
+    let (input, out) = (raw.display().to_string(), dir.path().join("o.nrrd"));
+    let out = out.display().to_string();
+    let run = |backend: &str| {
+        let mut args = vec![
+            "compute",
+            &input,
+            "--raw-dims",
+            "32,32,32",
+            "--raw-type",
+            "u8",
+        ];
+        args.extend(["-o", &out, "--memory-limit", "64MiB", "--json"]);
+        args.extend(["--directions", "12", "--backend", backend]);
+        vicinity(&args)
+    };
+    let o = run("cpu");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(report["bricks"], 1, "{report}");
+    let peak = report["peak_resident_bytes"].as_u64().unwrap();
+    assert!(peak <= 64 << 20, "peak {peak} B over 64 MiB: {report}");
+    std::fs::remove_file(&out).unwrap();
+    refused(&run("auto"), &["64.0 MiB is too small", "--backend cpu"]);
+    assert!(!Path::new(&out).exists());
+}
