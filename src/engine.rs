@@ -568,7 +568,8 @@ pub fn fixed_memory(backend: Backend) -> u64 {
 
 /// Memory this process can still take: Linux's MemAvailable, lowered to what the memory
 /// limits of its cgroups leave ([`cgroup_headroom`]: v1 or v2, its own cgroup and every one
-/// above it). None where none of them can be read (the check is then skipped).
+/// above it) and to what its address-space limit leaves ([`address_space_headroom`]). None
+/// where none of them can be read (the check is then skipped).
 pub fn available_memory() -> Option<u64> {
     let meminfo = std::fs::read_to_string("/proc/meminfo").ok();
     let available = meminfo.as_deref().and_then(|m| {
@@ -580,10 +581,31 @@ pub fn available_memory() -> Option<u64> {
     });
     let own = std::fs::read_to_string("/proc/self/cgroup").unwrap_or_default();
     let cgroup = cgroup_headroom(std::path::Path::new("/sys/fs/cgroup"), &own);
-    match (available, cgroup) {
-        (Some(a), Some(c)) => Some(a.min(c)),
-        (a, c) => a.or(c),
-    }
+    let address = address_space_headroom();
+    [available, cgroup, address].into_iter().flatten().min()
+}
+
+/// What the process's address-space limit (`ulimit -v`, `prlimit --as`: Linux's RLIMIT_AS,
+/// read from `/proc/self/limits`) leaves beyond the address space it maps now (`VmSize`). None
+/// where no limit is set or either cannot be read. Past it an allocation fails, and Rust aborts.
+pub fn address_space_headroom() -> Option<u64> {
+    let limits = std::fs::read_to_string("/proc/self/limits").ok()?;
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let limit: u64 = limits
+        .lines()
+        .find(|l| l.starts_with("Max address space"))?
+        .split_whitespace()
+        .nth(3)?
+        .parse()
+        .ok()?;
+    let mapped_kb: u64 = status
+        .lines()
+        .find(|l| l.starts_with("VmSize:"))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()?;
+    Some(limit.saturating_sub(mapped_kb << 10))
 }
 
 /// What the memory limits of a process's cgroups leave (limit − usage, the least over its own

@@ -32,7 +32,7 @@ pub enum Error {
     #[error("invalid volume: {0}")]
     InvalidVolume(String),
     /// The run needs more memory than the machine has free: refused before allocating.
-    #[error("the run needs about {} MiB of memory and {} MiB are available; use a smaller volume or a larger machine", needed >> 20, available >> 20)]
+    #[error("the run needs about {} MiB of memory and {} MiB are available (free memory, or less where a cgroup or address-space limit leaves less); use a smaller volume or a larger machine", needed >> 20, available >> 20)]
     OutOfMemory { needed: u64, available: u64 },
     /// The requested backend cannot run here (no adapter, a build without it).
     #[error("backend unavailable: {0}")]

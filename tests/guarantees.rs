@@ -557,10 +557,12 @@ fn a_run_that_does_not_fit_is_refused_before_it_allocates() {
     let v = filled([64, 64, 64], 0.5);
     let needed = vicinity::memory_needed(&v, &vicinity::Params::default());
     // f32 samples and ranks: 4 + 4 + 12 + 16 + 4 bytes a voxel, the CPU's y-first copy of ranks
-    // and normals 4 + 12 (`auto` may run on the CPU), and 64 MiB; a GPU run needs no copy.
-    assert_eq!(needed, 64 * 64 * 64 * 56 + (64 << 20));
-    let gpu = vicinity::memory_needed_on(&v, &vicinity::Params::default(), vicinity::Backend::Gpu);
-    assert_eq!(gpu, 64 * 64 * 64 * 40 + (64 << 20));
+    // and normals 4 + 12 (`auto` may run on the CPU), and a fixed cost: 128 MiB for a GPU
+    // driver (`auto` loads them to probe), 8 MiB on the CPU; a GPU run needs no copy.
+    assert_eq!(needed, 64 * 64 * 64 * 56 + (128 << 20));
+    let on = |b| vicinity::memory_needed_on(&v, &vicinity::Params::default(), b);
+    assert_eq!(on(vicinity::Backend::Gpu), 64 * 64 * 64 * 40 + (128 << 20));
+    assert_eq!(on(vicinity::Backend::Cpu), 64 * 64 * 64 * 56 + (8 << 20));
     assert!(vicinity::check_memory(needed, Some(needed)).is_ok());
     assert!(vicinity::check_memory(needed, None).is_ok());
     let e = vicinity::check_memory(needed, Some(needed - 1)).unwrap_err();

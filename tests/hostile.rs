@@ -682,3 +682,46 @@ fn a_small_volume_runs_on_the_cpu_under_a_small_limit() {
     refused(&run("auto"), &["64.0 MiB is too small", "--backend cpu"]);
     assert!(!Path::new(&out).exists());
 }
+
+/// Item 12: under an address-space limit (`ulimit -v`) the CPU path aborted allocating, and the
+/// GPU path said "no GPU adapter found" with advice to install a driver. The memory check counts
+/// what the limit leaves: the CPU run is refused before allocating (exit 1, one line naming
+/// `--memory-limit`); a GPU run is refused by it, or, where the driver cannot load, told so.
+#[test]
+fn an_address_space_limit_is_counted_and_named() {
+    let dir = tempfile::tempdir().unwrap();
+    // A sparse raw file of 256³ zeros: 16 MB to read, about 750 MiB to compute.
+    let raw = dir.path().join("v.raw");
+    std::fs::File::create(&raw)
+        .unwrap()
+        .set_len(1 << 24)
+        .unwrap();
+    let (input, out) = (raw.display().to_string(), dir.path().join("o.nrrd"));
+    let out = out.display().to_string();
+    let run = |dims: &str, backend: &str| {
+        let mut args = vec!["compute", &input, "--raw-dims", dims, "--raw-type", "u8"];
+        args.extend(["-o", &out, "-q", "--directions", "12", "--backend", backend]);
+        vicinity_limited(250_000_000, &args)
+    };
+    let one_line = |o: &Output| {
+        let err = stderr(o);
+        // Mesa's own notices aside (its EGL loader, failing under the limit, says so).
+        let mesa = |l: &str| l.contains("XDG_RUNTIME_DIR") || l.starts_with("libEGL warning");
+        let lines: Vec<&str> = err.lines().filter(|l| !l.is_empty() && !mesa(l)).collect();
+        assert_eq!(o.status.code(), Some(1), "{err}");
+        assert_eq!(lines.len(), 1, "{err}");
+        lines[0].to_string()
+    };
+    let line = one_line(&run("256,256,256", "cpu"));
+    assert!(line.contains("address-space limit"), "{line}");
+    assert!(line.contains("--memory-limit"), "{line}");
+    // 8³ of the same file on the GPU: lavapipe needs more address space than the limit leaves.
+    std::fs::File::create(&raw).unwrap().set_len(512).unwrap();
+    let line = one_line(&run("8,8,8", "gpu"));
+    assert!(!line.contains("install a Vulkan driver"), "{line}");
+    assert!(
+        line.contains("ulimit -v") || line.contains("address-space limit"),
+        "{line}"
+    );
+    assert!(!Path::new(&out).exists());
+}

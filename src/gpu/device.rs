@@ -60,6 +60,16 @@ impl Gpu {
     /// adapter is [`Error::BackendUnavailable`]; one that will not give a device is a
     /// [`GpuError`].
     pub fn new(hardware_only: bool) -> Result<Gpu> {
+        /// Where an address-space limit is set: that a driver may need more than it leaves.
+        fn address_space_hint() -> Option<String> {
+            crate::engine::address_space_headroom().map(|left| {
+                format!(
+                    "; under this process's address-space limit (ulimit -v), with {} left, a \
+                     Vulkan driver may not load: raise the limit, or use --backend cpu",
+                    crate::brick::human(left)
+                )
+            })
+        }
         let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
         let adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
         let rank = |a: &wgpu::Adapter| match a.get_info().device_type {
@@ -73,10 +83,15 @@ impl Gpu {
             .filter(|a| !hardware_only || rank(a) < 3)
             .min_by_key(rank)
             .ok_or_else(|| {
+                let hint = address_space_hint().unwrap_or_else(|| {
+                    " (install a Vulkan driver, e.g. Mesa lavapipe: apt-get install \
+                     mesa-vulkan-drivers libvulkan1)"
+                        .into()
+                });
                 Error::BackendUnavailable(if hardware_only {
                     "no hardware GPU adapter found".into()
                 } else {
-                    "no GPU adapter found (install a Vulkan driver, e.g. Mesa lavapipe: apt-get install mesa-vulkan-drivers libvulkan1)".into()
+                    format!("no GPU adapter found{hint}")
                 })
             })?;
         let info = adapter.get_info();
@@ -94,7 +109,10 @@ impl Gpu {
             },
             ..Default::default()
         }))
-        .map_err(|e| GpuError::Other(format!("{}: requesting a device: {e}", info.name)))?;
+        .map_err(|e| {
+            let hint = address_space_hint().unwrap_or_default();
+            GpuError::Other(format!("{}: requesting a device: {e}{hint}", info.name))
+        })?;
         let gpu = Gpu::from_device(device, queue, info);
         let sink = gpu.uncaptured.clone();
         gpu.device
