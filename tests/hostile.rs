@@ -725,3 +725,45 @@ fn an_address_space_limit_is_counted_and_named() {
     );
     assert!(!Path::new(&out).exists());
 }
+
+/// Item 10: SIGINT or SIGTERM during a lavapipe run segfaulted in 10–20 % of the trial's tries
+/// (`process::exit` ran static destructors while Mesa's compiler thread was live); the handler
+/// `_exit`s now. That crash did not reproduce on this project's machines (0 of 140 tries with
+/// the old exit, interrupts 0.02–1.5 s into a run), so this is the property kept, not a replay:
+/// twelve interrupts spread over a GPU run's start (device, shader compile, sweeps), each exit
+/// 130, no output, no temporary file.
+#[test]
+fn interrupts_during_a_gpu_run_exit_130_every_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o.nrrd");
+    let mut interrupted = 0;
+    for (i, millis) in (0..12u64).map(|i| (i, 20 + 60 * i)) {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_vicinity"))
+            .args(["compute", &headsq(), "-o", out.to_str().unwrap()])
+            .args(["--backend", "gpu", "--directions", "162", "-q"])
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(millis));
+        let signal = if i % 2 == 0 { "-INT" } else { "-TERM" };
+        let sent = Command::new("kill")
+            .args([signal, &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(sent.success());
+        let o = child.wait_with_output().unwrap();
+        let what = format!("{signal} after {millis} ms: {}", stderr(&o));
+        // A run that finished before the signal is no trial of it.
+        if o.status.success() {
+            std::fs::remove_file(&out).unwrap();
+            continue;
+        }
+        assert_eq!(o.status.code(), Some(130), "{what}");
+        assert!(!out.exists(), "{what}");
+        let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+        assert!(left.is_empty(), "{what}: {left:?}");
+        interrupted += 1;
+    }
+    // A headsq GPU run on lavapipe takes over a second: every signal fell inside one.
+    assert_eq!(interrupted, 12);
+}
