@@ -738,7 +738,7 @@ fn interrupts_during_a_gpu_run_exit_130_every_time() {
     let out = dir.path().join("o.nrrd");
     let mut interrupted = 0;
     for (i, millis) in (0..12u64).map(|i| (i, 20 + 60 * i)) {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_vicinity"))
+        let child = Command::new(env!("CARGO_BIN_EXE_vicinity"))
             .args(["compute", &headsq(), "-o", out.to_str().unwrap()])
             .args(["--backend", "gpu", "--directions", "162", "-q"])
             .stderr(std::process::Stdio::piped())
