@@ -218,6 +218,31 @@ def check_compressed(kind, source, value_tol):
            None if worst <= value_tol else f"differs by up to {worst}")
 
 
+def check_replaced_pair(first, second):
+    """A .mhd written over an earlier pair commits with one rename: its data file takes a free
+    name (o.1.raw beside o.raw) and the old one is removed. SimpleITK follows ElementDataFile to
+    the new data file and reads the second volume, as the first before it."""
+    out = os.path.join(WORK, "replaced.mhd")
+    for label, path, data in [("first", first, "replaced.raw"), ("second", second, "replaced.1.raw")]:
+        done = run(["convert", path, "-o", out])
+        if done.returncode != 0:
+            record("replaced pair", label, "vicinity", f"convert failed: {done.stderr.strip()}")
+            return
+        want = itk_read(path)
+        got = sitk.ReadImage(out)
+        problem = None
+        with open(out) as f:
+            if f"ElementDataFile = {data}\n" not in f.read():
+                problem = f"the header does not name {data}"
+        if problem is None and got.GetSize() != want.GetSize():
+            problem = f"size {got.GetSize()} != {want.GetSize()}"
+        if problem is None and not np.array_equal(itk_values(got), itk_values(want)):
+            problem = "values differ"
+        if problem is None and label == "second" and os.path.exists(os.path.join(WORK, "replaced.raw")):
+            problem = "the old data file was not removed"
+        record("replaced pair", f"{label} {data}", "SimpleITK", problem)
+
+
 def check_refused(name, args, why):
     done = run(args)
     ok = done.returncode == 2 and done.stderr.count("\n") == 1
@@ -359,6 +384,7 @@ def main():
     for name in ["headsq", "engine", "nrrd-no-space", "nifti-no-transform", "mha-oblique"]:
         if name in inputs:
             check_light(name, inputs[name])
+    check_replaced_pair(inputs["headsq"], inputs["stent"])
     src = inputs["nrrd-no-space"]
     check_refused("names", [VICINITY, "convert", src, "-o", os.path.join(WORK, "x.nrrd.gz")],
                   "a gzip-wrapped NRRD opens nowhere")
