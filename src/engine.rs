@@ -572,13 +572,10 @@ pub fn fixed_memory(backend: Backend) -> u64 {
 /// where none of them can be read (the check is then skipped).
 pub fn available_memory() -> Option<u64> {
     let meminfo = std::fs::read_to_string("/proc/meminfo").ok();
-    let available = meminfo.as_deref().and_then(|m| {
-        m.lines()
-            .find(|l| l.starts_with("MemAvailable:"))
-            .and_then(|l| l.split_whitespace().nth(1))
-            .and_then(|kb| kb.parse::<u64>().ok())
-            .map(|kb| kb << 10)
-    });
+    let available = meminfo
+        .as_deref()
+        .and_then(|m| proc_number(m, "MemAvailable:", 1))
+        .map(|kb| kb << 10);
     let own = std::fs::read_to_string("/proc/self/cgroup").unwrap_or_default();
     let cgroup = cgroup_headroom(std::path::Path::new("/sys/fs/cgroup"), &own);
     let address = address_space_headroom();
@@ -591,21 +588,20 @@ pub fn available_memory() -> Option<u64> {
 pub fn address_space_headroom() -> Option<u64> {
     let limits = std::fs::read_to_string("/proc/self/limits").ok()?;
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let limit: u64 = limits
-        .lines()
-        .find(|l| l.starts_with("Max address space"))?
-        .split_whitespace()
-        .nth(3)?
-        .parse()
-        .ok()?;
-    let mapped_kb: u64 = status
-        .lines()
-        .find(|l| l.starts_with("VmSize:"))?
-        .split_whitespace()
-        .nth(1)?
-        .parse()
-        .ok()?;
+    let limit = proc_number(&limits, "Max address space", 3)?;
+    let mapped_kb = proc_number(&status, "VmSize:", 1)?;
     Some(limit.saturating_sub(mapped_kb << 10))
+}
+
+/// The `field`-th whitespace-separated word, as a number, of the first line of a `/proc` file's
+/// `text` that starts with `key` (None where there is none, or it is no number: "unlimited").
+fn proc_number(text: &str, key: &str, field: usize) -> Option<u64> {
+    text.lines()
+        .find(|l| l.starts_with(key))?
+        .split_whitespace()
+        .nth(field)?
+        .parse()
+        .ok()
 }
 
 /// What the memory limits of a process's cgroups leave (limit − usage, the least over its own

@@ -570,10 +570,7 @@ fn a_run_that_does_not_fit_is_refused_before_it_allocates() {
     // The CLI, on a sparse 1 GiB headerless volume (no disk is used).
     let dir = tempfile::tempdir().unwrap();
     let raw = dir.path().join("huge.raw");
-    std::fs::File::create(&raw)
-        .unwrap()
-        .set_len(1 << 30)
-        .unwrap();
+    common::zeros_file(&raw, 1 << 30);
     let huge_needed = (1u64 << 30) * 34;
     if vicinity::available_memory().is_some_and(|a| a >= huge_needed) {
         eprintln!("SKIPPED: this machine has room for a 1024³ run");

@@ -380,10 +380,7 @@ fn a_plan_of_a_billion_bricks_holds_no_memory() {
     let dir = tempfile::tempdir().unwrap();
     // A sparse 1 GiB raw file: 1024³ samples of zero, none of them on disk.
     let raw = dir.path().join("big.raw");
-    std::fs::File::create(&raw)
-        .unwrap()
-        .set_len(1 << 30)
-        .unwrap();
+    common::zeros_file(&raw, 1 << 30);
     let (input, sums) = (raw.display().to_string(), dir.path().join("one.sums"));
     let out = sums.display().to_string();
     let part = format!("{}/{}", 12_345_678, 1u64 << 30);
@@ -532,10 +529,7 @@ fn the_memory_check_reads_every_cgroup_above_the_process() {
 fn a_brick_counts_the_line_tables_of_an_elongated_grid() {
     let dir = tempfile::tempdir().unwrap();
     let raw = dir.path().join("long.raw");
-    std::fs::File::create(&raw)
-        .unwrap()
-        .set_len((16 * 16) << 24)
-        .unwrap();
+    common::zeros_file(&raw, (16 * 16) << 24);
     let (input, out) = (
         raw.display().to_string(),
         dir.path().join("light.nrrd").display().to_string(),
@@ -614,8 +608,7 @@ fn info_shows_the_progress_of_a_long_scan_on_a_terminal() {
     let dir = tempfile::tempdir().unwrap();
     // A sparse raw file of 1024 × 1024 × 1025 zeros: past the 2³⁰ voxels of a whole read.
     let raw = dir.path().join("big.raw");
-    let file = std::fs::File::create(&raw).unwrap();
-    file.set_len(1024 * 1024 * 1025).unwrap();
+    common::zeros_file(&raw, 1024 * 1024 * 1025);
     let header = dir.path().join("big.nhdr");
     std::fs::write(
         &header,
@@ -692,10 +685,7 @@ fn an_address_space_limit_is_counted_and_named() {
     let dir = tempfile::tempdir().unwrap();
     // A sparse raw file of 256³ zeros: 16 MB to read, about 750 MiB to compute.
     let raw = dir.path().join("v.raw");
-    std::fs::File::create(&raw)
-        .unwrap()
-        .set_len(1 << 24)
-        .unwrap();
+    common::zeros_file(&raw, 1 << 24);
     let (input, out) = (raw.display().to_string(), dir.path().join("o.nrrd"));
     let out = out.display().to_string();
     let run = |dims: &str, backend: &str| {
@@ -716,7 +706,7 @@ fn an_address_space_limit_is_counted_and_named() {
     assert!(line.contains("address-space limit"), "{line}");
     assert!(line.contains("--memory-limit"), "{line}");
     // 8³ of the same file on the GPU: lavapipe needs more address space than the limit leaves.
-    std::fs::File::create(&raw).unwrap().set_len(512).unwrap();
+    common::zeros_file(&raw, 512);
     let line = one_line(&run("8,8,8", "gpu"));
     assert!(!line.contains("install a Vulkan driver"), "{line}");
     assert!(

@@ -7,6 +7,11 @@ pub mod process;
 use glam::DVec3;
 use vicinity::{Geometry, Samples, Volume};
 
+/// Creates `path` as a sparse file of `len` zero bytes (a GiB of them uses no disk).
+pub fn zeros_file(path: &std::path::Path, len: u64) {
+    std::fs::File::create(path).unwrap().set_len(len).unwrap();
+}
+
 /// Gzip-compresses bytes (for building test files).
 pub fn gz(bytes: &[u8]) -> Vec<u8> {
     use std::io::Write;
