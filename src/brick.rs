@@ -17,6 +17,7 @@ use crate::error::{Error, Result};
 pub use crate::grid::{
     copy_box, paste_box, shifted, sub_volume, Bounds, Brick, BrickPlan, Placement,
 };
+pub use crate::host::human;
 use crate::io::layout::RawLayout;
 use crate::params::{Backend, Params};
 use crate::volume::{Geometry, LightVolume, ScalarType, Volume, MAX_VOXELS};
@@ -155,7 +156,7 @@ pub fn compute_bricks(
             params,
             engine.backend(),
         ),
-        crate::engine::available_memory(),
+        crate::host::available_memory(),
     )?;
     let count = bricks.len();
     for (i, brick) in bricks.iter().enumerate() {
@@ -270,16 +271,4 @@ pub fn brick_size_within(
         }
         size[longest] = size[longest].div_ceil(2);
     }
-}
-
-/// Bytes as a short figure with a binary unit.
-pub fn human(bytes: u64) -> String {
-    let units = ["B", "KiB", "MiB", "GiB", "TiB"];
-    let mut value = bytes as f64;
-    let mut unit = 0;
-    while value >= 1024.0 && unit + 1 < units.len() {
-        value /= 1024.0;
-        unit += 1;
-    }
-    format!("{value:.1} {}", units[unit])
 }

@@ -36,6 +36,7 @@ pub mod files;
 pub mod gpu;
 pub mod grid;
 pub mod heuristic;
+pub mod host;
 pub mod io;
 pub mod lines;
 pub mod params;

@@ -16,7 +16,14 @@ const LAYERS: &[(&str, &[&str])] = &[
     ("errors", &["error"]),
     (
         "samples and primitives",
-        &["volume", "directions", "files", "heuristic", "cancel"],
+        &[
+            "volume",
+            "directions",
+            "files",
+            "heuristic",
+            "cancel",
+            "host",
+        ],
     ),
     (
         "grids, subsets, lines, transfer functions",

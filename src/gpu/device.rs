@@ -62,11 +62,11 @@ impl Gpu {
     pub fn new(hardware_only: bool) -> Result<Gpu> {
         /// Where an address-space limit is set: that a driver may need more than it leaves.
         fn address_space_hint() -> Option<String> {
-            crate::engine::address_space_headroom().map(|left| {
+            crate::host::address_space_headroom().map(|left| {
                 format!(
                     "; under this process's address-space limit (ulimit -v), with {} left, a \
                      Vulkan driver may not load: raise the limit, or use --backend cpu",
-                    crate::brick::human(left)
+                    crate::host::human(left)
                 )
             })
         }

@@ -67,7 +67,7 @@ impl Merge {
         let first = &shards[0].1;
         crate::engine::check_memory(
             memory_needed(&shards, &output),
-            crate::engine::available_memory(),
+            crate::host::available_memory(),
         )?;
         match &output {
             // A bricked run's output is checked as it is created, in `run`.
