@@ -119,14 +119,20 @@ pub(crate) fn split(path: &Path) -> Result<(&Path, String)> {
     Ok((dir, name.to_string_lossy().into_owned()))
 }
 
-/// A new temporary file beside `path`, created exclusively as `.NAME.XXXXXX{suffix}`.
+/// A new temporary file beside `path`, created exclusively as `.NAME.XXXXXX{suffix}`, with the
+/// mode any new file gets (0666 less the umask: 0644 under the usual 022), which it keeps when
+/// renamed into place (tempfile's own 0600 made every output unreadable to anyone else).
 fn temp_beside(path: &Path, suffix: &str) -> Result<tempfile::NamedTempFile> {
     let (dir, name) = split(path)?;
-    tempfile::Builder::new()
-        .prefix(&format!(".{name}."))
-        .suffix(suffix)
-        .tempfile_in(dir)
-        .map_err(|e| Error::io(path, e))
+    let prefix = format!(".{name}.");
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(&prefix).suffix(suffix);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        builder.permissions(std::fs::Permissions::from_mode(0o666));
+    }
+    builder.tempfile_in(dir).map_err(|e| Error::io(path, e))
 }
 
 /// A complete, synced temporary file beside `path` holding what `write` wrote; removed when

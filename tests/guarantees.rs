@@ -757,3 +757,43 @@ fn an_element_dicom_rs_could_read_two_ways_is_checked_both_ways() {
     let o = vicinity_limited(1_000_000_000, &["info", dir.path().to_str().unwrap()]);
     assert_refused(&o, "declares 2482438168 bytes");
 }
+
+/// Every output gets the mode a new file gets (0666 less the umask), as `cp` or ITK's writers
+/// give it: a light volume in a shared folder opens for a colleague or another service (issue
+/// 29; every output was 0600 whatever the umask, the exclusive temporary's mode kept through the
+/// rename). A light volume, a bricked one, a `.mhd` pair and a sums file, under three umasks.
+#[cfg(unix)]
+#[test]
+fn outputs_take_the_mode_the_umask_gives() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let p = |f: &str| dir.path().join(f).display().to_string();
+    let input = headsq().display().to_string();
+    let bin = env!("CARGO_BIN_EXE_vicinity");
+    for (umask, mode) in [("022", 0o644), ("077", 0o600), ("002", 0o664)] {
+        let quick = "--backend cpu --directions 12 -q";
+        let script = format!(
+            "umask {umask} && {bin} compute {input} -o {} {quick} && \
+             {bin} compute {input} -o {} --brick 32,32,32 {quick} && \
+             {bin} convert {input} -o {} && \
+             {bin} compute {input} --shard 0/2 --sums {} {quick}",
+            p("light.nrrd"),
+            p("bricked.nii.gz"),
+            p("pair.mhd"),
+            p("half.sums"),
+        );
+        let o = Command::new("sh").args(["-c", &script]).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        for f in [
+            "light.nrrd",
+            "bricked.nii.gz",
+            "pair.mhd",
+            "pair.raw",
+            "half.sums",
+        ] {
+            let got = std::fs::metadata(p(f)).unwrap().permissions().mode() & 0o777;
+            assert_eq!(got, mode, "{f} under umask {umask}: {got:o}");
+            std::fs::remove_file(p(f)).unwrap();
+        }
+    }
+}
