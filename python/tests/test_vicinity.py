@@ -125,6 +125,27 @@ def test_read_and_write_round_trip(tmp_path):
         vicinity.write(tmp_path / "h.txt", head, geometry)
 
 
+def test_written_files_take_the_mode_the_umask_gives(tmp_path):
+    # In a child interpreter: the umask is the process's, and pytest's own must stay as it is.
+    code = (
+        "import os, stat, sys, vicinity\n"
+        "head, geometry = vicinity.read(sys.argv[1])\n"
+        "for mask in (0o022, 0o077, 0o002):\n"
+        "    os.umask(mask)\n"
+        "    for name in ['h.nrrd', 'h.mhd', 'h.raw']:\n"
+        "        if name != 'h.raw':\n"
+        "            vicinity.write(os.path.join(sys.argv[2], name), head, geometry)\n"
+        "        mode = stat.S_IMODE(os.stat(os.path.join(sys.argv[2], name)).st_mode)\n"
+        "        print(name, oct(mask), oct(mode), mode == 0o666 & ~mask)\n"
+        "    for name in ['h.nrrd', 'h.mhd', 'h.raw']:\n"
+        "        os.remove(os.path.join(sys.argv[2], name))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code, str(HEADSQ), str(tmp_path)],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.count("True") == 9, done.stdout
+
+
 def _ct():
     """cthead from ../shared when present (256 × 256 × 113), else a volume of its size."""
     if CTHEAD.exists():
