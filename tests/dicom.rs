@@ -256,8 +256,9 @@ fn slices_claiming_huge_sizes_are_refused_before_allocating() {
 
 /// A study export: the CT series beside a structured report (no image), a secondary capture
 /// (no position), a localizer in its own series, a scout at another orientation in the CT's
-/// series, and a compressed single image in another series. The objects that are not slices are skipped and counted by kind, the compressed
-/// image is not read (its series is not chosen), and the CT is read without `--series`.
+/// series, a PALETTE COLOR image, and a compressed single image in another series. The objects
+/// that are not slices are skipped and counted by kind, the compressed image is not read (its
+/// series is not chosen), and the CT is read without `--series`.
 #[test]
 fn a_study_export_reads_as_its_ct_series() {
     use dicom_core::VR;
@@ -285,6 +286,12 @@ fn a_study_export_reads_as_its_ct_series() {
         o.put_str(tags::IMAGE_TYPE, VR::CS, "ORIGINAL\\PRIMARY\\LOCALIZER");
         o.put_str(tags::IMAGE_ORIENTATION_PATIENT, VR::DS, "1\\0\\0\\0\\0\\-1");
     });
+    // A PALETTE COLOR image (one sample a pixel, each an index into a colour table), in a series
+    // of its own: colour, not grey values (it was read as grey palette indices).
+    derived("PAL0001", &|o| {
+        o.put_str(tags::PHOTOMETRIC_INTERPRETATION, VR::CS, "PALETTE COLOR");
+        o.put_str(tags::SERIES_INSTANCE_UID, VR::UI, "1.2.826.0.1.3680043.2.2");
+    });
     // A scout filed in the CT's own series, not typed as a localizer: its orientation differs.
     derived("SCOUT02", &|o| {
         o.put_str(tags::IMAGE_ORIENTATION_PATIENT, VR::DS, "0\\1\\0\\0\\0\\-1");
@@ -296,6 +303,7 @@ fn a_study_export_reads_as_its_ct_series() {
     assert_eq!(
         others,
         [
+            ("colour images", 1),
             (
                 "images at another orientation than their series (scouts)",
                 1
@@ -486,4 +494,32 @@ fn a_lie_after_compressed_pixels_is_refused_before_allocating() {
         err.contains("(FFFC,FFFC)") && err.contains("declares"),
         "{err}"
     );
+}
+
+/// MONOCHROME1 (the lowest value white) is read inverted within BitsStored before the rescale,
+/// as ITK reads it (the cross-check compares with SimpleITK voxel for voxel), so density still
+/// rises with the value (issue 29: it was read as stored, reversing the order vicinity shading
+/// depends on). The phantom stores 12 bits with intercept −1024: a voxel read v from MONOCHROME2
+/// reads (2¹² − 1 − (v + 1024)) − 1024 = 2047 − v from the same bytes marked MONOCHROME1. A
+/// series mixing the two is refused naming the slice.
+#[test]
+fn monochrome1_reads_inverted_as_itk_reads_it() {
+    let (plain, _) = io::dicom::read_series(&phantom_dir(), None).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    for f in ["I470", "I480", "I490", "I500"] {
+        let mut b = std::fs::read(phantom_dir().join(f)).unwrap();
+        patch(&mut b, b"MONOCHROME2", b"MONOCHROME1");
+        std::fs::write(dir.path().join(f), b).unwrap();
+    }
+    let (inverted, summary) = io::dicom::read_series(dir.path(), None).unwrap();
+    assert!(summary.inverted);
+    let (Samples::I16(a), Samples::I16(b)) = (plain.samples(), inverted.samples()) else {
+        panic!("the phantom reads as i16")
+    };
+    assert!(a.iter().zip(b).all(|(&v, &w)| w == 2047 - v));
+    let mixed = edited_series("I490", |b| patch(b, b"MONOCHROME2", b"MONOCHROME1"));
+    let err = io::dicom::read_series(mixed.path(), None)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("I490") && err.contains("photometric"), "{err}");
 }

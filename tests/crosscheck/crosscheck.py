@@ -21,6 +21,7 @@ import subprocess
 import sys
 
 import nibabel as nib
+import pydicom
 import nrrd
 import numpy as np
 import SimpleITK as sitk
@@ -342,6 +343,35 @@ def make_inputs():
         with open(os.path.join(series, f), "wb") as out:
             out.write(b[132:] if f in ("I480", "I490") else b)
     cases["dicom-no-preamble"] = series
+
+    # The phantom series rewritten with pydicom as scanners also send it (issue 29): MONOCHROME1
+    # (the lowest value white: ITK inverts it within BitsStored), unsigned 12-bit and signed
+    # 16-bit, and 32-bit unsigned pixels in an OW PixelData.
+    def rewritten(name, change):
+        folder = made(name)
+        os.makedirs(folder, exist_ok=True)
+        for f in ["I470", "I480", "I490", "I500"]:
+            ds = pydicom.dcmread(os.path.join(DATA, "dicom-head-phantom", f))
+            change(ds, ds.pixel_array.astype(np.int64))
+            ds.save_as(os.path.join(folder, f))
+        cases[name] = folder
+
+    def monochrome1(ds, _):
+        ds.PhotometricInterpretation = "MONOCHROME1"
+
+    def monochrome1_signed(ds, a):
+        ds.PhotometricInterpretation = "MONOCHROME1"
+        ds.PixelRepresentation, ds.BitsStored, ds.HighBit, ds.RescaleIntercept = 1, 16, 15, 0
+        ds.PixelData = (a - 1024).astype(np.int16).tobytes()
+
+    def u32(ds, a):
+        ds.BitsAllocated, ds.BitsStored, ds.HighBit, ds.PixelRepresentation = 32, 32, 31, 0
+        ds.PixelData = (a * 40 + 70000).astype(np.uint32).tobytes()
+        ds["PixelData"].VR = "OW"
+
+    rewritten("dicom-monochrome1", monochrome1)
+    rewritten("dicom-monochrome1-signed", monochrome1_signed)
+    rewritten("dicom-u32", u32)
 
     # MetaImage with an oblique direction, written by SimpleITK.
     image = sitk.GetImageFromArray(a.transpose(2, 1, 0).copy())

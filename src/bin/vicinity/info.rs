@@ -236,15 +236,20 @@ fn dicom_listing(
     }
     *skipped_json = json!(directory.others);
     for s in &series {
+        let inverted = match s.inverted {
+            true => ", MONOCHROME1 (read inverted, as ITK reads it)",
+            false => "",
+        };
         lines.push(format!(
-            "series {}: {} slices of {}×{}, {} {:?}",
+            "series {}: {} slices of {}×{}, {} {:?}{inverted}",
             s.uid, s.slices, s.size[0], s.size[1], s.modality, s.description
         ));
     }
     *series_json = json!(series
         .iter()
         .map(|s| json!({"uid": s.uid, "slices": s.slices, "size": s.size,
-            "modality": s.modality, "description": s.description}))
+            "modality": s.modality, "description": s.description,
+            "monochrome1_inverted": s.inverted}))
         .collect::<Vec<_>>());
     let volumes = series.iter().filter(|s| s.slices > 1).count();
     if series.len() > 1 && volumes != 1 && args.select.series.is_none() {

@@ -88,6 +88,12 @@ pub(super) fn slice_header(path: &Path) -> Result<Found> {
     let intercept = f
         .floats(tags::RESCALE_INTERCEPT, "RescaleIntercept", 1)?
         .map_or(0.0, |v| v[0]);
+    let inverted = f
+        .text(
+            tags::PHOTOMETRIC_INTERPRETATION,
+            "PhotometricInterpretation",
+        )?
+        .is_some_and(|p| p == "MONOCHROME1");
     let thickness = f
         .floats(tags::SLICE_THICKNESS, "SliceThickness", 1)
         .ok()
@@ -107,6 +113,7 @@ pub(super) fn slice_header(path: &Path) -> Result<Found> {
         bits_allocated: format.bits_allocated as u16,
         bits_stored: format.bits_stored as u16,
         signed: format.signed,
+        inverted,
         slope,
         intercept,
         thickness,
@@ -194,10 +201,20 @@ fn not_a_slice(f: &Fields) -> Result<Option<&'static str>> {
     {
         return Ok(Some("multi-frame images"));
     }
+    let photometric = f.text(
+        tags::PHOTOMETRIC_INTERPRETATION,
+        "PhotometricInterpretation",
+    )?;
+    let grey = matches!(
+        photometric.as_deref(),
+        None | Some("MONOCHROME1" | "MONOCHROME2")
+    );
     if f.uint(tags::SAMPLES_PER_PIXEL, "SamplesPerPixel")?
         .unwrap_or(1)
         != 1
+        || !grey
     {
+        // RGB and YBR, and PALETTE COLOR: one sample a pixel, an index into a colour table.
         return Ok(Some("colour images"));
     }
     Ok(None)

@@ -68,6 +68,9 @@ pub struct SeriesSummary {
     pub slices: usize,
     /// Columns × rows of its first slice.
     pub size: [usize; 2],
+    /// Its first slice is MONOCHROME1 (the lowest value white), which is read inverted within
+    /// BitsStored, as ITK reads it.
+    pub inverted: bool,
 }
 
 /// What one slice's header says; the pixel data is read once the series is chosen.
@@ -83,6 +86,9 @@ struct Slice {
     bits_allocated: u16,
     bits_stored: u16,
     signed: bool,
+    /// MONOCHROME1: the lowest stored value is white. Read inverted within BitsStored, as ITK
+    /// reads it, so that density rises with the value as vicinity shading needs.
+    inverted: bool,
     slope: f64,
     intercept: f64,
     thickness: Option<f64>,
@@ -152,6 +158,7 @@ impl Directory {
                 modality: slices[0].modality.clone(),
                 slices: slices.len(),
                 size: slices[0].size,
+                inverted: slices[0].inverted,
             })
             .collect()
     }
@@ -207,6 +214,7 @@ impl Directory {
             modality: slices[0].modality.clone(),
             slices: slices.len(),
             size: first.size,
+            inverted: first.inverted,
         };
         let volume = Volume::new(dims, samples, geometry).map_err(|e| bad(e.to_string()))?;
         Ok((volume, summary))
@@ -269,10 +277,19 @@ fn check_one_grid(slices: &[Slice]) -> Result<()> {
             Some("has another ImageOrientationPatient than the series' first slice".into())
         } else if !close(&s.pixel_spacing, &first.pixel_spacing, 1e-6) {
             Some("has another PixelSpacing than the series' first slice".into())
-        } else if (s.bits_allocated, s.bits_stored, s.signed)
-            != (first.bits_allocated, first.bits_stored, first.signed)
+        } else if (s.bits_allocated, s.bits_stored, s.signed, s.inverted)
+            != (
+                first.bits_allocated,
+                first.bits_stored,
+                first.signed,
+                first.inverted,
+            )
         {
-            Some("stores pixels with other bits or sign than the series' first slice".into())
+            Some(
+                "stores pixels with other bits, sign or photometric interpretation than the \
+                 series' first slice"
+                    .into(),
+            )
         } else {
             None
         };

@@ -1,6 +1,7 @@
 //! A series' pixels: each slice's PixelData as stored (or, when compressed, decoded by
 //! [`super::codecs`]: RLE, JPEG baseline, extended (8-bit) and lossless, JPEG 2000), sign-extended
-//! from BitsStored, then RescaleSlope/RescaleIntercept (Hounsfield units for CT).
+//! from BitsStored, MONOCHROME1 inverted, then RescaleSlope/RescaleIntercept (Hounsfield units for
+//! CT).
 
 use dicom_dictionary_std::tags;
 
@@ -67,12 +68,19 @@ pub(super) fn read_pixels(s: &Slice, per_slice: usize, out: &mut Vec<i64>) -> Re
     };
     let bits = u32::from(s.bits_stored);
     let mask: i64 = (1i64 << bits) - 1;
+    // MONOCHROME1 is inverted within BitsStored (a bitwise not: 2^bits − 1 − v unsigned,
+    // −v − 1 signed), before the rescale, as ITK (GDCM) reads it.
     let extend = |v: i64| {
         let v = v & mask;
-        if s.signed && v >> (bits - 1) & 1 == 1 {
+        let v = if s.signed && v >> (bits - 1) & 1 == 1 {
             v - (1i64 << bits)
         } else {
             v
+        };
+        match (s.inverted, s.signed) {
+            (false, _) => v,
+            (true, false) => mask - v,
+            (true, true) => -v - 1,
         }
     };
     use dicom_core::PrimitiveValue as P;
@@ -94,6 +102,13 @@ pub(super) fn read_pixels(s: &Slice, per_slice: usize, out: &mut Vec<i64>) -> Re
                 .map(|b| extend(u16::from_le_bytes([b[0], b[1]]) as i64)),
         ),
         (32, P::U32(v)) => out.extend(v.iter().take(per_slice).map(|&x| extend(x as i64))),
+        // 32-bit samples in an OW value (as a parser hands over native OW): two words a
+        // sample, the low word first (little endian).
+        (32, P::U16(v)) => out.extend(
+            v.chunks_exact(2)
+                .take(per_slice)
+                .map(|w| extend((w[0] as u32 | (w[1] as u32) << 16) as i64)),
+        ),
         (32, P::I32(v)) => out.extend(v.iter().take(per_slice).map(|&x| extend(x as u32 as i64))),
         (32, P::U8(v)) => out.extend(
             v.chunks_exact(4)
