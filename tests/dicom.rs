@@ -194,6 +194,23 @@ fn malformed_dicom_series_are_refused_naming_the_slice() {
     assert_eq!((v.dims(), s.slices), ([512, 512, 2], 2));
     let err = io::dicom::read_series(dir.path(), Some("1.2.3")).unwrap_err();
     assert!(err.to_string().contains("no series 1.2.3"), "{err}");
+    // The end of a UID chooses its series (issue 29: the whole 64 characters were needed); a
+    // start both share is refused listing them with their descriptions.
+    let (_, s) = io::dicom::read_series(dir.path(), Some("91553971")).unwrap();
+    assert_eq!(s.uid, list[1].uid);
+    let err = io::dicom::read_series(dir.path(), Some("1.3.46.")).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.contains("2 series") && msg.contains("give more of it"),
+        "{msg}"
+    );
+    assert!(msg.contains("(2 slices, \"BONE BRAIN 1MM\")"), "{msg}");
+    // A byte-identical copy of a slice is that slice, dropped (it was refused as a duplicate).
+    let copied = edited_series("I480", |_| {});
+    std::fs::copy(copied.path().join("I480"), copied.path().join("I480-copy")).unwrap();
+    let (with_copy, s) = io::dicom::read_series(copied.path(), None).unwrap();
+    let (plain, _) = io::dicom::read_series(&phantom_dir(), None).unwrap();
+    assert_eq!((s.slices, with_copy.samples()), (4, plain.samples()));
     // A directory without DICOM files, and a single slice given as a file.
     let empty = tempfile::tempdir().unwrap();
     std::fs::write(empty.path().join("notes.txt"), "x").unwrap();

@@ -198,7 +198,8 @@ pub struct SelectArgs {
     /// Frame of a 4-D NIfTI or MetaImage series to read (from 0).
     #[arg(long, value_name = "K")]
     pub frame: Option<usize>,
-    /// SeriesInstanceUID of the DICOM series to read from a directory holding several.
+    /// SeriesInstanceUID of the DICOM series to read from a directory holding several (or its
+    /// start or end, where one series' alone).
     #[arg(long, value_name = "UID")]
     pub series: Option<String>,
 }

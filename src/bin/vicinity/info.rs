@@ -240,8 +240,9 @@ fn dicom_listing(
             true => ", MONOCHROME1 (read inverted, as ITK reads it)",
             false => "",
         };
+        let plural = if s.slices == 1 { "" } else { "s" };
         lines.push(format!(
-            "series {}: {} slices of {}×{}, {} {:?}{inverted}",
+            "series {}: {} slice{plural} of {}×{}, {} {:?}{inverted}",
             s.uid, s.slices, s.size[0], s.size[1], s.modality, s.description
         ));
     }

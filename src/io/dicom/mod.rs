@@ -186,6 +186,9 @@ impl Directory {
         let (row, col) = (unit(row), unit(col));
         let along = |p: &[f64; 3]| dot(*p, normal);
         slices.sort_by(|a, b| along(&a.position).total_cmp(&along(&b.position)));
+        // A byte-identical copy of a slice (an export that wrote a file twice) is that slice:
+        // dropped, not refused as a duplicate.
+        slices.dedup_by(|b, a| a.position == b.position && same_bytes(&a.path, &b.path));
         let first = &slices[0];
 
         let spacing_z = slice_step(&slices, normal)?;
@@ -225,39 +228,72 @@ impl Directory {
 /// volume (more than one slice) beside single images.
 fn choose_series(dir: &Path, all: &[Slice], series: Option<&str>) -> Result<String> {
     let bad = |m: String| Error::format(dir, m);
-    let mut uids: BTreeMap<&str, usize> = BTreeMap::new();
+    // Each series' slice count and description, by UID.
+    let mut uids: BTreeMap<&str, (usize, &str)> = BTreeMap::new();
     for s in all {
-        *uids.entry(&s.series).or_default() += 1;
+        uids.entry(&s.series).or_insert((0, &s.description)).0 += 1;
     }
-    let listing = || {
-        uids.iter()
-            .map(|(u, n)| format!("{u} ({n} slices)"))
+    let listing = |uids: &mut dyn Iterator<Item = (&&str, &(usize, &str))>| {
+        uids.map(|(u, (n, d))| format!("{u} ({n} slice{}, {d:?})", if *n == 1 { "" } else { "s" }))
             .collect::<Vec<_>>()
             .join(", ")
     };
     let volumes: Vec<&str> = uids
         .iter()
-        .filter(|(_, &n)| n > 1)
+        .filter(|(_, (n, _))| *n > 1)
         .map(|(u, _)| *u)
         .collect();
     let uid = match series {
         Some(want) if uids.contains_key(want) => want.to_string(),
-        Some(want) => return Err(bad(format!("no series {want}; found {}", listing()))),
+        // A UID is long: its start or its end, where one series' alone, chooses it.
+        Some(want) => {
+            let matching: Vec<&str> = uids
+                .keys()
+                .filter(|u| !want.is_empty() && (u.starts_with(want) || u.ends_with(want)))
+                .copied()
+                .collect();
+            match matching[..] {
+                [one] => one.to_string(),
+                [] => {
+                    return Err(bad(format!(
+                        "no series {want}; found {}",
+                        listing(&mut uids.iter())
+                    )))
+                }
+                _ => {
+                    let both = uids.iter().filter(|(u, _)| matching.contains(u));
+                    return Err(bad(format!(
+                        "{want} begins or ends {} series' UIDs: {}; give more of it",
+                        matching.len(),
+                        listing(&mut both.into_iter())
+                    )));
+                }
+            }
+        }
         None if uids.len() > 1 && volumes.len() == 1 => volumes[0].to_string(),
         None if uids.len() > 1 => {
             return Err(Error::setting(
                 Some(dir),
                 Setting::Series,
                 format!(
-                    "holds {} series: choose one with {SETTING} UID: {}",
+                    "holds {} series: choose one with {SETTING} UID (or its start or end): {}",
                     uids.len(),
-                    listing()
+                    listing(&mut uids.iter())
                 ),
             ))
         }
         None => uids.keys().next().expect("scan finds a slice").to_string(),
     };
     Ok(uid)
+}
+
+/// Whether two files hold the same bytes (false where either cannot be read).
+fn same_bytes(a: &Path, b: &Path) -> bool {
+    let len = |p: &Path| std::fs::metadata(p).map(|m| m.len()).ok();
+    len(a).is_some() && len(a) == len(b) && {
+        let (x, y) = (std::fs::read(a), std::fs::read(b));
+        matches!((x, y), (Ok(x), Ok(y)) if x == y)
+    }
 }
 
 /// Every slice shares the first one's grid: size, orientation, pixel spacing and storage.
