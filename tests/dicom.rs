@@ -211,6 +211,18 @@ fn malformed_dicom_series_are_refused_naming_the_slice() {
     let (with_copy, s) = io::dicom::read_series(copied.path(), None).unwrap();
     let (plain, _) = io::dicom::read_series(&phantom_dir(), None).unwrap();
     assert_eq!((s.slices, with_copy.samples()), (4, plain.samples()));
+    // A folder of series folders says so, naming them (it said "0 files").
+    let parent = tempfile::tempdir().unwrap();
+    for sub in ["b", "a"] {
+        std::fs::create_dir(parent.path().join(sub)).unwrap();
+        std::fs::copy(
+            phantom_dir().join("I470"),
+            parent.path().join(sub).join("I470"),
+        )
+        .unwrap();
+    }
+    let err = io::read(parent.path()).unwrap_err().to_string();
+    assert!(err.contains("no files, only 2 folders (a, b)"), "{err}");
     // A directory without DICOM files, and a single slice given as a file.
     let empty = tempfile::tempdir().unwrap();
     std::fs::write(empty.path().join("notes.txt"), "x").unwrap();

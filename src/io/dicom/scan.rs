@@ -6,13 +6,30 @@ use super::*;
 /// The DICOM slices of `dir` (files with the DICM magic; others are counted and skipped).
 pub(super) fn scan(dir: &Path) -> Result<Directory> {
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
-    let mut paths: Vec<PathBuf> = Vec::new();
+    let (mut paths, mut folders): (Vec<PathBuf>, Vec<String>) = (Vec::new(), Vec::new());
     for entry in entries {
         let entry = entry.map_err(|e| Error::io(dir, e))?;
         let path = entry.path();
         if path.is_file() {
             paths.push(path);
+        } else if path.is_dir() {
+            folders.push(entry.file_name().to_string_lossy().into_owned());
         }
+    }
+    if paths.is_empty() && !folders.is_empty() {
+        folders.sort();
+        let shown: Vec<&str> = folders.iter().take(5).map(String::as_str).collect();
+        let more = if folders.len() > 5 { ", …" } else { "" };
+        return Err(Error::format(
+            dir,
+            format!(
+                "holds no files, only {} folder{} ({}{more}): give the folder of one series, or \
+                 the one holding the export's DICOMDIR",
+                folders.len(),
+                if folders.len() == 1 { "" } else { "s" },
+                shown.join(", ")
+            ),
+        ));
     }
     paths.sort();
     // A DICOMDIR index and no slices beside it (they are in its subfolders): the files it
