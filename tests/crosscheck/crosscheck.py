@@ -369,6 +369,25 @@ def make_inputs():
         ds.PixelData = (a * 40 + 70000).astype(np.uint32).tobytes()
         ds["PixelData"].VR = "OW"
 
+    # A single slice: its z spacing is SpacingBetweenSlices as ITK reads it, else 1 (ITK ignores
+    # SliceThickness there; we took it).
+    def single(name, change):
+        folder = made(name)
+        os.makedirs(folder, exist_ok=True)
+        ds = pydicom.dcmread(os.path.join(DATA, "dicom-head-phantom", "I470"))
+        change(ds)
+        ds.save_as(os.path.join(folder, "I470"))
+        cases[name] = folder
+
+    def spacing_between(ds):
+        ds.SliceThickness, ds.SpacingBetweenSlices = "1.0", "2.5"
+
+    def thickness_only(ds):
+        ds.SliceThickness = "1.7"
+        del ds.SpacingBetweenSlices
+
+    single("dicom-1-slice-spacing-between", spacing_between)
+    single("dicom-1-slice-thickness-only", thickness_only)
     rewritten("dicom-monochrome1", monochrome1)
     rewritten("dicom-monochrome1-signed", monochrome1_signed)
     rewritten("dicom-u32", u32)

@@ -94,8 +94,8 @@ pub(super) fn slice_header(path: &Path) -> Result<Found> {
             "PhotometricInterpretation",
         )?
         .is_some_and(|p| p == "MONOCHROME1");
-    let thickness = f
-        .floats(tags::SLICE_THICKNESS, "SliceThickness", 1)
+    let spacing_between = f
+        .floats(tags::SPACING_BETWEEN_SLICES, "SpacingBetweenSlices", 1)
         .ok()
         .flatten()
         .map(|v| v[0]);
@@ -116,7 +116,7 @@ pub(super) fn slice_header(path: &Path) -> Result<Found> {
         inverted,
         slope,
         intercept,
-        thickness,
+        spacing_between,
         syntax,
     })))
 }

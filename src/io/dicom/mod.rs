@@ -91,7 +91,8 @@ struct Slice {
     inverted: bool,
     slope: f64,
     intercept: f64,
-    thickness: Option<f64>,
+    /// SpacingBetweenSlices: a single slice's z spacing, as ITK reads it.
+    spacing_between: Option<f64>,
     /// Its transfer syntax UID: native, or one of [`DECODED_SYNTAXES`] (checked for the
     /// series chosen).
     syntax: String,
@@ -336,13 +337,17 @@ fn check_one_grid(slices: &[Slice]) -> Result<()> {
     Ok(())
 }
 
-/// The step between slices sorted along `normal`: the thickness of a single slice, else the
+/// The step between slices sorted along `normal`: for a single slice its SpacingBetweenSlices,
+/// else 1, as ITK reads it (not SliceThickness, which ITK ignores there); else the
 /// mean step, once every step is checked to be the series' median step (no duplicate, missing
 /// or uneven slice) and straight along the normal (no gantry tilt).
 fn slice_step(slices: &[Slice], normal: [f64; 3]) -> Result<f64> {
     let along = |p: &[f64; 3]| dot(*p, normal);
     let step = if slices.len() == 1 {
-        slices[0].thickness.filter(|t| *t > 0.0).unwrap_or(1.0)
+        slices[0]
+            .spacing_between
+            .filter(|t| *t > 0.0)
+            .unwrap_or(1.0)
     } else {
         let steps: Vec<f64> = slices
             .windows(2)
