@@ -588,6 +588,14 @@ fn bad_render_input_exits_2_with_one_line_and_no_output() {
         bytes.extend((if i == 5 { 1.5f32 } else { 0.5f32 }).to_le_bytes());
     }
     std::fs::write(&over, bytes).unwrap();
+    // A light volume of headsq's size placed elsewhere (spacing 1, where headsq's is 3.2 × 3.2 ×
+    // 1.5): computed from another scan (issue 29: only the sizes were checked).
+    let elsewhere = dir.path().join("elsewhere.nrrd");
+    let mut bytes =
+        b"NRRD0004\ntype: float\ndimension: 3\nsizes: 64 64 93\nendian: little\nencoding: raw\n\n"
+            .to_vec();
+    bytes.extend((0..64 * 64 * 93).flat_map(|_| 0.5f32.to_le_bytes()));
+    std::fs::write(&elsewhere, bytes).unwrap();
     let bad_tf = dir.path().join("bad.tf");
     std::fs::write(&bad_tf, "0 0\n10 2\n").unwrap();
     let cases: Vec<(Vec<&str>, &str)> = vec![
@@ -639,6 +647,18 @@ fn bad_render_input_exits_2_with_one_line_and_no_output() {
                 o,
             ],
             "not a light value",
+        ),
+        (
+            vec![
+                "render",
+                "--iso",
+                "500",
+                "--light",
+                elsewhere.to_str().unwrap(),
+                "-o",
+                o,
+            ],
+            "light volume's spacing",
         ),
         (
             vec![

@@ -114,8 +114,8 @@ pub struct RenderArgs {
     /// Output PNG.
     #[arg(short, long)]
     output: PathBuf,
-    /// A light volume of INPUT (from `vicinity compute`); without it, what the view needs is
-    /// computed first.
+    /// A light volume of INPUT (from `vicinity compute`: its sizes, spacing, origin and axes must
+    /// be INPUT's); without it, what the view needs is computed first.
     #[arg(long, value_name = "LIGHT")]
     light: Option<PathBuf>,
     /// Render the isosurface at this value.
@@ -163,6 +163,51 @@ fn transfer_function(arg: &str, volume: &Volume) -> Result<TransferFunction, Fai
     Ok(tf)
 }
 
+/// Refuses a light volume (read from `path`) placed elsewhere than the volume it is to shade:
+/// spacing, origin or axes that differ in one frame (LPS), beyond what a format's float32
+/// header rounds (24 bits; 1e-4 mm and 1e-6 of the origin's size for the origin).
+fn check_same_place(
+    volume: &vicinity::Geometry,
+    light: &vicinity::Geometry,
+    path: &Path,
+) -> Result<(), Failure> {
+    let lps = "left-posterior-superior";
+    let (v, l) = (
+        vicinity::io::geometry_in(volume, lps),
+        vicinity::io::geometry_in(light, lps),
+    );
+    let near = |a: f64, b: f64, tol: f64| (a - b).abs() <= tol;
+    let reach = v.origin.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let what = if !(0..3).all(|a| near(v.spacing[a], l.spacing[a], 1e-5 * v.spacing[a])) {
+        Some((
+            "spacing",
+            format!("{:?}", l.spacing),
+            format!("{:?}", v.spacing),
+        ))
+    } else if !(0..3).all(|a| near(v.origin[a], l.origin[a], 1e-4 + 1e-6 * reach)) {
+        Some((
+            "origin",
+            format!("{:?}", l.origin),
+            format!("{:?}", v.origin),
+        ))
+    } else if !(0..3).all(|a| (0..3).all(|c| near(v.axes[a][c], l.axes[a][c], 1e-5))) {
+        Some(("axes", format!("{:?}", l.axes), format!("{:?}", v.axes)))
+    } else {
+        None
+    };
+    match what {
+        None => Ok(()),
+        Some((field, got, want)) => Err(vicinity::Error::Format {
+            path: path.to_path_buf(),
+            message: format!(
+                "light volume's {field} {got} is not the volume's {want} (LPS): computed from \
+                 another scan?"
+            ),
+        }
+        .into()),
+    }
+}
+
 /// The light volume for `volume`: read from `path` (checked against the volume), or computed
 /// with `params` (which say what the view needs) on `engine`.
 fn light_for(
@@ -173,6 +218,7 @@ fn light_for(
 ) -> Result<(Vec<f32>, String), Failure> {
     if let Some(path) = path {
         let light = LightVolume::from_volume(vicinity::io::read(path)?, path, volume.dims())?;
+        check_same_place(&volume.geometry, &light.geometry, path)?;
         return Ok((light.values, format!("read {}", path.display())));
     }
     let (light, stats) = compute_with_stats(volume, params, engine)?;
@@ -338,6 +384,7 @@ pub fn slices(args: SlicesArgs) -> Result<(), Failure> {
                 light.dims()
             )));
         }
+        check_same_place(&volume.geometry, &light.geometry, &args.light)?;
         let (lo, hi) = volume.samples().range().unwrap_or((0.0, 1.0));
         rows.push(figure::slices(&volume, [lo, hi], args.height));
     }
