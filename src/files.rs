@@ -76,9 +76,7 @@ impl Staged {
         live().retain(|p| *p != tmp);
         result
     }
-}
 
-impl Staged {
     /// Renames it to `path` only if nothing is there (the caller holds [`PUBLISH`]); on failure
     /// gives it back, still staged.
     fn persist_new(mut self, path: &Path) -> std::result::Result<(), (Staged, std::io::Error)> {

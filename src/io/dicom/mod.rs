@@ -291,7 +291,7 @@ fn choose_series(dir: &Path, all: &[Slice], series: Option<&str>) -> Result<Stri
 /// Whether two files hold the same bytes (false where either cannot be read).
 fn same_bytes(a: &Path, b: &Path) -> bool {
     let len = |p: &Path| std::fs::metadata(p).map(|m| m.len()).ok();
-    len(a).is_some() && len(a) == len(b) && {
+    matches!((len(a), len(b)), (Some(x), Some(y)) if x == y) && {
         let (x, y) = (std::fs::read(a), std::fs::read(b));
         matches!((x, y), (Ok(x), Ok(y)) if x == y)
     }
