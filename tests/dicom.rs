@@ -552,3 +552,142 @@ fn monochrome1_reads_inverted_as_itk_reads_it() {
         .to_string();
     assert!(err.contains("I490") && err.contains("photometric"), "{err}");
 }
+
+/// The top-level elements of an explicit VR little endian file whose data set has no
+/// undefined-length element before the pixels (the phantom's slices): (tag, where its header
+/// starts, where its value starts, its length).
+fn top_level(bytes: &[u8]) -> Vec<((u16, u16), usize, usize, usize)> {
+    let u16_at = |i: usize| u16::from_le_bytes([bytes[i], bytes[i + 1]]);
+    let u32_at = |i: usize| u32::from_le_bytes(bytes[i..i + 4].try_into().unwrap()) as usize;
+    // The meta group: (0002,0000) UL at 132 gives its length.
+    let mut at = 132 + 12 + u32_at(140);
+    let mut out = Vec::new();
+    while at + 8 <= bytes.len() {
+        let tag = (u16_at(at), u16_at(at + 2));
+        let vr = &bytes[at + 4..at + 6];
+        let (body, len) = if matches!(vr, b"OB" | b"OW" | b"SQ" | b"UN" | b"UT" | b"OF") {
+            (at + 12, u32_at(at + 8))
+        } else {
+            (at + 8, u16_at(at + 6) as usize)
+        };
+        out.push((tag, at, body, len));
+        at = body + len;
+    }
+    out
+}
+
+/// `bytes` with `insert` placed before the first top-level element whose tag is above `tag`.
+fn insert_element(bytes: &[u8], tag: (u16, u16), insert: &[u8]) -> Vec<u8> {
+    let at = top_level(bytes)
+        .into_iter()
+        .find(|e| e.0 > tag)
+        .expect("an element after it")
+        .1;
+    [&bytes[..at], insert, &bytes[at..]].concat()
+}
+
+/// Implicit VR little endian: tag, 32-bit length, value.
+fn implicit(tag: (u16, u16), value: &[u8]) -> Vec<u8> {
+    let mut e = Vec::new();
+    e.extend_from_slice(&tag.0.to_le_bytes());
+    e.extend_from_slice(&tag.1.to_le_bytes());
+    e.extend_from_slice(&(value.len() as u32).to_le_bytes());
+    e.extend_from_slice(value);
+    e
+}
+
+/// An explicit VR UN header with a 32-bit length (u32::MAX: undefined).
+fn un_header(tag: (u16, u16), len: u32) -> Vec<u8> {
+    let mut e = Vec::new();
+    e.extend_from_slice(&tag.0.to_le_bytes());
+    e.extend_from_slice(&tag.1.to_le_bytes());
+    e.extend_from_slice(b"UN\0\0");
+    e.extend_from_slice(&len.to_le_bytes());
+    e
+}
+
+/// Values sent as VR UN (PS3.5 §6.2.2), as routers and anonymisers send attributes they do not
+/// know: a sequence of undefined length whose items are implicit VR (a private sequence, with a
+/// nested one), a standard sequence of defined length (its items implicit VR: pydicom-data's
+/// `bad_sequence.dcm` has one), and standard attributes, ImagePositionPatient among them, as UN
+/// of defined length. Each series reads as the original does, voxel for voxel and placed alike
+/// (before, the first two were called corrupt — the implicit items read as explicit VR — and the
+/// last read the position's text as bytes).
+#[test]
+fn values_sent_as_un_are_read_as_the_standard_says() {
+    let (plain, _) = io::dicom::read_series(&phantom_dir(), None).unwrap();
+    // An item holding CodeValue, CodingSchemeDesignator and a nested sequence of one item.
+    let code = [
+        implicit((0x0008, 0x0100), b"T-D1100 "),
+        implicit((0x0008, 0x0102), b"SRT "),
+    ]
+    .concat();
+    let nested = [
+        implicit((0xFFFE, 0xE000), &code),
+        implicit((0xFFFE, 0xE000), &code),
+    ]
+    .concat();
+    let item = [code.clone(), implicit((0x0008, 0x2218), &nested)].concat();
+    let undefined_un = [
+        // Its private creator, explicit VR LO.
+        [&[0x09, 0x00, 0x10, 0x00], &b"LO"[..], &[8, 0], b"VENDOR  "].concat(),
+        un_header((0x0009, 0x1001), u32::MAX),
+        implicit((0xFFFE, 0xE000), &item).into_iter().collect(),
+        // An undefined-length item too, closed by its delimiter.
+        vec![0xFE, 0xFF, 0x00, 0xE0, 0xFF, 0xFF, 0xFF, 0xFF],
+        code.clone(),
+        vec![0xFE, 0xFF, 0x0D, 0xE0, 0, 0, 0, 0],
+        vec![0xFE, 0xFF, 0xDD, 0xE0, 0, 0, 0, 0],
+    ]
+    .concat();
+    let defined_items = implicit((0xFFFE, 0xE000), &code);
+    let defined_un = [
+        un_header((0x0018, 0x9346), defined_items.len() as u32),
+        defined_items,
+    ]
+    .concat();
+    // The placement of every slice sent as UN.
+    let placement_as_un = |b: &mut Vec<u8>| {
+        for tag in [(0x0020, 0x0032), (0x0020, 0x0037), (0x0028, 0x0030)] {
+            let (_, at, body, len) = top_level(b).into_iter().find(|e| e.0 == tag).unwrap();
+            let value = b[body..body + len].to_vec();
+            b.splice(at..body + len, [un_header(tag, len as u32), value].concat());
+        }
+    };
+    let private_sequence =
+        |b: &mut Vec<u8>| *b = insert_element(b, (0x0008, 0xFFFF), &undefined_un);
+    let standard_sequence = |b: &mut Vec<u8>| *b = insert_element(b, (0x0018, 0x9345), &defined_un);
+    type Case<'a> = (&'a str, &'a [&'a str], &'a dyn Fn(&mut Vec<u8>));
+    let cases: Vec<Case> = vec![
+        (
+            "an undefined-length UN sequence",
+            &["I480"],
+            &private_sequence,
+        ),
+        (
+            "a defined-length UN standard sequence",
+            &["I480", "I500"],
+            &standard_sequence,
+        ),
+        (
+            "standard attributes as UN",
+            &["I470", "I480", "I490", "I500"],
+            &placement_as_un,
+        ),
+    ];
+    for (what, edited, edit) in cases {
+        let dir = tempfile::tempdir().unwrap();
+        for f in ["I470", "I480", "I490", "I500"] {
+            let mut b = std::fs::read(phantom_dir().join(f)).unwrap();
+            if edited.contains(&f) {
+                edit(&mut b);
+            }
+            std::fs::write(dir.path().join(f), b).unwrap();
+        }
+        let (v, _) =
+            io::dicom::read_series(dir.path(), None).unwrap_or_else(|e| panic!("{what}: {e}"));
+        assert_eq!(v.dims(), plain.dims(), "{what}");
+        assert_eq!(v.geometry, plain.geometry, "{what}");
+        assert_eq!(v.samples(), plain.samples(), "{what}");
+    }
+}

@@ -14,7 +14,8 @@ pub(super) fn open(path: &Path, header_only: bool) -> Result<DefaultDicomObject>
     if total > HEADER_PREFIX {
         // A large file: its header first, then (for the pixels) only as far as they end.
         let (head, missing) = read_dicom_prefix(path, HEADER_PREFIX)?;
-        let pixel_end = check_lengths(path, &head, total as usize + missing)?;
+        let (head, grown) = resolved(path, head, total as usize + missing)?;
+        let pixel_end = check_lengths(path, &head, total as usize + missing + grown)?;
         if header_only {
             if let Ok(obj) = OpenFileOptions::new()
                 .read_until(tags::PIXEL_DATA)
@@ -23,13 +24,16 @@ pub(super) fn open(path: &Path, header_only: bool) -> Result<DefaultDicomObject>
                 return Ok(obj);
             }
         } else if let Some(end) = pixel_end {
-            bytes = Some(read_dicom_prefix(path, end.saturating_sub(missing) as u64)?.0);
+            let end = end.saturating_sub(grown + missing) as u64;
+            bytes = Some(read_dicom_prefix(path, end)?.0);
         }
     }
     let bytes = match bytes {
         Some(b) => b,
         None => read_dicom_prefix(path, u64::MAX)?.0,
     };
+    let total = bytes.len();
+    let (bytes, _) = resolved(path, bytes, total)?;
     check_lengths(path, &bytes, bytes.len())?;
     let options = OpenFileOptions::new();
     let options = if header_only {
@@ -40,6 +44,25 @@ pub(super) fn open(path: &Path, header_only: bool) -> Result<DefaultDicomObject>
     options
         .from_reader(&bytes[..])
         .map_err(|e| Error::format(path, format!("not a readable DICOM file: {}", chain(&e))))
+}
+
+/// `bytes` (the first part of a file of `total` bytes, as dicom-rs reads it) with its UN values
+/// resolved as the standard says ([`resolve_un`]: explicit VR little endian data sets only), and
+/// how many bytes longer that made them.
+fn resolved(path: &Path, bytes: Vec<u8>, total: usize) -> Result<(Vec<u8>, usize)> {
+    let Some((start, syntax)) = meta_group(path, &bytes, total)? else {
+        return Ok((bytes, 0));
+    };
+    // Big endian and implicit VR data sets hold no explicit UN; a deflated one is refused.
+    let explicit_little =
+        !["1.2.840.10008.1.2", "1.2.840.10008.1.2.2", DEFLATED, ""].contains(&syntax.as_str());
+    match explicit_little.then(|| resolve_un(&bytes, start)).flatten() {
+        Some(rewritten) => {
+            let grown = rewritten.len() - bytes.len();
+            Ok((rewritten, grown))
+        }
+        None => Ok((bytes, 0)),
+    }
 }
 
 pub(super) fn compressed_syntax(path: &Path, syntax: &str) -> Error {

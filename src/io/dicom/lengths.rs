@@ -23,16 +23,46 @@ use crate::error::{Error, Result};
 /// checked against what the whole file holds, and the walk stops where `bytes` ends. Returns
 /// where the last PixelData value seen ends (for a large file: how far its pixels go).
 pub(super) fn check_lengths(path: &Path, bytes: &[u8], total: usize) -> Result<Option<usize>> {
+    let Some((at, syntax)) = meta_group(path, bytes, total)? else {
+        return Ok(None);
+    };
+    let (explicit, big) = match syntax.as_str() {
+        "1.2.840.10008.1.2" => (false, false),
+        "1.2.840.10008.1.2.1" => (true, false),
+        "1.2.840.10008.1.2.2" => (true, true),
+        // Encapsulated (JPEG, RLE, …): the data set is explicit VR little endian up to the
+        // pixels, whose fragments are not elements. Such a slice is refused when its series is
+        // read (see `Directory::read`); its header is read so that it can be listed and skipped.
+        s if s != DEFLATED => return lie_in(path, bytes, total, at, true, false, true, true),
+        "" => {
+            return Err(Error::format(
+                path,
+                "has no TransferSyntaxUID in its file meta group",
+            ))
+        }
+        // Refused here, before dicom-rs would inflate (and allocate for) a data set we cannot use.
+        _ => return Err(compressed_syntax(path, &syntax)),
+    };
+    lie_in(path, bytes, total, at, explicit, big, true, false)
+}
+
+/// The file meta group (explicit VR little endian), read as dicom-rs reads it: the group length
+/// first, then whole elements until that many bytes are consumed. Returns where the data set
+/// starts and the TransferSyntaxUID ("" where there is none); None where the walk cannot follow
+/// it (dicom-rs refuses that itself, allocating nothing) or leaves `bytes`.
+pub(super) fn meta_group(
+    path: &Path,
+    bytes: &[u8],
+    total: usize,
+) -> Result<Option<(usize, String)>> {
     if !(bytes.len() >= 132 && &bytes[128..132] == b"DICM") {
         return Ok(None);
     }
-    // The file meta group, explicit VR little endian, read as dicom-rs reads it: the group length
-    // first, then whole elements until that many bytes are consumed.
     let Some(first) = element_header(bytes, 132, true, false) else {
         return Ok(None);
     };
     if first.tag != (0x0002, 0x0000) || first.len != 4 || first.body + 4 > bytes.len() {
-        return Ok(None); // dicom-rs refuses this itself, allocating nothing
+        return Ok(None);
     }
     let group_length = u32::from_le_bytes(bytes[first.body..first.body + 4].try_into().unwrap());
     let mut at = first.body + 4;
@@ -58,28 +88,11 @@ pub(super) fn check_lengths(path: &Path, bytes: &[u8], total: usize) -> Result<O
         consumed += (h.body - at) as u64 + u64::from(h.len);
         at = h.body + h.len as usize;
     }
-    let (explicit, big) = match syntax.as_str() {
-        "1.2.840.10008.1.2" => (false, false),
-        "1.2.840.10008.1.2.1" => (true, false),
-        "1.2.840.10008.1.2.2" => (true, true),
-        // Encapsulated (JPEG, RLE, …): the data set is explicit VR little endian up to the
-        // pixels, whose fragments are not elements. Such a slice is refused when its series is
-        // read (see `Directory::read`); its header is read so that it can be listed and skipped.
-        s if s != DEFLATED => return lie_in(path, bytes, total, at, true, false, true, true),
-        "" => {
-            return Err(Error::format(
-                path,
-                "has no TransferSyntaxUID in its file meta group",
-            ))
-        }
-        // Refused here, before dicom-rs would inflate (and allocate for) a data set we cannot use.
-        _ => return Err(compressed_syntax(path, &syntax)),
-    };
-    lie_in(path, bytes, total, at, explicit, big, true, false)
+    Ok(Some((at, syntax)))
 }
 
 /// Deflated explicit VR little endian: the whole data set is compressed.
-const DEFLATED: &str = "1.2.840.10008.1.2.1.99";
+pub(super) const DEFLATED: &str = "1.2.840.10008.1.2.1.99";
 
 /// The error for an element at `at` declaring `len` bytes past the end of a `total`-byte file.
 fn lie(path: &Path, total: usize, at: usize, len: u64, tag: (u16, u16)) -> Error {
@@ -222,12 +235,12 @@ fn fragments(path: &Path, bytes: &[u8], total: usize, mut at: usize) -> Result<O
 }
 
 /// An element header as dicom-rs decodes it.
-struct ElementHeader {
-    tag: (u16, u16),
-    vr: Option<[u8; 2]>,
-    len: u32,
+pub(super) struct ElementHeader {
+    pub(super) tag: (u16, u16),
+    pub(super) vr: Option<[u8; 2]>,
+    pub(super) len: u32,
     /// Where the value starts.
-    body: usize,
+    pub(super) body: usize,
 }
 
 fn read_u16(b: &[u8], i: usize, big: bool) -> u16 {
@@ -248,7 +261,7 @@ fn read_u32(b: &[u8], i: usize, big: bool) -> u32 {
     }
 }
 
-fn vr_bytes(vr: VR) -> [u8; 2] {
+pub(super) fn vr_bytes(vr: VR) -> [u8; 2] {
     let s = vr.to_string().as_bytes();
     [s[0], s[1]]
 }
@@ -264,7 +277,12 @@ fn value_unit(vr: [u8; 2]) -> usize {
 }
 
 /// The header at `at`, or None where the bytes end first.
-fn element_header(b: &[u8], at: usize, explicit: bool, big: bool) -> Option<ElementHeader> {
+pub(super) fn element_header(
+    b: &[u8],
+    at: usize,
+    explicit: bool,
+    big: bool,
+) -> Option<ElementHeader> {
     if at + 8 > b.len() {
         return None;
     }

@@ -28,11 +28,13 @@ mod header;
 mod lengths;
 mod pixels;
 mod scan;
+mod un;
 
 use header::*;
-use lengths::check_lengths;
+use lengths::{check_lengths, meta_group, DEFLATED};
 use pixels::{read_pixels, rescale};
 use scan::*;
+use un::resolve_un;
 
 /// DICOM's patient frame.
 pub const SPACE: &str = "left-posterior-superior";
