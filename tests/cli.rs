@@ -348,6 +348,42 @@ fn output_format_follows_the_name_and_info_describes_inputs() {
     ] {
         assert!(text.contains(needle), "{needle:?} not in {text}");
     }
+    // A truncated slice of another series beside it: the series reads; `info` names the file,
+    // its series and why, in text and JSON (issue 29: it aborted the read).
+    let beside = tempfile::tempdir().unwrap();
+    for f in ["I470", "I480", "I490", "I500"] {
+        std::fs::copy(Path::new(&phantom).join(f), beside.path().join(f)).unwrap();
+    }
+    let mut cut = std::fs::read(Path::new(&phantom).join("I470")).unwrap();
+    let tail = b"23067202722091553970";
+    let at = cut.windows(20).position(|w| w == tail).unwrap();
+    cut[at..at + 20].copy_from_slice(b"00000000000000000009");
+    cut.truncate(cut.len() - 1000);
+    std::fs::write(beside.path().join("CUT"), cut).unwrap();
+    let folder = beside.path().to_str().unwrap();
+    let o = vicinity(&["info", folder]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(text.contains("sizes: 512×512×4"), "{text}");
+    assert!(text.contains("unreadable: 1 DICOM file"), "{text}");
+    let line = text.lines().find(|l| l.contains("CUT")).unwrap();
+    assert!(
+        line.contains("truncated") && line.contains("00000000000000000009]"),
+        "{line}"
+    );
+    let o = vicinity(&["info", folder, "--json"]);
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let u = &j["unreadable"][0];
+    assert!(u["file"].as_str().unwrap().ends_with("CUT"), "{j}");
+    assert!(
+        u["series"]
+            .as_str()
+            .unwrap()
+            .ends_with("00000000000000000009"),
+        "{j}"
+    );
+    assert!(u["error"].as_str().unwrap().contains("truncated"), "{j}");
+    assert_eq!(j["dims"], serde_json::json!([512, 512, 4]));
     let o = vicinity(&["info", &data("nope.nii")]);
     assert_eq!(o.status.code(), Some(2));
 }

@@ -147,11 +147,13 @@ fn malformed_dicom_series_are_refused_naming_the_slice() {
             Box::new(|b| b.truncate(b.len() - 1000)),
             "I490",
         ),
+        // Cut before its SeriesInstanceUID: it could be anyone's, so it is skipped; the gap it
+        // leaves fails the series, naming it.
         (
             "cut in the header",
             "I490",
             Box::new(|b| b.truncate(1500)),
-            "I490",
+            "(1 unreadable file whose series could not be told was skipped: I490)",
         ),
         (
             "other size",
@@ -690,4 +692,186 @@ fn values_sent_as_un_are_read_as_the_standard_says() {
         assert_eq!(v.geometry, plain.geometry, "{what}");
         assert_eq!(v.samples(), plain.samples(), "{what}");
     }
+}
+
+/// A slice of the phantom (`file`) as another series (`tail` replaces its UID's last 20 digits).
+fn of_series(file: &str, tail: &[u8; 20]) -> Vec<u8> {
+    let mut b = std::fs::read(phantom_dir().join(file)).unwrap();
+    patch(&mut b, b"23067202722091553970", tail);
+    b
+}
+
+/// `bytes` in deflated explicit VR little endian (1.2.840.10008.1.2.1.99): the transfer syntax
+/// UID lengthened in the meta group, the data set deflated (raw, as PS3.5 A.5 has it).
+fn deflated(bytes: &[u8]) -> Vec<u8> {
+    use std::io::Write;
+    let start = top_level(bytes)[0].1;
+    let syntax = b"1.2.840.10008.1.2.1\0";
+    let at = bytes[..start]
+        .windows(syntax.len())
+        .position(|w| w == syntax)
+        .unwrap();
+    let mut meta = bytes[..start].to_vec();
+    meta.splice(
+        at..at + syntax.len(),
+        b"1.2.840.10008.1.2.1.99".iter().copied(),
+    );
+    meta[at - 2] = 22; // the UI element's 16-bit length
+    let group = u32::from_le_bytes(meta[140..144].try_into().unwrap()) + 2;
+    meta[140..144].copy_from_slice(&group.to_le_bytes());
+    let mut z = flate2::write::DeflateEncoder::new(meta, flate2::Compression::default());
+    z.write_all(&bytes[start..]).unwrap();
+    z.finish().unwrap()
+}
+
+/// Unreadable files beside a good series (issue 29, item 2: one aborted the read): a deflated
+/// image, a truncated slice and an unreadable file of other series, and a file with the magic
+/// and nothing readable after it. The series reads as it does alone; `Directory::unreadable`
+/// names each with the series its bytes name (the deflated one's inflated to find it). Reading
+/// a series one of them belongs to fails with that file's error, and so does a folder of
+/// nothing else.
+#[test]
+fn unreadable_files_fail_only_their_own_series() {
+    let (plain, _) = io::dicom::read_series(&phantom_dir(), None).unwrap();
+    let dir = edited_series("I470", |_| {});
+    let write = |name: &str, b: &[u8]| std::fs::write(dir.path().join(name), b).unwrap();
+    write(
+        "DEFLATED",
+        &deflated(&of_series("I470", b"00000000000000000001")),
+    );
+    let mut cut = of_series("I480", b"00000000000000000002");
+    cut.truncate(cut.len() - 1000);
+    write("TRUNCATED", &cut);
+    let mut junk = vec![0u8; 128];
+    junk.extend_from_slice(b"DICM\x02\x00\x00\x00UL\x04\x00\xff\xff\xff\x7f garbage");
+    write("JUNK", &junk);
+    let (v, s) = io::dicom::read_series(dir.path(), None).unwrap();
+    assert_eq!((s.slices, v.samples()), (4, plain.samples()));
+    assert_eq!(v.geometry, plain.geometry);
+
+    let directory = io::dicom::Directory::scan(dir.path()).unwrap();
+    let found: Vec<(String, Option<String>)> = (directory.unreadable.iter())
+        .map(|u| {
+            let name = u.path.file_name().unwrap().to_string_lossy().into_owned();
+            (
+                name,
+                u.series.as_ref().map(|s| s[s.len() - 20..].to_string()),
+            )
+        })
+        .collect();
+    let series = |t: &str| Some(t.to_string());
+    assert_eq!(
+        found,
+        [
+            ("DEFLATED".into(), series("00000000000000000001")),
+            ("JUNK".into(), None),
+            ("TRUNCATED".into(), series("00000000000000000002")),
+        ]
+    );
+    let err = directory.unreadable[0].error.to_string();
+    assert!(
+        err.contains("DEFLATED") && err.contains("1.2.840.10008.1.2.1.99"),
+        "{err}"
+    );
+    // Their own series, asked for by the end of its UID: the file's error.
+    for (tail, file, why) in [
+        ("00000000000000000002", "TRUNCATED", "truncated"),
+        ("00000000000000000001", "DEFLATED", "not supported"),
+    ] {
+        let err = io::dicom::read_series(dir.path(), Some(tail)).unwrap_err();
+        let msg = err.to_string();
+        assert!(msg.contains(file) && msg.contains(why), "{msg}");
+    }
+    // A truncated slice of the series read fails it, naming the slice (as before).
+    let broken = edited_series("I490", |b| b.truncate(b.len() - 1000));
+    let err = io::read(broken.path()).unwrap_err().to_string();
+    assert!(err.contains("I490") && err.contains("truncated"), "{err}");
+    // A folder of only an unreadable file: its error.
+    let alone = tempfile::tempdir().unwrap();
+    std::fs::write(alone.path().join("TRUNCATED"), &cut).unwrap();
+    let err = io::read(alone.path()).unwrap_err().to_string();
+    assert!(
+        err.contains("TRUNCATED") && err.contains("truncated"),
+        "{err}"
+    );
+}
+
+/// A DICOMDIR whose records reference a folder that is not there (left off a copy) beside one
+/// that is: the series present reads; the missing files are unreadable in the series of their
+/// SERIES record, and reading that series says they are not there (the whole index was refused).
+#[test]
+fn a_dicomdir_with_a_missing_folder_reads_the_series_present() {
+    use dicom_core::value::DataSetSequence;
+    use dicom_core::{DataElement, VR};
+    use dicom_dictionary_std::tags;
+    use dicom_object::meta::FileMetaTableBuilder;
+    use dicom_object::InMemDicomObject;
+    let dir = tempfile::tempdir().unwrap();
+    let images = dir.path().join("DICOM").join("ST1");
+    std::fs::create_dir_all(&images).unwrap();
+    for f in ["I470", "I480", "I490", "I500"] {
+        std::fs::copy(phantom_dir().join(f), images.join(f)).unwrap();
+    }
+    let record = |kind: &str, id: Option<&str>, series: Option<&str>| {
+        let mut r = InMemDicomObject::from_element_iter([DataElement::new(
+            tags::DIRECTORY_RECORD_TYPE,
+            VR::CS,
+            kind,
+        )]);
+        if let Some(id) = id {
+            r.put(DataElement::new(tags::REFERENCED_FILE_ID, VR::CS, id));
+        }
+        if let Some(uid) = series {
+            r.put(DataElement::new(tags::SERIES_INSTANCE_UID, VR::UI, uid));
+        }
+        r
+    };
+    let (present, missing) = (
+        io::dicom::list_series(&phantom_dir()).unwrap().0[0]
+            .uid
+            .clone(),
+        "1.2.826.0.1.3680043.2.77",
+    );
+    let mut records = vec![record("SERIES", None, Some(&present))];
+    for f in ["I470", "I480", "I490", "I500"] {
+        records.push(record("IMAGE", Some(&format!("DICOM\\ST1\\{f}")), None));
+    }
+    records.push(record("SERIES", None, Some(missing)));
+    for f in ["IM1", "IM2"] {
+        records.push(record("IMAGE", Some(&format!("DICOM\\ST2\\{f}")), None));
+    }
+    InMemDicomObject::from_element_iter([DataElement::new(
+        tags::DIRECTORY_RECORD_SEQUENCE,
+        VR::SQ,
+        DataSetSequence::from(records),
+    )])
+    .with_meta(
+        FileMetaTableBuilder::new()
+            .media_storage_sop_class_uid("1.2.840.10008.1.3.10")
+            .media_storage_sop_instance_uid("1.2.826.0.1.3680043.2.2")
+            .transfer_syntax("1.2.840.10008.1.2.1"),
+    )
+    .unwrap()
+    .write_to_file(dir.path().join("DICOMDIR"))
+    .unwrap();
+
+    let v = io::read(dir.path()).unwrap();
+    assert_eq!(v.samples(), io::read(&phantom_dir()).unwrap().samples());
+    let directory = io::dicom::Directory::scan(dir.path()).unwrap();
+    let gone: Vec<(String, Option<&str>)> = (directory.unreadable.iter())
+        .map(|u| (name_of(&u.path), u.series.as_deref()))
+        .collect();
+    assert_eq!(
+        gone,
+        [("IM1".into(), Some(missing)), ("IM2".into(), Some(missing))]
+    );
+    let err = io::dicom::read_series(dir.path(), Some(missing)).unwrap_err();
+    assert!(
+        err.to_string().contains("IM1") && err.to_string().contains("not there"),
+        "{err}"
+    );
+}
+
+fn name_of(p: &Path) -> String {
+    p.file_name().unwrap().to_string_lossy().into_owned()
 }

@@ -30,13 +30,14 @@ pub fn info(args: InfoArgs) -> Result<(), Failure> {
     let format = Format::detect(path)?;
     let mut series_json = serde_json::Value::Null;
     let mut skipped_json = serde_json::Value::Null;
+    let mut unreadable_json = serde_json::Value::Null;
     let mut lines: Vec<String> = vec![format!("file: {}", path.display())];
     let volume = if format == Format::Dicom {
         dicom_listing(
             path,
             &args,
             &mut lines,
-            [&mut series_json, &mut skipped_json],
+            [&mut series_json, &mut skipped_json, &mut unreadable_json],
         )?
         .as_ref()
         .map(Summary::of)
@@ -54,6 +55,7 @@ pub fn info(args: InfoArgs) -> Result<(), Failure> {
         "format": format.name(),
         "series": series_json,
         "skipped": skipped_json,
+        "unreadable": unreadable_json,
     });
     if let Some(summary) = volume {
         let g = &summary.geometry;
@@ -218,7 +220,7 @@ fn dicom_listing(
     path: &Path,
     args: &InfoArgs,
     lines: &mut Vec<String>,
-    [series_json, skipped_json]: [&mut serde_json::Value; 2],
+    [series_json, skipped_json, unreadable_json]: [&mut serde_json::Value; 3],
 ) -> Result<Option<Volume>, Failure> {
     let directory = vicinity::io::dicom::Directory::scan(path)?;
     let (series, skipped) = (directory.series(), directory.skipped);
@@ -235,6 +237,26 @@ fn dicom_listing(
         lines.push(format!("skipped {n} DICOM {kind}"));
     }
     *skipped_json = json!(directory.others);
+    // Unreadable files are named: each fails its own series' read, and only that.
+    if !directory.unreadable.is_empty() {
+        let n = directory.unreadable.len();
+        lines.push(format!(
+            "unreadable: {n} DICOM file{} (each fails only the read of the series it names)",
+            if n == 1 { "" } else { "s" }
+        ));
+    }
+    for u in &directory.unreadable {
+        let series = u.series.as_deref().unwrap_or("no series found in it");
+        lines.push(format!("  {} [{series}]", u.error));
+    }
+    *unreadable_json = json!(directory
+        .unreadable
+        .iter()
+        .map(
+            |u| json!({"file": u.path.display().to_string(), "series": u.series,
+            "error": u.error.to_string()})
+        )
+        .collect::<Vec<_>>());
     for s in &series {
         let inverted = match s.inverted {
             true => ", MONOCHROME1 (read inverted, as ITK reads it)",
@@ -266,7 +288,7 @@ fn dicom_listing(
     path: &Path,
     _: &InfoArgs,
     _: &mut Vec<String>,
-    _: [&mut serde_json::Value; 2],
+    _: [&mut serde_json::Value; 3],
 ) -> Result<Option<Volume>, Failure> {
     Ok(Some(vicinity::io::read(path)?))
 }

@@ -360,3 +360,59 @@ pub(super) fn element_header(
         body: at + 12,
     })
 }
+
+/// The text of the top-level element `tag` (a SeriesInstanceUID, say) of a data set that dicom-rs
+/// cannot read, starting at `at` in `bytes` in the given encoding, found by walking element
+/// headers as far as the bytes allow: sequences are stepped through (a UN of undefined length
+/// as implicit VR), and nothing is allocated. None where the walk meets the end of the bytes, a
+/// length that runs past them or a later top-level tag first.
+pub(super) fn top_level_text(
+    bytes: &[u8],
+    mut at: usize,
+    mut explicit: bool,
+    big: bool,
+    tag: (u16, u16),
+) -> Option<String> {
+    // Open sequences and undefined-length items; for each UN of undefined length entered, the
+    // depth it was entered at (its content is implicit VR until its delimiter).
+    let (mut depth, mut regions) = (0usize, Vec::new());
+    loop {
+        let h = element_header(bytes, at, explicit, big)?;
+        match h.tag {
+            (0xFFFE, 0xE000) if h.len == u32::MAX => {
+                depth += 1;
+                at = h.body;
+            }
+            (0xFFFE, 0xE000) => at = h.body.checked_add(h.len as usize)?,
+            (0xFFFE, 0xE00D) | (0xFFFE, 0xE0DD) => {
+                depth = depth.checked_sub(1)?;
+                if regions.last() == Some(&depth) && h.tag == (0xFFFE, 0xE0DD) {
+                    // Entered only from explicit VR: back to it.
+                    regions.pop();
+                    explicit = true;
+                }
+                at = h.body;
+            }
+            _ if depth == 0 && h.tag > tag => return None,
+            _ if h.len == u32::MAX => {
+                if explicit && h.vr == Some(*b"UN") {
+                    regions.push(depth);
+                    explicit = false;
+                }
+                depth += 1;
+                at = h.body;
+            }
+            _ => {
+                let end = h.body.checked_add(h.len as usize)?;
+                if end > bytes.len() {
+                    return None;
+                }
+                if depth == 0 && h.tag == tag {
+                    let text = String::from_utf8_lossy(&bytes[h.body..end]);
+                    return Some(text.trim_end_matches(['\0', ' ']).trim().to_string());
+                }
+                at = end;
+            }
+        }
+    }
+}

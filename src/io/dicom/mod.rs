@@ -4,7 +4,9 @@
 //! RT objects, presentation states: no Rows), images without a position (secondary captures),
 //! localizers (scouts: ImageType LOCALIZER, or a minority of a series at another orientation),
 //! multi-frame and colour images are skipped and counted by kind, so a study
-//! export that holds them beside its CT reads as the CT. One series is read: chosen by
+//! export that holds them beside its CT reads as the CT. A file that cannot be read
+//! (truncated, corrupt, an unsupported syntax) is set aside with the series its bytes name, and
+//! fails only that series' read. One series is read: chosen by
 //! SeriesInstanceUID, or the only one, or the only one of more than one slice; its slices are
 //! ordered by
 //! ImagePositionPatient along the slice normal (the cross product of the two
@@ -31,7 +33,7 @@ mod scan;
 mod un;
 
 use header::*;
-use lengths::{check_lengths, meta_group, DEFLATED};
+use lengths::{check_lengths, meta_group, top_level_text, DEFLATED};
 use pixels::{read_pixels, rescale};
 use scan::*;
 use un::resolve_un;
@@ -126,6 +128,20 @@ pub struct Directory {
     pub skipped: usize,
     /// DICOM files that are not image slices, by kind (see [`Directory::scan`]).
     pub others: BTreeMap<&'static str, usize>,
+    /// DICOM files that could not be read (truncated, corrupt, in a transfer syntax we do not
+    /// read, not readable at all), in path order: each fails its own series' read only.
+    pub unreadable: Vec<Unreadable>,
+}
+
+/// A file of a folder that could not be read as a slice.
+#[derive(Debug)]
+pub struct Unreadable {
+    pub path: PathBuf,
+    /// The SeriesInstanceUID its bytes name, where they show one: reading that series fails
+    /// with [`Unreadable::error`]; a file that names none is skipped whatever is read.
+    pub series: Option<String>,
+    /// Why it could not be read (naming the file).
+    pub error: Error,
 }
 
 /// The series in `dir`, in UID order, with the number of files that were not DICOM.
@@ -166,16 +182,58 @@ impl Directory {
             .collect()
     }
 
-    /// Reads one series: the only one, or the one whose SeriesInstanceUID is `series`.
-    ///
-    /// Long (about 130 lines) on purpose: it is the series' consistency checks in the order they
-    /// depend on each other (choice, sizes, orientation, order along the normal, spacing, tilt,
-    /// pixels), each naming the offending file; split up, each piece would need all of them.
+    /// Reads one series: the only one, or the one whose SeriesInstanceUID is `series`. A file of
+    /// that series that could not be read fails it; other unreadable files are skipped.
     pub fn read(self, series: Option<&str>) -> Result<(Volume, SeriesSummary)> {
+        // Files whose series could not be told were skipped: where the series then fails its
+        // checks (a gap where one was), the error names them.
+        let untold: Vec<String> = (self.unreadable.iter())
+            .filter(|u| u.series.is_none())
+            .map(|u| name(&u.path))
+            .collect();
+        self.read_series(series).map_err(|e| match e {
+            Error::Format { path, message } if !untold.is_empty() => Error::Format {
+                path,
+                message: format!(
+                    "{message} ({} unreadable file{} whose series could not be told {} skipped: {})",
+                    untold.len(),
+                    if untold.len() == 1 { "" } else { "s" },
+                    if untold.len() == 1 { "was" } else { "were" },
+                    untold.join(", ")
+                ),
+            },
+            e => e,
+        })
+    }
+
+    /// [`Directory::read`], its errors as they are.
+    ///
+    /// Long (about 140 lines) on purpose: it is the series' consistency checks in the order they
+    /// depend on each other (choice, unreadable files, sizes, orientation, order along the
+    /// normal, spacing, tilt, pixels), each naming the offending file; split up, each piece would
+    /// need all of them.
+    fn read_series(self, series: Option<&str>) -> Result<(Volume, SeriesSummary)> {
         let dir = self.path.as_path();
         let bad = |m: String| Error::format(dir, m);
         let all = self.slices;
-        let uid = choose_series(dir, &all, series)?;
+        let mut unreadable = self.unreadable;
+        // A file of the series read that could not be read fails the read; any other is skipped.
+        let fails = |uid: &str, u: &Unreadable| u.series.as_deref() == Some(uid);
+        let uid = match choose_series(dir, &all, series) {
+            Ok(uid) => uid,
+            // A series asked for whose files are all unreadable: the first one's error.
+            Err(e) => match series.and_then(|want| {
+                unreadable
+                    .iter()
+                    .position(|u| u.series.as_deref().is_some_and(|s| names(want, s)))
+            }) {
+                Some(i) => return Err(unreadable.swap_remove(i).error),
+                None => return Err(e),
+            },
+        };
+        if let Some(i) = unreadable.iter().position(|u| fails(&uid, u)) {
+            return Err(unreadable.swap_remove(i).error);
+        }
         let mut slices: Vec<Slice> = all.into_iter().filter(|s| s.series == uid).collect();
         if let Some(s) = slices.iter().find(|s| !s.is_readable()) {
             return Err(compressed_syntax(&s.path, &s.syntax));
@@ -250,11 +308,7 @@ fn choose_series(dir: &Path, all: &[Slice], series: Option<&str>) -> Result<Stri
         Some(want) if uids.contains_key(want) => want.to_string(),
         // A UID is long: its start or its end, where one series' alone, chooses it.
         Some(want) => {
-            let matching: Vec<&str> = uids
-                .keys()
-                .filter(|u| !want.is_empty() && (u.starts_with(want) || u.ends_with(want)))
-                .copied()
-                .collect();
+            let matching: Vec<&str> = uids.keys().filter(|u| names(want, u)).copied().collect();
             match matching[..] {
                 [one] => one.to_string(),
                 [] => {
@@ -288,6 +342,11 @@ fn choose_series(dir: &Path, all: &[Slice], series: Option<&str>) -> Result<Stri
         None => uids.keys().next().expect("scan finds a slice").to_string(),
     };
     Ok(uid)
+}
+
+/// Whether `want` names the series `uid`: the whole UID, or (not empty) its start or end.
+fn names(want: &str, uid: &str) -> bool {
+    want == uid || (!want.is_empty() && (uid.starts_with(want) || uid.ends_with(want)))
 }
 
 /// Whether two files hold the same bytes (false where either cannot be read).

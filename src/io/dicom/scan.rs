@@ -36,8 +36,11 @@ pub(super) fn scan(dir: &Path) -> Result<Directory> {
     // references.
     let index = dir.join("DICOMDIR");
     let dicomdir = paths.contains(&index);
+    let mut unreadable = Vec::new();
     if dicomdir && paths.len() == 1 {
-        paths = referenced_files(&index)?;
+        let missing;
+        (paths, missing) = referenced_files(&index)?;
+        unreadable.extend(missing);
     }
     let mut slices = Vec::new();
     let mut skipped = 0;
@@ -47,18 +50,26 @@ pub(super) fn scan(dir: &Path) -> Result<Directory> {
             skipped += 1;
             continue;
         }
-        if !has_dicm_magic(&path)? {
-            skipped += 1;
-            continue;
-        }
-        match slice_header(&path)? {
-            Found::Slice(s) => slices.push(*s),
-            Found::Other(kind) => *others.entry(kind).or_default() += 1,
+        // Whatever is wrong with one file (unreadable, truncated, corrupt, a syntax we do not
+        // read) fails only its own series' read: set aside with the series it names, if any.
+        match has_dicm_magic(&path).map(|dicom| dicom.then(|| slice_header(&path))) {
+            Ok(None) => skipped += 1,
+            Ok(Some(Ok(Found::Slice(s)))) => slices.push(*s),
+            Ok(Some(Ok(Found::Other(kind)))) => *others.entry(kind).or_default() += 1,
+            Ok(Some(Err(error))) | Err(error) => unreadable.push(Unreadable {
+                series: series_of_unreadable(&path),
+                path,
+                error,
+            }),
         }
     }
     let scouts = drop_other_orientations(&mut slices);
     if scouts > 0 {
         *others.entry(OTHER_ORIENTATION).or_default() += scouts;
+    }
+    if slices.is_empty() && !unreadable.is_empty() {
+        // Nothing else to read: the first unreadable file says why.
+        return Err(unreadable.swap_remove(0).error);
     }
     if slices.is_empty() {
         let found = if !others.is_empty() {
@@ -82,7 +93,31 @@ pub(super) fn scan(dir: &Path) -> Result<Directory> {
         slices,
         skipped,
         others,
+        unreadable,
     })
+}
+
+/// The SeriesInstanceUID a file that could not be read as a slice names, where its bytes show
+/// it (see [`top_level_text`]; a deflated data set is inflated as far as the header prefix).
+fn series_of_unreadable(path: &Path) -> Option<String> {
+    let (bytes, _) = read_dicom_prefix(path, HEADER_PREFIX).ok()?;
+    let (at, syntax) = meta_group(path, &bytes, bytes.len()).ok()??;
+    let series = (0x0020, 0x000E);
+    let uid = match syntax.as_str() {
+        "1.2.840.10008.1.2" => top_level_text(&bytes, at, false, false, series),
+        "1.2.840.10008.1.2.2" => top_level_text(&bytes, at, true, true, series),
+        DEFLATED => {
+            use std::io::Read;
+            let mut inflated = Vec::new();
+            let mut decoder = flate2::read::DeflateDecoder::new(&bytes[at..]).take(HEADER_PREFIX);
+            // A stream cut short still gives what it inflated.
+            let _ = decoder.read_to_end(&mut inflated);
+            top_level_text(&inflated, 0, true, false, series)
+        }
+        "" => None,
+        _ => top_level_text(&bytes, at, true, false, series),
+    };
+    uid.filter(|uid| !uid.is_empty())
 }
 
 /// How [`Directory::others`] counts slices dropped by [`drop_other_orientations`].
@@ -120,8 +155,10 @@ pub(super) fn drop_other_orientations(slices: &mut Vec<Slice>) -> usize {
 
 /// The files a DICOMDIR's directory records reference (ReferencedFileID: path components
 /// relative to the DICOMDIR's folder), in record order, each once; a reference that leaves the
-/// folder or names no file is refused.
-pub(super) fn referenced_files(index: &Path) -> Result<Vec<PathBuf>> {
+/// folder is refused. A referenced file that is not there (a folder left off a copy) is
+/// returned apart, as unreadable in the series of the SERIES record before it, so that it
+/// fails only that series' read.
+pub(super) fn referenced_files(index: &Path) -> Result<(Vec<PathBuf>, Vec<Unreadable>)> {
     let obj = open(index, false)?;
     let root = index.parent().unwrap_or(Path::new("."));
     let records = obj
@@ -131,7 +168,16 @@ pub(super) fn referenced_files(index: &Path) -> Result<Vec<PathBuf>> {
         .and_then(|e| e.items())
         .ok_or_else(|| Error::format(index, "has no DirectoryRecordSequence"))?;
     let (mut files, mut seen) = (Vec::new(), std::collections::HashSet::new());
+    let (mut missing, mut series) = (Vec::new(), None);
+    let text = |record: &dicom_object::InMemDicomObject, tag| {
+        let e = record.element_opt(tag).ok().flatten()?;
+        let s = e.to_str().ok()?;
+        Some(s.trim_end_matches(['\0', ' ']).trim().to_string())
+    };
     for record in records {
+        if text(record, tags::DIRECTORY_RECORD_TYPE).as_deref() == Some("SERIES") {
+            series = text(record, tags::SERIES_INSTANCE_UID).filter(|s| !s.is_empty());
+        }
         let Some(id) = record.element_opt(tags::REFERENCED_FILE_ID).ok().flatten() else {
             continue; // patient, study and series records reference no file
         };
@@ -148,17 +194,23 @@ pub(super) fn referenced_files(index: &Path) -> Result<Vec<PathBuf>> {
             }
             path.push(part);
         }
-        if !path.is_file() {
-            return Err(Error::format(
-                index,
-                format!("references {}, which is not there", path.display()),
-            ));
+        if !seen.insert(path.clone()) {
+            continue;
         }
-        if seen.insert(path.clone()) {
+        if path.is_file() {
             files.push(path);
+        } else {
+            missing.push(Unreadable {
+                error: Error::format(
+                    &path,
+                    format!("is referenced by {}, but is not there", index.display()),
+                ),
+                path,
+                series: series.clone(),
+            });
         }
     }
-    Ok(files)
+    Ok((files, missing))
 }
 
 pub(super) fn has_dicm_magic(path: &Path) -> Result<bool> {
