@@ -323,6 +323,12 @@ fn a_study_export_reads_as_its_ct_series() {
         o.put_str(tags::PHOTOMETRIC_INTERPRETATION, VR::CS, "PALETTE COLOR");
         o.put_str(tags::SERIES_INSTANCE_UID, VR::UI, "1.2.826.0.1.3680043.2.2");
     });
+    // A Siemens MOSAIC (slices tiled in one image): not stacked as a slice (issue 29: nibabel's
+    // 0.dcm and 1.dcm read as a 256×256×2 "volume"), counted and named with the hint.
+    derived("MOSAIC01", &|o| {
+        o.put_str(tags::IMAGE_TYPE, VR::CS, "ORIGINAL\\PRIMARY\\M\\ND\\MOSAIC");
+        o.put_str(tags::SERIES_INSTANCE_UID, VR::UI, "1.2.826.0.1.3680043.2.3");
+    });
     // A scout filed in the CT's own series, not typed as a localizer: its orientation differs.
     derived("SCOUT02", &|o| {
         o.put_str(tags::IMAGE_ORIENTATION_PATIENT, VR::DS, "0\\1\\0\\0\\0\\-1");
@@ -334,6 +340,11 @@ fn a_study_export_reads_as_its_ct_series() {
     assert_eq!(
         others,
         [
+            (
+                "Siemens MOSAIC images (slices tiled in one image, not read: convert them with \
+                 dcm2niix)",
+                1
+            ),
             ("colour images", 1),
             (
                 "images at another orientation than their series (scouts)",
@@ -352,6 +363,13 @@ fn a_study_export_reads_as_its_ct_series() {
     let single = list.iter().find(|s| s.slices == 1).unwrap().uid.clone();
     let err = io::dicom::read_series(dir.path(), Some(&single)).unwrap_err();
     assert!(err.to_string().contains("I500"), "{err}");
+    let mosaics = tempfile::tempdir().unwrap();
+    std::fs::copy(dir.path().join("MOSAIC01"), mosaics.path().join("MOSAIC01")).unwrap();
+    let err = io::read(mosaics.path()).unwrap_err().to_string();
+    assert!(
+        err.contains("only 1 Siemens MOSAIC") && err.contains("dcm2niix"),
+        "{err}"
+    );
     // A folder of non-image objects only, and one holding only a DICOMDIR, say what they hold.
     let junk = tempfile::tempdir().unwrap();
     std::fs::copy(dir.path().join("SR0001"), junk.path().join("SR0001")).unwrap();

@@ -202,6 +202,10 @@ impl Fields<'_> {
     }
 }
 
+/// How `vicinity info` and the "no image slices" error count Siemens MOSAIC images.
+pub(super) const MOSAIC: &str =
+    "Siemens MOSAIC images (slices tiled in one image, not read: convert them with dcm2niix)";
+
 /// What kind of object, that is not a slice of a volume, this is: skipped (not refused), as a
 /// study export holds them.
 fn not_a_slice(f: &Fields) -> Result<Option<&'static str>> {
@@ -217,6 +221,14 @@ fn not_a_slice(f: &Fields) -> Result<Option<&'static str>> {
     let image_type = f.text(tags::IMAGE_TYPE, "ImageType")?.unwrap_or_default();
     if image_type.to_ascii_uppercase().contains("LOCALIZER") {
         return Ok(Some("localizers (scouts)"));
+    }
+    // A Siemens MOSAIC tiles a volume's slices in one image (fMRI, diffusion); stacked as it
+    // is, it would be a wrong volume. Not unpacked here: dcm2niix does it.
+    if image_type
+        .split('\\')
+        .any(|t| t.trim().eq_ignore_ascii_case("MOSAIC"))
+    {
+        return Ok(Some(MOSAIC));
     }
     if f.uint(tags::NUMBER_OF_FRAMES, "NumberOfFrames")?
         .unwrap_or(1)
