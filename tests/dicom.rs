@@ -893,3 +893,192 @@ fn a_dicomdir_with_a_missing_folder_reads_the_series_present() {
 fn name_of(p: &Path) -> String {
     p.file_name().unwrap().to_string_lossy().into_owned()
 }
+
+/// The phantom's four slices as one Enhanced CT file (issue 29, item 3): the top-level
+/// attributes of I470 without its placement, the frames' pixels in `order` (indices into the
+/// slices I470…I500), each frame's position in its PerFrameFunctionalGroupsSequence item (with
+/// `frame_content`'s StackID and TemporalPositionIndex), orientation, pixel measures and rescale
+/// shared. `edit` changes the object before it is written.
+fn enhanced_ct(
+    order: &[usize],
+    frame_content: &dyn Fn(usize) -> (&'static str, u32),
+    edit: &dyn Fn(&mut dicom_object::DefaultDicomObject),
+) -> tempfile::TempDir {
+    use dicom_core::value::DataSetSequence;
+    use dicom_core::{DataElement, PrimitiveValue, VR};
+    use dicom_dictionary_std::tags;
+    use dicom_object::InMemDicomObject;
+    let files = ["I470", "I480", "I490", "I500"];
+    let slices: Vec<dicom_object::DefaultDicomObject> = files
+        .iter()
+        .map(|f| dicom_object::open_file(phantom_dir().join(f)).unwrap())
+        .collect();
+    let text = |o: &dicom_object::DefaultDicomObject, tag| {
+        o.element(tag).unwrap().to_str().unwrap().into_owned()
+    };
+    let item = |elements: Vec<DataElement<InMemDicomObject>>| {
+        InMemDicomObject::from_element_iter(elements)
+    };
+    let sequence = |tag, items: Vec<InMemDicomObject>| {
+        DataElement::new(tag, VR::SQ, DataSetSequence::from(items))
+    };
+    let first = &slices[0];
+    let shared = item(vec![
+        sequence(
+            tags::PLANE_ORIENTATION_SEQUENCE,
+            vec![item(vec![DataElement::new(
+                tags::IMAGE_ORIENTATION_PATIENT,
+                VR::DS,
+                text(first, tags::IMAGE_ORIENTATION_PATIENT),
+            )])],
+        ),
+        sequence(
+            tags::PIXEL_MEASURES_SEQUENCE,
+            vec![item(vec![DataElement::new(
+                tags::PIXEL_SPACING,
+                VR::DS,
+                text(first, tags::PIXEL_SPACING),
+            )])],
+        ),
+        sequence(
+            tags::PIXEL_VALUE_TRANSFORMATION_SEQUENCE,
+            vec![item(vec![
+                DataElement::new(
+                    tags::RESCALE_INTERCEPT,
+                    VR::DS,
+                    text(first, tags::RESCALE_INTERCEPT),
+                ),
+                DataElement::new(
+                    tags::RESCALE_SLOPE,
+                    VR::DS,
+                    text(first, tags::RESCALE_SLOPE),
+                ),
+            ])],
+        ),
+    ]);
+    let per_frame: Vec<InMemDicomObject> = order
+        .iter()
+        .enumerate()
+        .map(|(i, &k)| {
+            let (stack, time) = frame_content(i);
+            item(vec![
+                sequence(
+                    tags::FRAME_CONTENT_SEQUENCE,
+                    vec![item(vec![
+                        DataElement::new(tags::STACK_ID, VR::SH, stack),
+                        DataElement::new(
+                            tags::TEMPORAL_POSITION_INDEX,
+                            VR::UL,
+                            PrimitiveValue::from(time),
+                        ),
+                    ])],
+                ),
+                sequence(
+                    tags::PLANE_POSITION_SEQUENCE,
+                    vec![item(vec![DataElement::new(
+                        tags::IMAGE_POSITION_PATIENT,
+                        VR::DS,
+                        text(&slices[k], tags::IMAGE_POSITION_PATIENT),
+                    )])],
+                ),
+            ])
+        })
+        .collect();
+    let mut pixels: Vec<u8> = Vec::new();
+    for &k in order {
+        let e = slices[k].element(tags::PIXEL_DATA).unwrap();
+        pixels.extend_from_slice(&e.to_bytes().unwrap());
+    }
+    let mut obj = dicom_object::open_file(phantom_dir().join("I470")).unwrap();
+    for tag in [
+        tags::IMAGE_POSITION_PATIENT,
+        tags::IMAGE_ORIENTATION_PATIENT,
+        tags::PIXEL_SPACING,
+        tags::RESCALE_INTERCEPT,
+        tags::RESCALE_SLOPE,
+    ] {
+        obj.remove_element(tag);
+    }
+    obj.put(DataElement::new(
+        tags::NUMBER_OF_FRAMES,
+        VR::IS,
+        order.len().to_string(),
+    ));
+    obj.put(sequence(
+        tags::SHARED_FUNCTIONAL_GROUPS_SEQUENCE,
+        vec![shared],
+    ));
+    obj.put(sequence(
+        tags::PER_FRAME_FUNCTIONAL_GROUPS_SEQUENCE,
+        per_frame,
+    ));
+    obj.put(DataElement::new(
+        tags::PIXEL_DATA,
+        VR::OW,
+        PrimitiveValue::from(pixels),
+    ));
+    edit(&mut obj);
+    let dir = tempfile::tempdir().unwrap();
+    obj.write_to_file(dir.path().join("ENHANCED")).unwrap();
+    dir
+}
+
+/// An Enhanced CT of the phantom's slices, its frames stored out of order, reads as the series
+/// of files does: every voxel, spacing, origin and axes (before, it was skipped as "images
+/// without a position"). The series checks apply to its frames, naming the frame: a missing
+/// one, and frames of several stacks, temporal positions or at one position are refused.
+#[test]
+fn enhanced_multi_frame_images_read_as_their_series() {
+    use dicom_core::{DataElement, VR};
+    use dicom_dictionary_std::tags;
+    let (plain, summary) = io::dicom::read_series(&phantom_dir(), None).unwrap();
+    let one_stack = |_| ("1", 1);
+    let keep = |_: &mut dicom_object::DefaultDicomObject| {};
+    let dir = enhanced_ct(&[2, 0, 3, 1], &one_stack, &keep);
+    let (v, s) = io::dicom::read_series(dir.path(), None).unwrap();
+    assert_eq!((s.slices, &s.uid), (4, &summary.uid));
+    assert_eq!(v.dims(), plain.dims());
+    assert_eq!(v.geometry, plain.geometry);
+    assert_eq!(v.samples(), plain.samples());
+
+    let refused = |dir: tempfile::TempDir, needles: &[&str]| {
+        let err = io::read(dir.path()).unwrap_err();
+        let msg = err.to_string();
+        assert!(needles.iter().all(|n| msg.contains(n)), "{msg}");
+        assert!(
+            matches!(err, Error::Format { .. }) && !msg.contains('\n'),
+            "{msg}"
+        );
+    };
+    refused(
+        enhanced_ct(&[0, 1, 3], &one_stack, &keep),
+        &[
+            "ENHANCED: frame 2: uneven slice spacing",
+            "from ENHANCED frame 1 to ENHANCED frame 2, the series steps 2.0000 mm",
+        ],
+    );
+    refused(
+        enhanced_ct(&[0, 1, 2, 3], &|i| (["1", "2"][i % 2], 1), &keep),
+        &["holds 2 stacks (StackID 1, 2)"],
+    );
+    refused(
+        enhanced_ct(&[0, 1, 2, 3], &|i| ("1", 1 + i as u32 / 2), &keep),
+        &["2 temporal positions"],
+    );
+    refused(
+        enhanced_ct(&[0, 0, 1, 1], &one_stack, &keep),
+        &["holds 4 frames at 2 positions"],
+    );
+    refused(
+        enhanced_ct(&[0, 1, 2, 3], &one_stack, &|o| {
+            o.put(DataElement::new(tags::NUMBER_OF_FRAMES, VR::IS, "5"));
+        }),
+        &["PerFrameFunctionalGroupsSequence has 4 items for NumberOfFrames 5"],
+    );
+    refused(
+        enhanced_ct(&[0, 1, 2, 3], &one_stack, &|o| {
+            o.remove_element(tags::SHARED_FUNCTIONAL_GROUPS_SEQUENCE);
+        }),
+        &["frame 1: has no PlaneOrientationSequence (per-frame or shared)"],
+    );
+}

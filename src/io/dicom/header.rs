@@ -96,74 +96,109 @@ pub(super) fn slice_header(path: &Path) -> Result<Found> {
         .transfer_syntax()
         .trim_end_matches(['\0', ' '])
         .to_string();
-    let f = Fields { obj: &obj, path };
-    if let Some(kind) = not_a_slice(&f)? {
+    let f = Fields {
+        obj: &obj,
+        path,
+        frame: None,
+    };
+    // Enhanced (and Legacy Converted Enhanced) CT and MR: each frame placed by its functional
+    // groups, not by top-level attributes.
+    let enhanced = f.is_present(tags::PER_FRAME_FUNCTIONAL_GROUPS_SEQUENCE);
+    if let Some(kind) = not_a_slice(&f, enhanced)? {
         return Ok(Found::Other(kind));
     }
     let series = f
         .text(tags::SERIES_INSTANCE_UID, "SeriesInstanceUID")?
         .ok_or_else(|| f.missing("SeriesInstanceUID"))?;
     let format = PixelFormat::of(&f)?;
-    let [position, orientation, pixel_spacing] = placement(&f)?;
-    let slope = f
-        .floats(tags::RESCALE_SLOPE, "RescaleSlope", 1)?
-        .map_or(1.0, |v| v[0]);
-    let intercept = f
-        .floats(tags::RESCALE_INTERCEPT, "RescaleIntercept", 1)?
-        .map_or(0.0, |v| v[0]);
     let inverted = f
         .text(
             tags::PHOTOMETRIC_INTERPRETATION,
             "PhotometricInterpretation",
         )?
         .is_some_and(|p| p == "MONOCHROME1");
-    let spacing_between = f
-        .floats(tags::SPACING_BETWEEN_SLICES, "SpacingBetweenSlices", 1)
-        .ok()
-        .flatten()
-        .map(|v| v[0]);
-    Ok(Found::Slice(Box::new(Slice {
+    let slice = Slice {
         path: path.to_path_buf(),
+        frame: None,
+        frames: 1,
         series,
         description: f
             .text(tags::SERIES_DESCRIPTION, "SeriesDescription")?
             .unwrap_or_default(),
         modality: f.text(tags::MODALITY, "Modality")?.unwrap_or_default(),
-        position: [position[0], position[1], position[2]],
-        orientation: std::array::from_fn(|i| orientation[i]),
-        pixel_spacing: [pixel_spacing[0], pixel_spacing[1]],
+        position: [0.0; 3],
+        orientation: [0.0; 6],
+        pixel_spacing: [0.0; 2],
         size: [format.columns as usize, format.rows as usize],
         bits_allocated: format.bits_allocated as u16,
         bits_stored: format.bits_stored as u16,
         signed: format.signed,
         inverted,
-        slope,
-        intercept,
-        spacing_between,
+        slope: 1.0,
+        intercept: 0.0,
+        spacing_between: None,
         syntax,
-    })))
+    };
+    if enhanced {
+        return super::frames::frames(&f, slice).map(Found::Slices);
+    }
+    Ok(Found::Slices(vec![placed([&f; 4], slice)?]))
+}
+
+/// `slice` placed and rescaled by the attributes in `position` (ImagePositionPatient),
+/// `orientation` (ImageOrientationPatient), `measures` (PixelSpacing, SpacingBetweenSlices) and
+/// `values` (RescaleSlope, RescaleIntercept): the slice's own data set, or a frame's functional
+/// groups.
+pub(super) fn placed(
+    [position, orientation, measures, values]: [&Fields; 4],
+    mut slice: Slice,
+) -> Result<Slice> {
+    let [p, o, spacing] = placement(position, orientation, measures)?;
+    slice.position = [p[0], p[1], p[2]];
+    slice.orientation = std::array::from_fn(|i| o[i]);
+    slice.pixel_spacing = [spacing[0], spacing[1]];
+    slice.slope = values
+        .floats(tags::RESCALE_SLOPE, "RescaleSlope", 1)?
+        .map_or(1.0, |v| v[0]);
+    slice.intercept = values
+        .floats(tags::RESCALE_INTERCEPT, "RescaleIntercept", 1)?
+        .map_or(0.0, |v| v[0]);
+    slice.spacing_between = measures
+        .floats(tags::SPACING_BETWEEN_SLICES, "SpacingBetweenSlices", 1)
+        .ok()
+        .flatten()
+        .map(|v| v[0]);
+    Ok(slice)
 }
 
 /// A slice's header elements, read with errors that name the file and the element.
-struct Fields<'a> {
-    obj: &'a DefaultDicomObject,
-    path: &'a Path,
+pub(super) struct Fields<'a> {
+    pub(super) obj: &'a dicom_object::InMemDicomObject,
+    pub(super) path: &'a Path,
+    /// The frame (from 0) whose functional groups these are, named in errors.
+    pub(super) frame: Option<usize>,
 }
 
 impl Fields<'_> {
-    fn missing(&self, tag: &str) -> Error {
-        Error::format(self.path, format!("has no {tag}"))
+    pub(super) fn missing(&self, tag: &str) -> Error {
+        Error::format(self.path, format!("{}has no {tag}", self.at()))
     }
 
-    fn bad(&self, tag: &str, why: String) -> Error {
-        Error::format(self.path, format!("{tag}: {why}"))
+    pub(super) fn bad(&self, tag: &str, why: String) -> Error {
+        Error::format(self.path, format!("{}{tag}: {why}", self.at()))
     }
 
-    fn is_present(&self, tag: dicom_core::Tag) -> bool {
+    /// "frame N: " for a frame's functional groups (counting from 1, as DICOM does).
+    fn at(&self) -> String {
+        self.frame
+            .map_or(String::new(), |i| format!("frame {}: ", i + 1))
+    }
+
+    pub(super) fn is_present(&self, tag: dicom_core::Tag) -> bool {
         matches!(self.obj.element_opt(tag), Ok(Some(_)))
     }
 
-    fn text(&self, tag: dicom_core::Tag, name: &str) -> Result<Option<String>> {
+    pub(super) fn text(&self, tag: dicom_core::Tag, name: &str) -> Result<Option<String>> {
         match self.obj.element_opt(tag) {
             Ok(Some(e)) => e
                 .to_str()
@@ -174,7 +209,12 @@ impl Fields<'_> {
         }
     }
 
-    fn floats(&self, tag: dicom_core::Tag, name: &str, n: usize) -> Result<Option<Vec<f64>>> {
+    pub(super) fn floats(
+        &self,
+        tag: dicom_core::Tag,
+        name: &str,
+        n: usize,
+    ) -> Result<Option<Vec<f64>>> {
         match self.obj.element_opt(tag) {
             Ok(Some(e)) => {
                 let v = e
@@ -190,7 +230,7 @@ impl Fields<'_> {
         }
     }
 
-    fn uint(&self, tag: dicom_core::Tag, name: &str) -> Result<Option<u32>> {
+    pub(super) fn uint(&self, tag: dicom_core::Tag, name: &str) -> Result<Option<u32>> {
         match self.obj.element_opt(tag) {
             Ok(Some(e)) => e
                 .to_int::<u32>()
@@ -208,14 +248,15 @@ pub(super) const MOSAIC: &str =
 
 /// What kind of object, that is not a slice of a volume, this is: skipped (not refused), as a
 /// study export holds them.
-fn not_a_slice(f: &Fields) -> Result<Option<&'static str>> {
+fn not_a_slice(f: &Fields, enhanced: bool) -> Result<Option<&'static str>> {
     if !f.is_present(tags::ROWS) {
         return Ok(Some(
             "objects without an image (reports, RT, presentation states)",
         ));
     }
-    if !f.is_present(tags::IMAGE_POSITION_PATIENT) || !f.is_present(tags::IMAGE_ORIENTATION_PATIENT)
-    {
+    let positioned =
+        f.is_present(tags::IMAGE_POSITION_PATIENT) && f.is_present(tags::IMAGE_ORIENTATION_PATIENT);
+    if !enhanced && !positioned {
         return Ok(Some("images without a position (secondary captures)"));
     }
     let image_type = f.text(tags::IMAGE_TYPE, "ImageType")?.unwrap_or_default();
@@ -230,11 +271,14 @@ fn not_a_slice(f: &Fields) -> Result<Option<&'static str>> {
     {
         return Ok(Some(MOSAIC));
     }
-    if f.uint(tags::NUMBER_OF_FRAMES, "NumberOfFrames")?
-        .unwrap_or(1)
-        != 1
+    if !enhanced
+        && f.uint(tags::NUMBER_OF_FRAMES, "NumberOfFrames")?
+            .unwrap_or(1)
+            != 1
     {
-        return Ok(Some("multi-frame images"));
+        return Ok(Some(
+            "multi-frame images without per-frame functional groups (dose grids, cine)",
+        ));
     }
     let photometric = f.text(
         tags::PHOTOMETRIC_INTERPRETATION,
@@ -256,7 +300,7 @@ fn not_a_slice(f: &Fields) -> Result<Option<&'static str>> {
 }
 
 /// How a slice stores its pixels.
-struct PixelFormat {
+pub(super) struct PixelFormat {
     rows: u32,
     columns: u32,
     bits_allocated: u32,
@@ -310,12 +354,13 @@ impl PixelFormat {
     }
 }
 
-/// ImagePositionPatient, ImageOrientationPatient (checked orthonormal) and PixelSpacing
-/// (checked positive).
-fn placement(f: &Fields) -> Result<[Vec<f64>; 3]> {
-    let position = f
+/// ImagePositionPatient (from `position`), ImageOrientationPatient (from `orientation`, checked
+/// orthonormal) and PixelSpacing (from `measures`, checked positive).
+fn placement(position: &Fields, orientation: &Fields, measures: &Fields) -> Result<[Vec<f64>; 3]> {
+    let f = orientation;
+    let position = position
         .floats(tags::IMAGE_POSITION_PATIENT, "ImagePositionPatient", 3)?
-        .ok_or_else(|| f.missing("ImagePositionPatient"))?;
+        .ok_or_else(|| position.missing("ImagePositionPatient"))?;
     let orientation = f
         .floats(
             tags::IMAGE_ORIENTATION_PATIENT,
@@ -336,11 +381,11 @@ fn placement(f: &Fields) -> Result<[Vec<f64>; 3]> {
             "the row and column directions are not orthonormal".into(),
         ));
     }
-    let pixel_spacing = f
+    let pixel_spacing = measures
         .floats(tags::PIXEL_SPACING, "PixelSpacing", 2)?
-        .ok_or_else(|| f.missing("PixelSpacing"))?;
+        .ok_or_else(|| measures.missing("PixelSpacing"))?;
     if pixel_spacing.iter().any(|&s| s <= 0.0) {
-        return Err(f.bad("PixelSpacing", format!("{pixel_spacing:?} is not positive")));
+        return Err(measures.bad("PixelSpacing", format!("{pixel_spacing:?} is not positive")));
     }
     Ok([position, orientation, pixel_spacing])
 }

@@ -1,13 +1,15 @@
-//! DICOM series: a directory of single-frame slices, parsed with dicom-rs (`dicom-object`).
+//! DICOM series: a directory of slices (single-frame files, or the frames of enhanced
+//! multi-frame files), parsed with dicom-rs (`dicom-object`).
 //!
 //! A directory scan keeps the image slices only: objects without an image (structured reports,
 //! RT objects, presentation states: no Rows), images without a position (secondary captures),
 //! localizers (scouts: ImageType LOCALIZER, or a minority of a series at another orientation),
-//! multi-frame and colour images are skipped and counted by kind, so a study
-//! export that holds them beside its CT reads as the CT. A file that cannot be read
-//! (truncated, corrupt, an unsupported syntax) is set aside with the series its bytes name, and
-//! fails only that series' read. One series is read: chosen by
-//! SeriesInstanceUID, or the only one, or the only one of more than one slice; its slices are
+//! Siemens MOSAIC images, multi-frame images without functional groups and colour images are
+//! skipped and counted by kind, so a study export that holds them beside its CT reads as the
+//! CT. A file that cannot be read (truncated, corrupt, an unsupported syntax) is set aside with
+//! the series its bytes name, and fails only that series' read. One series is read: chosen by
+//! SeriesInstanceUID, or the only one, or the only one of more than one slice (a slice: a file,
+//! or a frame of an enhanced multi-frame file, placed by its functional groups); its slices are
 //! ordered by
 //! ImagePositionPatient along the slice normal (the cross product of the two
 //! ImageOrientationPatient directions), the slice spacing comes from those positions, and
@@ -26,6 +28,7 @@ use crate::error::{Error, Result, Setting, SETTING};
 use crate::volume::{checked_voxel_count, Geometry, Volume};
 
 mod codecs;
+mod frames;
 mod header;
 mod lengths;
 mod pixels;
@@ -77,9 +80,15 @@ pub struct SeriesSummary {
     pub inverted: bool,
 }
 
-/// What one slice's header says; the pixel data is read once the series is chosen.
+/// What one slice's header says; the pixel data is read once the series is chosen. A slice is
+/// a file, or one frame of an enhanced multi-frame file.
+#[derive(Clone)]
 struct Slice {
     path: PathBuf,
+    /// The frame of an enhanced multi-frame file (from 0), placed by its functional groups.
+    frame: Option<usize>,
+    /// How many frames its file holds (1 for a single-frame file).
+    frames: usize,
     series: String,
     description: String,
     modality: String,
@@ -111,11 +120,29 @@ impl Slice {
     fn is_readable(&self) -> bool {
         self.is_native() || DECODED_SYNTAXES.contains(&self.syntax.as_str())
     }
+
+    /// Its file's name, and the frame of a multi-frame file (counting from 1, as DICOM does).
+    fn label(&self) -> String {
+        match self.frame {
+            Some(i) => format!("{} frame {}", name(&self.path), i + 1),
+            None => name(&self.path),
+        }
+    }
+
+    /// An error about this slice: naming its file, and its frame where it is one.
+    fn error(&self, message: impl Into<String>) -> Error {
+        let message = message.into();
+        match self.frame {
+            Some(i) => Error::format(&self.path, format!("frame {}: {message}", i + 1)),
+            None => Error::format(&self.path, message),
+        }
+    }
 }
 
 /// What a DICOM file of a directory holds.
 enum Found {
-    Slice(Box<Slice>),
+    /// Its image, or the frames of an enhanced multi-frame image.
+    Slices(Vec<Slice>),
     /// Not an image slice of a volume: the kind, as `vicinity info` counts them.
     Other(&'static str),
 }
@@ -249,7 +276,11 @@ impl Directory {
         slices.sort_by(|a, b| along(&a.position).total_cmp(&along(&b.position)));
         // A byte-identical copy of a slice (an export that wrote a file twice) is that slice:
         // dropped, not refused as a duplicate.
-        slices.dedup_by(|b, a| a.position == b.position && same_bytes(&a.path, &b.path));
+        slices.dedup_by(|b, a| {
+            a.position == b.position
+                && (a.frame, b.frame) == (None, None)
+                && same_bytes(&a.path, &b.path)
+        });
         let first = &slices[0];
 
         let spacing_z = slice_step(&slices, normal)?;
@@ -260,8 +291,14 @@ impl Directory {
         let per_slice = columns * rows;
         pixels::check_fit(&slices, [columns, rows])?;
         let mut raw: Vec<i64> = Vec::with_capacity(count);
+        // Each file opened once: the frames of a multi-frame file lie together once sorted.
+        let mut opened: Option<(&Path, DefaultDicomObject)> = None;
         for s in &slices {
-            read_pixels(s, per_slice, &mut raw)?;
+            if opened.as_ref().is_none_or(|(p, _)| *p != s.path.as_path()) {
+                opened = Some((&s.path, open(&s.path, false)?));
+            }
+            let (_, obj) = opened.as_ref().expect("opened above");
+            read_pixels(s, obj, per_slice, &mut raw)?;
         }
         let samples = rescale(&slices, per_slice, raw);
         let geometry = Geometry {
@@ -367,7 +404,7 @@ fn check_one_grid(slices: &[Slice]) -> Result<()> {
                 "is {}×{}, {} is {}×{}",
                 s.size[0],
                 s.size[1],
-                name(&first.path),
+                first.label(),
                 first.size[0],
                 first.size[1]
             ))
@@ -392,7 +429,7 @@ fn check_one_grid(slices: &[Slice]) -> Result<()> {
             None
         };
         if let Some(what) = what {
-            return Err(Error::format(&s.path, what));
+            return Err(s.error(what));
         }
     }
     Ok(())
@@ -422,13 +459,10 @@ fn slice_step(slices: &[Slice], normal: [f64; 3]) -> Result<f64> {
         let median = sorted[sorted.len() / 2];
         for (w, step) in slices.windows(2).zip(&steps) {
             if *step <= 1e-6 {
-                return Err(Error::format(
-                    &w[1].path,
-                    format!(
-                        "has the same ImagePositionPatient along the slice normal as {}: duplicate slice",
-                        name(&w[0].path)
-                    ),
-                ));
+                return Err(w[1].error(format!(
+                    "has the same ImagePositionPatient along the slice normal as {}: duplicate slice",
+                    w[0].label()
+                )));
             }
             // Positions are decimal strings of a few digits: allow 1% or 0.01 mm.
             let tolerance = (0.01 * median).max(0.01);
@@ -440,20 +474,16 @@ fn slice_step(slices: &[Slice], normal: [f64; 3]) -> Result<f64> {
                 } else {
                     "uneven slice spacing".into()
                 };
-                return Err(Error::format(
-                    &w[1].path,
-                    format!(
-                        "{what}: {step:.4} mm from {} to {}, the series steps {median:.4} mm",
-                        name(&w[0].path),
-                        name(&w[1].path)
-                    ),
-                ));
+                return Err(w[1].error(format!(
+                    "{what}: {step:.4} mm from {} to {}, the series steps {median:.4} mm",
+                    w[0].label(),
+                    w[1].label()
+                )));
             }
             let delta: [f64; 3] = std::array::from_fn(|c| w[1].position[c] - w[0].position[c]);
             let sideways: [f64; 3] = std::array::from_fn(|c| delta[c] - step * normal[c]);
             if dot(sideways, sideways).sqrt() > (0.01 * step).max(0.01) {
-                return Err(Error::format(
-                    &w[1].path,
+                return Err(w[1].error(
                     "slice positions move sideways to the slice normal (gantry tilt or a sheared series): not a regular grid",
                 ));
             }

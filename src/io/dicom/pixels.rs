@@ -5,7 +5,8 @@
 
 use dicom_dictionary_std::tags;
 
-use super::{open, Slice};
+use super::Slice;
+use dicom_object::DefaultDicomObject;
 
 /// A data element of a slice as dicom-object holds it.
 type DicomElement = dicom_object::mem::InMemElement<dicom_dictionary_std::StandardDataDictionary>;
@@ -42,17 +43,25 @@ pub(super) fn rescale(slices: &[Slice], per_slice: usize, raw: Vec<i64>) -> Samp
     )
 }
 
-/// Appends one slice's stored values (masked to BitsStored, sign-extended when signed).
-pub(super) fn read_pixels(s: &Slice, per_slice: usize, out: &mut Vec<i64>) -> Result<()> {
-    let obj = open(&s.path, false)?;
+/// Appends one slice's stored values (masked to BitsStored, sign-extended when signed), from
+/// `obj`, its file opened whole; a frame's from its place among the file's frames.
+pub(super) fn read_pixels(
+    s: &Slice,
+    obj: &DefaultDicomObject,
+    per_slice: usize,
+    out: &mut Vec<i64>,
+) -> Result<()> {
     let element = obj
         .element(tags::PIXEL_DATA)
         .map_err(|_| Error::format(&s.path, "has no PixelData"))?;
     let decoded;
+    // Native frames follow each other in one value: this frame's samples start here.
+    let mut skip = s.frame.unwrap_or(0) * per_slice;
     let value = match (s.is_native(), element.value().primitive()) {
         (true, Some(value)) => value,
         (false, None) => {
             decoded = decode(s, element, per_slice)?;
+            skip = 0;
             &decoded
         }
         (native, _) => {
@@ -86,32 +95,61 @@ pub(super) fn read_pixels(s: &Slice, per_slice: usize, out: &mut Vec<i64>) -> Re
     use dicom_core::PrimitiveValue as P;
     let before = out.len();
     match (s.bits_allocated, value) {
-        (8, P::U8(v)) => out.extend(v.iter().take(per_slice).map(|&x| extend(x as i64))),
+        (8, P::U8(v)) => out.extend(
+            v.iter()
+                .skip(skip)
+                .take(per_slice)
+                .map(|&x| extend(x as i64)),
+        ),
         // 8-bit samples in an OW value: two a word, the first in its low byte.
         (8, P::U16(v)) => out.extend(
             v.iter()
                 .flat_map(|w| w.to_le_bytes())
+                .skip(skip)
                 .take(per_slice)
                 .map(|x| extend(x as i64)),
         ),
-        (16, P::U16(v)) => out.extend(v.iter().take(per_slice).map(|&x| extend(x as i64))),
-        (16, P::I16(v)) => out.extend(v.iter().take(per_slice).map(|&x| extend(x as u16 as i64))),
+        (16, P::U16(v)) => out.extend(
+            v.iter()
+                .skip(skip)
+                .take(per_slice)
+                .map(|&x| extend(x as i64)),
+        ),
+        (16, P::I16(v)) => out.extend(
+            v.iter()
+                .skip(skip)
+                .take(per_slice)
+                .map(|&x| extend(x as u16 as i64)),
+        ),
         (16, P::U8(v)) => out.extend(
             v.chunks_exact(2)
+                .skip(skip)
                 .take(per_slice)
                 .map(|b| extend(u16::from_le_bytes([b[0], b[1]]) as i64)),
         ),
-        (32, P::U32(v)) => out.extend(v.iter().take(per_slice).map(|&x| extend(x as i64))),
+        (32, P::U32(v)) => out.extend(
+            v.iter()
+                .skip(skip)
+                .take(per_slice)
+                .map(|&x| extend(x as i64)),
+        ),
         // 32-bit samples in an OW value (as a parser hands over native OW): two words a
         // sample, the low word first (little endian).
         (32, P::U16(v)) => out.extend(
             v.chunks_exact(2)
+                .skip(skip)
                 .take(per_slice)
                 .map(|w| extend((w[0] as u32 | (w[1] as u32) << 16) as i64)),
         ),
-        (32, P::I32(v)) => out.extend(v.iter().take(per_slice).map(|&x| extend(x as u32 as i64))),
+        (32, P::I32(v)) => out.extend(
+            v.iter()
+                .skip(skip)
+                .take(per_slice)
+                .map(|&x| extend(x as u32 as i64)),
+        ),
         (32, P::U8(v)) => out.extend(
             v.chunks_exact(4)
+                .skip(skip)
                 .take(per_slice)
                 .map(|b| extend(u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as i64)),
         ),
@@ -124,13 +162,10 @@ pub(super) fn read_pixels(s: &Slice, per_slice: usize, out: &mut Vec<i64>) -> Re
     }
     let got = out.len() - before;
     if got < per_slice {
-        return Err(Error::format(
-            &s.path,
-            format!(
-                "truncated: PixelData holds {got} of the {per_slice} samples a {}×{} slice needs",
-                s.size[0], s.size[1]
-            ),
-        ));
+        return Err(s.error(format!(
+            "truncated: PixelData holds {got} of the {per_slice} samples a {}×{} slice needs",
+            s.size[0], s.size[1]
+        )));
     }
     Ok(())
 }
@@ -150,11 +185,48 @@ fn decode(
         .value()
         .fragments()
         .ok_or_else(|| Error::format(&s.path, "PixelData is neither native nor encapsulated"))?;
-    // A single frame: all its fragments, in order, are one stream.
-    let stream: Vec<u8> = fragments.concat();
+    let stream = frame_stream(s, fragments, element.value().offset_table())?;
     let bytes = super::codecs::decode(&s.path, &s.syntax, &stream, s.size, s.bits_allocated)?;
     debug_assert!(bytes.len() == per_slice * usize::from(s.bits_allocated / 8));
     Ok(dicom_core::PrimitiveValue::U8(bytes.into()))
+}
+
+/// The compressed stream of a slice's frame: a single frame's fragments all, in order; of a
+/// multi-frame file, its own fragment where there is one a frame, else the fragments the Basic
+/// Offset Table gives it (offsets count each fragment's 8-byte item header).
+fn frame_stream(s: &Slice, fragments: &[Vec<u8>], offsets: Option<&[u32]>) -> Result<Vec<u8>> {
+    let Some(frame) = s.frame else {
+        return Ok(fragments.concat());
+    };
+    let frames = s.frames.max(1);
+    if frames == 1 {
+        return Ok(fragments.concat());
+    }
+    if fragments.len() == frames {
+        return Ok(fragments[frame].clone());
+    }
+    let offsets = offsets.filter(|o| o.len() == frames).ok_or_else(|| {
+        s.error(format!(
+            "{} compressed fragments for {frames} frames and no offset table to share them out",
+            fragments.len()
+        ))
+    })?;
+    let (start, end) = (
+        u64::from(offsets[frame]),
+        offsets.get(frame + 1).map_or(u64::MAX, |&o| u64::from(o)),
+    );
+    let mut at = 0u64;
+    let mut stream = Vec::new();
+    for fragment in fragments {
+        if (start..end).contains(&at) {
+            stream.extend_from_slice(fragment);
+        }
+        at += 8 + fragment.len() as u64;
+    }
+    if stream.is_empty() {
+        return Err(s.error("the offset table gives this frame no fragment"));
+    }
+    Ok(stream)
 }
 
 /// Each slice's file must be able to hold its `size` pixels before 8 bytes a voxel are reserved
@@ -178,6 +250,8 @@ pub(super) fn check_fit(slices: &[Slice], [columns, rows]: [usize; 2]) -> Result
             }
             continue;
         }
+        // A frame's pixels follow those of the frames before it.
+        let pixels = pixels * (s.frame.unwrap_or(0) as u64 + 1);
         if len < pixels {
             return Err(Error::format(
                 &s.path,

@@ -54,7 +54,7 @@ pub(super) fn scan(dir: &Path) -> Result<Directory> {
         // read) fails only its own series' read: set aside with the series it names, if any.
         match has_dicm_magic(&path).map(|dicom| dicom.then(|| slice_header(&path))) {
             Ok(None) => skipped += 1,
-            Ok(Some(Ok(Found::Slice(s)))) => slices.push(*s),
+            Ok(Some(Ok(Found::Slices(found)))) => slices.extend(found),
             Ok(Some(Ok(Found::Other(kind)))) => *others.entry(kind).or_default() += 1,
             Ok(Some(Err(error))) | Err(error) => unreadable.push(Unreadable {
                 series: series_of_unreadable(&path),
