@@ -1004,6 +1004,12 @@ fn enhanced_ct(
         VR::IS,
         order.len().to_string(),
     ));
+    // Enhanced CT Image Storage.
+    obj.put(DataElement::new(
+        tags::SOP_CLASS_UID,
+        VR::UI,
+        "1.2.840.10008.5.1.4.1.1.2.1",
+    ));
     obj.put(sequence(
         tags::SHARED_FUNCTIONAL_GROUPS_SEQUENCE,
         vec![shared],
@@ -1080,5 +1086,16 @@ fn enhanced_multi_frame_images_read_as_their_series() {
             o.remove_element(tags::SHARED_FUNCTIONAL_GROUPS_SEQUENCE);
         }),
         &["frame 1: has no PlaneOrientationSequence (per-frame or shared)"],
+    );
+    // Functional groups in an object of another class (a segmentation): skipped by kind.
+    refused(
+        enhanced_ct(&[0, 1, 2, 3], &one_stack, &|o| {
+            o.put(DataElement::new(
+                tags::SOP_CLASS_UID,
+                VR::UI,
+                "1.2.840.10008.5.1.4.1.1.66.4",
+            ));
+        }),
+        &["only 1 multi-frame objects other than enhanced CT, MR and PET (segmentations"],
     );
 }

@@ -103,7 +103,17 @@ pub(super) fn slice_header(path: &Path) -> Result<Found> {
     };
     // Enhanced (and Legacy Converted Enhanced) CT and MR: each frame placed by its functional
     // groups, not by top-level attributes.
-    let enhanced = f.is_present(tags::PER_FRAME_FUNCTIONAL_GROUPS_SEQUENCE);
+    let grouped = f.is_present(tags::PER_FRAME_FUNCTIONAL_GROUPS_SEQUENCE);
+    let class = f
+        .text(tags::SOP_CLASS_UID, "SOPClassUID")?
+        .unwrap_or_default();
+    let enhanced = grouped && ENHANCED_CLASSES.contains(&class.as_str());
+    if grouped && !enhanced {
+        return Ok(Found::Other(
+            "multi-frame objects other than enhanced CT, MR and PET (segmentations, parametric \
+             maps, tomosynthesis)",
+        ));
+    }
     if let Some(kind) = not_a_slice(&f, enhanced)? {
         return Ok(Found::Other(kind));
     }
@@ -241,6 +251,17 @@ impl Fields<'_> {
         }
     }
 }
+
+/// The SOP classes read frame by frame from their functional groups: Enhanced and Legacy
+/// Converted Enhanced CT, MR and PET images.
+const ENHANCED_CLASSES: [&str; 6] = [
+    "1.2.840.10008.5.1.4.1.1.2.1",
+    "1.2.840.10008.5.1.4.1.1.2.2",
+    "1.2.840.10008.5.1.4.1.1.4.1",
+    "1.2.840.10008.5.1.4.1.1.4.4",
+    "1.2.840.10008.5.1.4.1.1.130",
+    "1.2.840.10008.5.1.4.1.1.128.1",
+];
 
 /// How `vicinity info` and the "no image slices" error count Siemens MOSAIC images.
 pub(super) const MOSAIC: &str =
