@@ -5,7 +5,9 @@ For every input (the bundled volumes, the DICOM series, and edge cases made here
 pynrrd and SimpleITK) and every output format vicinity writes, the output is read back with
 SimpleITK (the ITK that 3D Slicer and ParaView users see), nibabel (NIfTI) and pynrrd (NRRD),
 and compared with the input as those libraries read it: size, spacing, origin, direction and
-every value. Names vicinity must refuse are checked to be refused.
+every value. Names vicinity must refuse are checked to be refused. The DICOM test files pydicom,
+pydicom-data and nibabel ship are read by vicinity, SimpleITK, dcm2niix and pydicom and compared
+(dicom_files.py).
 
     crosscheck.py VICINITY WORK_DIR DATA_DIR [SHARED_DATA_DIR]
 
@@ -25,6 +27,8 @@ import pydicom
 import nrrd
 import numpy as np
 import SimpleITK as sitk
+
+import dicom_files
 
 sitk.ProcessObject_SetGlobalWarningDisplay(False)
 
@@ -446,6 +450,17 @@ def main():
     # A .nii.gz is whole-file gzip (gunzip -t).
     with gzip.open(os.path.join(WORK, "headsq-o.nii.gz")) as f:
         f.read()
+
+    # DICOM files nobody here wrote: every reader's reading, and ours checked against them.
+    dicom_rows = dicom_files.check(VICINITY, os.path.join(WORK, "dicom-files"), DATA)
+    print("DICOM files, as each reader reads them (" +
+          ", ".join(f"{k} {v}" for k, v in dicom_files.versions().items()) + "):")
+    print("| file | reader | reads or refuses | result |")
+    print("|---|---|---|---|")
+    for case, reader, does, verdict in dicom_rows:
+        print(f"| {case} | {reader} | {does} | {verdict} |")
+        rows.append((case, "DICOM file", reader, "ok" if not verdict.startswith("FAIL") else verdict))
+    print()
 
     width = max(len(r[0]) for r in rows)
     print(f"| {'input':<{width}} | output | reader | result |")

@@ -263,9 +263,14 @@ fn dicom_listing(
             false => "",
         };
         let plural = if s.slices == 1 { "" } else { "s" };
+        let uid = if s.uid.is_empty() {
+            "(no SeriesInstanceUID)"
+        } else {
+            &s.uid
+        };
         lines.push(format!(
-            "series {}: {} slice{plural} of {}×{}, {} {:?}{inverted}",
-            s.uid, s.slices, s.size[0], s.size[1], s.modality, s.description
+            "series {uid}: {} slice{plural} of {}×{}, {} {:?}{inverted}",
+            s.slices, s.size[0], s.size[1], s.modality, s.description
         ));
     }
     *series_json = json!(series

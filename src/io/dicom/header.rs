@@ -117,9 +117,11 @@ pub(super) fn slice_header(path: &Path) -> Result<Found> {
     if let Some(kind) = not_a_slice(&f, enhanced)? {
         return Ok(Found::Other(kind));
     }
+    // Without a SeriesInstanceUID (some anonymisers drop it) a slice is of the series "", as
+    // ITK groups it.
     let series = f
         .text(tags::SERIES_INSTANCE_UID, "SeriesInstanceUID")?
-        .ok_or_else(|| f.missing("SeriesInstanceUID"))?;
+        .unwrap_or_default();
     let format = PixelFormat::of(&f)?;
     let inverted = f
         .text(
@@ -275,6 +277,23 @@ fn not_a_slice(f: &Fields, enhanced: bool) -> Result<Option<&'static str>> {
             "objects without an image (reports, RT, presentation states)",
         ));
     }
+    // Colour first: a colour capture has no position either, and is best named as colour.
+    let photometric = f.text(
+        tags::PHOTOMETRIC_INTERPRETATION,
+        "PhotometricInterpretation",
+    )?;
+    let grey = matches!(
+        photometric.as_deref(),
+        None | Some("MONOCHROME1" | "MONOCHROME2")
+    );
+    if f.uint(tags::SAMPLES_PER_PIXEL, "SamplesPerPixel")?
+        .unwrap_or(1)
+        != 1
+        || !grey
+    {
+        // RGB and YBR, and PALETTE COLOR: one sample a pixel, an index into a colour table.
+        return Ok(Some("colour images"));
+    }
     let positioned =
         f.is_present(tags::IMAGE_POSITION_PATIENT) && f.is_present(tags::IMAGE_ORIENTATION_PATIENT);
     if !enhanced && !positioned {
@@ -300,22 +319,6 @@ fn not_a_slice(f: &Fields, enhanced: bool) -> Result<Option<&'static str>> {
         return Ok(Some(
             "multi-frame images without per-frame functional groups (dose grids, cine)",
         ));
-    }
-    let photometric = f.text(
-        tags::PHOTOMETRIC_INTERPRETATION,
-        "PhotometricInterpretation",
-    )?;
-    let grey = matches!(
-        photometric.as_deref(),
-        None | Some("MONOCHROME1" | "MONOCHROME2")
-    );
-    if f.uint(tags::SAMPLES_PER_PIXEL, "SamplesPerPixel")?
-        .unwrap_or(1)
-        != 1
-        || !grey
-    {
-        // RGB and YBR, and PALETTE COLOR: one sample a pixel, an index into a colour table.
-        return Ok(Some("colour images"));
     }
     Ok(None)
 }
