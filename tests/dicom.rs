@@ -1099,3 +1099,53 @@ fn enhanced_multi_frame_images_read_as_their_series() {
         &["only 1 multi-frame objects other than enhanced CT, MR and PET (segmentations"],
     );
 }
+
+/// ImageOrientationPatient written to 3 decimals (each cosine off by up to 5e-4, so a norm by
+/// 1.2e-3 here) reads as ITK reads it: axes made orthonormal, the slices ordered along them
+/// (issue 29: refused as not orthonormal). Directions that are not merely rounded (a dot product
+/// of 0.1) are still refused.
+#[test]
+fn orientation_rounded_to_three_decimals_reads_as_itk_reads_it() {
+    use dicom_core::VR;
+    use dicom_dictionary_std::tags;
+    let s3 = 1.0 / 3f64.sqrt();
+    let row = [s3, s3, s3];
+    let col = [
+        -std::f64::consts::FRAC_1_SQRT_2,
+        std::f64::consts::FRAC_1_SQRT_2,
+        0.0,
+    ];
+    let normal = [-s3 / 2f64.sqrt(), -s3 / 2f64.sqrt(), 2.0 * s3 / 2f64.sqrt()];
+    let series = |orientation: &str| {
+        let dir = tempfile::tempdir().unwrap();
+        for (k, f) in ["I470", "I480", "I490", "I500"].iter().enumerate() {
+            let mut o = dicom_object::open_file(phantom_dir().join(f)).unwrap();
+            o.put_str(tags::IMAGE_ORIENTATION_PATIENT, VR::DS, orientation);
+            let p: Vec<String> = (0..3)
+                .map(|c| format!("{:.3}", [10.0, 20.0, 30.0][c] + 2.0 * k as f64 * normal[c]))
+                .collect();
+            o.put_str(tags::IMAGE_POSITION_PATIENT, VR::DS, p.join("\\"));
+            o.write_to_file(dir.path().join(f)).unwrap();
+        }
+        dir
+    };
+    let rounded: Vec<String> = row.iter().chain(&col).map(|v| format!("{v:.3}")).collect();
+    let dir = series(&rounded.join("\\"));
+    let v = io::read(dir.path()).unwrap();
+    let axes = v.geometry.axes;
+    for (got, want) in axes.iter().zip([row, col, normal]) {
+        for c in 0..3 {
+            assert!((got[c] - want[c]).abs() < 1e-3, "{axes:?}");
+        }
+    }
+    // Orthonormal to rounding of f64.
+    let d = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    assert!(d(axes[0], axes[1]).abs() < 1e-12 && (d(axes[1], axes[1]) - 1.0).abs() < 1e-12);
+    assert!(
+        (v.geometry.spacing[2] - 2.0).abs() < 2e-3,
+        "{:?}",
+        v.geometry.spacing
+    );
+    let err = io::read(series("1\\0\\0\\0.1\\1\\0").path()).unwrap_err();
+    assert!(err.to_string().contains("not orthonormal"), "{err}");
+}

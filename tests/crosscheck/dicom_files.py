@@ -262,6 +262,22 @@ def with_un_sequence(work, phantom):
     return d
 
 
+def rounded_orientation(work, phantom):
+    """The phantom series turned oblique, its ImageOrientationPatient written to 3 decimals (a
+    norm then off by 1.2e-3: ITK reads it, normalised)."""
+    d = os.path.join(work, "in", "iop-3-decimals")
+    shutil.rmtree(d, ignore_errors=True)
+    os.makedirs(d)
+    r, c = np.ones(3) / np.sqrt(3), np.array([-1.0, 1.0, 0.0]) / np.sqrt(2)
+    n = np.cross(r, c)
+    for k, path in enumerate(phantom_slices(phantom)):
+        ds = pydicom.dcmread(path)
+        ds.ImageOrientationPatient = [f"{v:.3f}" for v in [*r, *c]]
+        ds.ImagePositionPatient = [f"{v:.6f}" for v in np.array([10.0, 20.0, 30.0]) + k * n]
+        ds.save_as(os.path.join(d, os.path.basename(path)))
+    return d
+
+
 def cases(work, data):
     """(name, folder, expected): expected is "read" (checked against the references), "read
     beside strays" (checked against our reading of the series alone), or ("refused", words the
@@ -302,6 +318,8 @@ def cases(work, data):
     out.append(("LCE CT (highdicom)", legacy_enhanced(work, phantom, False), "read"))
     out.append(("LCE CT RLE (highdicom, pydicom)", legacy_enhanced(work, phantom, True), "read"))
     out.append(("phantom, UN sequence in every slice", with_un_sequence(work, phantom), "read"))
+    out.append(("phantom oblique, orientation to 3 decimals", rounded_orientation(work, phantom),
+                "read"))
     return out
 
 

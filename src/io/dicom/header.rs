@@ -396,9 +396,13 @@ fn placement(position: &Fields, orientation: &Fields, measures: &Fields) -> Resu
         [orientation[0], orientation[1], orientation[2]],
         [orientation[3], orientation[4], orientation[5]],
     );
-    if (dot(row, row) - 1.0).abs() > 1e-3
-        || (dot(col, col) - 1.0).abs() > 1e-3
-        || dot(row, col).abs() > 1e-3
+    // Written to 3 decimals (as some scanners and anonymisers write it), each cosine is off by
+    // up to 5e-4: a norm or dot product then by up to 1.7e-3, which ITK accepts (and
+    // normalises); the series' axes are made orthonormal from it (`Directory::read`).
+    const ROUNDING: f64 = 4e-3;
+    if (dot(row, row) - 1.0).abs() > ROUNDING
+        || (dot(col, col) - 1.0).abs() > ROUNDING
+        || dot(row, col).abs() > ROUNDING
     {
         return Err(f.bad(
             "ImageOrientationPatient",

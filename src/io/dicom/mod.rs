@@ -270,8 +270,11 @@ impl Directory {
         let o = slices[0].orientation;
         let row = [o[0], o[1], o[2]];
         let col = [o[3], o[4], o[5]];
+        // Orthonormal axes from cosines that may be rounded (Gram–Schmidt: the row kept, the
+        // column made perpendicular to it).
+        let row = unit(row);
+        let col = unit(std::array::from_fn(|c| col[c] - dot(col, row) * row[c]));
         let normal = unit(cross(row, col));
-        let (row, col) = (unit(row), unit(col));
         let along = |p: &[f64; 3]| dot(*p, normal);
         slices.sort_by(|a, b| along(&a.position).total_cmp(&along(&b.position)));
         // A byte-identical copy of a slice (an export that wrote a file twice) is that slice:
