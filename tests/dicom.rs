@@ -1149,3 +1149,36 @@ fn orientation_rounded_to_three_decimals_reads_as_itk_reads_it() {
     let err = io::read(series("1\\0\\0\\0.1\\1\\0").path()).unwrap_err();
     assert!(err.to_string().contains("not orthonormal"), "{err}");
 }
+
+/// A rescale whose results float32 holds exactly (slope 0.5) gives float32, the values those
+/// of the stored ones rescaled; one it does not (slope 0.1) stays float64 (issue 29: slope 0.5
+/// gave float64, twice the memory for nothing).
+#[test]
+fn a_fractional_slope_gives_the_narrowest_exact_float() {
+    use dicom_core::VR;
+    use dicom_dictionary_std::tags;
+    let (plain, _) = io::dicom::read_series(&phantom_dir(), None).unwrap();
+    let Samples::I16(hu) = plain.samples() else {
+        panic!("the phantom reads as i16")
+    };
+    let with_slope = |slope: &str| {
+        let dir = tempfile::tempdir().unwrap();
+        for f in ["I470", "I480", "I490", "I500"] {
+            let mut o = dicom_object::open_file(phantom_dir().join(f)).unwrap();
+            o.put_str(tags::RESCALE_SLOPE, VR::DS, slope);
+            o.write_to_file(dir.path().join(f)).unwrap();
+        }
+        io::read(dir.path()).unwrap()
+    };
+    // Stored values are HU + 1024 (intercept -1024).
+    let half = with_slope("0.5");
+    let Samples::F32(v) = half.samples() else {
+        panic!("slope 0.5: {:?}", half.samples().scalar_type())
+    };
+    assert!(hu
+        .iter()
+        .zip(v)
+        .all(|(&h, &x)| x as f64 == (h as f64 + 1024.0) * 0.5 - 1024.0));
+    let tenth = with_slope("0.1");
+    assert_eq!(tenth.samples().scalar_type(), ScalarType::F64);
+}

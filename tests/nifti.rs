@@ -197,6 +197,9 @@ fn malformed_nifti_is_refused_with_the_file_named() {
     let payload = vec![0u8; 48];
     let mut bad_magic = good.clone();
     bad_magic[344..348].copy_from_slice(b"xyz\0");
+    // An Analyze 7.5 header: NIfTI-1's layout, no magic (issue 29: told of a bad NIfTI magic).
+    let mut analyze = good.clone();
+    analyze[344..348].copy_from_slice(&[0; 4]);
     let mut rgb = good.clone();
     rgb[70..72].copy_from_slice(&128i16.to_le_bytes());
     let series = nifti1(false, true, [2, 3, 4, 3], 0.0, 0.0, false);
@@ -215,6 +218,11 @@ fn malformed_nifti_is_refused_with_the_file_named() {
             "truncated",
         ),
         ("magic.nii", [bad_magic, payload.clone()].concat(), "magic"),
+        (
+            "analyze.nii",
+            [analyze, payload.clone()].concat(),
+            "an Analyze 7.5 header (no NIfTI magic)",
+        ),
         (
             "size.nii",
             [vec![1u8; 348], payload.clone()].concat(),

@@ -276,7 +276,11 @@ fn malformed_files_are_refused_with_the_file_named() {
         ("overflowing sizes", b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 18446744073709551615 2 2\nencoding: raw\n\n".to_vec(), "exceed"),
         ("sizes mismatch", b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 1 1\nencoding: raw\n\n".to_vec(), "sizes"),
         ("zero size", b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 0 1 1\nencoding: raw\n\n".to_vec(), "positive"),
-        ("bzip2", head("encoding: bzip2\n\n").into_bytes(), "unsupported encoding"),
+        (
+            "bzip2",
+            head("encoding: bzip2\n\n").into_bytes(),
+            "bzip2 is not read (as ITK's NRRD reader does not): re-encode it as gzip",
+        ),
         ("missing data file", head("encoding: raw\ndata file: nowhere.raw\n").into_bytes(), "nowhere.raw"),
         ("bad spacing", head("encoding: raw\nspacings: 1 0 1\n\n").into_bytes(), "spacing"),
         ("bad vector", head("encoding: raw\nspace directions: (1,0) (0,1,0) (0,0,1)\n\n").into_bytes(), "space direction"),

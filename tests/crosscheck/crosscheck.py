@@ -447,6 +447,12 @@ def main():
                             "-o", os.path.join(WORK, "x.nrrd")], "a sheared sform without a qform")
     check_refused("names", [VICINITY, "convert", os.path.join(DATA, "dicom-compressed", "jpeg-ls"),
                             "-o", os.path.join(WORK, "x.nrrd")], "JPEG-LS is not decoded")
+    # A bzip2 NRRD (pynrrd writes it; ITK's NrrdIO refuses it too) and an Analyze 7.5 pair
+    # (nibabel writes it; no placement) are refused with what to do.
+    nrrd.write(made("bzip2.nrrd"), np.zeros((3, 4, 5), np.int16), {"encoding": "bzip2"})
+    check_refused("names", [VICINITY, "info", made("bzip2.nrrd")], "bzip2 NRRD")
+    nib.save(nib.AnalyzeImage(np.zeros((3, 4, 5), np.int16), np.eye(4)), made("analyze.hdr"))
+    check_refused("names", [VICINITY, "info", made("analyze.hdr")], "Analyze 7.5")
     # A .nii.gz is whole-file gzip (gunzip -t).
     with gzip.open(os.path.join(WORK, "headsq-o.nii.gz")) as f:
         f.read()

@@ -14,7 +14,8 @@ use crate::error::{Error, Result};
 use crate::volume::Samples;
 
 /// The stored values with each slice's rescale applied, in the narrowest exact type: i16 or i32
-/// when slope and intercept are integers and the results fit, float64 otherwise.
+/// when slope and intercept are integers and the results fit, float32 when it holds every
+/// result exactly, float64 otherwise.
 pub(super) fn rescale(slices: &[Slice], per_slice: usize, raw: Vec<i64>) -> Samples {
     // Stored values have at most 32 bits: with |slope|, |intercept| ≤ 2^30 the integer rescale
     // cannot overflow i64.
@@ -35,12 +36,17 @@ pub(super) fn rescale(slices: &[Slice], per_slice: usize, raw: Vec<i64>) -> Samp
             return Samples::I32(rescaled().map(|v| v as i32).collect());
         }
     }
-    Samples::F64(
-        raw.chunks(per_slice)
-            .zip(slices)
-            .flat_map(|(chunk, s)| chunk.iter().map(move |&v| v as f64 * s.slope + s.intercept))
-            .collect(),
-    )
+    let values: Vec<f64> = raw
+        .chunks(per_slice)
+        .zip(slices)
+        .flat_map(|(chunk, s)| chunk.iter().map(move |&v| v as f64 * s.slope + s.intercept))
+        .collect();
+    // A slope like 0.5 (or 2.1079…, with few stored values) can give values float32 holds
+    // exactly: float32 then, half the memory, as exact.
+    if values.iter().all(|&v| (v as f32) as f64 == v) {
+        return Samples::F32(values.into_iter().map(|v| v as f32).collect());
+    }
+    Samples::F64(values)
 }
 
 /// Appends one slice's stored values (masked to BitsStored, sign-extended when signed), from

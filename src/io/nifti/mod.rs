@@ -303,6 +303,15 @@ fn parse_header(path: &Path, b: &[u8]) -> Result<Header> {
         let single_file = match magic {
             b"n+1\0" => true,
             b"ni1\0" => false,
+            // An Analyze 7.5 header is NIfTI-1's layout without its magic (and without a
+            // placement: its orientation field is read differently by every tool).
+            [0, 0, 0, 0] => {
+                return Err(bad(
+                    "an Analyze 7.5 header (no NIfTI magic), whose orientation tools read \
+                     differently: convert it to NIfTI first, placing it as you know it was \
+                     acquired (e.g. nibabel, or FSL fslchfiletype)",
+                ))
+            }
             _ => return Err(bad("NIfTI-1 magic is neither \"n+1\" nor \"ni1\"")),
         };
         Ok(Header {

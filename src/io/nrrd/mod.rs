@@ -440,15 +440,20 @@ fn layout_field(
             )
         }
         "encoding" => {
-            h.encoding = Some(match value.to_ascii_lowercase().as_str() {
-                "raw" => Encoding::Raw,
-                "gzip" | "gz" => Encoding::Gzip,
-                "ascii" | "text" | "txt" => Encoding::Ascii,
-                "bzip2" | "bz2" | "hex" | "zrl" => {
-                    return Err(field("unsupported encoding (use raw, gzip or ascii)"))
-                }
-                _ => return Err(field("unknown encoding")),
-            })
+            h.encoding =
+                Some(match value.to_ascii_lowercase().as_str() {
+                    "raw" => Encoding::Raw,
+                    "gzip" | "gz" => Encoding::Gzip,
+                    "ascii" | "text" | "txt" => Encoding::Ascii,
+                    "bzip2" | "bz2" => return Err(field(
+                        "bzip2 is not read (as ITK's NRRD reader does not): re-encode it as gzip \
+                         (unu save -e gzip, or pynrrd with compression gzip)",
+                    )),
+                    "hex" | "zrl" => {
+                        return Err(field("unsupported encoding (use raw, gzip or ascii)"))
+                    }
+                    _ => return Err(field("unknown encoding")),
+                })
         }
         "endian" => {
             h.big_endian = Some(match value {
