@@ -252,7 +252,21 @@ fn four_d_series_need_a_frame_and_give_the_chosen_one() {
     b.truncate(352);
     b.extend_from_slice(&all);
     std::fs::write(&nii, &b).unwrap();
-    for p in [&plain, &packed, &nii] {
+    // NRRD (issue 29: 4-D was refused): frames the slowest axis, no kinds; and a "list" axis
+    // first (each voxel's three values together, as DWI gradients are stored) under a space
+    // direction "none".
+    let nrrd4 = dir.path().join("f.nrrd");
+    let head = "NRRD0004\ntype: uint8\ndimension: 4\nsizes: 2 2 2 3\nencoding: raw\n\n";
+    std::fs::write(&nrrd4, [head.as_bytes(), &all].concat()).unwrap();
+    let listed = dir.path().join("list.nrrd");
+    let head = "NRRD0005\ntype: uint8\ndimension: 4\nsizes: 3 2 2 2\nkinds: list domain domain \
+                domain\nspace: left-posterior-superior\nspace directions: none (1,0,0) (0,1,0) \
+                (0,0,1)\nencoding: raw\n\n";
+    let interleaved: Vec<u8> = (0..8)
+        .flat_map(|i| (0..3).map(move |k| frame(k)[i]))
+        .collect();
+    std::fs::write(&listed, [head.as_bytes(), &interleaved].concat()).unwrap();
+    for p in [&plain, &packed, &nii, &nrrd4, &listed] {
         let err = io::read(p).unwrap_err().to_string();
         assert!(
             err.contains("3 frames") && err.contains("ReadOptions.frame"),
@@ -276,7 +290,7 @@ fn four_d_series_need_a_frame_and_give_the_chosen_one() {
             "{err}"
         );
     }
-    // A 3-D file takes --frame 0 and refuses --frame 1; NRRD refuses --frame at all.
+    // A 3-D file takes --frame 0 and refuses --frame 1, NRRD as NIfTI (it refused --frame).
     let flat = dir.path().join("flat.nii");
     io::write(&flat, &one, false).unwrap();
     let with = |k| ReadOptions {
@@ -285,7 +299,9 @@ fn four_d_series_need_a_frame_and_give_the_chosen_one() {
     };
     assert!(io::read_with(&flat, &with(0)).is_ok());
     assert!(io::read_with(&flat, &with(1)).is_err());
-    assert!(io::read_with(&data("headsq.nrrd"), &with(0)).is_err());
+    assert!(io::read_with(&data("headsq.nrrd"), &with(0)).is_ok());
+    let err = io::read_with(&data("headsq.nrrd"), &with(1)).unwrap_err();
+    assert!(err.to_string().contains("holds 1 frame (0 to 0)"), "{err}");
 }
 
 fn expect_format_error(p: &Path, bytes: &[u8], needle: &str, what: &str) {

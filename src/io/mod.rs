@@ -27,7 +27,7 @@ use crate::volume::{Geometry, Volume};
 /// Choices a reader cannot make from the file alone.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct ReadOptions {
-    /// Which frame of a 4-D series (NIfTI, MetaImage) to read, from 0. Without it a series of
+    /// Which frame of a 4-D series (NIfTI, MetaImage, NRRD) to read, from 0. Without it a series of
     /// more than one frame is refused.
     pub frame: Option<usize>,
     /// Which DICOM series of a directory to read, by SeriesInstanceUID. Without it a directory
@@ -240,16 +240,7 @@ pub fn read_with(path: &Path, options: &ReadOptions) -> Result<Volume> {
         ));
     }
     match format {
-        Format::Nrrd => {
-            if options.frame.is_some() {
-                return Err(Error::setting(
-                    Some(path),
-                    Setting::Frame,
-                    format!("{SETTING} applies only to 4-D NIfTI and MetaImage files"),
-                ));
-            }
-            nrrd::read(path)
-        }
+        Format::Nrrd => nrrd::read_frame(path, options.frame),
         Format::Nifti => nifti::read(path, options),
         Format::MetaImage => metaimage::read(path, options),
         Format::Dicom => read_dicom(path, options),

@@ -248,6 +248,51 @@ def check_replaced_pair(first, second):
         record("replaced pair", f"{label} {data}", "SimpleITK", problem)
 
 
+def check_nrrd_frames():
+    """A 4-D NRRD (pynrrd writes it): time the slowest axis, or a list axis first. Our frame 2,
+    read back with SimpleITK, equals frame 2 as pynrrd reads the input, placed by its spatial
+    axes; a list axis first is also SimpleITK's vector image, whose component 2 must agree
+    (ITK refuses the time axis beside a 3-D space: "number of domain axes (4)")."""
+    rng = np.random.default_rng(3)
+    a = rng.integers(-1000, 3000, size=(5, 6, 7, 3)).astype(np.int16)  # [x, y, z, t]
+    nan = [np.nan] * 3
+    dirs = [[0.5, 0, 0], [0, 0.75, 0], [0, 0, 2.0]]
+    cases = {
+        "nrrd-4d-time": (a, {"kinds": ["domain"] * 3 + ["time"],
+                             "space directions": np.array(dirs + [nan])}),
+        "nrrd-4d-list-first": (np.moveaxis(a, 3, 0).copy(),
+                               {"kinds": ["list"] + ["domain"] * 3,
+                                "space directions": np.array([nan] + dirs)}),
+    }
+    for name, (data, header) in cases.items():
+        header.update({"space": "left-posterior-superior", "space origin": [10.0, -20.0, 30.0]})
+        path = made(name + ".nrrd")
+        nrrd.write(path, data, header)
+        out = os.path.join(WORK, name + "-frame2.nrrd")
+        done = run(["convert", path, "-o", out, "--frame", "2"])
+        if done.returncode != 0:
+            record(name, "--frame 2", "vicinity", f"convert failed: {done.stderr.strip()}")
+            continue
+        got = sitk.ReadImage(out)
+        values, h = nrrd.read(path)
+        frame_axis = 3 if name.endswith("time") else 0
+        want_values = np.take(values, 2, axis=frame_axis).astype(np.float64).transpose(2, 1, 0)
+        lin = np.array([d for d in h["space directions"] if not np.isnan(d).any()]).T
+        want = (np.linalg.norm(lin, axis=0), np.array(h["space origin"]),
+                lin / np.linalg.norm(lin, axis=0))
+        problem = compare_place(want, itk_place(got), 1e-4)
+        if problem is None and not np.array_equal(itk_values(got), want_values):
+            problem = "values differ"
+        record(name, "--frame 2", "pynrrd", problem)
+        if frame_axis == 0:
+            img = sitk.ReadImage(path)
+            problem = compare_place(itk_place(img), itk_place(got), 1e-4)
+            component = sitk.GetArrayFromImage(img)[..., 2].astype(np.float64)
+            if problem is None and not np.array_equal(itk_values(got), component):
+                problem = "values differ"
+            record(name, "--frame 2", "SimpleITK", problem)
+
+
 def check_refused(name, args, why):
     done = run(args)
     ok = done.returncode == 2 and done.stderr.count("\n") == 1
@@ -438,6 +483,7 @@ def main():
         if name in inputs:
             check_light(name, inputs[name])
     check_replaced_pair(inputs["headsq"], inputs["stent"])
+    check_nrrd_frames()
     src = inputs["nrrd-no-space"]
     check_refused("names", [VICINITY, "convert", src, "-o", os.path.join(WORK, "x.nrrd.gz")],
                   "a gzip-wrapped NRRD opens nowhere")

@@ -195,7 +195,7 @@ impl NeededArgs {
 /// Choices a file cannot make itself.
 #[derive(Args, Default)]
 pub struct SelectArgs {
-    /// Frame of a 4-D NIfTI or MetaImage series to read (from 0).
+    /// Frame of a 4-D NIfTI, MetaImage or NRRD series to read (from 0).
     #[arg(long, value_name = "K")]
     pub frame: Option<usize>,
     /// SeriesInstanceUID of the DICOM series to read from a directory holding several (or its

@@ -85,6 +85,9 @@ struct Header {
     encoding: Option<Encoding>,
     big_endian: Option<bool>,
     spacings: Option<Vec<f64>>,
+    /// Each axis' kind (domain, space, time, list, vector, …): which axis of a 4-D file is
+    /// not spatial.
+    kinds: Option<Vec<String>>,
     space_directions: Option<Vec<Option<Vec<f64>>>>,
     space_origin: Option<Vec<f64>>,
     space: Option<String>,
@@ -102,32 +105,43 @@ struct Header {
 /// refused from the file's length, before it is read (a 10 GiB file declaring 8³ voxels cost
 /// 10.5 GB before its error).
 pub fn read(path: &Path) -> Result<Volume> {
+    read_frame(path, None)
+}
+
+/// As [`read`], choosing the frame (from 0) of a 4-D file (one whose fourth real axis is time
+/// or a list: see [`frame_axis`]).
+pub fn read_frame(path: &Path, frame: Option<usize>) -> Result<Volume> {
     let head = crate::io::read_prefix(path, MAX_HEADER as u64 + 1)?;
     if let Ok((header, start)) = parse_header(path, &head) {
         // A header the reader refuses (sizes past the limit, say) is refused before its data
         // is read.
-        describe(path, &header, MAX_VOXELS)?;
+        describe(path, &header, MAX_VOXELS, frame)?;
         if let (None, Some(start)) = (&header.data_file, start) {
             refuse_long_raw(path, &header, crate::io::file_len(path)?, start as u64)?;
         }
     }
     let bytes = crate::io::read_file(path)?;
-    read_bytes(path, &bytes)
+    read_bytes_frame(path, &bytes, frame)
 }
 
 /// Reads NRRD from memory; `path` names it in errors and anchors a relative `data file`.
 pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<Volume> {
+    read_bytes_frame(path, bytes, None)
+}
+
+fn read_bytes_frame(path: &Path, bytes: &[u8], frame: Option<usize>) -> Result<Volume> {
     let (header, data_start) = parse_header(path, bytes)?;
     let bad = |m: String| Error::format(path, m);
     let Described {
         ty,
         dims,
         count,
+        frames,
         needed,
         big_endian,
         encoding,
         geometry,
-    } = describe(path, &header, MAX_VOXELS)?;
+    } = describe(path, &header, MAX_VOXELS, frame)?;
 
     // The data: after the header, or in the detached file.
     let (data_path, data_bytes): (PathBuf, Vec<u8>) = match &header.data_file {
@@ -160,7 +174,11 @@ pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<Volume> {
             return finish(
                 path,
                 dims,
-                decode(ty, &inflated, big_endian, &data_path)?,
+                frame_of(
+                    decode(ty, &inflated, big_endian, &data_path)?,
+                    dims,
+                    &frames,
+                ),
                 geometry,
             );
         }
@@ -168,7 +186,7 @@ pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<Volume> {
             return finish(
                 path,
                 dims,
-                parse_ascii(&data_path, data, ty, count)?,
+                frame_of(parse_ascii(&data_path, data, ty, count)?, dims, &frames),
                 geometry,
             );
         }
@@ -176,16 +194,91 @@ pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<Volume> {
     finish(
         path,
         dims,
-        decode(ty, payload, big_endian, &data_path)?,
+        frame_of(decode(ty, payload, big_endian, &data_path)?, dims, &frames),
         geometry,
     )
+}
+
+/// The chosen frame of a 4-D file's samples (all of them, fastest axis first), as a 3-D grid of
+/// `dims`; 3-D samples as they are.
+fn frame_of(samples: Samples, dims: [usize; 3], frames: &Option<Frames>) -> Samples {
+    let Some(f) = frames else {
+        return samples;
+    };
+    let n = samples.len() / (dims[0] * dims[1] * dims[2]).max(1);
+    // The four axes' sizes, fastest first, and their strides.
+    let mut sizes = dims.to_vec();
+    sizes.insert(f.axis, n);
+    let mut strides = [1usize; 4];
+    for i in 1..4 {
+        strides[i] = strides[i - 1] * sizes[i - 1];
+    }
+    let spatial: Vec<usize> = (0..4).filter(|&i| i != f.axis).collect();
+    let base = f.chosen * strides[f.axis];
+    let [sx, sy, sz] = [
+        strides[spatial[0]],
+        strides[spatial[1]],
+        strides[spatial[2]],
+    ];
+    fn pick<T: Copy>(v: &[T], dims: [usize; 3], base: usize, s: [usize; 3]) -> Vec<T> {
+        let mut out = Vec::with_capacity(dims[0] * dims[1] * dims[2]);
+        for z in 0..dims[2] {
+            for y in 0..dims[1] {
+                let row = base + z * s[2] + y * s[1];
+                out.extend((0..dims[0]).map(|x| v[row + x * s[0]]));
+            }
+        }
+        out
+    }
+    match samples {
+        Samples::U8(v) => Samples::U8(pick(&v, dims, base, [sx, sy, sz])),
+        Samples::I8(v) => Samples::I8(pick(&v, dims, base, [sx, sy, sz])),
+        Samples::U16(v) => Samples::U16(pick(&v, dims, base, [sx, sy, sz])),
+        Samples::I16(v) => Samples::I16(pick(&v, dims, base, [sx, sy, sz])),
+        Samples::U32(v) => Samples::U32(pick(&v, dims, base, [sx, sy, sz])),
+        Samples::I32(v) => Samples::I32(pick(&v, dims, base, [sx, sy, sz])),
+        Samples::F32(v) => Samples::F32(pick(&v, dims, base, [sx, sy, sz])),
+        Samples::F64(v) => Samples::F64(pick(&v, dims, base, [sx, sy, sz])),
+    }
+}
+
+/// The fourth axis of a 4-D file, and the frame along it that is read.
+struct Frames {
+    /// Its place among the four real axes, fastest first.
+    axis: usize,
+    chosen: usize,
+}
+
+/// The axis of a 4-D file that is not spatial: the one whose space direction is "none", else
+/// whose kind is not a domain or space axis (list, vector, time, …), else the slowest (as a
+/// NIfTI's fourth axis is time).
+fn frame_axis(h: &Header, real: &[usize]) -> usize {
+    let none = |a: &&usize| {
+        h.space_directions
+            .as_ref()
+            .is_some_and(|d| d.get(**a).is_some_and(Option::is_none))
+    };
+    let other = |a: &&usize| {
+        h.kinds.as_ref().is_some_and(|k| {
+            k.get(**a)
+                .is_some_and(|k| !matches!(k.as_str(), "domain" | "space" | "???" | "none"))
+        })
+    };
+    real.iter()
+        .find(none)
+        .or_else(|| real.iter().find(other))
+        .copied()
+        .unwrap_or(real[real.len() - 1])
 }
 
 /// What a header says about the samples, whatever their encoding.
 struct Described {
     ty: NrrdType,
     dims: [usize; 3],
+    /// Samples stored (every frame of a 4-D file).
     count: usize,
+    /// A 4-D file's frame axis and chosen frame.
+    frames: Option<Frames>,
     needed: usize,
     big_endian: bool,
     encoding: Encoding,
@@ -194,7 +287,7 @@ struct Described {
 
 /// Checks the header's fields and gathers what they say of the samples, for a grid of at most
 /// `limit` voxels.
-fn describe(path: &Path, header: &Header, limit: usize) -> Result<Described> {
+fn describe(path: &Path, header: &Header, limit: usize, frame: Option<usize>) -> Result<Described> {
     let bad = |m: String| Error::format(path, m);
 
     let ty = header
@@ -216,24 +309,50 @@ fn describe(path: &Path, header: &Header, limit: usize) -> Result<Described> {
     let encoding = header
         .encoding
         .ok_or_else(|| bad("missing field \"encoding\"".into()))?;
-    // Axes of size 1 beyond the third carry nothing; more than three real axes is not a volume.
-    let axes: Vec<usize> = if dimension <= 3 {
-        (0..dimension).collect()
+    // Axes of size 1 beyond the third carry nothing; a fourth real axis (time, a list of
+    // gradients) is a series of volumes, one chosen with a frame; more is not a volume.
+    let (axes, frames): (Vec<usize>, Option<Frames>) = if dimension <= 3 {
+        ((0..dimension).collect(), None)
     } else {
-        let keep: Vec<usize> = (0..dimension).filter(|&a| sizes[a] != 1).collect();
-        if keep.len() > 3 {
-            return Err(bad(format!(
-                "dimension {dimension} with sizes {sizes:?} is not a 3-D scalar volume"
-            )));
+        let mut keep: Vec<usize> = (0..dimension).filter(|&a| sizes[a] != 1).collect();
+        match keep.len() {
+            0..=3 => (keep, None),
+            4 => {
+                let axis = frame_axis(header, &keep);
+                keep.retain(|&a| a != axis);
+                let chosen = crate::io::choose_frame(path, sizes[axis], frame)?;
+                (keep, Some(Frames { axis, chosen }))
+            }
+            _ => {
+                return Err(bad(format!(
+                    "dimension {dimension} with sizes {sizes:?} is not a 3-D scalar volume, nor \
+                     a 4-D series of them"
+                )))
+            }
         }
-        keep
     };
+    if frames.is_none() {
+        // A 3-D file is its one frame, as a NIfTI's is.
+        crate::io::choose_frame(path, 1, frame)?;
+    }
     let mut dims = [1usize; 3];
     for (d, &a) in axes.iter().enumerate() {
         dims[d] = sizes[a];
     }
     let count = checked_voxel_count_within(dims, limit).map_err(|e| bad(e.to_string()))?;
-    let needed = count
+    // Every frame's samples are in the data; the chosen one is taken from them.
+    let stored = match &frames {
+        Some(f) => count.checked_mul(sizes[f.axis]),
+        None => Some(count),
+    }
+    .filter(|&n| frames.is_none() || n <= crate::volume::MAX_VOXELS)
+    .ok_or_else(|| {
+        bad(format!(
+            "sizes {sizes:?} hold more samples than the {} a file may",
+            crate::volume::MAX_VOXELS
+        ))
+    })?;
+    let needed = stored
         .checked_mul(ty.size())
         .ok_or_else(|| bad("declared data size overflows".into()))?;
     let big_endian = match (header.big_endian, ty.size(), encoding) {
@@ -246,10 +365,15 @@ fn describe(path: &Path, header: &Header, limit: usize) -> Result<Described> {
         }
     };
     let geometry = geometry(path, header, &axes)?;
+    let frames = frames.map(|f| Frames {
+        axis: axes.iter().filter(|&&a| a < f.axis).count(),
+        ..f
+    });
     Ok(Described {
         ty,
         dims,
-        count,
+        count: stored,
+        frames,
         needed,
         big_endian,
         encoding,
@@ -263,7 +387,9 @@ fn describe(path: &Path, header: &Header, limit: usize) -> Result<Described> {
 pub(crate) fn layout(path: &Path) -> Result<Option<crate::io::layout::RawLayout>> {
     let head = crate::io::read_prefix(path, MAX_HEADER as u64 + 1)?;
     let (header, data_start) = parse_header(path, &head)?;
-    let d = describe(path, &header, crate::volume::MAX_BRICKED_VOXELS)?;
+    // A 4-D file needs its frame chosen (this errors, as `read` does); with one chosen it is
+    // read whole, not a box at a time (see `crate::io::layout`).
+    let d = describe(path, &header, crate::volume::MAX_BRICKED_VOXELS, None)?;
     let NrrdType::Scalar(stored) = d.ty else {
         return Ok(None);
     };
@@ -550,7 +676,8 @@ fn geometry_field(
                     .ok_or_else(|| field("not a whole number from 1 to 16"))?,
             )
         }
-        _ => {} // kinds, units, labels, content, measurement frame, …
+        "kinds" => h.kinds = Some(value.split_whitespace().map(str::to_string).collect()),
+        _ => {} // units, labels, content, measurement frame, …
     }
     Ok(())
 }
