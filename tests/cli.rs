@@ -223,7 +223,10 @@ fn bad_input_exits_2_with_one_line_and_no_output() {
         (vec![mha], "short.mha: truncated"),
         (vec![series], "2 frames: choose one with --frame"),
         (vec![series, "--frame", "2"], "--frame 2"),
-        (vec![&headsq, "--frame", "0"], "--frame applies only"),
+        (
+            vec![&headsq, "--frame", "1"],
+            "--frame 1: the file holds 1 frame",
+        ),
         (vec![&headsq, "--series", "1.2"], "--series applies only"),
         (vec![&headsq, "--range", "9..1"], "--range"),
         (vec![&headsq, "--range", "one..2"], "--range"),

@@ -367,14 +367,17 @@ fn a_study_export_reads_as_its_ct_series() {
     std::fs::copy(dir.path().join("MOSAIC01"), mosaics.path().join("MOSAIC01")).unwrap();
     let err = io::read(mosaics.path()).unwrap_err().to_string();
     assert!(
-        err.contains("only 1 Siemens MOSAIC") && err.contains("dcm2niix"),
+        err.contains("only Siemens MOSAIC") && err.contains("dcm2niix"),
         "{err}"
     );
     // A folder of non-image objects only, and one holding only a DICOMDIR, say what they hold.
     let junk = tempfile::tempdir().unwrap();
     std::fs::copy(dir.path().join("SR0001"), junk.path().join("SR0001")).unwrap();
     let err = io::read(junk.path()).unwrap_err().to_string();
-    assert!(err.contains("only 1 objects without an image"), "{err}");
+    assert!(
+        err.contains("only objects without an image (reports, RT, presentation states): 1 file"),
+        "{err}"
+    );
     let index = tempfile::tempdir().unwrap();
     std::fs::copy(phantom_dir().join("I470"), index.path().join("DICOMDIR")).unwrap();
     let err = io::read(index.path()).unwrap_err().to_string();
@@ -1096,7 +1099,7 @@ fn enhanced_multi_frame_images_read_as_their_series() {
                 "1.2.840.10008.5.1.4.1.1.66.4",
             ));
         }),
-        &["only 1 multi-frame objects other than enhanced CT, MR and PET (segmentations"],
+        &["only multi-frame objects other than enhanced CT, MR and PET (segmentations"],
     );
 }
 

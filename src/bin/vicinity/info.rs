@@ -234,7 +234,10 @@ fn dicom_listing(
         }
     ));
     for (kind, n) in &directory.others {
-        lines.push(format!("skipped {n} DICOM {kind}"));
+        lines.push(format!(
+            "skipped DICOM {kind}: {}",
+            vicinity::io::dicom::files(*n)
+        ));
     }
     *skipped_json = json!(directory.others);
     // Unreadable files are named: each fails its own series' read, and only that.

@@ -38,6 +38,7 @@ mod un;
 use header::*;
 use lengths::{check_lengths, meta_group, top_level_text, DEFLATED};
 use pixels::{read_pixels, rescale};
+pub use scan::files;
 use scan::*;
 use un::resolve_un;
 

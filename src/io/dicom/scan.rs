@@ -74,12 +74,12 @@ pub(super) fn scan(dir: &Path) -> Result<Directory> {
     if slices.is_empty() {
         let found = if !others.is_empty() {
             format!(
-                "holds no image slices of a volume: only {}",
+                "holds no image slices of a volume, only {}",
                 others
                     .iter()
-                    .map(|(k, n)| format!("{n} {k}"))
+                    .map(|(k, n)| format!("{k}: {}", files(*n)))
                     .collect::<Vec<_>>()
-                    .join(", ")
+                    .join("; ")
             )
         } else if dicomdir {
             "holds a DICOMDIR index whose records reference no image slices".to_string()
@@ -118,6 +118,11 @@ fn series_of_unreadable(path: &Path) -> Option<String> {
         _ => top_level_text(&bytes, at, true, false, series),
     };
     uid.filter(|uid| !uid.is_empty())
+}
+
+/// "1 file", "2 files".
+pub fn files(n: usize) -> String {
+    format!("{n} file{}", if n == 1 { "" } else { "s" })
 }
 
 /// How [`Directory::others`] counts slices dropped by [`drop_other_orientations`].
