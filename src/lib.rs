@@ -56,7 +56,7 @@ pub use engine::{
     memory_needed, memory_needed_for, memory_needed_on, Engine, GpuStats, RunOptions, RunStats,
     SubsetStats,
 };
-pub use error::{Error, GpuError, Result};
+pub use error::{Error, GpuError, Result, Setting};
 pub use params::{Backend, Occlusion, Params, Radius, Resolved, StepHeuristic};
 pub use subset::Needed;
 pub use volume::{Geometry, LightVolume, Samples, ScalarType, Volume};

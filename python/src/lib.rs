@@ -15,8 +15,22 @@ use vicinity::{
 };
 
 /// A library error as the Python exception a caller expects, with the same message.
+/// How a Python caller names each setting an error can name.
+fn python_name(setting: vicinity::Setting) -> &'static str {
+    use vicinity::Setting;
+    match setting {
+        Setting::Frame => "read(frame=)",
+        Setting::Series => "read(series=)",
+        Setting::Directions => "directions=",
+        Setting::RawLayout => "a raw layout",
+        Setting::Part => "the brick",
+        Setting::Brick => "brick=",
+        _ => "a setting",
+    }
+}
+
 fn py_error(e: Error) -> PyErr {
-    let message = e.to_string();
+    let message = e.naming(python_name);
     match e {
         Error::OutOfMemory { .. } => PyMemoryError::new_err(message),
         Error::Io { .. } => PyOSError::new_err(message),
@@ -312,13 +326,21 @@ fn geometry_dict<'py>(py: Python<'py>, g: &Geometry) -> PyResult<Bound<'py, PyDi
     Ok(d)
 }
 
-/// Reads a volume file or DICOM folder: (samples flat x fastest, (x, y, z) sizes, geometry).
+/// Reads a volume file or DICOM folder: (samples flat x fastest, (x, y, z) sizes, geometry);
+/// `frame` chooses a 4-D file's frame, `series` a folder's DICOM series (its UID, or its start
+/// or end).
 #[pyfunction]
+#[pyo3(signature = (path, frame=None, series=None))]
 fn read<'py>(
     py: Python<'py>,
     path: std::path::PathBuf,
+    frame: Option<usize>,
+    series: Option<String>,
 ) -> PyResult<(Bound<'py, PyAny>, [usize; 3], Bound<'py, PyDict>)> {
-    let volume = py.detach(|| vicinity::io::read(&path)).map_err(py_error)?;
+    let options = vicinity::io::ReadOptions { frame, series };
+    let volume = py
+        .detach(|| vicinity::io::read_with(&path, &options))
+        .map_err(py_error)?;
     let dims = volume.dims();
     let geometry = geometry_dict(py, &volume.geometry)?;
     let array = match volume.into_samples() {

@@ -125,6 +125,43 @@ def test_read_and_write_round_trip(tmp_path):
         vicinity.write(tmp_path / "h.txt", head, geometry)
 
 
+def test_read_chooses_a_frame_and_a_series_naming_its_parameters(tmp_path):
+    """issue 30, item 2: a 4-D file or a two-series folder could not be read from Python, and
+    the error named ReadOptions.frame, which Python does not have."""
+    # A 4-D NRRD (frames the slowest axis): frame k of the [z, y, x] array is 10 k + index.
+    frames = np.arange(3 * 24, dtype=np.uint8).reshape(3, 2, 3, 4)  # [t, z, y, x]
+    path = tmp_path / "t.nrrd"
+    head = b"NRRD0004\ntype: uint8\ndimension: 4\nsizes: 4 3 2 3\nencoding: raw\n\n"
+    path.write_bytes(head + frames.tobytes())
+    with pytest.raises(ValueError, match=re.escape("choose one with read(frame=) K (0 to 2)")):
+        vicinity.read(path)
+    for k in range(3):
+        got, _ = vicinity.read(path, frame=k)
+        assert np.array_equal(got, frames[k]), k
+    with pytest.raises(ValueError, match=re.escape("read(frame=) 3: the file holds 3 frames")):
+        vicinity.read(path, frame=3)
+    with pytest.raises(ValueError, match=re.escape("read(frame=)")):
+        vicinity.read(path, frame=-1)
+    # Two DICOM series of two slices each: the phantom's last two slices given another
+    # SeriesInstanceUID.
+    phantom = ROOT / "data" / "dicom-head-phantom"
+    folder = tmp_path / "two"
+    folder.mkdir()
+    for name in ["I470", "I480", "I490", "I500"]:
+        b = (phantom / name).read_bytes()
+        if name in ("I490", "I500"):
+            b = b.replace(b"23067202722091553970", b"23067202722091553971")
+        (folder / name).write_bytes(b)
+    with pytest.raises(ValueError, match=re.escape("choose one with read(series=) UID")):
+        vicinity.read(folder)
+    three, g = vicinity.read(folder, series="91553970")
+    assert three.shape == (2, 512, 512) and np.allclose(g["spacing"], (0.451171875, 0.451171875, 1.0))
+    other, _ = vicinity.read(folder, series="91553971")
+    assert other.shape == (2, 512, 512)
+    with pytest.raises(ValueError, match="no series 1.2.3"):
+        vicinity.read(folder, series="1.2.3")
+
+
 def test_written_files_take_the_mode_the_umask_gives(tmp_path):
     # In a child interpreter: the umask is the process's, and pytest's own must stay as it is.
     code = (

@@ -190,10 +190,16 @@ def compute_brick(
     return _shaped(values, size, axes)
 
 
-def read(path, axes="zyx"):
+def read(path, axes="zyx", frame=None, series=None):
     """(array, geometry) of a volume file or DICOM folder; geometry has spacing (sx, sy, sz),
-    origin, axes (direction cosines of i, j, k) and space."""
-    flat, dims, geometry = _native.read(str(path))
+    origin, axes (direction cosines of i, j, k) and space. ``frame`` (from 0) chooses the frame
+    of a 4-D NIfTI, MetaImage or NRRD file; ``series`` the DICOM series of a folder that holds
+    several (its SeriesInstanceUID, or the UID's start or end)."""
+    if frame is not None and (isinstance(frame, bool) or not isinstance(frame, int) or frame < 0):
+        raise ValueError(f"read(frame=): {frame!r} is not a frame number (0, 1, …)")
+    if series is not None and not isinstance(series, str):
+        raise ValueError(f"read(series=): {series!r} is not a SeriesInstanceUID string")
+    flat, dims, geometry = _native.read(str(path), frame, series)
     return _shaped(flat, dims, axes), geometry
 
 
