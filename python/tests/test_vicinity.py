@@ -348,3 +348,34 @@ def test_big_endian_arrays_give_the_light_of_their_values(dtype):
     want = vicinity.compute(native, radius=4, directions=12, backend="cpu")
     got = vicinity.compute(native.astype(dtype), radius=4, directions=12, backend="cpu")
     assert np.array_equal(got.view(np.uint32), want.view(np.uint32))
+
+
+def test_the_version_is_the_packages():
+    import importlib.metadata
+
+    assert vicinity.__version__ == importlib.metadata.version("vicinity")
+
+
+@pytest.mark.parametrize("module", ["vicinity", "vicinity.dask"])
+def test_the_type_stubs_match_the_code(module):
+    """Every public function of the stub has the code's parameters, in order, with its defaults
+    (a stub that drifted would mislead every editor); the package ships py.typed."""
+    import ast
+    import importlib
+    import inspect
+
+    mod = importlib.import_module(module)
+    stub_path = pathlib.Path(mod.__file__).with_suffix(".pyi")
+    assert (pathlib.Path(vicinity.__file__).parent / "py.typed").exists()
+    stub = ast.parse(stub_path.read_text())
+    stubbed = {f.name: f for f in stub.body if isinstance(f, ast.FunctionDef)}
+    public = {n for n, f in vars(mod).items()
+              if inspect.isfunction(f) and not n.startswith("_") and f.__module__ == mod.__name__}
+    assert set(stubbed) == public, (sorted(stubbed), sorted(public))
+    for name, f in stubbed.items():
+        params = inspect.signature(getattr(mod, name)).parameters
+        args = f.args.args
+        assert [a.arg for a in args] == list(params), name
+        defaults = [ast.literal_eval(d) for d in f.args.defaults]
+        code_defaults = [p.default for p in params.values() if p.default is not inspect.Parameter.empty]
+        assert defaults == code_defaults, (name, defaults, code_defaults)

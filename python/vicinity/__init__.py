@@ -21,7 +21,9 @@ import numpy as np
 
 from . import _native
 
-__all__ = ["compute", "compute_brick", "halo", "read", "write"]
+__all__ = ["compute", "compute_brick", "halo", "read", "write", "__version__"]
+
+__version__ = _native.__version__
 
 _NATIVE = {np.dtype(t) for t in ("u1", "i1", "u2", "i2", "u4", "i4", "f4", "f8")}
 
