@@ -470,12 +470,31 @@ fn slices_without_a_preamble_are_read() {
 
 /// A folder holding only a DICOMDIR, its slices in subfolders (as CDs and PACS exports are laid
 /// out): the files its records reference are read. A reference out of the folder is refused.
-#[test]
-fn a_dicomdir_is_followed_to_its_slices() {
+/// A DICOMDIR at `path` whose DirectoryRecordSequence holds `records`.
+fn write_dicomdir(path: &Path, records: Vec<dicom_object::InMemDicomObject>) {
     use dicom_core::value::DataSetSequence;
     use dicom_core::{DataElement, VR};
-    use dicom_dictionary_std::tags;
     use dicom_object::meta::FileMetaTableBuilder;
+    dicom_object::InMemDicomObject::from_element_iter([DataElement::new(
+        dicom_dictionary_std::tags::DIRECTORY_RECORD_SEQUENCE,
+        VR::SQ,
+        DataSetSequence::from(records),
+    )])
+    .with_meta(
+        FileMetaTableBuilder::new()
+            .media_storage_sop_class_uid("1.2.840.10008.1.3.10")
+            .media_storage_sop_instance_uid("1.2.826.0.1.3680043.2.2")
+            .transfer_syntax("1.2.840.10008.1.2.1"),
+    )
+    .unwrap()
+    .write_to_file(path)
+    .unwrap();
+}
+
+#[test]
+fn a_dicomdir_is_followed_to_its_slices() {
+    use dicom_core::{DataElement, VR};
+    use dicom_dictionary_std::tags;
     use dicom_object::InMemDicomObject;
     let dir = tempfile::tempdir().unwrap();
     let images = dir.path().join("DICOM").join("ST1");
@@ -496,21 +515,7 @@ fn a_dicomdir_is_followed_to_its_slices() {
                 DataElement::new(tags::REFERENCED_FILE_ID, VR::CS, *id),
             ]));
         }
-        let index = InMemDicomObject::from_element_iter([DataElement::new(
-            tags::DIRECTORY_RECORD_SEQUENCE,
-            VR::SQ,
-            DataSetSequence::from(records),
-        )]);
-        index
-            .with_meta(
-                FileMetaTableBuilder::new()
-                    .media_storage_sop_class_uid("1.2.840.10008.1.3.10")
-                    .media_storage_sop_instance_uid("1.2.826.0.1.3680043.2.2")
-                    .transfer_syntax("1.2.840.10008.1.2.1"),
-            )
-            .unwrap()
-            .write_to_file(dir.path().join("DICOMDIR"))
-            .unwrap();
+        write_dicomdir(&dir.path().join("DICOMDIR"), records);
     };
     write_index(&[
         "DICOM\\ST1\\IM1",
@@ -822,10 +827,8 @@ fn unreadable_files_fail_only_their_own_series() {
 /// SERIES record, and reading that series says they are not there (the whole index was refused).
 #[test]
 fn a_dicomdir_with_a_missing_folder_reads_the_series_present() {
-    use dicom_core::value::DataSetSequence;
     use dicom_core::{DataElement, VR};
     use dicom_dictionary_std::tags;
-    use dicom_object::meta::FileMetaTableBuilder;
     use dicom_object::InMemDicomObject;
     let dir = tempfile::tempdir().unwrap();
     let images = dir.path().join("DICOM").join("ST1");
@@ -861,20 +864,7 @@ fn a_dicomdir_with_a_missing_folder_reads_the_series_present() {
     for f in ["IM1", "IM2"] {
         records.push(record("IMAGE", Some(&format!("DICOM\\ST2\\{f}")), None));
     }
-    InMemDicomObject::from_element_iter([DataElement::new(
-        tags::DIRECTORY_RECORD_SEQUENCE,
-        VR::SQ,
-        DataSetSequence::from(records),
-    )])
-    .with_meta(
-        FileMetaTableBuilder::new()
-            .media_storage_sop_class_uid("1.2.840.10008.1.3.10")
-            .media_storage_sop_instance_uid("1.2.826.0.1.3680043.2.2")
-            .transfer_syntax("1.2.840.10008.1.2.1"),
-    )
-    .unwrap()
-    .write_to_file(dir.path().join("DICOMDIR"))
-    .unwrap();
+    write_dicomdir(&dir.path().join("DICOMDIR"), records);
 
     let v = io::read(dir.path()).unwrap();
     assert_eq!(v.samples(), io::read(&phantom_dir()).unwrap().samples());

@@ -276,6 +276,34 @@ fn value_unit(vr: [u8; 2]) -> usize {
     }
 }
 
+/// Whether an explicit VR has a 16-bit length (PS3.5 table 7.1-2).
+pub(super) fn short_length(vr: [u8; 2]) -> bool {
+    matches!(
+        &vr,
+        b"AE"
+            | b"AS"
+            | b"AT"
+            | b"CS"
+            | b"DA"
+            | b"DS"
+            | b"DT"
+            | b"FL"
+            | b"FD"
+            | b"IS"
+            | b"LO"
+            | b"LT"
+            | b"PN"
+            | b"SH"
+            | b"SL"
+            | b"SS"
+            | b"ST"
+            | b"TM"
+            | b"UI"
+            | b"UL"
+            | b"US"
+    )
+}
+
 /// The header at `at`, or None where the bytes end first.
 pub(super) fn element_header(
     b: &[u8],
@@ -318,30 +346,7 @@ pub(super) fn element_header(
     }
     // These VRs have a 16-bit length; every other, an unknown VR included (read as UN), has
     // two reserved bytes and a 32-bit length.
-    let short = matches!(
-        &vr,
-        b"AE"
-            | b"AS"
-            | b"AT"
-            | b"CS"
-            | b"DA"
-            | b"DS"
-            | b"DT"
-            | b"FL"
-            | b"FD"
-            | b"IS"
-            | b"LO"
-            | b"LT"
-            | b"PN"
-            | b"SH"
-            | b"SL"
-            | b"SS"
-            | b"ST"
-            | b"TM"
-            | b"UI"
-            | b"UL"
-            | b"US"
-    );
+    let short = short_length(vr);
     if short {
         return Some(ElementHeader {
             tag,

@@ -20,7 +20,7 @@ use dicom_core::dictionary::{DataDictionary, DataDictionaryEntry};
 use dicom_core::Tag;
 use dicom_dictionary_std::StandardDataDictionary;
 
-use super::lengths::{element_header, vr_bytes};
+use super::lengths::{element_header, short_length, vr_bytes};
 
 const ITEM: (u16, u16) = (0xFFFE, 0xE000);
 const ITEM_END: (u16, u16) = (0xFFFE, 0xE00D);
@@ -228,34 +228,6 @@ fn dictionary_vr(tag: (u16, u16)) -> Option<[u8; 2]> {
     StandardDataDictionary
         .by_tag(Tag(tag.0, tag.1))
         .map(|e| vr_bytes(e.vr().relaxed()))
-}
-
-/// The VRs whose explicit length is 16 bits (PS3.5 table 7.1-2).
-fn short_length(vr: [u8; 2]) -> bool {
-    matches!(
-        &vr,
-        b"AE"
-            | b"AS"
-            | b"AT"
-            | b"CS"
-            | b"DA"
-            | b"DS"
-            | b"DT"
-            | b"FL"
-            | b"FD"
-            | b"IS"
-            | b"LO"
-            | b"LT"
-            | b"PN"
-            | b"SH"
-            | b"SL"
-            | b"SS"
-            | b"ST"
-            | b"TM"
-            | b"UI"
-            | b"UL"
-            | b"US"
-    )
 }
 
 fn read_u16(b: &[u8], i: usize) -> u16 {
