@@ -379,3 +379,15 @@ def test_the_type_stubs_match_the_code(module):
         defaults = [ast.literal_eval(d) for d in f.args.defaults]
         code_defaults = [p.default for p in params.values() if p.default is not inspect.Parameter.empty]
         assert defaults == code_defaults, (name, defaults, code_defaults)
+
+
+def test_a_non_finite_voxel_is_named_in_the_arrays_own_index_order():
+    """issue 30, item 4: the error gave (x, y, z) to a user who indexes [z, y, x]."""
+    c = np.zeros((4, 5, 6), dtype=np.float32)  # [z, y, x]
+    c[1, 2, 3] = np.nan
+    with pytest.raises(ValueError, match=re.escape("non-finite value NaN at volume[z, y, x] = [1, 2, 3]")):
+        vicinity.compute(c, directions=12, radius=2, backend="cpu")
+    f = np.asfortranarray(np.zeros((6, 5, 4), dtype=np.float32))  # [x, y, z]
+    f[3, 2, 1] = np.inf
+    with pytest.raises(ValueError, match=re.escape("non-finite value inf at volume[x, y, z] = [3, 2, 1]")):
+        vicinity.compute(f, directions=12, radius=2, backend="cpu")

@@ -17,6 +17,8 @@ infinite samples are refused. Errors are ``ValueError`` (bad input or parameters
 ``OSError`` (files), with the command line's messages.
 """
 
+import re
+
 import numpy as np
 
 from . import _native
@@ -94,6 +96,23 @@ def _flat(volume, axes):
     return zyx.reshape(-1), (nx, ny, nz), axes
 
 
+_VOXEL = re.compile(r"at voxel \((\d+), (\d+), (\d+)\)")
+
+
+def _in_array_order(call, axes):
+    """Runs ``call``; a non-finite voxel its error names as (x, y, z) is named in the array's own
+    index order instead (``volume[z, y, x] = [k, j, i]`` for a C-ordered array)."""
+    try:
+        return call()
+    except ValueError as e:
+        m = _VOXEL.search(str(e))
+        if m is None:
+            raise
+        x, y, z = m.groups()
+        where = f"volume[z, y, x] = [{z}, {y}, {x}]" if axes == "zyx" else f"volume[x, y, z] = [{x}, {y}, {z}]"
+        raise ValueError(_VOXEL.sub(f"at {where}", str(e))) from None
+
+
 def _shaped(flat, dims, axes):
     nx, ny, nz = dims
     zyx = flat.reshape(nz, ny, nx)
@@ -130,7 +149,9 @@ def compute(
     """
     flat, dims, axes = _flat(volume, axes)
     options = _options(radius, radius_mm, directions, occlusion, step_heuristic, backend, iso)
-    light = _native.compute(flat, dims, _spacing(spacing), options, bool(progress))
+    light = _in_array_order(
+        lambda: _native.compute(flat, dims, _spacing(spacing), options, bool(progress)), axes
+    )
     return _shaped(light, dims, axes)
 
 
@@ -174,19 +195,22 @@ def compute_brick(
     its first voxel in the whole array and ``whole`` the whole array's shape, ``core`` a tuple
     of slices (in ``block``'s indices) of the voxels wanted; all in ``axes`` order.
     """
-    flat, dims, _ = _flat(block, axes)
+    flat, dims, axes = _flat(block, axes)
     order = (2, 1, 0) if axes == "zyx" else (0, 1, 2)
     core = [core[a].indices(block.shape[a]) for a in range(3)]
     ranges = [[core[a][0], core[a][1] - 1] for a in order]
     options = _options(radius, radius_mm, directions, occlusion, step_heuristic, backend, iso)
-    values = _native.compute_brick(
-        flat,
-        dims,
-        _spacing(spacing),
-        tuple(int(offset[a]) for a in order),
-        tuple(int(whole[a]) for a in order),
-        ranges,
-        options,
+    values = _in_array_order(
+        lambda: _native.compute_brick(
+            flat,
+            dims,
+            _spacing(spacing),
+            tuple(int(offset[a]) for a in order),
+            tuple(int(whole[a]) for a in order),
+            ranges,
+            options,
+        ),
+        axes,
     )
     size = tuple(r[1] + 1 - r[0] for r in ranges)
     return _shaped(values, size, axes)
