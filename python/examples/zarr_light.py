@@ -36,6 +36,7 @@ def main(argv=None):
                 radius=args.radius,
                 directions=args.directions,
                 backend="cpu",
+                axes="zyx",  # Zarr volumes (OME-Zarr among them) are stored [z, y, x]
             )
             da.to_zarr(light, args.output, overwrite=False)
     print(f"{args.input}: {volume.shape} in chunks {volume.chunksize} -> {args.output}")

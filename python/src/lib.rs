@@ -134,19 +134,8 @@ fn params(options: &Bound<'_, PyDict>) -> PyResult<Params> {
     })
 }
 
-/// A progress callback printing "sweeps i/n" to stderr, or nothing.
-fn progress(on: bool) -> impl FnMut(usize, usize) {
-    move |done, total| {
-        if on {
-            eprint!("\rvicinity: sweeps {done}/{total}");
-            if done == total {
-                eprintln!();
-            }
-        }
-    }
-}
-
-/// Ẽ of every voxel (x fastest) of the volume `samples` (x fastest) of `dims` (x, y, z).
+/// Ẽ of every voxel (x fastest) of the volume `samples` (x fastest) of `dims` (x, y, z),
+/// calling `progress(done, total)` (a Python callable, or None) after each sweep.
 #[pyfunction]
 fn compute<'py>(
     py: Python<'py>,
@@ -154,14 +143,14 @@ fn compute<'py>(
     dims: [usize; 3],
     spacing: [f64; 3],
     options: &Bound<'py, PyDict>,
-    show_progress: bool,
+    progress: Option<Py<PyAny>>,
 ) -> PyResult<Bound<'py, PyArray1<f32>>> {
     let volume = volume(samples, dims, spacing)?;
     let params = params(options)?;
-    // An interrupt (Ctrl-C, Jupyter's stop button) cancels the run at its next sweep and is
-    // raised as it came.
+    // An interrupt (Ctrl-C, Jupyter's stop button), or an exception the progress callback
+    // raises, cancels the run at its next sweep and is raised as it came.
     let cancel = Cancel::new();
-    let mut interrupt = None;
+    let mut raised = None;
     let values = py.detach(|| {
         unpanicked(|| -> vicinity::Result<Vec<f32>> {
             // The library's run plan, as `vicinity compute` runs it, with the light kept in memory.
@@ -174,11 +163,16 @@ fn compute<'py>(
             let plan = Plan::new(input, &params, params.backend, limits, Output::Memory)?
                 .with_cancel(cancel.clone());
             let engine = Engine::shared(params.backend)?;
-            let mut shown = progress(show_progress);
             let outcome = plan.run(engine, &mut |done, total| {
-                shown(done, total);
-                if let Err(e) = Python::attach(|py| py.check_signals()) {
-                    interrupt = Some(e);
+                let heard = Python::attach(|py| {
+                    py.check_signals()?;
+                    match &progress {
+                        Some(callback) => callback.call1(py, (done, total)).map(drop),
+                        None => Ok(()),
+                    }
+                });
+                if let Err(e) = heard {
+                    raised.get_or_insert(e);
                     cancel.cancel();
                 }
             })?;
@@ -188,10 +182,24 @@ fn compute<'py>(
                 .values)
         })
     });
-    match (values, interrupt) {
+    match (values, raised) {
         (Ok(Err(Error::Cancelled)), Some(e)) => Err(e),
         (values, _) => Ok(PyArray1::from_vec(py, settle(values)?)),
     }
+}
+
+/// Opens the process's engine for `backend` (once; later calls find it open): the backend it
+/// computes on ("cpu" or "gpu") and what opening it had to say (`auto` without a GPU falls back
+/// to the CPU, and says so).
+#[pyfunction]
+fn engine(py: Python<'_>, backend: &str) -> PyResult<(&'static str, Vec<String>)> {
+    let choice: Backend = backend.parse().map_err(py_error)?;
+    let engine = py.detach(|| Engine::shared(choice)).map_err(py_error)?;
+    let used = match engine.backend() {
+        Backend::Gpu => "gpu",
+        _ => "cpu",
+    };
+    Ok((used, engine.warnings().to_vec()))
 }
 
 /// The values of a brick's core (x fastest): `samples` is the brick grown by its halo, at
@@ -321,8 +329,17 @@ fn geometry_dict<'py>(py: Python<'py>, g: &Geometry) -> PyResult<Bound<'py, PyDi
     let d = PyDict::new(py);
     d.set_item("spacing", g.spacing)?;
     d.set_item("origin", g.origin)?;
-    d.set_item("axes", g.axes)?;
+    d.set_item("direction", g.axes)?;
     d.set_item("space", g.space.clone())?;
+    match g.nifti_codes {
+        Some([qform, sform]) => {
+            let codes = PyDict::new(py);
+            codes.set_item("qform", qform)?;
+            codes.set_item("sform", sform)?;
+            d.set_item("codes", codes)?;
+        }
+        None => d.set_item("codes", py.None())?,
+    }
     Ok(d)
 }
 
@@ -359,7 +376,7 @@ fn read<'py>(
 /// Writes samples (flat, x fastest) of (x, y, z) sizes with a geometry, in the format the name
 /// gives (the same safe, atomic publishing as the command line).
 #[pyfunction]
-#[pyo3(signature = (path, samples, dims, spacing, origin, axes, space, gzip))]
+#[pyo3(signature = (path, samples, dims, spacing, origin, axes, space, codes, gzip))]
 #[allow(clippy::too_many_arguments)]
 fn write(
     py: Python<'_>,
@@ -370,6 +387,7 @@ fn write(
     origin: [f64; 3],
     axes: [[f64; 3]; 3],
     space: Option<String>,
+    codes: Option<[i16; 2]>,
     gzip: bool,
 ) -> PyResult<()> {
     let geometry = Geometry {
@@ -377,7 +395,7 @@ fn write(
         origin,
         axes,
         space,
-        nifti_codes: None,
+        nifti_codes: codes,
     };
     let volume = Volume::new(dims, self::samples(samples)?, geometry).map_err(py_error)?;
     py.detach(|| {
@@ -391,6 +409,7 @@ fn write(
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(compute, m)?)?;
+    m.add_function(wrap_pyfunction!(engine, m)?)?;
     m.add_function(wrap_pyfunction!(compute_brick, m)?)?;
     m.add_function(wrap_pyfunction!(shard_sums, m)?)?;
     m.add_function(wrap_pyfunction!(finish, m)?)?;

@@ -30,7 +30,7 @@ def test_compute_equals_the_command_line_on_headsq(tmp_path):
     cli, geometry = vicinity.read(out)
     head, head_geometry = vicinity.read(HEADSQ)
     assert geometry["spacing"] == head_geometry["spacing"]
-    light = vicinity.compute(head, spacing=head_geometry["spacing"], directions=42, backend="cpu")
+    light = vicinity.compute(head, geometry=head_geometry, directions=42, backend="cpu")
     assert light.dtype == np.float32 and light.shape == head.shape
     assert np.array_equal(light.view(np.uint32), cli.view(np.uint32))
 
@@ -44,28 +44,28 @@ def _volume(seed=1, shape=(14, 17, 19)):
 
 def test_every_dtype_gives_the_light_of_its_values():
     v = _volume()
-    want = vicinity.compute(v, directions=12, backend="cpu")
+    want = vicinity.compute(v, directions=12, backend="cpu", axes="zyx")
     for dtype in ["u1", "i1", "u2", "i2", "u4", "i4", "f4", "f8", "i8", "u8", "f2"]:
         cast = np.clip(v, 0, 120).astype(dtype)
-        reference = vicinity.compute(np.clip(v, 0, 120).astype("f8"), directions=12, backend="cpu")
-        got = vicinity.compute(cast, directions=12, backend="cpu")
+        reference = vicinity.compute(np.clip(v, 0, 120).astype("f8"), directions=12, backend="cpu", axes="zyx")
+        got = vicinity.compute(cast, directions=12, backend="cpu", axes="zyx")
         assert np.array_equal(got, reference), dtype
     assert want.shape == v.shape
     flags = v > 100
     assert np.array_equal(
-        vicinity.compute(flags, directions=12, backend="cpu"),
-        vicinity.compute(flags.astype(np.uint8), directions=12, backend="cpu"),
+        vicinity.compute(flags, directions=12, backend="cpu", axes="zyx"),
+        vicinity.compute(flags.astype(np.uint8), directions=12, backend="cpu", axes="zyx"),
     )
 
 
 def test_c_arrays_are_zyx_and_fortran_arrays_xyz():
     v = _volume()
     spacing = (0.5, 1.0, 2.0)
-    c = vicinity.compute(v, spacing=spacing, directions=42, backend="cpu")
+    c = vicinity.compute(v, spacing=spacing, directions=42, backend="cpu", axes="zyx")
     # The same voxels indexed [x, y, z] with x fastest in memory (nibabel's layout).
     f = np.asfortranarray(v.transpose(2, 1, 0))
     assert f.flags.f_contiguous and not f.flags.c_contiguous
-    got = vicinity.compute(f, spacing=spacing, directions=42, backend="cpu")
+    got = vicinity.compute(f, spacing=spacing, directions=42, backend="cpu", axes="xyz")
     assert got.shape == f.shape
     assert np.array_equal(got, c.transpose(2, 1, 0))
     # Explicit axes, and a strided view (copied).
@@ -75,8 +75,8 @@ def test_c_arrays_are_zyx_and_fortran_arrays_xyz():
     )
     view = v[:, ::2, :]
     assert np.array_equal(
-        vicinity.compute(view, spacing=spacing, directions=42, backend="cpu"),
-        vicinity.compute(np.ascontiguousarray(view), spacing=spacing, directions=42, backend="cpu"),
+        vicinity.compute(view, spacing=spacing, directions=42, backend="cpu", axes="zyx"),
+        vicinity.compute(np.ascontiguousarray(view), spacing=spacing, directions=42, backend="cpu", axes="zyx"),
     )
 
 
@@ -96,7 +96,7 @@ def test_c_arrays_are_zyx_and_fortran_arrays_xyz():
 def test_bad_input_raises_a_value_error(volume, kwargs, words):
     kwargs.setdefault("backend", "cpu")
     with pytest.raises(ValueError, match=words):
-        vicinity.compute(volume, **kwargs)
+        vicinity.compute(volume, **kwargs, axes="zyx")
 
 
 def test_a_bad_input_never_crashes_the_interpreter():
@@ -104,7 +104,7 @@ def test_a_bad_input_never_crashes_the_interpreter():
     code = (
         "import numpy as np, vicinity\n"
         "for v in [np.zeros((0, 3, 3)), np.zeros((1, 1, 1)), np.full((3, 3, 3), np.inf)]:\n"
-        "    try: vicinity.compute(v, backend='cpu', directions=12)\n"
+        "    try: vicinity.compute(v, backend='cpu', directions=12, axes='zyx')\n"
         "    except ValueError as e: print('refused:', e)\n"
         "try: vicinity.read('/nonexistent.nrrd')\n"
         "except OSError as e: print('refused:', e)\n"
@@ -203,10 +203,10 @@ def test_dask_bricks_on_a_local_cluster_equal_the_in_memory_run(cluster):
     da = pytest.importorskip("dask.array")
     volume, spacing = _ct()
     kwargs = dict(spacing=spacing, radius=30, directions=42, backend="cpu")
-    want = vicinity.compute(volume, **kwargs)
+    want = vicinity.compute(volume, **kwargs, axes="zyx")
     # Chunks smaller than the halo along y and x, and uneven.
     lazy = da.from_array(volume, chunks=(60, 100, 90))
-    light = vicinity.dask.compute(lazy, **kwargs)
+    light = vicinity.dask.compute(lazy, **kwargs, axes="zyx")
     assert light.chunks == lazy.chunks
     got = light.compute()
     assert np.array_equal(got.view(np.uint32), want.view(np.uint32))
@@ -216,8 +216,8 @@ def test_dask_direction_shards_equal_the_in_memory_run(cluster):
     da = pytest.importorskip("dask.array")
     volume = _volume(shape=(30, 40, 50))
     kwargs = dict(spacing=(1.0, 1.0, 1.5), radius=20, directions=162, backend="cpu")
-    want = vicinity.compute(volume, **kwargs)
-    got = vicinity.dask.compute(da.from_array(volume), shards=5, **kwargs).compute()
+    want = vicinity.compute(volume, **kwargs, axes="zyx")
+    got = vicinity.dask.compute(da.from_array(volume), shards=5, **kwargs, axes="zyx").compute()
     assert np.abs(got - want).max() <= 1e-6
 
 
@@ -236,7 +236,7 @@ def test_the_zarr_example_runs(tmp_path):
     )
     assert done.returncode == 0, done.stderr
     got = zarr.open_array(str(out), mode="r")[:]
-    want = vicinity.compute(volume, radius=8, directions=42, backend="cpu")
+    want = vicinity.compute(volume, radius=8, directions=42, backend="cpu", axes="zyx")
     assert np.array_equal(got, want)
 
 
@@ -255,19 +255,18 @@ def test_the_gil_is_released_while_computing():
 
     thread = threading.Thread(target=spin)
     thread.start()
-    vicinity.compute(volume, directions=162, backend="cpu")
+    vicinity.compute(volume, directions=162, backend="cpu", axes="zyx")
     during = ticks[0]
     done.set()
     thread.join()
     assert during > 5, f"the other thread ran {during} times during compute"
 
 
-def test_an_interrupt_cancels_compute_at_its_next_sweep(capfd):
+def test_an_interrupt_cancels_compute_at_its_next_sweep():
     # Ctrl-C (here simulated from another thread once the call is running) stops the run at its
-    # next sweep and raises KeyboardInterrupt: the progress line ends short of the last sweep.
+    # next sweep and raises KeyboardInterrupt: progress ends short of the last sweep.
     # Without the cancel, the call would run all 321 sweeps and the interrupt would come after.
     import _thread
-    import re
     import signal
     import threading
 
@@ -277,18 +276,19 @@ def test_an_interrupt_cancels_compute_at_its_next_sweep(capfd):
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     timer = threading.Timer(0.3, _thread.interrupt_main)
     timer.start()
+    heard = []
     try:
         with pytest.raises(KeyboardInterrupt):
-            vicinity.compute(volume, directions=642, backend="cpu", progress=True)
+            vicinity.compute(volume, directions=642, backend="cpu", axes="zyx",
+                             progress=lambda done, total: heard.append((done, total)))
     finally:
         timer.cancel()
         signal.signal(signal.SIGINT, previous)
-    heard = re.findall(r"sweeps (\d+)/(\d+)", capfd.readouterr().err)
     assert heard, "the run had started: some sweeps were reported"
-    done, total = map(int, heard[-1])
+    done, total = heard[-1]
     assert total == 321 and done < total, heard[-1]
     # The module still works after an interrupt.
-    light = vicinity.compute(_volume(), directions=12, backend="cpu")
+    light = vicinity.compute(_volume(), directions=12, backend="cpu", axes="zyx")
     assert light.shape == _volume().shape
 
 
@@ -312,9 +312,9 @@ def test_dask_chunks_smaller_than_the_halo_are_rechunked_first():
 
     volume = _volume(seed=4, shape=(20, 17, 23))
     lazy = da.from_array(volume, chunks=1)
-    light = vicinity.dask.compute(lazy, radius=3, directions=12, backend="cpu")
+    light = vicinity.dask.compute(lazy, radius=3, directions=12, backend="cpu", axes="zyx")
     assert all(min(c[:-1] or c) >= 3 for c in light.chunks), light.chunks
-    want = vicinity.compute(volume, radius=3, directions=12, backend="cpu")
+    want = vicinity.compute(volume, radius=3, directions=12, backend="cpu", axes="zyx")
     got = light.compute(scheduler="threads")
     assert np.array_equal(got.view(np.uint32), want.view(np.uint32))
 
@@ -326,7 +326,7 @@ def test_compute_brick_refuses_a_whole_grid_beyond_the_limits(whole):
     block = np.zeros((4, 4, 4), np.float32)
     with pytest.raises(ValueError, match="whole grid"):
         vicinity.compute_brick(block, (0, 0, 0), whole, (slice(0, 4),) * 3,
-                               directions=12, backend="cpu", radius=2)
+                               directions=12, backend="cpu", radius=2, axes="zyx")
 
 
 @pytest.mark.parametrize("kwargs, words", [
@@ -337,7 +337,7 @@ def test_compute_brick_refuses_a_whole_grid_beyond_the_limits(whole):
 def test_options_of_the_wrong_kind_raise_a_value_error(kwargs, words):
     # "no" was taken as True, and a negative direction count raised OverflowError.
     with pytest.raises(ValueError, match=re.escape(words)):
-        vicinity.compute(_volume(), backend="cpu", **kwargs)
+        vicinity.compute(_volume(), backend="cpu", **kwargs, axes="zyx")
 
 
 @pytest.mark.parametrize("dtype", [">f4", ">f8", ">i2", ">u2"])
@@ -345,8 +345,8 @@ def test_big_endian_arrays_give_the_light_of_their_values(dtype):
     # A big-endian float array was refused as "not a float array".
     volume = _volume(seed=6)
     native = volume.astype(np.dtype(dtype).newbyteorder("="))
-    want = vicinity.compute(native, radius=4, directions=12, backend="cpu")
-    got = vicinity.compute(native.astype(dtype), radius=4, directions=12, backend="cpu")
+    want = vicinity.compute(native, radius=4, directions=12, backend="cpu", axes="zyx")
+    got = vicinity.compute(native.astype(dtype), radius=4, directions=12, backend="cpu", axes="zyx")
     assert np.array_equal(got.view(np.uint32), want.view(np.uint32))
 
 
@@ -368,11 +368,12 @@ def test_the_type_stubs_match_the_code(module):
     stub_path = pathlib.Path(mod.__file__).with_suffix(".pyi")
     assert (pathlib.Path(vicinity.__file__).parent / "py.typed").exists()
     stub = ast.parse(stub_path.read_text())
-    stubbed = {f.name: f for f in stub.body if isinstance(f, ast.FunctionDef)}
+    stubbed = [f for f in stub.body if isinstance(f, ast.FunctionDef)]  # overloads too
     public = {n for n, f in vars(mod).items()
               if inspect.isfunction(f) and not n.startswith("_") and f.__module__ == mod.__name__}
-    assert set(stubbed) == public, (sorted(stubbed), sorted(public))
-    for name, f in stubbed.items():
+    assert {f.name for f in stubbed} == public, (sorted(f.name for f in stubbed), sorted(public))
+    for f in stubbed:
+        name = f.name
         params = inspect.signature(getattr(mod, name)).parameters
         args = f.args.args
         assert [a.arg for a in args] == list(params), name
@@ -386,8 +387,223 @@ def test_a_non_finite_voxel_is_named_in_the_arrays_own_index_order():
     c = np.zeros((4, 5, 6), dtype=np.float32)  # [z, y, x]
     c[1, 2, 3] = np.nan
     with pytest.raises(ValueError, match=re.escape("non-finite value NaN at volume[z, y, x] = [1, 2, 3]")):
-        vicinity.compute(c, directions=12, radius=2, backend="cpu")
+        vicinity.compute(c, directions=12, radius=2, backend="cpu", axes="zyx")
     f = np.asfortranarray(np.zeros((6, 5, 4), dtype=np.float32))  # [x, y, z]
     f[3, 2, 1] = np.inf
     with pytest.raises(ValueError, match=re.escape("non-finite value inf at volume[x, y, z] = [3, 2, 1]")):
-        vicinity.compute(f, directions=12, radius=2, backend="cpu")
+        vicinity.compute(f, directions=12, radius=2, backend="cpu", axes="xyz")
+
+
+def _cli_light(tmp_path, source, name):
+    """The command line's light of the file ``source`` (12 directions, the CPU), as a file."""
+    out = tmp_path / name
+    subprocess.run([BINARY, "compute", source, "-o", out, "--directions", "12", "--backend", "cpu",
+                    "-q"], check=True)
+    return out
+
+
+def test_a_bare_array_needs_its_axes_and_a_flipped_nibabel_array_is_still_xyz(tmp_path):
+    """issue 30, item 1: a nibabel array after .copy(), np.ascontiguousarray or a flip is still
+    [x, y, z] but was taken as [z, y, x]: same shape, wrong light, no word said."""
+    nib = pytest.importorskip("nibabel")
+    head, geometry = vicinity.read(HEADSQ)  # spacing (3.2, 3.2, 1.5): the axes matter
+    nii = tmp_path / "head.nii"
+    vicinity.write(nii, head, geometry)
+    xyz = np.asanyarray(nib.load(nii).dataobj)
+    assert xyz.shape == (64, 64, 93)
+    zooms = nib.load(nii).header.get_zooms()
+    # nibabel's reading, as the command line computes it from the file (read by nibabel).
+    cli = np.asanyarray(nib.load(_cli_light(tmp_path, nii, "cli.nii")).dataobj)
+    for name, array in [("copy", xyz.copy()), ("ascontiguousarray", np.ascontiguousarray(xyz)),
+                        ("the array", xyz)]:
+        with pytest.raises(ValueError, match=re.escape("compute(axes=) is needed for a bare array")):
+            vicinity.compute(array, spacing=zooms, directions=12, backend="cpu")
+        got = vicinity.compute(array, spacing=zooms, directions=12, backend="cpu", axes="xyz")
+        assert np.array_equal(got.view(np.uint32), cli.view(np.uint32)), name
+    # A flipped view: the light of the flipped volume is not the flip of the light, so the
+    # oracle is the command line on the flipped volume, written and read back by nibabel.
+    flipped = xyz[:, ::-1, :]
+    flipped_nii = tmp_path / "flipped.nii"
+    nib.save(nib.Nifti1Image(np.ascontiguousarray(flipped), np.diag([3.2, 3.2, 1.5, 1])), flipped_nii)
+    want = np.asanyarray(nib.load(_cli_light(tmp_path, flipped_nii, "cli-flipped.nii")).dataobj)
+    got = vicinity.compute(flipped, spacing=zooms, directions=12, backend="cpu", axes="xyz")
+    assert np.array_equal(got.view(np.uint32), want.view(np.uint32))
+    # Taking it as [z, y, x], as the layout guess did, is a different light: the guess mattered.
+    wrong = vicinity.compute(np.ascontiguousarray(xyz), spacing=zooms, directions=12,
+                             backend="cpu", axes="zyx")
+    assert np.abs(wrong - cli).max() > 0.1
+    with pytest.raises(ValueError, match=re.escape("vicinity.dask.compute(axes=) is needed")):
+        import dask.array as da
+
+        vicinity.dask.compute(da.from_array(xyz), spacing=zooms, directions=12)
+
+
+def test_images_that_carry_geometry_give_the_command_lines_light_as_the_same_kind(tmp_path):
+    """issue 30, item 1: a SimpleITK.Image or a nibabel image is taken with its own geometry
+    and the light comes back as the same kind of image, placed where the input was; each
+    library reads the command line's output of the same file as the oracle."""
+    nib = pytest.importorskip("nibabel")
+    sitk = pytest.importorskip("SimpleITK")
+    head, geometry = vicinity.read(HEADSQ)
+    geometry.update(origin=(10.0, -20.0, 5.0), codes={"qform": 2, "sform": 2})
+    nii = tmp_path / "head.nii.gz"
+    vicinity.write(nii, head, geometry)
+    cli = _cli_light(tmp_path, nii, "cli.nii.gz")
+
+    image = sitk.ReadImage(str(nii))
+    light = vicinity.compute(image, directions=12, backend="cpu")
+    assert isinstance(light, sitk.Image) and light.GetPixelID() == sitk.sitkFloat32
+    assert light.GetSpacing() == image.GetSpacing() and light.GetOrigin() == image.GetOrigin()
+    assert light.GetDirection() == image.GetDirection()
+    want = sitk.GetArrayFromImage(sitk.ReadImage(str(cli)))
+    assert np.array_equal(sitk.GetArrayFromImage(light).view(np.uint32), want.view(np.uint32))
+
+    img = nib.load(nii)
+    light = vicinity.compute(img, directions=12, backend="cpu")
+    assert isinstance(light, type(img)) and light.get_data_dtype() == np.float32
+    assert np.array_equal(light.affine, img.affine)
+    saved = tmp_path / "nibabel-light.nii.gz"
+    nib.save(light, saved)
+    back = nib.load(saved)
+    assert (int(back.header["qform_code"]), int(back.header["sform_code"])) == (2, 2)
+    want = np.asanyarray(nib.load(cli).dataobj)
+    assert np.array_equal(np.asanyarray(back.dataobj).view(np.uint32), want.view(np.uint32))
+
+    # An image carries its geometry: a second one is refused, not silently preferred.
+    with pytest.raises(ValueError, match=re.escape("compute(spacing=) with a SimpleITK")):
+        vicinity.compute(image, spacing=(1, 1, 1), directions=12, backend="cpu")
+    with pytest.raises(ValueError, match=re.escape("compute(axes=) with a nibabel")):
+        vicinity.compute(img, axes="zyx", directions=12, backend="cpu")
+    with pytest.raises(ValueError, match="3-D image of one component"):
+        vicinity.compute(sitk.Image([4, 4], sitk.sitkFloat32), directions=12, backend="cpu")
+
+
+def test_reads_geometry_names_its_axes_and_compute_takes_it(tmp_path):
+    """issue 30, item 1: the geometry read() returns says which axis order its array has, and
+    compute(geometry=) takes the order and the spacing from it, in either order."""
+    cli, _ = vicinity.read(_cli_light(tmp_path, HEADSQ, "cli.nrrd"))
+    for axes in ("zyx", "xyz"):
+        head, geometry = vicinity.read(HEADSQ, axes=axes)
+        assert geometry["axes"] == axes
+        light = vicinity.compute(head, geometry=geometry, directions=12, backend="cpu")
+        want = cli if axes == "zyx" else cli.transpose(2, 1, 0)
+        assert np.array_equal(light.view(np.uint32), want.view(np.uint32)), axes
+        # write takes the order from the geometry too.
+        vicinity.write(tmp_path / f"{axes}.nrrd", light, geometry)
+        back, _ = vicinity.read(tmp_path / f"{axes}.nrrd")
+        assert np.array_equal(back, cli), axes
+    head, geometry = vicinity.read(HEADSQ)
+    with pytest.raises(ValueError, match="does not name its axes"):
+        vicinity.compute(head, geometry={"spacing": (1, 1, 1)}, backend="cpu")
+    with pytest.raises(ValueError, match=re.escape("compute(axes='xyz') but the geometry says")):
+        vicinity.compute(head, geometry=geometry, axes="xyz", backend="cpu")
+    with pytest.raises(ValueError, match=re.escape("'direction'")):
+        vicinity.write(tmp_path / "old.nrrd", head, {"axes": np.eye(3)})
+    with pytest.raises(ValueError, match=re.escape("write(axes=) is needed")):
+        vicinity.write(tmp_path / "none.nrrd", head, {"spacing": (1, 1, 1)})
+
+
+def test_nifti_codes_survive_read_and_write(tmp_path):
+    """issue 30, item 3: read → write reset the sform/qform codes (2 → 1) where the command line
+    keeps them; nibabel reads the codes of what we wrote."""
+    nib = pytest.importorskip("nibabel")
+    source = ROOT / "data" / "stroke-t1.nii.gz"
+    header = nib.load(source).header
+    codes = (int(header["qform_code"]), int(header["sform_code"]))
+    assert codes == (2, 2)
+    volume, geometry = vicinity.read(source)
+    assert geometry["codes"] == {"qform": 2, "sform": 2}
+    assert geometry["space"] == "right-anterior-superior"
+    out = tmp_path / "copy.nii"
+    vicinity.write(out, volume, geometry)
+    written = nib.load(out)
+    assert (int(written.header["qform_code"]), int(written.header["sform_code"])) == codes
+    assert np.allclose(written.affine, nib.load(source).affine, atol=1e-4)
+    assert np.array_equal(np.asanyarray(written.dataobj), np.asanyarray(nib.load(source).dataobj))
+    # Geometry not from NIfTI says scanner (1, 1), as documented.
+    head, g = vicinity.read(HEADSQ)
+    assert g["codes"] is None
+    vicinity.write(tmp_path / "head.nii", head, g)
+    h = nib.load(tmp_path / "head.nii").header
+    assert (int(h["qform_code"]), int(h["sform_code"])) == (1, 1)
+
+
+def test_progress_goes_to_a_callback_or_through_python(capsys, monkeypatch):
+    """issue 30, item 4: progress=True wrote \\r lines to fd 2 from Rust, which Jupyter never
+    shows; it now goes through Python (a tqdm bar, else sys.stderr), or to a callable."""
+    volume = _volume()
+    heard = []
+    want = vicinity.compute(volume, directions=42, backend="cpu", axes="zyx")
+    got = vicinity.compute(volume, directions=42, backend="cpu", axes="zyx",
+                           progress=lambda done, total: heard.append((done, total)))
+    assert np.array_equal(got, want)
+    assert heard == [(i, 21) for i in range(1, 22)]
+    # capsys sees only what is written through sys.stderr, never fd 2 itself.
+    pytest.importorskip("tqdm")
+    vicinity.compute(volume, directions=42, backend="cpu", axes="zyx", progress=True)
+    err = capsys.readouterr().err
+    assert "vicinity" in err and "21/21" in err, err
+    monkeypatch.setitem(sys.modules, "tqdm.auto", None)  # as if tqdm were not installed
+    vicinity.compute(volume, directions=42, backend="cpu", axes="zyx", progress=True)
+    assert capsys.readouterr().err.endswith("vicinity: sweeps 21/21\n")
+    with pytest.raises(ValueError, match="progress='yes'"):
+        vicinity.compute(volume, directions=12, backend="cpu", axes="zyx", progress="yes")
+
+
+def test_an_exception_in_the_progress_callback_stops_the_run():
+    class Stop(Exception):
+        pass
+
+    heard = []
+
+    def stop_at_three(done, total):
+        heard.append(done)
+        if done == 3:
+            raise Stop()
+
+    with pytest.raises(Stop):
+        vicinity.compute(_volume(), directions=42, backend="cpu", axes="zyx", progress=stop_at_three)
+    assert heard == [1, 2, 3]  # no sweep reported after the one that raised
+
+
+def test_auto_warns_when_it_falls_back_to_the_cpu():
+    """issue 30, item 4: backend="auto" without a GPU computed on the CPU without a word."""
+    import warnings
+
+    used, _ = vicinity._native.engine("auto")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        vicinity.compute(_volume(), directions=12, backend="auto", axes="zyx")
+    said = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
+    if used == "cpu":
+        assert len(said) == 1 and "computing on the CPU" in said[0], said
+        assert caught[0].filename == __file__  # pointing at the caller's line
+    else:
+        assert said == []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        vicinity.compute(_volume(), directions=12, backend="cpu", axes="zyx")
+    assert caught == []
+
+
+def test_opening_the_gpu_prints_no_mesa_noise():
+    """issue 30, item 4: each backend="auto" call printed Mesa's two "error: XDG_RUNTIME_DIR…"
+    lines (libwayland's, while lavapipe lists adapters). Child interpreters without a session:
+    the native probe alone is the control that shows this machine's drivers make the noise."""
+    env = {k: v for k, v in os.environ.items() if k not in ("XDG_RUNTIME_DIR", "WAYLAND_DISPLAY")}
+
+    def child(code):
+        return subprocess.run([sys.executable, "-c", "import vicinity, os\n" + code],
+                              capture_output=True, text=True, env=env, check=True)
+
+    control = child("vicinity._native.engine('auto')")
+    if "XDG_RUNTIME_DIR" not in control.stderr:
+        pytest.skip("this machine's Vulkan drivers print nothing when probed")
+    done = child(
+        "import numpy as np, warnings\n"
+        "warnings.simplefilter('ignore')\n"
+        "vicinity.compute(np.zeros((4, 4, 4)), directions=12, radius=2, axes='zyx')\n"
+        "print('WAYLAND_DISPLAY' in os.environ)\n"
+    )
+    assert "XDG_RUNTIME_DIR" not in done.stderr and "error" not in done.stderr, done.stderr
+    assert done.stdout.strip() == "False"  # the probe's setting was taken away again

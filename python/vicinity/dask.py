@@ -25,7 +25,7 @@ __all__ = ["compute"]
 
 
 def _brick(block, offset, whole, core, kwargs):
-    return vicinity.compute_brick(block, offset, whole, core, **kwargs)
+    return vicinity.compute_brick(block, offset, whole, core, axes="zyx", **kwargs)
 
 
 def compute(
@@ -39,14 +39,24 @@ def compute(
     backend="cpu",
     iso=None,
     shards=1,
+    axes=None,
 ):
-    """The light volume of the 3-D Dask array ``array`` (indexed [z, y, x]; ``spacing`` is
-    (sx, sy, sz)) as a lazy float32 Dask array with the same chunks."""
+    """The light volume of the 3-D Dask array ``array`` as a lazy float32 Dask array with the
+    same chunks and axis order. ``axes`` says which axis is x, as for ``vicinity.compute``:
+    "zyx" (indexed [z, y, x], as OME-Zarr and most Zarr stores hold volumes) or "xyz"; it must be
+    given. ``spacing`` is (sx, sy, sz) either way."""
     import dask
     import dask.array as da
 
     if array.ndim != 3:
         raise ValueError(f"a volume has 3 axes; this array has {array.ndim}")
+    if vicinity._axes(axes, "vicinity.dask.compute") == "xyz":
+        # The same lazy graph on the [z, y, x] view, turned back.
+        zyx = array.transpose(2, 1, 0)
+        kwargs = dict(spacing=spacing, radius=radius, radius_mm=radius_mm, directions=directions,
+                      occlusion=occlusion, step_heuristic=step_heuristic, backend=backend,
+                      iso=iso, shards=shards, axes="zyx")
+        return compute(zyx, **kwargs).transpose(2, 1, 0)
     kwargs = dict(
         spacing=spacing,
         radius=radius,
@@ -103,7 +113,7 @@ def _sharded(array, count, kwargs):
     options = vicinity._options(**{k: v for k, v in kwargs.items() if k != "spacing"})
 
     def sums(volume, index):
-        flat, dims, _ = vicinity._flat(volume, "zyx")
+        flat, dims, _ = vicinity._flat(volume, "zyx", "vicinity.dask.compute")
         return vicinity._native.shard_sums(
             flat, dims, vicinity._spacing(spacing), index, count, options
         )

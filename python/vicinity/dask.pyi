@@ -1,7 +1,7 @@
 # Type stubs for vicinity.dask (checked against the code by tests/test_vicinity.py).
 from typing import Any, Sequence
 
-from . import Backend, Occlusion
+from . import Axes, Backend, Occlusion
 
 def compute(
     array: Any,
@@ -14,4 +14,5 @@ def compute(
     backend: Backend = "cpu",
     iso: float | Sequence[float] | None = None,
     shards: int = 1,
+    axes: Axes | None = None,
 ) -> Any: ...
