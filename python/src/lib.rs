@@ -325,6 +325,36 @@ fn halo(spacing: [f64; 3], options: &Bound<'_, PyDict>) -> PyResult<[usize; 3]> 
     vicinity::brick::halo(&params(options)?, spacing).map_err(py_error)
 }
 
+/// Ẽ at `points` (N × 3 physical (x, y, z) positions, flat) on the isosurface of `iso` of the
+/// volume `samples` (x fastest, `dims`, `spacing`) with its light volume `light`, by the
+/// renderers' lookup (`vicinity::cpu::render::light_at`).
+#[pyfunction]
+fn light_at<'py>(
+    py: Python<'py>,
+    samples: &Bound<'py, PyUntypedArray>,
+    dims: [usize; 3],
+    spacing: [f64; 3],
+    light: &Bound<'py, PyArray1<f32>>,
+    iso: f64,
+    points: &Bound<'py, PyArray1<f32>>,
+) -> PyResult<Bound<'py, PyArray1<f32>>> {
+    let volume = volume(samples, dims, spacing)?;
+    let light = light.readonly().as_slice()?.to_vec();
+    let points: Vec<[f32; 3]> = points
+        .readonly()
+        .as_slice()?
+        .chunks_exact(3)
+        .map(|p| [p[0], p[1], p[2]])
+        .collect();
+    let values = py.detach(|| {
+        unpanicked(|| {
+            let scene = vicinity::render::Scene::new(&volume, Some(&light))?;
+            vicinity::cpu::render::light_at(&scene, iso, &points)
+        })
+    });
+    Ok(PyArray1::from_vec(py, settle(values)?))
+}
+
 fn geometry_dict<'py>(py: Python<'py>, g: &Geometry) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("spacing", g.spacing)?;
@@ -410,6 +440,7 @@ fn write(
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(compute, m)?)?;
     m.add_function(wrap_pyfunction!(engine, m)?)?;
+    m.add_function(wrap_pyfunction!(light_at, m)?)?;
     m.add_function(wrap_pyfunction!(compute_brick, m)?)?;
     m.add_function(wrap_pyfunction!(shard_sums, m)?)?;
     m.add_function(wrap_pyfunction!(finish, m)?)?;

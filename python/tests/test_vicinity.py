@@ -607,3 +607,28 @@ def test_opening_the_gpu_prints_no_mesa_noise():
     )
     assert "XDG_RUNTIME_DIR" not in done.stderr and "error" not in done.stderr, done.stderr
     assert done.stdout.strip() == "False"  # the probe's setting was taken away again
+
+
+def test_light_at_is_the_renderers_lookup_in_the_arrays_own_order():
+    """The lookup napari's surfaces are shaded with (the Rust renderer's): trilinear over the
+    cell's corners at or above the isovalue, renormalised. One 2 × 2 × 2 cell, values 10 on the
+    x = 1 face, Ẽ = 0.1 (corner + 1) with corner = x + 2y + 4z; closed forms in the comments."""
+    z, y, x = np.meshgrid(np.arange(2), np.arange(2), np.arange(2), indexing="ij")
+    volume = np.where(x == 1, 10.0, 0.0).astype(np.float32)  # [z, y, x]
+    light = (0.1 * (x + 2 * y + 4 * z + 1)).astype(np.float32)
+    points = [(0.5, 0.5, 0.5),   # the centre: the x = 1 corners' mean, 0.5
+              (0.0, 0.0, 0.25),  # only corner 1 is material there: 0.2
+              (0.0, 1.0, 1.0)]   # on corner 3: 0.4
+    want = [0.5, 0.2, 0.4]
+    got = vicinity.light_at(volume, light, 5.0, points, spacing=(2.0, 1.0, 1.0), axes="zyx")
+    assert got.dtype == np.float32 and np.allclose(got, want, atol=1e-6), got
+    xyz = vicinity.light_at(volume.transpose(2, 1, 0), light.transpose(2, 1, 0), 5.0,
+                            [p[::-1] for p in points], spacing=(2.0, 1.0, 1.0), axes="xyz")
+    assert np.array_equal(xyz, got)
+    # Above every corner: all eight, trilinear (0.1 (1 + 1/4) at x = 1/4).
+    assert np.allclose(vicinity.light_at(volume, light, 20.0, [points[1]], spacing=(2, 1, 1),
+                                         axes="zyx"), [0.125], atol=1e-6)
+    with pytest.raises(ValueError, match="N × 3"):
+        vicinity.light_at(volume, light, 5.0, [1.0, 2.0], axes="zyx")
+    with pytest.raises(ValueError, match=re.escape("light_at(axes=) is needed")):
+        vicinity.light_at(volume, light, 5.0, points)

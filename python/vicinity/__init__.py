@@ -49,7 +49,7 @@ import numpy as np
 
 from . import _native
 
-__all__ = ["compute", "compute_brick", "halo", "read", "write", "__version__"]
+__all__ = ["compute", "compute_brick", "halo", "light_at", "read", "write", "__version__"]
 
 __version__ = _native.__version__
 
@@ -322,6 +322,29 @@ def compute(
         )
     light = _shaped(light, dims, axes)
     return light if wrap is None else wrap(light)
+
+
+def light_at(volume, light, iso, points, spacing=None, axes=None, geometry=None):
+    """Ẽ at ``points`` on the isosurface of ``iso`` of ``volume``, whose light volume is ``light``
+    (as ``compute`` returned it), by the renderer's own lookup: trilinear over the corners of
+    each point's cell that are at or above the isovalue, their weights renormalised (a corner
+    below it measured its light against its own, lower value). ``points`` is N × 3, in the
+    array's (fractional) index coordinates and axis order: what
+    ``skimage.measure.marching_cubes(volume, iso)`` gives as vertices. The volume's axes and
+    spacing are given as for ``compute``. Returns N float32 values."""
+    array, spacing, axes, _ = _source(volume, spacing, axes, geometry, "light_at")
+    flat, dims, axes = _flat(array, axes, "light_at")
+    lit_image = _image(light)
+    lit, _, _ = _flat(light if lit_image is None else lit_image[0], axes, "light_at")
+    if lit.size != flat.size:
+        raise ValueError(f"light_at: the light has {np.shape(light)} voxels but the volume {np.shape(array)}")
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"light_at: points are N × 3, not {points.shape}")
+    order = (2, 1, 0) if axes == "zyx" else (0, 1, 2)
+    physical = points[:, order] * np.asarray(_spacing(spacing))
+    return _native.light_at(flat, dims, _spacing(spacing), lit.astype(np.float32, copy=False), float(iso),
+                            np.ascontiguousarray(physical, dtype=np.float32).reshape(-1))
 
 
 def halo(spacing=(1.0, 1.0, 1.0), radius=100, radius_mm=None, axes="zyx"):

@@ -61,6 +61,15 @@ def compute(
     axes: None = None,
     geometry: None = None,
 ) -> Any: ...
+def light_at(
+    volume: Any,
+    light: Any,
+    iso: float,
+    points: npt.ArrayLike,
+    spacing: Sequence[float] | None = None,
+    axes: Axes | None = None,
+    geometry: Geometry | None = None,
+) -> npt.NDArray[np.float32]: ...
 def halo(
     spacing: Sequence[float] = (1.0, 1.0, 1.0),
     radius: float = 100,

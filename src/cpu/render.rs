@@ -29,6 +29,40 @@ pub fn render(scene: &Scene, frame: &Frame) -> Image {
     }
 }
 
+/// Ẽ at the physical points `points` ((i·sx, j·sy, k·sz) frame, x first) of the isosurface of
+/// `iso` (in the volume's own units) of `scene`, by the renderers' own lookup (trilinear over the
+/// cell's corners at or above the isovalue, their weights renormalised; see [`crate::render`]):
+/// what a mesh of that isosurface (marching cubes, as napari shows it) is shaded with, so that it
+/// shows the light the ray caster shows. The scene must hold its light volume.
+pub fn light_at(scene: &Scene, iso: f64, points: &[[f32; 3]]) -> crate::Result<Vec<f32>> {
+    if scene.light.len() != scene.values.len() {
+        return Err(crate::Error::InvalidVolume(
+            "sampling the light needs the scene's light volume".into(),
+        ));
+    }
+    let [nx, ny, nz] = scene.dims.map(|n| n as u32);
+    let [sx, sy, sz] = scene.spacing.map(|s| s as f32);
+    let p = RenderParams {
+        nx,
+        ny,
+        nz,
+        spacing: [sx, sy, sz, 0.0],
+        ..RenderParams::default()
+    };
+    let k = Kernel {
+        p: &p,
+        values: &scene.values,
+        light: &scene.light,
+        table: &[],
+    };
+    // The threshold as `Frame::new` gives the kernels (forward.w).
+    let threshold = scene.scaled(iso) as f32;
+    Ok(points
+        .iter()
+        .map(|&q| k.sample_light(Vec3::from(q), threshold))
+        .collect())
+}
+
 fn v3(a: [f32; 4]) -> Vec3 {
     Vec3::new(a[0], a[1], a[2])
 }
@@ -272,5 +306,48 @@ impl Kernel<'_> {
             }
         }
         (colour + (1.0 - alpha) * v3(p.background)).extend(1.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Geometry, Samples, Volume};
+
+    /// A 2×2×2 volume: value 10 on the x = 1 face, 0 on the x = 0 face; light 0.1·(corner + 1).
+    fn cell() -> Scene {
+        let values = (0..8)
+            .map(|c| if c % 2 == 1 { 10.0 } else { 0.0 })
+            .collect();
+        let geometry = Geometry {
+            spacing: [2.0, 1.0, 1.0],
+            ..Geometry::default()
+        };
+        let volume = Volume::new([2, 2, 2], Samples::F32(values), geometry).unwrap();
+        let light: Vec<f32> = (0..8).map(|c| 0.1 * (c as f32 + 1.0)).collect();
+        Scene::new(&volume, Some(&light)).unwrap()
+    }
+
+    #[test]
+    fn light_at_renormalises_over_the_corners_at_or_above_the_isovalue() {
+        let scene = cell();
+        // The cell's centre, x = 1 (physical, half of sx = 2): every corner weighs 1/8, and the
+        // four on the x = 1 face (odd corners: light 0.2, 0.4, 0.6, 0.8) are at or above 5.
+        let got = light_at(&scene, 5.0, &[[1.0, 0.5, 0.5]]).unwrap();
+        assert!((got[0] - 0.5).abs() < 1e-6, "{got:?}");
+        // At (0.5, 0, 0) the x weights are 3/4 (x = 0) and 1/4 (x = 1); only corner 1
+        // (light 0.2) is material, so its renormalised weight is 1.
+        let got = light_at(&scene, 5.0, &[[0.5, 0.0, 0.0]]).unwrap();
+        assert!((got[0] - 0.2).abs() < 1e-6, "{got:?}");
+        // An isovalue above every corner: all eight, trilinear (0.1·(1 + 1/4·1) at that point).
+        let got = light_at(&scene, 20.0, &[[0.5, 0.0, 0.0]]).unwrap();
+        assert!((got[0] - 0.125).abs() < 1e-6, "{got:?}");
+    }
+
+    #[test]
+    fn light_at_needs_the_light_volume() {
+        let mut scene = cell();
+        scene.light.clear();
+        assert!(light_at(&scene, 5.0, &[[0.0; 3]]).is_err());
     }
 }
