@@ -632,3 +632,23 @@ def test_light_at_is_the_renderers_lookup_in_the_arrays_own_order():
         vicinity.light_at(volume, light, 5.0, [1.0, 2.0], axes="zyx")
     with pytest.raises(ValueError, match=re.escape("light_at(axes=) is needed")):
         vicinity.light_at(volume, light, 5.0, points)
+
+
+def test_an_itk_image_gives_the_command_lines_light_as_an_itk_image(tmp_path):
+    """As for SimpleITK, with ITK's own Python wrapping (itk.imread); ITK reads the oracle."""
+    itk = pytest.importorskip("itk")
+    head, geometry = vicinity.read(HEADSQ)
+    geometry.update(origin=(10.0, -20.0, 5.0))
+    nii = tmp_path / "head.nii.gz"
+    vicinity.write(nii, head, geometry)
+    cli = _cli_light(tmp_path, nii, "cli.nii.gz")
+    image = itk.imread(str(nii))
+    light = vicinity.compute(image, directions=12, backend="cpu")
+    assert type(light).__module__ == "itk.itkImagePython"
+    assert tuple(light.GetSpacing()) == tuple(image.GetSpacing())
+    assert tuple(light.GetOrigin()) == tuple(image.GetOrigin())
+    assert np.array_equal(np.asarray(light.GetDirection()), np.asarray(image.GetDirection()))
+    want = itk.array_from_image(itk.imread(str(cli)))
+    assert np.array_equal(itk.array_from_image(light).view(np.uint32), want.view(np.uint32))
+    with pytest.raises(ValueError, match=re.escape("compute(spacing=) with a itk.")):
+        vicinity.compute(image, spacing=(1, 1, 1), directions=12, backend="cpu")

@@ -8,8 +8,9 @@ axis, and the direction set is not symmetric under swapping axes), and memory la
 say: a nibabel array after ``.copy()`` or a flip is C-ordered and still indexed [x, y, z]. So the
 axis order is never guessed. Give ``compute`` one of
 
-- an image that carries its geometry: a ``SimpleITK.Image`` or a nibabel spatial image
-  (``nibabel.load(...)``); the light comes back as the same kind of image with the same geometry;
+- an image that carries its geometry: a ``SimpleITK.Image``, an ``itk.Image`` or a nibabel
+  spatial image (``nibabel.load(...)``); the light comes back as the same kind of image with the
+  same geometry;
 - an array with the geometry ``read`` returned with it (``geometry=``), which names its axes;
 - an array with ``axes="zyx"`` (indexed ``volume[z, y, x]``: numpy's usual order and SimpleITK's
   ``GetArrayFromImage``) or ``axes="xyz"`` (``volume[x, y, z]``: nibabel's ``get_fdata``), and
@@ -128,7 +129,7 @@ def _flat(volume, axes, call):
 
 
 def _image(volume):
-    """(array, spacing, axes, wrap) of an image that carries its geometry (SimpleITK, nibabel),
+    """(array, spacing, axes, wrap) of an image that carries its geometry (SimpleITK, ITK, nibabel),
     ``wrap`` making the light the same kind of image with the same geometry; None for anything
     else. Neither library is imported here: an image of one exists only once it was."""
     sitk = sys.modules.get("SimpleITK")
@@ -146,6 +147,21 @@ def _image(volume):
             return image
 
         return sitk.GetArrayViewFromImage(volume), tuple(volume.GetSpacing()), "zyx", to_sitk
+    itk = sys.modules.get("itk")
+    if itk is not None and type(volume).__module__ == "itk.itkImagePython":
+        if volume.GetImageDimension() != 3 or volume.GetNumberOfComponentsPerPixel() != 1:
+            raise ValueError(
+                f"a volume is a 3-D image of one component; this itk.Image is "
+                f"{volume.GetImageDimension()}-D with {volume.GetNumberOfComponentsPerPixel()} "
+                "components per pixel"
+            )
+
+        def to_itk(light):
+            image = itk.image_from_array(light)
+            image.CopyInformation(volume)
+            return image
+
+        return itk.array_view_from_image(volume), tuple(volume.GetSpacing()), "zyx", to_itk
     nib = sys.modules.get("nibabel")
     if nib is not None and isinstance(volume, nib.spatialimages.SpatialImage):
         if len(volume.shape) != 3:
@@ -299,8 +315,8 @@ def compute(
     axes=None,
     geometry=None,
 ):
-    """The light volume of ``volume``: a ``SimpleITK.Image`` or nibabel image for one (the same
-    geometry), or a float32 array of the input's shape and axis order for an array, which needs
+    """The light volume of ``volume``: a ``SimpleITK.Image``, ``itk.Image`` or nibabel image for
+    one (the same geometry), or a float32 array of the input's shape and axis order for an array, which needs
     ``axes=`` ("zyx" or "xyz") or ``geometry=`` (as ``read`` returns it) to say which axis is x.
 
     ``spacing`` is (sx, sy, sz), default 1 each. ``radius`` is in voxel widths (the smallest
