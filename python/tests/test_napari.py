@@ -68,6 +68,19 @@ def test_the_viewer_opens_a_file_with_the_plugin(make_napari_viewer):
     assert tuple(layers[0].scale) == (1.5, 3.2, 3.2)
 
 
+def test_the_widget_takes_the_selected_image_layer(make_napari_viewer):
+    viewer = make_napari_viewer()
+    first = viewer.add_image(np.zeros((4, 5, 6), np.float32), name="first")
+    second = viewer.add_image(np.ones((4, 5, 6), np.float32), name="second")
+    viewer.add_points([[1, 1, 1]], name="points")  # not an image: never offered
+    widget = _napari.Widget(viewer)
+    assert list(widget.image.choices) == [first, second]
+    viewer.layers.selection.active = first
+    assert widget.image.value is first
+    viewer.layers.selection.active = second
+    assert widget.image.value is second
+
+
 def _widget(viewer, layer, **settings):
     widget = _napari.Widget(viewer)
     viewer.window.add_dock_widget(widget)

@@ -150,12 +150,21 @@ class Widget(Container):
         self.shading.changed.connect(lambda _: self.shade())
         for event in (viewer.layers.events.inserted, viewer.layers.events.removed):
             event.connect(lambda _: self.image.reset_choices())
+        # The image chosen follows the layer selected in the layer list.
+        viewer.layers.selection.events.active.connect(lambda _: self._follow_selection())
+        self.image.reset_choices()
+        self._follow_selection()
 
         # The worker reports progress into a plain variable; the GUI reads it on a timer, so
         # nothing crosses threads but a tuple.
         self.timer = QTimer()
         self.timer.setInterval(50)
         self.timer.timeout.connect(self._show_progress)
+
+    def _follow_selection(self):
+        active = self.viewer.layers.selection.active
+        if active is not None and active in self.image.choices:
+            self.image.value = active
 
     # -- the light volume ------------------------------------------------------------------
 
