@@ -128,40 +128,36 @@ def _flat(volume, axes, call):
     return zyx.reshape(-1), (nx, ny, nz), axes
 
 
+def _itk_like(volume, kind, dimension, view, make):
+    """An ITK image, from SimpleITK or ITK's own wrapping (the same API there): its [z, y, x]
+    array view and spacing, and the light made an image of that kind with its information."""
+    components = volume.GetNumberOfComponentsPerPixel()
+    if dimension != 3 or components != 1:
+        raise ValueError(
+            f"a volume is a 3-D image of one component; this {kind} is {dimension}-D with "
+            f"{components} components per pixel"
+        )
+
+    def wrap(light):
+        image = make(light)
+        image.CopyInformation(volume)
+        return image
+
+    return view(volume), tuple(volume.GetSpacing()), "zyx", wrap
+
+
 def _image(volume):
     """(array, spacing, axes, wrap) of an image that carries its geometry (SimpleITK, ITK, nibabel),
     ``wrap`` making the light the same kind of image with the same geometry; None for anything
     else. Neither library is imported here: an image of one exists only once it was."""
     sitk = sys.modules.get("SimpleITK")
     if sitk is not None and isinstance(volume, sitk.Image):
-        if volume.GetDimension() != 3 or volume.GetNumberOfComponentsPerPixel() != 1:
-            raise ValueError(
-                f"a volume is a 3-D image of one component; this SimpleITK.Image is "
-                f"{volume.GetDimension()}-D with {volume.GetNumberOfComponentsPerPixel()} "
-                "components per pixel"
-            )
-
-        def to_sitk(light):
-            image = sitk.GetImageFromArray(light)
-            image.CopyInformation(volume)
-            return image
-
-        return sitk.GetArrayViewFromImage(volume), tuple(volume.GetSpacing()), "zyx", to_sitk
+        return _itk_like(volume, "SimpleITK.Image", volume.GetDimension(),
+                         sitk.GetArrayViewFromImage, sitk.GetImageFromArray)
     itk = sys.modules.get("itk")
     if itk is not None and type(volume).__module__ == "itk.itkImagePython":
-        if volume.GetImageDimension() != 3 or volume.GetNumberOfComponentsPerPixel() != 1:
-            raise ValueError(
-                f"a volume is a 3-D image of one component; this itk.Image is "
-                f"{volume.GetImageDimension()}-D with {volume.GetNumberOfComponentsPerPixel()} "
-                "components per pixel"
-            )
-
-        def to_itk(light):
-            image = itk.image_from_array(light)
-            image.CopyInformation(volume)
-            return image
-
-        return itk.array_view_from_image(volume), tuple(volume.GetSpacing()), "zyx", to_itk
+        return _itk_like(volume, "itk.Image", volume.GetImageDimension(),
+                         itk.array_view_from_image, itk.image_from_array)
     nib = sys.modules.get("nibabel")
     if nib is not None and isinstance(volume, nib.spatialimages.SpatialImage):
         if len(volume.shape) != 3:
