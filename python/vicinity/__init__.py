@@ -206,6 +206,9 @@ def _source(volume, spacing, axes, geometry, call):
     return volume, (1.0, 1.0, 1.0) if spacing is None else spacing, _axes(axes, call), None
 
 
+_OPENED = set()  # the backends whose engine this process has opened
+
+
 def _quiet_open(backend):
     """Opens the process's engine for ``backend`` without Mesa's noise, warning when ``auto``
     falls back to the CPU.
@@ -214,9 +217,14 @@ def _quiet_open(backend):
     without a session libwayland prints "error: XDG_RUNTIME_DIR is invalid or not set" twice,
     on runs that succeed. With no session to find (neither XDG_RUNTIME_DIR nor WAYLAND_DISPLAY
     set), an absolute WAYLAND_DISPLAY that does not exist makes the connection fail without a
-    word: set for the one probe (the engine is opened once per process), then taken away again,
+    word: set for the one probe (the engine is opened once per process and backend; later calls
+    leave the environment alone, as another thread may be reading it), then taken away again,
     so that nothing else (a Qt window, a child process) ever sees it."""
-    probe = "XDG_RUNTIME_DIR" not in os.environ and "WAYLAND_DISPLAY" not in os.environ
+    probe = (
+        backend not in _OPENED
+        and "XDG_RUNTIME_DIR" not in os.environ
+        and "WAYLAND_DISPLAY" not in os.environ
+    )
     if probe:
         os.environ["WAYLAND_DISPLAY"] = "/nonexistent/vicinity-no-wayland-session"
     try:
@@ -224,6 +232,7 @@ def _quiet_open(backend):
     finally:
         if probe:
             del os.environ["WAYLAND_DISPLAY"]
+    _OPENED.add(backend)
     for words in said:
         warnings.warn(f"vicinity: {words}", RuntimeWarning, stacklevel=3)
     return used

@@ -202,6 +202,10 @@ class Widget(Container):
             else:
                 self._computed(layer, volume, light, spacing)
 
+        # The engine is opened here, on the GUI thread: its one adapter probe changes the
+        # environment for a moment (see vicinity._quiet_open), and a fallback warning shows as
+        # napari's notification.
+        vicinity._quiet_open(kwargs["backend"])
         self.worker = create_worker(run)
         self.worker.returned.connect(returned)
         self.worker.finished.connect(self._finished)
