@@ -1600,3 +1600,54 @@ fn gpu_bench_checks_then_reports_stages_as_json() {
     assert_eq!(row["overflowed_walks"], 0);
     assert!(report["model"][0]["requested_bytes"].as_f64().unwrap() > 30.0);
 }
+
+/// `vicinity bench` names the CPU, the instruction set it detected and every walk available
+/// (issue 33), as this test's own feature detection finds them.
+#[test]
+fn bench_names_the_instruction_set_and_every_walk_available() {
+    let o = vicinity(&[
+        "bench",
+        "--size",
+        "16",
+        "--sweeps",
+        "1",
+        "--repeat",
+        "1",
+        "--oracle-voxels",
+        "10",
+        "--cthead",
+        "/nonexistent/cthead.nrrd",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    #[cfg(target_arch = "x86_64")]
+    let (isa, walks) = {
+        let avx2 = std::arch::is_x86_feature_detected!("avx2");
+        let avx512 = std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+            && std::arch::is_x86_feature_detected!("avx512bw")
+            && std::arch::is_x86_feature_detected!("avx512dq");
+        let mut walks = vec!["scalar", "lockstep-portable"];
+        walks.extend(avx2.then_some("lockstep-avx2"));
+        walks.extend(avx512.then_some("lockstep-avx512"));
+        let isa = if avx512 {
+            "avx512"
+        } else if avx2 {
+            "avx2"
+        } else {
+            "portable"
+        };
+        (isa, walks)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let (isa, walks) = ("portable", vec!["scalar", "lockstep-portable"]);
+    assert_eq!(json["isa"], isa);
+    assert_eq!(json["walks_available"], serde_json::json!(walks));
+    assert_eq!(json["best_walk"], format!("lockstep-{isa}"));
+    assert!(
+        json["cpu"].as_str().is_some_and(|c| !c.is_empty()),
+        "{}",
+        json["cpu"]
+    );
+}

@@ -65,7 +65,15 @@ pub fn bench(args: BenchArgs) -> Result<(), Failure> {
         Err(e) => note!("skipping cthead: {e}"),
     }
     let threads = rayon::current_num_threads();
+    let cpu = cpu_model();
+    let isa = vicinity::cpu::lockstep::Isa::detect();
+    let available: Vec<String> = Walk::supported().iter().map(Walk::to_string).collect();
     if !args.json {
+        out!(
+            "CPU: {cpu}; instruction set detected: {} (lockstep walk {best}); walks available here: {}",
+            isa.name(),
+            available.join(", ")
+        );
         out!(
             "CPU sweep, {threads} threads, r in voxel widths; ms per sweep (one direction pair), the least of {} passes, over {} directions spread over the 2562-sphere, the 3 axes and the 4 body diagonals; `stream` is one pass reading every voxel's rank and normal and updating its two sums ({threads} threads)",
             args.repeat.max(1),
@@ -85,7 +93,7 @@ pub fn bench(args: BenchArgs) -> Result<(), Failure> {
     if args.json {
         out!(
             "{}",
-            json!({"threads": threads, "best_walk": best.to_string(), "rows": rows, "radius": radii, "oracle": speedups})
+            json!({"threads": threads, "cpu": cpu, "isa": isa.name(), "walks_available": available, "best_walk": best.to_string(), "rows": rows, "radius": radii, "oracle": speedups})
         );
     }
     Ok(())
@@ -182,4 +190,19 @@ fn oracle_rows(
         speedups.push(json!({"radius": r, "sweep_ns": sweep * 1e9, "oracle_ns": oracle * 1e9, "speedup": oracle / sweep}));
     }
     Ok(speedups)
+}
+
+/// The processor's name as the OS gives it (Linux: /proc/cpuinfo's "model name", or on aarch64
+/// its "CPU part"), for naming the machine a table was measured on.
+fn cpu_model() -> String {
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    ["model name", "Hardware", "CPU part"]
+        .iter()
+        .find_map(|key| {
+            info.lines()
+                .filter_map(|l| l.split_once(':'))
+                .find(|(k, _)| k.trim() == *key)
+                .map(|(_, v)| v.trim().to_string())
+        })
+        .unwrap_or_else(|| format!("unknown {} processor", std::env::consts::ARCH))
 }
