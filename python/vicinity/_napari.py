@@ -121,6 +121,7 @@ class Widget(Container):
         self.viewer = viewer
         self.light = None  # (layer, light volume [z, y, x], spacing)
         self.surface = None
+        self.lit = None  # Ẽ at the surface's vertices
         self.computations = 0
         self.worker = None
         self._progress = (0, 1)
@@ -264,30 +265,36 @@ class Widget(Container):
         """Meshes the isosurface at the slider's value (the light is not recomputed)."""
         if self.light is None:
             return
-        layer, volume, _, _ = self.light
+        layer = self.light[0]
         iso = float(self.iso.value)
-        if not float(volume.min()) < iso < float(volume.max()):
+        # The slider spans the volume's range (set once the light was computed).
+        if not self.iso.min < iso < self.iso.max:
             return
-        vertices, faces, lit = self.mesh(iso)
-        self.lit = lit
-        placement = {"affine": layer.affine, "scale": layer.scale, "translate": layer.translate}
+        vertices, faces, self.lit = self.mesh(iso)
+        data = (vertices, faces, self._values())
         if self.surface is None or self.surface not in self.viewer.layers:
             self.surface = self.viewer.add_surface(
-                (vertices, faces, lit), name=f"{layer.name} vicinity", colormap="gray",
-                contrast_limits=(0.0, 1.0), **placement,
+                data, name=f"{layer.name} vicinity", colormap="gray", affine=layer.affine,
+                scale=layer.scale, translate=layer.translate,
             )
         else:
-            self.surface.data = (vertices, faces, lit)
-        self.shade()
+            self.surface.data = data
+        self._style()
+
+    def _values(self):
+        """The vertex values of the chosen shading: Ẽ, or 1 for the uniform Phong surface."""
+        if self.shading.value == "Phong":
+            return np.ones(len(self.lit), np.float32)
+        return self.lit
+
+    def _style(self):
+        self.surface.contrast_limits = (0.0, 1.0)
+        self.surface.shading = "none" if self.shading.value == "Ẽ alone" else "smooth"
 
     def shade(self):
-        """Applies the chosen shading to the surface."""
+        """Applies the chosen shading to the surface (its mesh as it is)."""
         if self.surface is None:
             return
         vertices, faces, _ = self.surface.data
-        mode = self.shading.value
-        values = np.ones(len(vertices), np.float32) if mode == "Phong" else self.lit
-        self.surface.data = (vertices, faces, values)
-        self.surface.contrast_limits = (0.0, 1.0)
-        self.surface.shading = "none" if mode == "Ẽ alone" else "smooth"
-
+        self.surface.data = (vertices, faces, self._values())
+        self._style()
