@@ -4,6 +4,7 @@ use std::time::Instant;
 
 use glam::DVec3;
 
+use crate::cpu::lockstep::stages;
 use crate::cpu::oracle::Oracle;
 use crate::cpu::sums::Sums;
 use crate::cpu::sweep::{Accum, Sweeper, Walk};
@@ -52,25 +53,56 @@ pub fn seconds_per_sweep_with(
     walk: Walk,
     repeats: usize,
 ) -> Result<f64> {
+    with_warm_sweeper(field, params, pairs, walk, |pass| {
+        (0..repeats.max(1))
+            .map(|_| pass())
+            .fold(f64::INFINITY, f64::min)
+    })
+}
+
+/// One timed pass over the given direction pairs with a lockstep `walk`, recording its stages:
+/// the wall seconds per sweep, and the seconds per sweep of each stage summed over the threads
+/// (in [`stages::Stage::ALL`]'s order). Sweeps run beside it in this process would add to the stages.
+pub fn stage_seconds_per_sweep(
+    field: &Field,
+    params: &Params,
+    pairs: &[DVec3],
+    walk: Walk,
+) -> Result<(f64, [f64; 5])> {
+    with_warm_sweeper(field, params, pairs, walk, |pass| {
+        stages::record(true);
+        let wall = pass();
+        stages::record(false);
+        (wall, stages::recorded().map(|s| s / pairs.len() as f64))
+    })
+}
+
+/// Calls `f` with a function that sweeps every pair once with `walk` and returns the wall
+/// seconds per sweep, after one untimed sweep per dominant axis has warmed the caches and the
+/// thread pool and made the y-first copy that sweeps along x use.
+fn with_warm_sweeper<T>(
+    field: &Field,
+    params: &Params,
+    pairs: &[DVec3],
+    walk: Walk,
+    f: impl FnOnce(&mut dyn FnMut() -> f64) -> T,
+) -> Result<T> {
     let resolved = params.resolve(field.spacing)?;
     let sweeper = Sweeper::with_walk(field, &resolved, walk);
     let mut sums = Sums::new(field.dims);
-    // One untimed sweep per dominant axis warms the caches and the thread pool and makes the
-    // y-first copy that sweeps along x use.
     for w in [DVec3::X, DVec3::Y, DVec3::Z, pairs[0]] {
         sweeper.sweep(w, &mut sums);
     }
     // In the order a run sweeps them: the sums change order once per list, as once per run.
     let pairs = crate::cpu::sweep_order(pairs, field);
-    let mut best = f64::INFINITY;
-    for _ in 0..repeats.max(1) {
+    let mut pass = || {
         let start = Instant::now();
         for &w in &pairs {
             sweeper.sweep(w, &mut sums);
         }
-        best = best.min(start.elapsed().as_secs_f64() / pairs.len() as f64);
-    }
-    Ok(best)
+        start.elapsed().as_secs_f64() / pairs.len() as f64
+    };
+    Ok(f(&mut pass))
 }
 
 /// Wall seconds of the streaming reference: one parallel pass that reads every voxel's rank and

@@ -1651,3 +1651,58 @@ fn bench_names_the_instruction_set_and_every_walk_available() {
         json["cpu"]
     );
 }
+
+/// `bench --stages` times each stage of every lockstep walk asked for (and of no other walk):
+/// every stage a group always runs took time, and the stages' thread time, summed, fits within
+/// the pass's wall time on every thread.
+#[test]
+fn bench_stages_account_for_each_lockstep_walk() {
+    let o = vicinity(&[
+        "bench",
+        "--size",
+        "24",
+        "--sweeps",
+        "2",
+        "--repeat",
+        "1",
+        "--oracle-voxels",
+        "10",
+        "--walks",
+        "scalar,lockstep-portable",
+        "--stages",
+        "--cthead",
+        "/nonexistent/cthead.nrrd",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let threads = json["threads"].as_f64().unwrap();
+    let rows = json["stages"].as_array().unwrap();
+    let volumes: Vec<&str> = rows.iter().map(|r| r["volume"].as_str().unwrap()).collect();
+    assert_eq!(volumes, ["phantom 128³", "phantom 24³"]);
+    for row in rows {
+        assert_eq!(row["walk"], "lockstep-portable", "{row}");
+        let stages = row["stage_seconds"].as_object().unwrap();
+        let mut names: Vec<&str> = stages.keys().map(String::as_str).collect();
+        names.sort();
+        let mut expected = [
+            "copy-in",
+            "window and queue",
+            "table levels",
+            "keep pass and searches",
+            "terms",
+        ];
+        expected.sort();
+        assert_eq!(names, expected, "{row}");
+        let seconds = |name: &str| stages[name].as_f64().unwrap();
+        for always in ["copy-in", "window and queue", "terms"] {
+            assert!(seconds(always) > 0.0, "{always}: {row}");
+        }
+        let total: f64 = stages.values().map(|s| s.as_f64().unwrap()).sum();
+        let wall = row["wall_seconds"].as_f64().unwrap();
+        assert!(
+            total <= wall * threads,
+            "{total} s of stages in {wall} s × {threads} threads"
+        );
+    }
+}

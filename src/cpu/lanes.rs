@@ -19,9 +19,10 @@ pub(crate) trait Simd: Copy {
     /// Lanes per register.
     const LANES: usize;
     /// The registers of one group of [`GROUP`] lanes.
-    type Regs: Copy + AsRef<[Self::R]>;
-    /// The registers of a group, register r being `f(r)`.
-    fn regs(f: impl FnMut(usize) -> Self::R) -> Self::Regs;
+    type Regs: Copy + AsRef<[Self::R]> + AsMut<[Self::R]>;
+    /// The registers of a group, each `r`. (No closure builds them: a closure does not inherit
+    /// the caller's target features, and the intrinsics called in one may not inline.)
+    fn regs(r: Self::R) -> Self::Regs;
     fn splat(x: i32) -> Self::R;
     /// The first [`Simd::LANES`] values of `a`.
     fn load(a: &[i32]) -> Self::R;
@@ -37,6 +38,9 @@ pub(crate) trait Simd: Copy {
     fn min(a: Self::R, b: Self::R) -> Self::R;
     fn max(a: Self::R, b: Self::R) -> Self::R;
     fn abs(a: Self::R) -> Self::R;
+    /// Per lane, the two 16-bit halves of a times those of b, as signed numbers, summed: exact
+    /// wherever no half is −2¹⁵ (one instruction, `pmaddwd`, on x86).
+    fn dot16(a: Self::R, b: Self::R) -> Self::R;
     /// Lanes where a > b (signed).
     fn gt(a: Self::R, b: Self::R) -> Self::R;
     fn eq(a: Self::R, b: Self::R) -> Self::R;
@@ -56,20 +60,31 @@ pub(crate) trait Simd: Copy {
     fn bits(mask: Self::R) -> u32;
     /// table[min(index, len − 1)] per lane (indices as unsigned).
     fn gather(table: &[i32], index: Self::R) -> Self::R;
+    /// Where each lane of `values` goes when the lanes of `mask` are packed (see
+    /// [`Simd::compress_with`]), and how many there are: formed once for several registers
+    /// packed by the same mask.
+    type Order: Copy;
+    fn order(mask: Self::R) -> (Self::Order, usize);
+    /// Writes the lanes of `values` that `order`'s mask has set, in lane order, to the front of
+    /// `out` (which must hold [`Simd::LANES`] values: the rest of them are left unspecified).
+    fn compress_with(order: Self::Order, values: Self::R, out: &mut [i32]);
     /// Writes the lanes of `values` where the mask is set, in lane order, to the front of
     /// `out` (which must hold [`Simd::LANES`] values: the rest of them are left unspecified)
     /// and returns how many there are.
     #[inline(always)]
     fn compress(mask: Self::R, values: Self::R, out: &mut [i32]) -> usize {
-        let mut all = [0; 16];
-        Self::store(values, &mut all);
-        let (mut bits, mut n) = (Self::bits(mask), 0);
-        while bits != 0 {
-            out[n] = all[bits.trailing_zeros() as usize];
-            bits &= bits - 1;
-            n += 1;
-        }
+        let (order, n) = Self::order(mask);
+        Self::compress_with(order, values, out);
         n
+    }
+    /// The x, y and z components of the [`Simd::LANES`] normals of `normals` into the front of
+    /// the three rows of `out`.
+    #[inline(always)]
+    fn deinterleave(normals: &[[f32; 3]], out: [&mut [f32]; 3]) {
+        let [x, y, z] = out;
+        for (l, n) in normals[..Self::LANES].iter().enumerate() {
+            (x[l], y[l], z[l]) = (n[0], n[1], n[2]);
+        }
     }
 }
 
@@ -91,22 +106,30 @@ macro_rules! lanewise {
     };
 }
 
+/// All ones where b, else zeros.
+#[inline(always)]
 const fn mask(b: bool) -> i32 {
-    if b {
-        -1
-    } else {
-        0
-    }
+    -(b as i32)
+}
+
+/// a where the mask (all ones or zeros) is set, else b, bitwise.
+#[inline(always)]
+const fn choose(m: i32, a: i32, b: i32) -> i32 {
+    (a & m) | (b & !m)
 }
 
 impl Simd for Portable {
     type R = [i32; 8];
     const LANES: usize = 8;
+    type Order = u32;
     type Regs = [Self::R; GROUP / 8];
     #[inline(always)]
-    fn regs(f: impl FnMut(usize) -> Self::R) -> Self::Regs {
-        std::array::from_fn(f)
+    fn regs(r: Self::R) -> Self::Regs {
+        [r; GROUP / 8]
     }
+    // Written as the baseline's instructions do it (SSE2 on x86-64 has no lane select, min, max
+    // or unsigned compare of 32-bit lanes): compares give masks, and masks choose bitwise, so
+    // that every operation vectorises instead of becoming a branch or a scalar loop per lane.
     lanewise! {
         add => |x, y| x.wrapping_add(y),
         sub => |x, y| x.wrapping_sub(y),
@@ -114,11 +137,11 @@ impl Simd for Portable {
         and => |x, y| x & y,
         or => |x, y| x | y,
         and_not => |x, y| x & !y,
-        min => |x, y| x.min(y),
-        max => |x, y| x.max(y),
+        min => |x, y| choose(mask(x > y), y, x),
+        max => |x, y| choose(mask(x > y), x, y),
         gt => |x, y| mask(x > y),
         eq => |x, y| mask(x == y),
-        ge_unsigned => |x, y| mask(x as u32 >= y as u32),
+        ge_unsigned => |x, y| !mask((y ^ i32::MIN) > (x ^ i32::MIN)),
     }
     #[inline(always)]
     fn splat(x: i32) -> Self::R {
@@ -137,8 +160,16 @@ impl Simd for Portable {
         a.map(i32::wrapping_abs)
     }
     #[inline(always)]
+    fn dot16(a: Self::R, b: Self::R) -> Self::R {
+        let half = |x: i32, h: u32| (x >> (16 * h)) as i16 as i32;
+        std::array::from_fn(|l| {
+            let (x, y) = (a[l], b[l]);
+            (half(x, 0) * half(y, 0)).wrapping_add(half(x, 1) * half(y, 1))
+        })
+    }
+    #[inline(always)]
     fn select(m: Self::R, a: Self::R, b: Self::R) -> Self::R {
-        std::array::from_fn(|l| if m[l] != 0 { a[l] } else { b[l] })
+        std::array::from_fn(|l| choose(m[l], a[l], b[l]))
     }
     #[inline(always)]
     fn shl(a: Self::R, n: Self::R) -> Self::R {
@@ -154,7 +185,7 @@ impl Simd for Portable {
     }
     #[inline(always)]
     fn any(m: Self::R) -> bool {
-        m.iter().any(|&x| x != 0)
+        m.iter().fold(0, |a, &x| a | x) != 0
     }
     #[inline(always)]
     fn bits(m: Self::R) -> u32 {
@@ -164,6 +195,22 @@ impl Simd for Portable {
     fn gather(table: &[i32], index: Self::R) -> Self::R {
         let last = table.len() - 1;
         index.map(|i| table[(i as u32 as usize).min(last)])
+    }
+    #[inline(always)]
+    fn order(m: Self::R) -> (u32, usize) {
+        let bits = Self::bits(m);
+        (bits, bits.count_ones() as usize)
+    }
+    /// Branch-free: every lane is written at the next free place, which moves on past the
+    /// lanes kept (a branch per lane would mispredict on about half of them).
+    #[inline(always)]
+    fn compress_with(bits: u32, values: Self::R, out: &mut [i32]) {
+        let out = &mut out[..8];
+        let mut n = 0;
+        for (l, &v) in values.iter().enumerate() {
+            out[n.min(7)] = v;
+            n += (bits >> l & 1) as usize;
+        }
     }
 }
 
@@ -214,10 +261,11 @@ mod avx2 {
     impl Simd for Avx2 {
         type R = __m256i;
         const LANES: usize = 8;
+        type Order = __m256i;
         type Regs = [Self::R; GROUP / 8];
         #[inline(always)]
-        fn regs(f: impl FnMut(usize) -> Self::R) -> Self::Regs {
-            std::array::from_fn(f)
+        fn regs(r: Self::R) -> Self::Regs {
+            [r; GROUP / 8]
         }
         binary! {
             add => _mm256_add_epi32,
@@ -229,6 +277,7 @@ mod avx2 {
             max => _mm256_max_epi32,
             gt => _mm256_cmpgt_epi32,
             eq => _mm256_cmpeq_epi32,
+            dot16 => _mm256_madd_epi16,
         }
         #[inline(always)]
         fn splat(x: i32) -> Self::R {
@@ -292,7 +341,69 @@ mod avx2 {
                 _mm256_i32gather_epi32::<4>(table.as_ptr(), i)
             }
         }
+        /// The permutation from a table: per mask of 8 bits, the kept lanes' indices as
+        /// nibbles (lowest first), spread to lanes by a broadcast and shifts.
+        #[inline(always)]
+        fn order(mask: Self::R) -> (__m256i, usize) {
+            let bits = Self::bits(mask);
+            unsafe {
+                let packed = _mm256_set1_epi32(KEPT_LANES[bits as usize] as i32);
+                let shifts = _mm256_setr_epi32(0, 4, 8, 12, 16, 20, 24, 28);
+                let index =
+                    _mm256_and_si256(_mm256_srlv_epi32(packed, shifts), _mm256_set1_epi32(15));
+                (index, bits.count_ones() as usize)
+            }
+        }
+        #[inline(always)]
+        fn compress_with(index: __m256i, values: Self::R, out: &mut [i32]) {
+            Self::store(unsafe { _mm256_permutevar8x32_epi32(values, index) }, out)
+        }
+        /// Eight normals as three registers x0 y0 z0 x1 | y1 z1 x2 y2 | … : each component is
+        /// in lanes 3k + c of the three together, so two blends gather a component's eight
+        /// values into one register (out of order) and one permute orders them.
+        #[inline(always)]
+        fn deinterleave(normals: &[[f32; 3]], out: [&mut [f32]; 3]) {
+            let flat = normals[..8].as_flattened();
+            let [x, y, z] = out;
+            let (x, y, z) = (&mut x[..8], &mut y[..8], &mut z[..8]);
+            unsafe {
+                let a = _mm256_loadu_ps(flat.as_ptr());
+                let b = _mm256_loadu_ps(flat.as_ptr().add(8));
+                let c = _mm256_loadu_ps(flat.as_ptr().add(16));
+                // x: lanes 0, 3, 6 of a, 1, 4, 7 of b, 2, 5 of c.
+                let xs = _mm256_blend_ps::<0b0010_0100>(_mm256_blend_ps::<0b1001_0010>(a, b), c);
+                // y: lanes 1, 4, 7 of a, 2, 5 of b, 0, 3, 6 of c.
+                let ys = _mm256_blend_ps::<0b0100_1001>(_mm256_blend_ps::<0b0010_0100>(a, b), c);
+                // z: lanes 2, 5 of a, 0, 3, 6 of b, 1, 4, 7 of c.
+                let zs = _mm256_blend_ps::<0b1001_0010>(_mm256_blend_ps::<0b0100_1001>(a, b), c);
+                let xs = _mm256_permutevar8x32_ps(xs, _mm256_setr_epi32(0, 3, 6, 1, 4, 7, 2, 5));
+                let ys = _mm256_permutevar8x32_ps(ys, _mm256_setr_epi32(1, 4, 7, 2, 5, 0, 3, 6));
+                let zs = _mm256_permutevar8x32_ps(zs, _mm256_setr_epi32(2, 5, 0, 3, 6, 1, 4, 7));
+                _mm256_storeu_ps(x.as_mut_ptr(), xs);
+                _mm256_storeu_ps(y.as_mut_ptr(), ys);
+                _mm256_storeu_ps(z.as_mut_ptr(), zs);
+            }
+        }
     }
+
+    /// For each mask of 8 lanes, the lanes it keeps in order, a nibble each from the lowest.
+    const KEPT_LANES: [u32; 256] = {
+        let mut table = [0; 256];
+        let mut mask = 0;
+        while mask < 256 {
+            let (mut lane, mut n, mut packed) = (0, 0, 0u32);
+            while lane < 8 {
+                if mask >> lane & 1 == 1 {
+                    packed |= (lane as u32) << (4 * n);
+                    n += 1;
+                }
+                lane += 1;
+            }
+            table[mask] = packed;
+            mask += 1;
+        }
+        table
+    };
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -329,10 +440,11 @@ mod avx512 {
     impl Simd for Avx512 {
         type R = __m512i;
         const LANES: usize = 16;
+        type Order = __mmask16;
         type Regs = [Self::R; GROUP / 16];
         #[inline(always)]
-        fn regs(f: impl FnMut(usize) -> Self::R) -> Self::Regs {
-            std::array::from_fn(f)
+        fn regs(r: Self::R) -> Self::Regs {
+            [r; GROUP / 16]
         }
         binary! {
             add => _mm512_add_epi32,
@@ -344,6 +456,7 @@ mod avx512 {
             max => _mm512_max_epi32,
             shl => _mm512_sllv_epi32,
             shr => _mm512_srlv_epi32,
+            dot16 => _mm512_madd_epi16,
         }
         compare! {
             gt => _mm512_cmpgt_epi32_mask,
@@ -401,15 +514,27 @@ mod avx512 {
             }
         }
         #[inline(always)]
-        fn compress(mask: Self::R, values: Self::R, out: &mut [i32]) -> usize {
+        fn order(mask: Self::R) -> (__mmask16, usize) {
+            let m = unsafe { _mm512_movepi32_mask(mask) };
+            (m, m.count_ones() as usize)
+        }
+        #[inline(always)]
+        fn compress_with(m: __mmask16, values: Self::R, out: &mut [i32]) {
             let out = &mut out[..16];
             // SAFETY: as above; the store writes the 16 values of `out`.
             unsafe {
-                let m = _mm512_movepi32_mask(mask);
                 let packed = _mm512_maskz_compress_epi32(m, values);
                 _mm512_storeu_si512(out.as_mut_ptr() as *mut __m512i, packed);
-                m.count_ones() as usize
             }
+        }
+        #[inline(always)]
+        fn deinterleave(normals: &[[f32; 3]], out: [&mut [f32]; 3]) {
+            // Two halves of eight, with AVX2 (present wherever AVX-512 is, and enabled in the
+            // same functions).
+            let [x, y, z] = out;
+            let (xs, ys, zs) = (x.split_at_mut(8), y.split_at_mut(8), z.split_at_mut(8));
+            super::Avx2::deinterleave(&normals[..8], [xs.0, ys.0, zs.0]);
+            super::Avx2::deinterleave(&normals[8..16], [xs.1, ys.1, zs.1]);
         }
     }
 }
@@ -428,6 +553,20 @@ mod tests {
         }
         // SAFETY: AVX2 was detected just above.
         unsafe { check_avx2() }
+    }
+
+    /// `dot16` is the sum of the halves' products, for halves from −2¹⁵ + 1 to 2¹⁵ − 1.
+    #[test]
+    fn dot16_sums_the_products_of_the_halves() {
+        let halves = [0, 1, -1, 16_385, -16_385, 32_767, -32_767, 12_345];
+        for (i, &a0) in halves.iter().enumerate() {
+            for &b0 in &halves {
+                let (a1, b1) = (halves[(i + 3) % 8], -b0 / 2);
+                let pack = |lo: i32, hi: i32| (lo & 0xffff) | (hi << 16);
+                let got = Portable::dot16([pack(a0, a1); 8], [pack(b0, b1); 8]);
+                assert_eq!(got, [a0 * b0 + a1 * b1; 8], "({a0}, {a1})·({b0}, {b1})");
+            }
+        }
     }
 
     /// `ilog2` is ⌊log₂ a⌋ for every a the sweep takes it of (1 ≤ a < 2²⁴): each power of two,
@@ -496,6 +635,25 @@ mod tests {
     fn check<A: Simd>() {
         check_ops::<A>();
         check_masks::<A>();
+        check_deinterleave::<A>();
+        check_deinterleave::<Portable>();
+    }
+
+    /// `deinterleave` puts component c of normal l at row c, place l, from any start.
+    #[inline(always)]
+    fn check_deinterleave<A: Simd>() {
+        let normals: Vec<[f32; 3]> = (0..40)
+            .map(|i| [i as f32, -(i as f32) - 0.5, 1000.0 + i as f32])
+            .collect();
+        for start in 0..normals.len() - A::LANES {
+            let mut rows = [[f32::NAN; 16]; 3];
+            let [x, y, z] = &mut rows;
+            A::deinterleave(&normals[start..], [x, y, z]);
+            for (l, n) in normals[start..start + A::LANES].iter().enumerate() {
+                let got = [rows[0][l], rows[1][l], rows[2][l]];
+                assert_eq!(got, *n, "normal {l} from {start}");
+            }
+        }
     }
 
     /// Each lane-wise operation of `A` gives the portable one's lanes.
@@ -513,7 +671,8 @@ mod tests {
         let l = A::LANES;
         let p2 =
             |f: fn([i32; 8], [i32; 8]) -> [i32; 8]| halves(l, |h| f(eight(&a, h), eight(&b, h)));
-        let pairs: [(&str, Vec<i32>, Vec<i32>); 17] = [
+        let pairs: [(&str, Vec<i32>, Vec<i32>); 18] = [
+            ("dot16", stored::<A>(A::dot16(va, vb)), p2(P::dot16)),
             ("add", stored::<A>(A::add(va, vb)), p2(P::add)),
             ("sub", stored::<A>(A::sub(va, vb)), p2(P::sub)),
             ("mul", stored::<A>(A::mul(va, vb)), p2(P::mul)),

@@ -31,6 +31,10 @@ pub struct BenchArgs {
     /// Voxels sampled for the brute-force oracle's rate.
     #[arg(long, default_value_t = 2000)]
     oracle_voxels: usize,
+    /// Also time each stage of every lockstep walk (copy-in, window and queue, table levels,
+    /// keep pass and searches, terms) on each volume, in one more pass.
+    #[arg(long)]
+    stages: bool,
     /// Print one JSON object instead of the tables.
     #[arg(long)]
     json: bool,
@@ -90,10 +94,15 @@ pub fn bench(args: BenchArgs) -> Result<(), Failure> {
         radii.push(radius_row(&args, name, &field, best, &pairs)?);
     }
     let speedups = oracle_rows(&args, &volumes[0], best, &pairs)?;
+    let stages = if args.stages {
+        stage_rows(&args, &volumes, &walks, &pairs)?
+    } else {
+        Vec::new()
+    };
     if args.json {
         out!(
             "{}",
-            json!({"threads": threads, "cpu": cpu, "isa": isa.name(), "walks_available": available, "best_walk": best.to_string(), "rows": rows, "radius": radii, "oracle": speedups})
+            json!({"threads": threads, "cpu": cpu, "isa": isa.name(), "walks_available": available, "best_walk": best.to_string(), "rows": rows, "radius": radii, "oracle": speedups, "stages": stages})
         );
     }
     Ok(())
@@ -190,6 +199,53 @@ fn oracle_rows(
         speedups.push(json!({"radius": r, "sweep_ns": sweep * 1e9, "oracle_ns": oracle * 1e9, "speedup": oracle / sweep}));
     }
     Ok(speedups)
+}
+
+/// Where each lockstep walk's time goes on each volume (r = 100, the spread directions): ms per
+/// sweep of each stage, summed over the threads, beside the pass's wall time.
+fn stage_rows(
+    args: &BenchArgs,
+    volumes: &[(String, Volume)],
+    walks: &[Walk],
+    pairs: &[glam::DVec3],
+) -> Result<Vec<serde_json::Value>, Failure> {
+    use vicinity::cpu::lockstep::stages::Stage;
+    let lockstep: Vec<Walk> = walks
+        .iter()
+        .copied()
+        .filter(|w| matches!(w, Walk::Lockstep(_)))
+        .collect();
+    if !args.json {
+        let names: Vec<&str> = Stage::ALL.iter().map(|s| s.name()).collect();
+        out!("Lockstep stages, r = 100, ms per sweep summed over the threads (one pass over the spread directions, its wall time beside):");
+        out!("| volume | walk | wall | {} | total |", names.join(" | "));
+        out!("|---|---|---|{}---|", "---|".repeat(names.len()));
+    }
+    let mut rows = Vec::new();
+    for (name, volume) in volumes {
+        let field = vicinity::field::Field::new(volume)?;
+        for &walk in &lockstep {
+            let (wall, stages) =
+                vicinity::bench::stage_seconds_per_sweep(&field, &params(100.0), pairs, walk)?;
+            let total: f64 = stages.iter().sum();
+            if !args.json {
+                let cells: Vec<String> = stages.iter().map(|s| format!("{:.1}", s * 1e3)).collect();
+                out!(
+                    "| {name} | {walk} | {:.1} | {} | {:.1} |",
+                    wall * 1e3,
+                    cells.join(" | "),
+                    total * 1e3
+                );
+            }
+            let by_stage: serde_json::Map<String, serde_json::Value> = Stage::ALL
+                .iter()
+                .zip(stages)
+                .map(|(s, t)| (s.name().to_string(), json!(t)))
+                .collect();
+            rows.push(json!({"volume": name, "walk": walk.to_string(), "wall_seconds": wall, "stage_seconds": by_stage}));
+        }
+    }
+    Ok(rows)
 }
 
 /// The processor's name as the OS gives it (Linux: /proc/cpuinfo's "model name", or on aarch64

@@ -71,7 +71,7 @@ pub(super) const PREFETCH_AHEAD: i32 = 4;
 /// Contiguous lanes copy only the ranks of the relative steps `read` and the normals of the
 /// steps `resolved` (inclusive); strided ones copy every step.
 #[inline(always)]
-pub(super) fn load<R: Rank, const CONTIGUOUS: bool>(
+pub(super) fn load<R: Rank, S: Simd, const CONTIGUOUS: bool>(
     x: &Ctx<R>,
     lanes: &Lanes,
     table: &mut [i32],
@@ -102,10 +102,13 @@ pub(super) fn load<R: Rank, const CONTIGUOUS: bool>(
                     *out = Into::<u32>::into(rank) as i32;
                 }
                 if with_normal {
-                    for (l, n) in x.normals[b..b + W].iter().enumerate() {
-                        for c in 0..3 {
-                            nrow[c][l] = n[c];
-                        }
+                    let [nx, ny, nz] = nrow;
+                    for l in (0..W).step_by(S::LANES) {
+                        let at = b + l;
+                        S::deinterleave(
+                            &x.normals[at..],
+                            [&mut nx[l..], &mut ny[l..], &mut nz[l..]],
+                        );
                     }
                 }
             } else {

@@ -57,7 +57,8 @@
 //! - `table`: the range-maximum table's levels, built only within R of the needed steps;
 //! - `queue`: the queued searches, the keep pass and the lockstep descent of the levels;
 //! - `terms`: L·c and L_max·c of both senses, added into the sums;
-//! - `regs`: the W lanes of a group as SIMD registers.
+//! - `regs`: the W lanes of a group as SIMD registers;
+//! - `stages`: the time of each stage, recorded for `vicinity bench --stages`.
 
 use rayon::prelude::*;
 
@@ -72,6 +73,7 @@ use crate::params::Occlusion;
 mod load;
 mod queue;
 mod regs;
+pub mod stages;
 mod table;
 mod terms;
 mod window;
@@ -79,6 +81,7 @@ mod window;
 use load::{load, needed_rows, needed_steps, prefetch_lines, Normals, PREFETCH_AHEAD, SKIP_ROW};
 use queue::{search, Queue};
 use regs::X;
+use stages::{Clock, Stage};
 use table::{build_levels, Rows};
 use terms::add_terms;
 use window::{classify, Bounds};
@@ -434,8 +437,8 @@ pub(crate) struct Scratch {
     table: Vec<i32>,
     /// Per step, the normals' x, y and z components of the W lanes.
     normals: Vec<Normals>,
-    /// Weights (ω, −ω) of each voxel.
-    weights: Vec<[f64; 2]>,
+    /// Weights of each voxel in the senses ω and −ω.
+    weights: [Vec<f64>; 2],
     /// Steps to each voxel's blocker in the two senses (0: none within R).
     blockers: [Vec<i32>; 2],
     /// Voxels the window left open whose range past it holds a blocker, per sense.
@@ -458,8 +461,8 @@ impl Scratch {
             self.normals.resize(n_t, SKIP_ROW);
             self.needs.resize(n_t, false);
         }
-        if self.weights.len() < voxels {
-            self.weights.resize(voxels, [0.0; 2]);
+        if self.weights[0].len() < voxels {
+            self.weights.iter_mut().for_each(|w| w.resize(voxels, 0.0));
             self.blockers.iter_mut().for_each(|b| b.resize(voxels, 0));
             self.sums.resize(voxels, [0.0; 2]);
         }
@@ -478,6 +481,7 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
     let Some(lanes) = Lanes::new(x, g) else {
         return;
     };
+    let mut clock = Clock::start();
     let n_t = (lanes.any[1] - lanes.any[0]) as usize;
     let levels = x.steps.levels.min(n_t.ilog2() as usize);
     let size = (levels + 1) * n_t * W;
@@ -507,16 +511,17 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
             return;
         };
         let read = around(steps);
-        load::<R, CONTIGUOUS>(x, &lanes, table, normals, read, steps);
+        load::<R, S, CONTIGUOUS>(x, &lanes, table, normals, read, steps);
         (steps[0], steps[1], read)
     } else {
-        load::<R, CONTIGUOUS>(x, &lanes, table, normals, [0, n_t], [0, n_t - 1]);
+        load::<R, S, CONTIGUOUS>(x, &lanes, table, normals, [0, n_t], [0, n_t - 1]);
         let Some(steps) = needed_rows(normals) else {
             return;
         };
         needs[steps[0]..=steps[1]].fill(true);
         (steps[0], steps[1], around(steps))
     };
+    clock.lap(Stage::CopyIn);
     // The window reads level 0 only; the levels above are built once it has queued searches.
     let rows = Rows { table, n_t };
     let bounds = Bounds {
@@ -541,7 +546,9 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
             &rows,
             t,
             &normals[(t - lanes.any[0]) as usize],
-            (&mut weights[rows_at.clone()]).try_into().unwrap(),
+            weights
+                .each_mut()
+                .map(|w| (&mut w[rows_at.clone()]).try_into().unwrap()),
             [
                 (&mut forward[rows_at.clone()]).try_into().unwrap(),
                 (&mut reverse[rows_at]).try_into().unwrap(),
@@ -549,18 +556,23 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
             queues,
         );
     }
+    clock.lap(Stage::Window);
     if queues.iter().any(|q| q.len > 0) {
         build_levels(table, n_t, levels, read);
+        clock.lap(Stage::Table);
         let rows = Rows { table, n_t };
         let top = x.steps.levels.min(levels) as i32;
         let [ahead, behind] = queues;
         let at = (&lanes, &x.steps);
         search::<S, false>(&rows, ahead, at, &mut forward[..voxels], top);
         search::<S, true>(&rows, behind, at, &mut reverse[..voxels], top);
+        clock.lap(Stage::Searches);
     }
     let blockers = [&forward[..voxels], &reverse[..voxels]];
-    let terms_of = (&weights[..voxels], blockers, &mut sums[..voxels]);
+    let weights = weights.each_ref().map(|w| &w[..voxels]);
+    let terms_of = (weights, blockers, &mut sums[..voxels]);
     add_terms::<R, CONTIGUOUS>(x, &lanes, resolved, needs, terms_of, target);
+    clock.lap(Stage::Terms);
 }
 
 /// Steps past the heuristic window that are tested directly before a search is queued. Each

@@ -73,7 +73,7 @@ impl Queue {
             let valid = X::splat((self.len - i) as i32).gt(X::load(&LANE_INDEX));
             // Past the queue's end the slots are stale: read slot 0 there (and keep none).
             let slot = valid.select(X::load(self.slots[i..i + W].try_into().unwrap()), zero);
-            let (t, lane) = (slot.zip(lane_shift, S::shr), slot.and(lane_bits));
+            let (t, lane) = (slot.shr(lane_shift), slot.and(lane_bits));
             let edge = X::gather(line_end, lane).sub(t0);
             let (near, far) = if REVERSE {
                 (t.sub(first), t.sub(reach).max(edge))
@@ -81,8 +81,8 @@ impl Queue {
                 (t.add(first), t.add(reach).min(edge.sub(one)))
             };
             let (lo, hi) = if REVERSE { (far, near) } else { (near, far) };
-            let j = hi.sub(lo).add(one).map(S::ilog2);
-            let size = one.zip(j, S::shl);
+            let j = hi.sub(lo).add(one).ilog2();
+            let size = one.shl(j);
             let level = j.mul(planes).add(lane);
             let low = X::gather(table, level.add(lo.mul(width)));
             let high = X::gather(table, level.add(hi.sub(size).add(one).mul(width)));
@@ -97,12 +97,13 @@ impl Queue {
             };
             let pos = in_near.select(near, past);
             for r in 0..W / S::LANES {
-                let m = keep.reg(r);
+                let (order, n) = S::order(keep.reg(r));
                 let at = k.len;
-                S::compress(m, pos.reg(r), &mut k.pos[at..]);
-                S::compress(m, far.reg(r), &mut k.far[at..]);
-                S::compress(m, rank.reg(r), &mut k.rank[at..]);
-                k.len += S::compress(m, slot.reg(r), &mut k.slot[at..]);
+                S::compress_with(order, pos.reg(r), &mut k.pos[at..]);
+                S::compress_with(order, far.reg(r), &mut k.far[at..]);
+                S::compress_with(order, rank.reg(r), &mut k.rank[at..]);
+                S::compress_with(order, slot.reg(r), &mut k.slot[at..]);
+                k.len += n;
             }
         }
         &self.kept
@@ -155,7 +156,7 @@ pub(super) fn search<S: Simd, const REVERSE: bool>(
             let moved = if REVERSE { p.sub(size) } else { p.add(size) };
             p = pass.select(moved, p);
         }
-        let steps = p.sub(slot.zip(lane_shift, S::shr)).map(S::abs).store();
+        let steps = p.sub(slot.shr(lane_shift)).abs().store();
         let slots = slot.store();
         for l in 0..W.min(kept.len - i) {
             out[slots[l] as usize] = steps[l];

@@ -2,15 +2,20 @@
 
 use super::*;
 
-/// Two-operand lane operations of [`X`], each applying one [`Simd`] operation register by
-/// register.
+/// Lane operations of [`X`], each applying one [`Simd`] operation register by register in a
+/// plain loop: no closure stands between the group's code and the intrinsic (see
+/// [`Simd::regs`]).
 macro_rules! lane_ops {
-    ($($(#[$doc:meta])* $name:ident => $op:path),* $(,)?) => {
+    ($($(#[$doc:meta])* $name:ident($($o:ident),*) => $op:path),* $(,)?) => {
         $(
             $(#[$doc])*
             #[inline(always)]
-            pub(super) fn $name(self, o: Self) -> Self {
-                self.zip(o, $op)
+            pub(super) fn $name(self, $($o: Self),*) -> Self {
+                let mut out = self;
+                for (r, reg) in out.0.as_mut().iter_mut().enumerate() {
+                    *reg = $op(*reg, $($o.reg(r)),*);
+                }
+                out
             }
         )*
     };
@@ -33,11 +38,15 @@ impl<S: Simd> X<S> {
     }
     #[inline(always)]
     pub(super) fn splat(v: i32) -> Self {
-        X(S::regs(|_| S::splat(v)))
+        X(S::regs(S::splat(v)))
     }
     #[inline(always)]
     pub(super) fn load(a: &Lane<i32>) -> Self {
-        X(S::regs(|r| S::load(&a[r * S::LANES..])))
+        let mut out = X::<S>::splat(0);
+        for (r, reg) in out.0.as_mut().iter_mut().enumerate() {
+            *reg = S::load(&a[r * S::LANES..]);
+        }
+        out
     }
     #[inline(always)]
     pub(super) fn store(self) -> Lane<i32> {
@@ -47,44 +56,66 @@ impl<S: Simd> X<S> {
         }
         out
     }
-    #[inline(always)]
-    pub(super) fn zip(self, o: Self, f: impl Fn(S::R, S::R) -> S::R) -> Self {
-        X(S::regs(|r| f(self.reg(r), o.reg(r))))
-    }
-    #[inline(always)]
-    pub(super) fn map(self, f: impl Fn(S::R) -> S::R) -> Self {
-        X(S::regs(|r| f(self.reg(r))))
-    }
     lane_ops! {
-        add => S::add,
-        sub => S::sub,
-        mul => S::mul,
-        and => S::and,
-        or => S::or,
+        add(o) => S::add,
+        sub(o) => S::sub,
+        mul(o) => S::mul,
+        and(o) => S::and,
+        or(o) => S::or,
         /// self & !o.
-        and_not => S::and_not,
-        min => S::min,
-        max => S::max,
-        gt => S::gt,
-        eq => S::eq,
+        and_not(o) => S::and_not,
+        min(o) => S::min,
+        max(o) => S::max,
+        gt(o) => S::gt,
+        eq(o) => S::eq,
+        /// Σ of the 16-bit halves' products, as [`Simd::dot16`].
+        dot16(o) => S::dot16,
         /// Lanes where self ≥ o as ranks (unsigned).
-        ge_rank => S::ge_unsigned,
+        ge_rank(o) => S::ge_unsigned,
+        /// self << o per lane (0 ≤ o < 32).
+        shl(o) => S::shl,
+        /// self >> o per lane, shifting in zeros (0 ≤ o < 32).
+        shr(o) => S::shr,
+        /// self where the mask is set, else b.
+        select(a, b) => S::select,
+    }
+    #[inline(always)]
+    pub(super) fn abs(self) -> Self {
+        let mut out = self;
+        for reg in out.0.as_mut() {
+            *reg = S::abs(*reg);
+        }
+        out
+    }
+    /// ⌊log₂⌋ per lane, as [`Simd::ilog2`].
+    #[inline(always)]
+    pub(super) fn ilog2(self) -> Self {
+        let mut out = self;
+        for reg in out.0.as_mut() {
+            *reg = S::ilog2(*reg);
+        }
+        out
     }
     #[inline(always)]
     pub(super) fn not(self) -> Self {
         X::splat(-1).and_not(self)
     }
     #[inline(always)]
-    pub(super) fn select(self, a: Self, b: Self) -> Self {
-        X(S::regs(|r| S::select(self.reg(r), a.reg(r), b.reg(r))))
-    }
-    #[inline(always)]
     pub(super) fn any(self) -> bool {
         let regs = self.0.as_ref();
-        S::any(regs[1..].iter().fold(regs[0], |a, &b| S::or(a, b)))
+        let mut all = regs[0];
+        for &reg in &regs[1..] {
+            all = S::or(all, reg);
+        }
+        S::any(all)
     }
+    /// table[min(index, len − 1)] per lane.
     #[inline(always)]
     pub(super) fn gather(table: &[i32], index: Self) -> Self {
-        index.map(|i| S::gather(table, i))
+        let mut out = index;
+        for reg in out.0.as_mut() {
+            *reg = S::gather(table, *reg);
+        }
+        out
     }
 }

@@ -63,7 +63,7 @@ pub(super) fn terms<R>(
     x: &Ctx<R>,
     lanes: &Lanes,
     t: i32,
-    weights: &Lane<[f64; 2]>,
+    weights: [&Lane<f64>; 2],
     blockers: [&Lane<i32>; 2],
     out: &mut Lane<Accum>,
 ) {
@@ -85,8 +85,8 @@ pub(super) fn terms<R>(
         ]
     };
     for l in 0..W {
-        let f = term(blockers[0][l], lanes.span_end[l] - 1 - t, weights[l][0]);
-        let r = term(blockers[1][l], t - lanes.span_start[l], weights[l][1]);
+        let f = term(blockers[0][l], lanes.span_end[l] - 1 - t, weights[0][l]);
+        let r = term(blockers[1][l], t - lanes.span_start[l], weights[1][l]);
         out[l] = [f[0] + r[0], f[1] + r[1]];
     }
 }
@@ -100,7 +100,7 @@ pub(super) fn add_terms<R: Rank, const CONTIGUOUS: bool>(
     lanes: &Lanes,
     resolved: std::ops::Range<i32>,
     needs: &[bool],
-    (weights, [forward, reverse], sums): (&[[f64; 2]], [&[i32]; 2], &mut [Accum]),
+    (weights, [forward, reverse], sums): ([&[f64]; 2], [&[i32]; 2], &mut [Accum]),
     target: &SharedAccum,
 ) {
     let t0 = lanes.any[0];
@@ -117,7 +117,7 @@ pub(super) fn add_terms<R: Rank, const CONTIGUOUS: bool>(
             x,
             lanes,
             t,
-            weights[r..r + W].try_into().unwrap(),
+            weights.map(|w| w[r..r + W].try_into().unwrap()),
             [
                 forward[r..r + W].try_into().unwrap(),
                 reverse[r..r + W].try_into().unwrap(),

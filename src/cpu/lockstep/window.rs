@@ -23,7 +23,7 @@ pub(super) fn classify<R: Rank, S: Simd>(
     rows: &Rows,
     t: i32,
     n: &Normals,
-    weights: &mut Lane<[f64; 2]>,
+    weights: [&mut Lane<f64>; 2],
     blockers: [&mut Lane<i32>; 2],
     queues: &mut [Queue; 2],
 ) -> bool {
@@ -33,7 +33,7 @@ pub(super) fn classify<R: Rank, S: Simd>(
     let heuristic = x.c.step_test.is_some();
     let mut tested = [0i32; W];
     let mut need = [[0i32; W]; 2];
-    let mut q = [[0i32; W]; 3];
+    let mut q = [[0i32; W]; 2];
     // Branch-free, so that the loop vectorises.
     for l in 0..W {
         let (a, b, c) = (n[0][l], n[1][l], n[2][l]);
@@ -49,13 +49,13 @@ pub(super) fn classify<R: Rank, S: Simd>(
                 w
             }
         });
-        weights[l] = w;
+        (weights[0][l], weights[1][l]) = (w[0], w[1]);
         need[0][l] = -((w[0] > 0.0) as i32);
         need[1][l] = -((w[1] > 0.0) as i32);
         tested[l] = -((heuristic & !skip & !flat) as i32);
-        q[0][l] = quantize(a);
-        q[1][l] = quantize(b);
-        q[2][l] = quantize(c);
+        // x and y as the 16-bit halves of one lane, z alone (|q| ≤ 2¹⁴): see `Voxel`.
+        q[0][l] = (quantize(a) & 0xffff) | (quantize(b) << 16);
+        q[1][l] = quantize(c) & 0xffff;
     }
     let [forward, reverse] = blockers;
     if need[0].iter().chain(&need[1]).all(|&m| m == 0) {
@@ -66,7 +66,7 @@ pub(super) fn classify<R: Rank, S: Simd>(
     let u = Voxel {
         t,
         rank: rows.ranks((t - t0) as usize),
-        normal: q.map(|c| X::load(&c)),
+        normal: [X::load(&q[0]), X::load(&q[1])],
         tested: X::load(&tested),
     };
     // One pass walks each lane in the sense its weight needs (ω where it needs ω); flat voxels,
@@ -99,10 +99,14 @@ pub(super) fn classify<R: Rank, S: Simd>(
 }
 
 /// The voxels of one step: their t, ranks, fixed-point normals and where the step test applies.
+/// A normal's x and y are the low and high 16-bit halves of one lane and its z the low half of
+/// another (its high half 0), so the step test's dot product is two [`Simd::dot16`]: every
+/// component lies within ±2¹⁴ and every displacement's within ±(2¹⁴ + 1), so each product and
+/// the sum are exact, the line walk's i32 dot bit for bit.
 pub(super) struct Voxel<S: Simd> {
     pub(super) t: i32,
     pub(super) rank: X<S>,
-    pub(super) normal: [X<S>; 3],
+    pub(super) normal: [X<S>; 2],
     pub(super) tested: X<S>,
 }
 
@@ -178,19 +182,23 @@ pub(super) fn window<R: Rank, S: Simd, const INTERIOR: bool>(
             let df = if in_f { at(t) } else { None };
             let dr = if in_r { at(vr) } else { None };
             if df.is_some() || dr.is_some() {
-                let has = |d: Option<[i32; 3]>| X::splat(-(d.is_some() as i32));
-                let (df, dr, has) = (
-                    df.unwrap_or_default(),
-                    dr.unwrap_or_default(),
-                    ahead.select(has(df), has(dr)),
+                let has = ahead.select(
+                    X::splat(-(df.is_some() as i32)),
+                    X::splat(-(dr.is_some() as i32)),
                 );
-                let d = |c: usize| ahead.select(X::splat(df[c]), X::splat(dr[c]));
-                let [n0, n1, n2] = u.normal;
-                let dot = n0.mul(d(0)).add(n1.mul(d(1))).add(n2.mul(d(2)));
-                let excused = u
-                    .tested
-                    .and(has)
-                    .and_not(dot.map(S::abs).gt(X::splat(x.tangent)));
+                let (df, dr) = (df.unwrap_or_default(), dr.unwrap_or_default());
+                // The displacement of each lane's sense, packed as the normals are.
+                let [fxy, fz, rxy, rz] = [
+                    (df[0] & 0xffff) | (df[1] << 16),
+                    df[2] & 0xffff,
+                    (dr[0] & 0xffff) | (dr[1] << 16),
+                    dr[2] & 0xffff,
+                ];
+                let dxy = ahead.select(X::splat(fxy), X::splat(rxy));
+                let dz = ahead.select(X::splat(fz), X::splat(rz));
+                let [nxy, nz] = u.normal;
+                let dot = nxy.dot16(dxy).add(nz.dot16(dz));
+                let excused = u.tested.and(has).and_not(dot.abs().gt(X::splat(x.tangent)));
                 hit = hit.and_not(excused);
             }
         }
