@@ -88,14 +88,18 @@ pub fn bench(args: BenchArgs) -> Result<(), Failure> {
     }
     let mut rows = Vec::new();
     let mut radii = Vec::new();
+    let mut timed_stages = Vec::new();
     for (name, volume) in &volumes {
         let field = Field::new(volume)?;
         rows.extend(walk_rows(&args, name, volume, &field, &walks, &pairs)?);
         radii.push(radius_row(&args, name, &field, best, &pairs)?);
+        if args.stages {
+            timed_stages.extend(time_stages(name, &field, &walks, &pairs)?);
+        }
     }
     let speedups = oracle_rows(&args, &volumes[0], best, &pairs)?;
     let stages = if args.stages {
-        stage_rows(&args, &volumes, &walks, &pairs)?
+        stage_rows(&args, &timed_stages)?
     } else {
         Vec::new()
     };
@@ -201,20 +205,31 @@ fn oracle_rows(
     Ok(speedups)
 }
 
-/// Where each lockstep walk's time goes on each volume (r = 100, the spread directions): ms per
-/// sweep of each stage, summed over the threads, beside the pass's wall time.
-fn stage_rows(
-    args: &BenchArgs,
-    volumes: &[(String, Volume)],
+/// One volume's stage times for each lockstep walk: (volume, walk, wall seconds, seconds per
+/// stage), r = 100 over the spread directions.
+type StageTimes = (String, Walk, f64, [f64; 5]);
+
+/// Times the stages of every lockstep walk of `walks` on one volume's field.
+fn time_stages(
+    name: &str,
+    field: &vicinity::field::Field,
     walks: &[Walk],
     pairs: &[glam::DVec3],
-) -> Result<Vec<serde_json::Value>, Failure> {
+) -> Result<Vec<StageTimes>, Failure> {
+    let mut times = Vec::new();
+    for &walk in walks.iter().filter(|w| matches!(w, Walk::Lockstep(_))) {
+        let (wall, stages) =
+            vicinity::bench::stage_seconds_per_sweep(field, &params(100.0), pairs, walk)?;
+        times.push((name.to_string(), walk, wall, stages));
+    }
+    Ok(times)
+}
+
+/// Where each lockstep walk's time goes on each volume: ms per sweep of each stage, summed over
+/// the threads, beside the pass's wall time; printed as a table (unless `--json`) and returned
+/// as JSON rows.
+fn stage_rows(args: &BenchArgs, times: &[StageTimes]) -> Result<Vec<serde_json::Value>, Failure> {
     use vicinity::cpu::lockstep::stages::Stage;
-    let lockstep: Vec<Walk> = walks
-        .iter()
-        .copied()
-        .filter(|w| matches!(w, Walk::Lockstep(_)))
-        .collect();
     if !args.json {
         let names: Vec<&str> = Stage::ALL.iter().map(|s| s.name()).collect();
         out!("Lockstep stages, r = 100, ms per sweep summed over the threads (one pass over the spread directions, its wall time beside):");
@@ -222,28 +237,23 @@ fn stage_rows(
         out!("|---|---|---|{}---|", "---|".repeat(names.len()));
     }
     let mut rows = Vec::new();
-    for (name, volume) in volumes {
-        let field = vicinity::field::Field::new(volume)?;
-        for &walk in &lockstep {
-            let (wall, stages) =
-                vicinity::bench::stage_seconds_per_sweep(&field, &params(100.0), pairs, walk)?;
-            let total: f64 = stages.iter().sum();
-            if !args.json {
-                let cells: Vec<String> = stages.iter().map(|s| format!("{:.1}", s * 1e3)).collect();
-                out!(
-                    "| {name} | {walk} | {:.1} | {} | {:.1} |",
-                    wall * 1e3,
-                    cells.join(" | "),
-                    total * 1e3
-                );
-            }
-            let by_stage: serde_json::Map<String, serde_json::Value> = Stage::ALL
-                .iter()
-                .zip(stages)
-                .map(|(s, t)| (s.name().to_string(), json!(t)))
-                .collect();
-            rows.push(json!({"volume": name, "walk": walk.to_string(), "wall_seconds": wall, "stage_seconds": by_stage}));
+    for (name, walk, wall, stages) in times {
+        let total: f64 = stages.iter().sum();
+        if !args.json {
+            let cells: Vec<String> = stages.iter().map(|s| format!("{:.1}", s * 1e3)).collect();
+            out!(
+                "| {name} | {walk} | {:.1} | {} | {:.1} |",
+                wall * 1e3,
+                cells.join(" | "),
+                total * 1e3
+            );
         }
+        let by_stage: serde_json::Map<String, serde_json::Value> = Stage::ALL
+            .iter()
+            .zip(stages)
+            .map(|(s, t)| (s.name().to_string(), json!(t)))
+            .collect();
+        rows.push(json!({"volume": name, "walk": walk.to_string(), "wall_seconds": wall, "stage_seconds": by_stage}));
     }
     Ok(rows)
 }
