@@ -44,14 +44,15 @@ pub(crate) trait Simd: Copy {
     /// Lanes where a > b (signed).
     fn gt(a: Self::R, b: Self::R) -> Self::R;
     fn eq(a: Self::R, b: Self::R) -> Self::R;
-    /// Lanes where a ≥ b as unsigned numbers.
-    fn ge_unsigned(a: Self::R, b: Self::R) -> Self::R;
     /// a where the mask is set, else b.
     fn select(mask: Self::R, a: Self::R, b: Self::R) -> Self::R;
-    /// a << n per lane (0 ≤ n < 32).
-    fn shl(a: Self::R, n: Self::R) -> Self::R;
-    /// a >> n per lane, shifting in zeros (0 ≤ n < 32).
-    fn shr(a: Self::R, n: Self::R) -> Self::R;
+    /// a << n in every lane (0 ≤ n < 32): one count for all lanes, as for [`Simd::shr`].
+    fn shl(a: Self::R, n: u32) -> Self::R;
+    /// 1 << n per lane (0 ≤ n < 32).
+    fn pow2(n: Self::R) -> Self::R;
+    /// a >> n in every lane, shifting in zeros (0 ≤ n < 32): one count for all lanes, which
+    /// SSE2 and NEON shift by in one instruction.
+    fn shr(a: Self::R, n: u32) -> Self::R;
     /// The exponent of a as f32, unbiased: ⌊log₂ a⌋ for 0 < a < 2²⁴ (where the conversion is
     /// exact), the same bits on every implementation for any a.
     fn ilog2(a: Self::R) -> Self::R;
@@ -127,8 +128,8 @@ impl Simd for Portable {
     fn regs(r: Self::R) -> Self::Regs {
         [r; GROUP / 8]
     }
-    // Written as the baseline's instructions do it (SSE2 on x86-64 has no lane select, min, max
-    // or unsigned compare of 32-bit lanes): compares give masks, and masks choose bitwise, so
+    // Written as the baseline's instructions do it (SSE2 on x86-64 has no lane select, min or
+    // max of 32-bit lanes): compares give masks, and masks choose bitwise, so
     // that every operation vectorises instead of becoming a branch or a scalar loop per lane.
     lanewise! {
         add => |x, y| x.wrapping_add(y),
@@ -141,7 +142,6 @@ impl Simd for Portable {
         max => |x, y| choose(mask(x > y), x, y),
         gt => |x, y| mask(x > y),
         eq => |x, y| mask(x == y),
-        ge_unsigned => |x, y| !mask((y ^ i32::MIN) > (x ^ i32::MIN)),
     }
     #[inline(always)]
     fn splat(x: i32) -> Self::R {
@@ -172,12 +172,16 @@ impl Simd for Portable {
         std::array::from_fn(|l| choose(m[l], a[l], b[l]))
     }
     #[inline(always)]
-    fn shl(a: Self::R, n: Self::R) -> Self::R {
-        std::array::from_fn(|l| a[l] << (n[l] as u32 & 31))
+    fn shl(a: Self::R, n: u32) -> Self::R {
+        a.map(|x| x << (n & 31))
     }
     #[inline(always)]
-    fn shr(a: Self::R, n: Self::R) -> Self::R {
-        std::array::from_fn(|l| ((a[l] as u32) >> (n[l] as u32 & 31)) as i32)
+    fn pow2(n: Self::R) -> Self::R {
+        n.map(|n| 1 << (n as u32 & 31))
+    }
+    #[inline(always)]
+    fn shr(a: Self::R, n: u32) -> Self::R {
+        a.map(|x| ((x as u32) >> (n & 31)) as i32)
     }
     #[inline(always)]
     fn ilog2(a: Self::R) -> Self::R {
@@ -302,20 +306,20 @@ mod avx2 {
             unsafe { _mm256_abs_epi32(a) }
         }
         #[inline(always)]
-        fn ge_unsigned(a: Self::R, b: Self::R) -> Self::R {
-            unsafe { _mm256_cmpeq_epi32(_mm256_max_epu32(a, b), a) }
-        }
-        #[inline(always)]
         fn select(m: Self::R, a: Self::R, b: Self::R) -> Self::R {
             unsafe { _mm256_blendv_epi8(b, a, m) }
         }
         #[inline(always)]
-        fn shl(a: Self::R, n: Self::R) -> Self::R {
-            unsafe { _mm256_sllv_epi32(a, n) }
+        fn shl(a: Self::R, n: u32) -> Self::R {
+            unsafe { _mm256_sll_epi32(a, _mm_cvtsi32_si128(n as i32)) }
         }
         #[inline(always)]
-        fn shr(a: Self::R, n: Self::R) -> Self::R {
-            unsafe { _mm256_srlv_epi32(a, n) }
+        fn pow2(n: Self::R) -> Self::R {
+            unsafe { _mm256_sllv_epi32(_mm256_set1_epi32(1), n) }
+        }
+        #[inline(always)]
+        fn shr(a: Self::R, n: u32) -> Self::R {
+            unsafe { _mm256_srl_epi32(a, _mm_cvtsi32_si128(n as i32)) }
         }
         #[inline(always)]
         fn ilog2(a: Self::R) -> Self::R {
@@ -407,6 +411,355 @@ mod avx2 {
 }
 
 #[cfg(target_arch = "x86_64")]
+pub(crate) use sse2::Sse2;
+
+#[cfg(target_arch = "x86_64")]
+mod sse2 {
+    use std::arch::x86_64::*;
+
+    use super::{Simd, GROUP};
+
+    /// Four lanes in one SSE2 register: the x86-64 baseline, so it runs on every x86-64 CPU
+    /// without detection. SSE2 lacks 32-bit multiplies, min, max, blends, per-lane shifts,
+    /// gathers and compress stores; each is built from what it has below, the same bits as the
+    /// portable lanes (checked in the tests).
+    #[derive(Clone, Copy)]
+    pub(crate) struct Sse2;
+
+    // SAFETY (every block below): SSE2 is part of x86-64, so every intrinsic here is available
+    // on any CPU this code runs on; loads and stores touch exactly 4 lanes of the slices passed
+    // (checked by slicing).
+    impl Simd for Sse2 {
+        type R = __m128i;
+        const LANES: usize = 4;
+        type Order = u32;
+        type Regs = [Self::R; GROUP / 4];
+        #[inline(always)]
+        fn regs(r: Self::R) -> Self::Regs {
+            [r; GROUP / 4]
+        }
+        binary! {
+            add => _mm_add_epi32,
+            sub => _mm_sub_epi32,
+            and => _mm_and_si128,
+            or => _mm_or_si128,
+            gt => _mm_cmpgt_epi32,
+            eq => _mm_cmpeq_epi32,
+            dot16 => _mm_madd_epi16,
+        }
+        #[inline(always)]
+        fn splat(x: i32) -> Self::R {
+            unsafe { _mm_set1_epi32(x) }
+        }
+        #[inline(always)]
+        fn load(a: &[i32]) -> Self::R {
+            let a = &a[..4];
+            unsafe { _mm_loadu_si128(a.as_ptr() as *const __m128i) }
+        }
+        #[inline(always)]
+        fn store(r: Self::R, out: &mut [i32]) {
+            let out = &mut out[..4];
+            unsafe { _mm_storeu_si128(out.as_mut_ptr() as *mut __m128i, r) };
+        }
+        /// The low 32 bits of the products, from the two 64-bit products of even and of odd
+        /// lanes (`pmuludq`): the low half of a product is the same signed or unsigned.
+        #[inline(always)]
+        fn mul(a: Self::R, b: Self::R) -> Self::R {
+            unsafe {
+                let even = _mm_mul_epu32(a, b);
+                let odd = _mm_mul_epu32(_mm_srli_epi64::<32>(a), _mm_srli_epi64::<32>(b));
+                _mm_unpacklo_epi32(
+                    _mm_shuffle_epi32::<0b00_00_10_00>(even),
+                    _mm_shuffle_epi32::<0b00_00_10_00>(odd),
+                )
+            }
+        }
+        #[inline(always)]
+        fn and_not(a: Self::R, b: Self::R) -> Self::R {
+            unsafe { _mm_andnot_si128(b, a) }
+        }
+        #[inline(always)]
+        fn min(a: Self::R, b: Self::R) -> Self::R {
+            Self::select(Self::gt(a, b), b, a)
+        }
+        #[inline(always)]
+        fn max(a: Self::R, b: Self::R) -> Self::R {
+            Self::select(Self::gt(a, b), a, b)
+        }
+        /// (a ^ s) − s for s the sign of a (all ones where negative): |a|, wrapping at i32::MIN.
+        #[inline(always)]
+        fn abs(a: Self::R) -> Self::R {
+            unsafe {
+                let sign = _mm_srai_epi32::<31>(a);
+                _mm_sub_epi32(_mm_xor_si128(a, sign), sign)
+            }
+        }
+        #[inline(always)]
+        fn select(m: Self::R, a: Self::R, b: Self::R) -> Self::R {
+            unsafe { _mm_or_si128(_mm_and_si128(m, a), _mm_andnot_si128(m, b)) }
+        }
+        #[inline(always)]
+        fn shl(a: Self::R, n: u32) -> Self::R {
+            unsafe { _mm_sll_epi32(a, _mm_cvtsi32_si128(n as i32)) }
+        }
+        #[inline(always)]
+        fn shr(a: Self::R, n: u32) -> Self::R {
+            unsafe { _mm_srl_epi32(a, _mm_cvtsi32_si128(n as i32)) }
+        }
+        /// 2ⁿ built as an f32 (exponent n + 127) and converted: exact for n ≤ 30, and for
+        /// n = 31 the conversion overflows to 0x8000_0000, which is 1 << 31.
+        #[inline(always)]
+        fn pow2(n: Self::R) -> Self::R {
+            unsafe {
+                let exponent = _mm_slli_epi32::<23>(_mm_add_epi32(n, _mm_set1_epi32(127)));
+                _mm_cvttps_epi32(_mm_castsi128_ps(exponent))
+            }
+        }
+        #[inline(always)]
+        fn ilog2(a: Self::R) -> Self::R {
+            unsafe {
+                let bits = _mm_castps_si128(_mm_cvtepi32_ps(a));
+                _mm_sub_epi32(_mm_srli_epi32::<23>(bits), _mm_set1_epi32(127))
+            }
+        }
+        #[inline(always)]
+        fn any(m: Self::R) -> bool {
+            unsafe { _mm_movemask_epi8(m) != 0 }
+        }
+        #[inline(always)]
+        fn bits(m: Self::R) -> u32 {
+            unsafe { _mm_movemask_ps(_mm_castsi128_ps(m)) as u32 }
+        }
+        /// A lane at a time (SSE2 has no gather).
+        #[inline(always)]
+        fn gather(table: &[i32], index: Self::R) -> Self::R {
+            let last = table.len() - 1;
+            let mut i = [0; 4];
+            Self::store(index, &mut i);
+            let at = |l: usize| table[(i[l] as u32 as usize).min(last)];
+            unsafe { _mm_setr_epi32(at(0), at(1), at(2), at(3)) }
+        }
+        #[inline(always)]
+        fn order(m: Self::R) -> (u32, usize) {
+            let bits = Self::bits(m);
+            (bits, bits.count_ones() as usize)
+        }
+        /// Branch-free, a lane at a time, as the portable compress (SSE2 has no permute by
+        /// lane indices).
+        #[inline(always)]
+        fn compress_with(bits: u32, values: Self::R, out: &mut [i32]) {
+            let out = &mut out[..4];
+            let mut v = [0; 4];
+            Self::store(values, &mut v);
+            let mut n = 0;
+            for (l, &v) in v.iter().enumerate() {
+                out[n.min(3)] = v;
+                n += (bits >> l & 1) as usize;
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "aarch64")]
+pub(crate) use neon::Neon;
+
+#[cfg(target_arch = "aarch64")]
+mod neon {
+    use std::arch::aarch64::*;
+
+    use super::{Simd, GROUP};
+
+    /// Four lanes in one NEON register: aarch64's baseline, so it runs on every aarch64 CPU
+    /// without detection. NEON has multiplies, min and max, bit selects and per-lane shifts;
+    /// gathers are a lane at a time, and compress stores one byte table lookup
+    /// (`tbl`) from a table of the 16 masks.
+    #[derive(Clone, Copy)]
+    pub(crate) struct Neon;
+
+    /// One intrinsic of (a, b).
+    macro_rules! neon_binary {
+        ($($name:ident => $intrinsic:ident),* $(,)?) => {
+            $(
+                #[inline(always)]
+                fn $name(a: Self::R, b: Self::R) -> Self::R {
+                    // SAFETY: see the impl this expands in.
+                    unsafe { $intrinsic(a, b) }
+                }
+            )*
+        };
+    }
+    /// A compare of (a, b), its unsigned mask reinterpreted.
+    macro_rules! neon_compare {
+        ($($name:ident => $intrinsic:ident),* $(,)?) => {
+            $(
+                #[inline(always)]
+                fn $name(a: Self::R, b: Self::R) -> Self::R {
+                    // SAFETY: see the impl this expands in.
+                    unsafe { vreinterpretq_s32_u32($intrinsic(a, b)) }
+                }
+            )*
+        };
+    }
+
+    // SAFETY (every block below): NEON is part of aarch64 (the `neon` target feature is on for
+    // every aarch64 target Rust builds for), so every intrinsic here is available on any CPU
+    // this code runs on; loads and stores touch exactly 4 lanes of the slices passed (checked
+    // by slicing).
+    impl Simd for Neon {
+        type R = int32x4_t;
+        const LANES: usize = 4;
+        type Order = uint8x16_t;
+        type Regs = [Self::R; GROUP / 4];
+        #[inline(always)]
+        fn regs(r: Self::R) -> Self::Regs {
+            [r; GROUP / 4]
+        }
+        neon_binary! {
+            add => vaddq_s32,
+            sub => vsubq_s32,
+            mul => vmulq_s32,
+            and => vandq_s32,
+            or => vorrq_s32,
+            and_not => vbicq_s32,
+            min => vminq_s32,
+            max => vmaxq_s32,
+        }
+        neon_compare! {
+            gt => vcgtq_s32,
+            eq => vceqq_s32,
+        }
+        #[inline(always)]
+        fn splat(x: i32) -> Self::R {
+            unsafe { vdupq_n_s32(x) }
+        }
+        #[inline(always)]
+        fn load(a: &[i32]) -> Self::R {
+            let a = &a[..4];
+            unsafe { vld1q_s32(a.as_ptr()) }
+        }
+        #[inline(always)]
+        fn store(r: Self::R, out: &mut [i32]) {
+            let out = &mut out[..4];
+            unsafe { vst1q_s32(out.as_mut_ptr(), r) };
+        }
+        /// Wrapping at i32::MIN, as `wrapping_abs` (`abs`, not the saturating `sqabs`).
+        #[inline(always)]
+        fn abs(a: Self::R) -> Self::R {
+            unsafe { vabsq_s32(a) }
+        }
+        /// The halves' products widened to 32 bits (`smull`, `smull2`: lane 2l holds the low
+        /// halves' product of lane l, 2l + 1 the high halves'), then added in pairs (`addp`).
+        #[inline(always)]
+        fn dot16(a: Self::R, b: Self::R) -> Self::R {
+            unsafe {
+                let (a, b) = (vreinterpretq_s16_s32(a), vreinterpretq_s16_s32(b));
+                let low = vmull_s16(vget_low_s16(a), vget_low_s16(b));
+                let high = vmull_high_s16(a, b);
+                vpaddq_s32(low, high)
+            }
+        }
+        #[inline(always)]
+        fn select(m: Self::R, a: Self::R, b: Self::R) -> Self::R {
+            unsafe { vbslq_s32(vreinterpretq_u32_s32(m), a, b) }
+        }
+        #[inline(always)]
+        fn shl(a: Self::R, n: u32) -> Self::R {
+            unsafe { vshlq_s32(a, vdupq_n_s32(n as i32)) }
+        }
+        /// A shift by −n (`ushl` shifts right by negative counts).
+        #[inline(always)]
+        fn shr(a: Self::R, n: u32) -> Self::R {
+            unsafe {
+                let a = vreinterpretq_u32_s32(a);
+                vreinterpretq_s32_u32(vshlq_u32(a, vdupq_n_s32(-(n as i32))))
+            }
+        }
+        #[inline(always)]
+        fn pow2(n: Self::R) -> Self::R {
+            unsafe { vshlq_s32(vdupq_n_s32(1), n) }
+        }
+        /// `scvtf` rounds to nearest, as `as f32` does and `cvtdq2ps` under x86's default
+        /// rounding, so the exponent has the same bits on every implementation.
+        #[inline(always)]
+        fn ilog2(a: Self::R) -> Self::R {
+            unsafe {
+                let bits = vreinterpretq_u32_f32(vcvtq_f32_s32(a));
+                let exponent = vreinterpretq_s32_u32(vshrq_n_u32::<23>(bits));
+                vsubq_s32(exponent, vdupq_n_s32(127))
+            }
+        }
+        #[inline(always)]
+        fn any(m: Self::R) -> bool {
+            unsafe { vmaxvq_u32(vreinterpretq_u32_s32(m)) != 0 }
+        }
+        #[inline(always)]
+        fn bits(m: Self::R) -> u32 {
+            unsafe {
+                let weights = vld1q_u32([1, 2, 4, 8].as_ptr());
+                vaddvq_u32(vandq_u32(vreinterpretq_u32_s32(m), weights))
+            }
+        }
+        /// A lane at a time (NEON has no gather).
+        #[inline(always)]
+        fn gather(table: &[i32], index: Self::R) -> Self::R {
+            let last = table.len() - 1;
+            let mut i = [0; 4];
+            Self::store(index, &mut i);
+            let v = i.map(|i| table[(i as u32 as usize).min(last)]);
+            Self::load(&v)
+        }
+        /// The byte indices that pack the kept lanes to the front, from [`KEPT_BYTES`].
+        #[inline(always)]
+        fn order(m: Self::R) -> (uint8x16_t, usize) {
+            let bits = Self::bits(m);
+            let index = unsafe { vld1q_u8(KEPT_BYTES[bits as usize].as_ptr()) };
+            (index, bits.count_ones() as usize)
+        }
+        #[inline(always)]
+        fn compress_with(index: uint8x16_t, values: Self::R, out: &mut [i32]) {
+            let packed = unsafe { vqtbl1q_u8(vreinterpretq_u8_s32(values), index) };
+            Self::store(unsafe { vreinterpretq_s32_u8(packed) }, out)
+        }
+        /// `ld3` loads four normals and splits their components in one instruction.
+        #[inline(always)]
+        fn deinterleave(normals: &[[f32; 3]], out: [&mut [f32]; 3]) {
+            let flat = &normals[..4].as_flattened();
+            let [x, y, z] = out;
+            let (x, y, z) = (&mut x[..4], &mut y[..4], &mut z[..4]);
+            unsafe {
+                let v = vld3q_f32(flat.as_ptr());
+                vst1q_f32(x.as_mut_ptr(), v.0);
+                vst1q_f32(y.as_mut_ptr(), v.1);
+                vst1q_f32(z.as_mut_ptr(), v.2);
+            }
+        }
+    }
+
+    /// For each mask of 4 lanes, the bytes of the lanes it keeps, in order, then zeros (lanes
+    /// past the kept ones are unspecified).
+    const KEPT_BYTES: [[u8; 16]; 16] = {
+        let mut table = [[0; 16]; 16];
+        let mut mask = 0;
+        while mask < 16 {
+            let (mut lane, mut n) = (0, 0);
+            while lane < 4 {
+                if mask >> lane & 1 == 1 {
+                    let mut b = 0;
+                    while b < 4 {
+                        table[mask][4 * n + b] = (4 * lane + b) as u8;
+                        b += 1;
+                    }
+                    n += 1;
+                }
+                lane += 1;
+            }
+            mask += 1;
+        }
+        table
+    };
+}
+
+#[cfg(target_arch = "x86_64")]
 pub(crate) use avx512::Avx512;
 
 #[cfg(target_arch = "x86_64")]
@@ -454,14 +807,11 @@ mod avx512 {
             or => _mm512_or_si512,
             min => _mm512_min_epi32,
             max => _mm512_max_epi32,
-            shl => _mm512_sllv_epi32,
-            shr => _mm512_srlv_epi32,
             dot16 => _mm512_madd_epi16,
         }
         compare! {
             gt => _mm512_cmpgt_epi32_mask,
             eq => _mm512_cmpeq_epi32_mask,
-            ge_unsigned => _mm512_cmpge_epu32_mask,
         }
         #[inline(always)]
         fn splat(x: i32) -> Self::R {
@@ -484,6 +834,18 @@ mod avx512 {
         #[inline(always)]
         fn abs(a: Self::R) -> Self::R {
             unsafe { _mm512_abs_epi32(a) }
+        }
+        #[inline(always)]
+        fn shl(a: Self::R, n: u32) -> Self::R {
+            unsafe { _mm512_sll_epi32(a, _mm_cvtsi32_si128(n as i32)) }
+        }
+        #[inline(always)]
+        fn shr(a: Self::R, n: u32) -> Self::R {
+            unsafe { _mm512_srl_epi32(a, _mm_cvtsi32_si128(n as i32)) }
+        }
+        #[inline(always)]
+        fn pow2(n: Self::R) -> Self::R {
+            unsafe { _mm512_sllv_epi32(_mm512_set1_epi32(1), n) }
         }
         #[inline(always)]
         fn ilog2(a: Self::R) -> Self::R {
@@ -553,6 +915,20 @@ mod tests {
         }
         // SAFETY: AVX2 was detected just above.
         unsafe { check_avx2() }
+    }
+
+    /// Every SSE2 operation gives what the portable one does (SSE2 is x86-64's baseline).
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn sse2_lanes_match_portable_lanes() {
+        check::<Sse2>()
+    }
+
+    /// Every NEON operation gives what the portable one does (NEON is aarch64's baseline).
+    #[cfg(target_arch = "aarch64")]
+    #[test]
+    fn neon_lanes_match_portable_lanes() {
+        check::<Neon>()
     }
 
     /// `dot16` is the sum of the halves' products, for halves from −2¹⁵ + 1 to 2¹⁵ − 1.
@@ -671,7 +1047,7 @@ mod tests {
         let l = A::LANES;
         let p2 =
             |f: fn([i32; 8], [i32; 8]) -> [i32; 8]| halves(l, |h| f(eight(&a, h), eight(&b, h)));
-        let pairs: [(&str, Vec<i32>, Vec<i32>); 18] = [
+        let pairs: [(&str, Vec<i32>, Vec<i32>); 16] = [
             ("dot16", stored::<A>(A::dot16(va, vb)), p2(P::dot16)),
             ("add", stored::<A>(A::add(va, vb)), p2(P::add)),
             ("sub", stored::<A>(A::sub(va, vb)), p2(P::sub)),
@@ -693,24 +1069,14 @@ mod tests {
                 halves(l, |h| P::eq(eight(&a, h), eight(&a, h))),
             ),
             (
-                "ge_unsigned",
-                stored::<A>(A::ge_unsigned(va, vb)),
-                p2(P::ge_unsigned),
-            ),
-            (
                 "select",
                 stored::<A>(A::select(A::gt(va, vb), va, vb)),
                 p2(|a, b| P::select(P::gt(a, b), a, b)),
             ),
             (
-                "shl",
-                stored::<A>(A::shl(va, vn)),
-                halves(l, |h| P::shl(eight(&a, h), eight(&n, h))),
-            ),
-            (
-                "shr",
-                stored::<A>(A::shr(va, vn)),
-                halves(l, |h| P::shr(eight(&a, h), eight(&n, h))),
+                "pow2",
+                stored::<A>(A::pow2(vn)),
+                halves(l, |h| P::pow2(eight(&n, h))),
             ),
             (
                 "ilog2",
@@ -726,6 +1092,12 @@ mod tests {
         for (name, got, want) in pairs {
             assert_eq!(got, want, "{name}");
         }
+        for count in [0, 1, 5, 16, 31] {
+            let shl = halves(l, |h| P::shl(eight(&a, h), count));
+            let shr = halves(l, |h| P::shr(eight(&a, h), count));
+            assert_eq!(stored::<A>(A::shl(va, count)), shl, "shl {count}");
+            assert_eq!(stored::<A>(A::shr(va, count)), shr, "shr {count}");
+        }
     }
 
     /// `any`, `bits` and `compress` of `A`'s masks.
@@ -737,9 +1109,10 @@ mod tests {
         let eight = |v: &[i32; 16]| -> [i32; 8] { v[..8].try_into().unwrap() };
         assert!(A::any(va) && !A::any(A::splat(0)) && !P::any(P::splat(0)));
         let m = A::gt(va, vb);
-        let want: u32 = (0..l).filter(|&i| a[i] > b[i]).map(|i| 1 << i).sum();
-        assert_eq!(A::bits(m), want);
-        assert_eq!(P::bits(P::gt(eight(&a), eight(&b))), want & 0xff);
+        let want =
+            |lanes: usize| -> u32 { (0..lanes).filter(|&i| a[i] > b[i]).map(|i| 1 << i).sum() };
+        assert_eq!(A::bits(m), want(l));
+        assert_eq!(P::bits(P::gt(eight(&a), eight(&b))), want(8));
         // One lane set, in each position: `any` and `bits` see it.
         for i in 0..l {
             let mut one = [0; 16];

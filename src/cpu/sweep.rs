@@ -60,6 +60,8 @@ impl Walk {
         [
             Walk::Scalar,
             Walk::Lockstep(Isa::Portable),
+            Walk::Lockstep(Isa::Sse2),
+            Walk::Lockstep(Isa::Neon),
             Walk::Lockstep(Isa::Avx2),
             Walk::Lockstep(Isa::Avx512),
         ]
@@ -84,16 +86,18 @@ impl std::fmt::Display for Walk {
 impl std::str::FromStr for Walk {
     type Err = crate::error::Error;
 
-    /// The names [`Walk`]'s `Display` writes: `scalar`, `lockstep-portable`, `lockstep-avx2`,
-    /// `lockstep-avx512`.
+    /// The names [`Walk`]'s `Display` writes: `scalar`, `lockstep-portable`, `lockstep-sse2`,
+    /// `lockstep-neon`, `lockstep-avx2`, `lockstep-avx512`.
     fn from_str(s: &str) -> crate::error::Result<Walk> {
         match s {
             "scalar" => Ok(Walk::Scalar),
             "lockstep-portable" => Ok(Walk::Lockstep(Isa::Portable)),
+            "lockstep-sse2" => Ok(Walk::Lockstep(Isa::Sse2)),
+            "lockstep-neon" => Ok(Walk::Lockstep(Isa::Neon)),
             "lockstep-avx2" => Ok(Walk::Lockstep(Isa::Avx2)),
             "lockstep-avx512" => Ok(Walk::Lockstep(Isa::Avx512)),
             _ => Err(crate::error::Error::InvalidParameter(format!(
-                "unknown CPU walk {s:?}: expected scalar, lockstep-portable, lockstep-avx2 or lockstep-avx512"
+                "unknown CPU walk {s:?}: expected scalar, lockstep-portable, lockstep-sse2, lockstep-neon, lockstep-avx2 or lockstep-avx512"
             ))),
         }
     }

@@ -59,10 +59,18 @@ pub(super) const SKIP_ROW: Normals = [
     [SKIP_NORMAL[2]; W],
 ];
 
+/// A rank as the table holds it: its u32 bits with the top bit flipped, so that comparing two
+/// as signed numbers (one instruction on every instruction set, where SSE2 and AVX2 have no
+/// unsigned compare) orders them as the ranks.
+#[inline(always)]
+pub(super) fn biased<R: Rank>(rank: R) -> i32 {
+    (Into::<u32>::into(rank) ^ 1 << 31) as i32
+}
+
 /// Steps ahead that [`load`] and the adding of the terms prefetch along contiguous rows.
 pub(super) const PREFETCH_AHEAD: i32 = 4;
 
-/// Copies the group's ranks (as u32 bits) into level 0 of the table and its normals into
+/// Copies the group's ranks ([`biased`]) into level 0 of the table and its normals into
 /// `normals`, t-major with the lanes contiguous. Where a lane has no voxel the rank is 0 (never
 /// read as one: every read is bounded by the lane's own range) and the normal [`SKIP_NORMAL`]
 /// (no light needed). Contiguous lanes are copied a row of W at a time; strided ones a line at a
@@ -99,7 +107,7 @@ pub(super) fn load<R: Rank, S: Simd, const CONTIGUOUS: bool>(
             if lanes.all_active(t) {
                 let b = base as usize;
                 for (out, &rank) in row.iter_mut().zip(&x.ranks[b..b + W]) {
-                    *out = Into::<u32>::into(rank) as i32;
+                    *out = biased(rank);
                 }
                 if with_normal {
                     let [nx, ny, nz] = nrow;
@@ -115,11 +123,7 @@ pub(super) fn load<R: Rank, S: Simd, const CONTIGUOUS: bool>(
                 let active = lanes.active(t);
                 for l in 0..W {
                     let i = (base + l as i64) as usize;
-                    row[l] = if active[l] {
-                        Into::<u32>::into(x.ranks[i]) as i32
-                    } else {
-                        0
-                    };
+                    row[l] = if active[l] { biased(x.ranks[i]) } else { 0 };
                     if with_normal {
                         let n = if active[l] { x.normals[i] } else { SKIP_NORMAL };
                         for c in 0..3 {
@@ -138,7 +142,7 @@ pub(super) fn load<R: Rank, S: Simd, const CONTIGUOUS: bool>(
             for t in lanes.start[l]..lanes.end[l] {
                 let i = (base_index[t as usize] + shift) as usize;
                 let r = (t - t0) as usize;
-                table[r * W + l] = Into::<u32>::into(x.ranks[i]) as i32;
+                table[r * W + l] = biased(x.ranks[i]);
                 for (out, &n) in normals[r].iter_mut().zip(&x.normals[i]) {
                     out[l] = n;
                 }

@@ -62,9 +62,11 @@
 
 use rayon::prelude::*;
 
+#[cfg(target_arch = "aarch64")]
+use super::lanes::Neon;
 use super::lanes::{prefetch, Portable, Simd};
 #[cfg(target_arch = "x86_64")]
-use super::lanes::{Avx2, Avx512};
+use super::lanes::{Avx2, Avx512, Sse2};
 use super::sweep::{Accum, Rank, SharedAccum, SweepConsts};
 use crate::field::{SKIP_NORMAL, SKIP_NORMAL_ABOVE};
 use crate::heuristic::quantize;
@@ -110,6 +112,12 @@ const LANE_INDEX: Lane<i32> = {
 pub enum Isa {
     /// Plain Rust that the compiler may vectorise for the build target; runs anywhere.
     Portable,
+    /// x86-64 SSE2, the baseline of every x86-64 CPU: four lanes a register, the operations SSE2
+    /// lacks built from those it has (no detection needed).
+    Sse2,
+    /// aarch64 NEON (Advanced SIMD), the baseline of every aarch64 CPU: four lanes a register,
+    /// with table lookups for the compress stores.
+    Neon,
     /// x86-64 AVX2: the same code compiled for AVX2, with hardware gathers for the table reads.
     Avx2,
     /// x86-64 AVX-512 (F, VL, BW, DQ): 16 lanes a register, 32 registers, mask compares.
@@ -119,7 +127,7 @@ pub enum Isa {
 impl Isa {
     /// The fastest instruction set this CPU has (detected at run time).
     pub fn detect() -> Isa {
-        [Isa::Avx512, Isa::Avx2]
+        [Isa::Avx512, Isa::Avx2, Isa::Sse2, Isa::Neon]
             .into_iter()
             .find(|isa| isa.is_supported())
             .unwrap_or(Isa::Portable)
@@ -129,6 +137,8 @@ impl Isa {
     pub fn is_supported(self) -> bool {
         match self {
             Isa::Portable => true,
+            Isa::Sse2 => cfg!(target_arch = "x86_64"),
+            Isa::Neon => cfg!(target_arch = "aarch64"),
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
             #[cfg(target_arch = "x86_64")]
@@ -147,6 +157,8 @@ impl Isa {
     pub fn name(self) -> &'static str {
         match self {
             Isa::Portable => "portable",
+            Isa::Sse2 => "sse2",
+            Isa::Neon => "neon",
             Isa::Avx2 => "avx2",
             Isa::Avx512 => "avx512",
         }
@@ -237,6 +249,14 @@ pub fn sweep<R: Rank>(consts: &SweepConsts, layout: Layout<R>, accum: &mut [Accu
             #[cfg(target_arch = "x86_64")]
             // SAFETY: as above.
             (Isa::Avx2, false) => unsafe { group_avx2::<R, false>(&x, g, scratch, &target) },
+            #[cfg(target_arch = "x86_64")]
+            (Isa::Sse2, true) => group::<R, Sse2, true>(&x, g, scratch, &target),
+            #[cfg(target_arch = "x86_64")]
+            (Isa::Sse2, false) => group::<R, Sse2, false>(&x, g, scratch, &target),
+            #[cfg(target_arch = "aarch64")]
+            (Isa::Neon, true) => group::<R, Neon, true>(&x, g, scratch, &target),
+            #[cfg(target_arch = "aarch64")]
+            (Isa::Neon, false) => group::<R, Neon, false>(&x, g, scratch, &target),
             (_, true) => group::<R, Portable, true>(&x, g, scratch, &target),
             (_, false) => group::<R, Portable, false>(&x, g, scratch, &target),
         },

@@ -62,8 +62,9 @@ impl Queue {
     ) -> &Kept {
         let (one, zero) = (X::<S>::splat(1), X::<S>::splat(0));
         let (first, reach) = (X::<S>::splat(steps.first()), X::<S>::splat(steps.reach));
-        let (width, planes) = (X::<S>::splat(W as i32), X::<S>::splat(plane));
-        let (lane_bits, lane_shift) = (X::splat(W as i32 - 1), X::splat(W.ilog2() as i32));
+        let planes = X::<S>::splat(plane);
+        // A relative t times W (a power of two) is a shift.
+        let (lane_bits, lane_shift) = (X::splat(W as i32 - 1), W.ilog2());
         // Each lane's end of its line in the sense walked, relative to the group's first step.
         let line_end = if REVERSE { &lanes.start } else { &lanes.end };
         let t0 = X::<S>::splat(lanes.any[0]);
@@ -82,20 +83,22 @@ impl Queue {
             };
             let (lo, hi) = if REVERSE { (far, near) } else { (near, far) };
             let j = hi.sub(lo).add(one).ilog2();
-            let size = one.shl(j);
+            let size = j.pow2();
             let level = j.mul(planes).add(lane);
-            let low = X::gather(table, level.add(lo.mul(width)));
-            let high = X::gather(table, level.add(hi.sub(size).add(one).mul(width)));
+            let low = X::gather(table, level.add(lo.shl(lane_shift)));
+            let high = X::gather(table, level.add(hi.sub(size).add(one).shl(lane_shift)));
             let rank = X::gather(table, slot);
             let (near_block, far_block) = if REVERSE { (high, low) } else { (low, high) };
-            let in_near = near_block.ge_rank(rank);
-            let keep = valid.and(in_near.or(far_block.ge_rank(rank)));
+            // Blocks that hold only lower ranks (biased ranks compare as signed numbers: see
+            // `load::biased`).
+            let (clear_near, clear_far) = (rank.gt(near_block), rank.gt(far_block));
+            let keep = valid.and_not(clear_near.and(clear_far));
             let past = if REVERSE {
                 near.sub(size)
             } else {
                 near.add(size)
             };
-            let pos = in_near.select(near, past);
+            let pos = clear_near.select(past, near);
             for r in 0..W / S::LANES {
                 let (order, n) = S::order(keep.reg(r));
                 let at = k.len;
@@ -131,8 +134,7 @@ pub(super) fn search<S: Simd, const REVERSE: bool>(
     let kept = queue.keep_blocked::<S, REVERSE>(table, plane, lanes, steps);
     let one = X::<S>::splat(1);
     let zero = X::<S>::splat(0);
-    let width = X::<S>::splat(W as i32);
-    let (lane_bits, lane_shift) = (X::splat(W as i32 - 1), X::splat(W.ilog2() as i32));
+    let (lane_bits, lane_shift) = (X::splat(W as i32 - 1), W.ilog2());
     for i in (0..kept.len).step_by(W) {
         // (A macro, not a closure: see `classify`.)
         macro_rules! field {
@@ -150,9 +152,9 @@ pub(super) fn search<S: Simd, const REVERSE: bool>(
             } else {
                 (p, p.add(size).sub(one).gt(far).not())
             };
-            let index = X::splat(level * plane).add(block.mul(width)).add(lane);
+            let index = X::splat(level * plane).add(block.shl(lane_shift)).add(lane);
             let m = X::gather(table, inside.select(index, zero));
-            let pass = inside.and_not(m.ge_rank(rank));
+            let pass = inside.and(rank.gt(m));
             let moved = if REVERSE { p.sub(size) } else { p.add(size) };
             p = pass.select(moved, p);
         }

@@ -68,14 +68,6 @@ impl<S: Simd> X<S> {
         max(o) => S::max,
         gt(o) => S::gt,
         eq(o) => S::eq,
-        /// Σ of the 16-bit halves' products, as [`Simd::dot16`].
-        dot16(o) => S::dot16,
-        /// Lanes where self ≥ o as ranks (unsigned).
-        ge_rank(o) => S::ge_unsigned,
-        /// self << o per lane (0 ≤ o < 32).
-        shl(o) => S::shl,
-        /// self >> o per lane, shifting in zeros (0 ≤ o < 32).
-        shr(o) => S::shr,
         /// self where the mask is set, else b.
         select(a, b) => S::select,
     }
@@ -84,6 +76,33 @@ impl<S: Simd> X<S> {
         let mut out = self;
         for reg in out.0.as_mut() {
             *reg = S::abs(*reg);
+        }
+        out
+    }
+    /// self << n in every lane (0 ≤ n < 32).
+    #[inline(always)]
+    pub(super) fn shl(self, n: u32) -> Self {
+        let mut out = self;
+        for reg in out.0.as_mut() {
+            *reg = S::shl(*reg, n);
+        }
+        out
+    }
+    /// self >> n in every lane, shifting in zeros (0 ≤ n < 32).
+    #[inline(always)]
+    pub(super) fn shr(self, n: u32) -> Self {
+        let mut out = self;
+        for reg in out.0.as_mut() {
+            *reg = S::shr(*reg, n);
+        }
+        out
+    }
+    /// 1 << self per lane (0 ≤ self < 32).
+    #[inline(always)]
+    pub(super) fn pow2(self) -> Self {
+        let mut out = self;
+        for reg in out.0.as_mut() {
+            *reg = S::pow2(*reg);
         }
         out
     }

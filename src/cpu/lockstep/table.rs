@@ -2,8 +2,9 @@
 
 use super::*;
 
-/// Level j of the table holds the maximum of level j − 1 over [p, p + 2ʲ), where that block lies
-/// inside the steps `read` (elsewhere it is stale and never read: every search's range lies
+/// Level j of the table holds the maximum of level j − 1 over [p, p + 2ʲ) (of biased ranks, so
+/// as signed numbers: see [`super::load::biased`]), where that block lies inside the steps
+/// `read` (elsewhere it is stale and never read: every search's range lies
 /// within R of a step that needs light, so inside `read`).
 #[inline(always)]
 pub(super) fn build_levels(table: &mut [i32], n_t: usize, levels: usize, read: [usize; 2]) {
@@ -20,7 +21,7 @@ pub(super) fn build_levels(table: &mut [i32], n_t: usize, levels: usize, read: [
             &below[span.start + half..span.end + half],
         );
         for ((out, &a), &b) in this[span].iter_mut().zip(low).zip(high) {
-            *out = (a as u32).max(b as u32) as i32;
+            *out = a.max(b);
         }
     }
 }
@@ -36,5 +37,11 @@ impl Rows<'_> {
     #[inline(always)]
     pub(super) fn ranks<S: Simd>(&self, r: usize) -> X<S> {
         X::load(self.table[r * W..r * W + W].try_into().unwrap())
+    }
+
+    /// Register `reg` of the level-0 row at relative step `r`.
+    #[inline(always)]
+    pub(super) fn rank<S: Simd>(&self, r: usize, reg: usize) -> S::R {
+        S::load(&self.table[r * W + reg * S::LANES..])
     }
 }

@@ -67,17 +67,42 @@ pub(super) fn terms<R>(
     blockers: [&Lane<i32>; 2],
     out: &mut Lane<Accum>,
 ) {
+    if x.c.occlusion == Occlusion::Binary {
+        terms_of::<R, true>(x, lanes, t, weights, blockers, out)
+    } else {
+        terms_of::<R, false>(x, lanes, t, weights, blockers, out)
+    }
+}
+
+/// [`terms`] for binary occlusion or not. Every choice is between two f64 values on an f64
+/// compare, and there is no `f64::min` (whose NaN rule costs instructions; no operand is NaN
+/// here, so a compare gives the same bits), so that the loop vectorises with SSE2 too, where
+/// it otherwise ran a lane at a time with branches.
+#[inline(always)]
+fn terms_of<R, const BINARY: bool>(
+    x: &Ctx<R>,
+    lanes: &Lanes,
+    t: i32,
+    weights: [&Lane<f64>; 2],
+    blockers: [&Lane<i32>; 2],
+    out: &mut Lane<Accum>,
+) {
     let step = x.c.lines.step;
     let radius = x.c.radius;
-    let binary = x.c.occlusion == Occlusion::Binary;
     let term = |blocker: i32, ahead: i32, w: f64| -> [f64; 2] {
-        let light_max = if binary {
-            1.0
+        let (blocked, light_max) = if BINARY {
+            (0.0, 1.0)
         } else {
-            radius.min(ahead as f64 * step)
+            let reach = ahead as f64 * step;
+            let light_max = if reach < radius { reach } else { radius };
+            (blocker as f64 * step, light_max)
         };
-        let blocked = if binary { 0.0 } else { blocker as f64 * step };
-        let light = if blocker > 0 { blocked } else { light_max };
+        // Blockers are steps (> 0) or 0 for none.
+        let light = if blocker as f64 > 0.0 {
+            blocked
+        } else {
+            light_max
+        };
         let on = w > 0.0;
         [
             if on { light * w } else { 0.0 },

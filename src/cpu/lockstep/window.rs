@@ -114,9 +114,12 @@ pub(super) struct Voxel<S: Simd> {
 /// sense) and toward lower t elsewhere: returns the steps to the blocker it finds, or 0; lanes
 /// it leaves open with a range past it go to the queue of their sense. The window's voxels and
 /// the `EXTRA` after it are tested one by one, nearest first: each is a row load, and most
-/// blockers past the window lie just past it, so fewer searches are queued; the walk ends once
-/// no lane is still open inside its line. Where `INTERIOR`, every lane's line covers the steps
-/// tested.
+/// blockers past the window lie just past it, so fewer searches are queued. Where `INTERIOR`,
+/// every lane's line covers the steps tested.
+///
+/// The walk runs a register at a time, each ending once none of its lanes is still open
+/// inside its line: what one register's walk keeps live fits the registers of every
+/// instruction set (the whole group's does not, with SSE2 and AVX2, and spilled).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub(super) fn window<R: Rank, S: Simd, const INTERIOR: bool>(
@@ -129,7 +132,7 @@ pub(super) fn window<R: Rank, S: Simd, const INTERIOR: bool>(
     ahead: X<S>,
     queues: &mut [Queue; 2],
 ) -> Lane<i32> {
-    let zero = X::splat(0);
+    let zero = X::<S>::splat(0);
     if !need.any() {
         return [0; W];
     }
@@ -137,76 +140,87 @@ pub(super) fn window<R: Rank, S: Simd, const INTERIOR: bool>(
     let n_t = rows.n_t as i32;
     let Levels { reach, lag, .. } = x.steps;
     let direct = x.steps.direct();
-    let all = X::splat(-1);
     let mut blocker = zero;
-    let mut open = need;
-    for k in 1..=direct {
-        let (vf, vr) = (t + k, t - k);
-        let (in_f, in_r) = (INTERIOR || vf - t0 < n_t, INTERIOR || vr >= t0);
-        if !in_f && !in_r {
-            break;
+    for r in 0..W / S::LANES {
+        let (need, ahead) = (need.reg(r), ahead.reg(r));
+        if !S::any(need) {
+            continue;
         }
-        // Outside the group's steps no lane is inside its line; within `INTERIOR` windows every
-        // lane is.
-        let rank_f = if in_f {
-            rows.ranks((vf - t0) as usize)
-        } else {
-            zero
-        };
-        let rank_r = if in_r {
-            rows.ranks((vr - t0) as usize)
-        } else {
-            zero
-        };
-        let inside = if INTERIOR {
-            all
-        } else {
-            let inside_f = if in_f {
-                bounds.end.gt(X::splat(vf))
+        let (all, none) = (S::splat(-1), S::splat(0));
+        let mut found = none;
+        let mut open = need;
+        for k in 1..=direct {
+            let (vf, vr) = (t + k, t - k);
+            let (in_f, in_r) = (INTERIOR || vf - t0 < n_t, INTERIOR || vr >= t0);
+            if !in_f && !in_r {
+                break;
+            }
+            // Outside the group's steps no lane is inside its line; within `INTERIOR` windows
+            // every lane is.
+            let rank_f = if in_f {
+                rows.rank::<S>((vf - t0) as usize, r)
             } else {
-                zero
+                none
             };
-            let inside_r = if in_r {
-                bounds.start.gt(X::splat(vr)).not()
+            let rank_r = if in_r {
+                rows.rank::<S>((vr - t0) as usize, r)
             } else {
-                zero
+                none
             };
-            ahead.select(inside_f, inside_r)
-        };
-        let mut hit = open
-            .and(inside)
-            .and(ahead.select(rank_f, rank_r).ge_rank(u.rank));
-        if x.c.step_test.is_some() && k <= lag {
-            // Displacements are symmetric: the pair is looked up by its lower t.
-            let at = |low: i32| x.c.near[low as usize * lag as usize + k as usize - 1];
-            let df = if in_f { at(t) } else { None };
-            let dr = if in_r { at(vr) } else { None };
-            if df.is_some() || dr.is_some() {
-                let has = ahead.select(
-                    X::splat(-(df.is_some() as i32)),
-                    X::splat(-(dr.is_some() as i32)),
-                );
-                let (df, dr) = (df.unwrap_or_default(), dr.unwrap_or_default());
-                // The displacement of each lane's sense, packed as the normals are.
-                let [fxy, fz, rxy, rz] = [
-                    (df[0] & 0xffff) | (df[1] << 16),
-                    df[2] & 0xffff,
-                    (dr[0] & 0xffff) | (dr[1] << 16),
-                    dr[2] & 0xffff,
-                ];
-                let dxy = ahead.select(X::splat(fxy), X::splat(rxy));
-                let dz = ahead.select(X::splat(fz), X::splat(rz));
-                let [nxy, nz] = u.normal;
-                let dot = nxy.dot16(dxy).add(nz.dot16(dz));
-                let excused = u.tested.and(has).and_not(dot.abs().gt(X::splat(x.tangent)));
-                hit = hit.and_not(excused);
+            let inside = if INTERIOR {
+                all
+            } else {
+                let inside_f = if in_f {
+                    S::gt(bounds.end.reg(r), S::splat(vf))
+                } else {
+                    none
+                };
+                let inside_r = if in_r {
+                    S::and_not(all, S::gt(bounds.start.reg(r), S::splat(vr)))
+                } else {
+                    none
+                };
+                S::select(ahead, inside_f, inside_r)
+            };
+            // Biased ranks compare as signed numbers (see `load::biased`).
+            let higher = S::gt(u.rank.reg(r), S::select(ahead, rank_f, rank_r));
+            let mut hit = S::and_not(S::and(open, inside), higher);
+            if x.c.step_test.is_some() && k <= lag {
+                // Displacements are symmetric: the pair is looked up by its lower t.
+                let at = |low: i32| x.c.near[low as usize * lag as usize + k as usize - 1];
+                let df = if in_f { at(t) } else { None };
+                let dr = if in_r { at(vr) } else { None };
+                if df.is_some() || dr.is_some() {
+                    // Lanes whose sense has a displacement at k.
+                    let has = match (df.is_some(), dr.is_some()) {
+                        (true, true) => all,
+                        (true, false) => ahead,
+                        _ => S::and_not(all, ahead),
+                    };
+                    let (df, dr) = (df.unwrap_or_default(), dr.unwrap_or_default());
+                    // The displacement of each lane's sense, packed as the normals are.
+                    let [fxy, fz, rxy, rz] = [
+                        (df[0] & 0xffff) | (df[1] << 16),
+                        df[2] & 0xffff,
+                        (dr[0] & 0xffff) | (dr[1] << 16),
+                        dr[2] & 0xffff,
+                    ];
+                    let dxy = S::select(ahead, S::splat(fxy), S::splat(rxy));
+                    let dz = S::select(ahead, S::splat(fz), S::splat(rz));
+                    let [nxy, nz] = u.normal;
+                    let dot = S::add(S::dot16(nxy.reg(r), dxy), S::dot16(nz.reg(r), dz));
+                    let steep = S::gt(S::abs(dot), S::splat(x.tangent));
+                    let excused = S::and_not(S::and(u.tested.reg(r), has), steep);
+                    hit = S::and_not(hit, excused);
+                }
+            }
+            found = S::select(hit, S::splat(k), found);
+            open = S::and_not(if INTERIOR { open } else { S::and(open, inside) }, hit);
+            if !S::any(open) {
+                break;
             }
         }
-        blocker = hit.select(X::splat(k), blocker);
-        open = if INTERIOR { open } else { open.and(inside) }.and_not(hit);
-        if !open.any() {
-            break;
-        }
+        blocker.0.as_mut()[r] = found;
     }
     // The range past those, from its near end to its far end, relative to t0.
     let first = x.steps.first();
