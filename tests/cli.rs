@@ -1628,7 +1628,8 @@ fn bench_names_the_instruction_set_and_every_walk_available() {
             && std::arch::is_x86_feature_detected!("avx512vl")
             && std::arch::is_x86_feature_detected!("avx512bw")
             && std::arch::is_x86_feature_detected!("avx512dq");
-        let mut walks = vec!["scalar", "lockstep-portable"];
+        // SSE2 is x86-64's baseline: every x86-64 CPU has it.
+        let mut walks = vec!["scalar", "lockstep-portable", "lockstep-sse2"];
         walks.extend(avx2.then_some("lockstep-avx2"));
         walks.extend(avx512.then_some("lockstep-avx512"));
         let isa = if avx512 {
@@ -1636,11 +1637,14 @@ fn bench_names_the_instruction_set_and_every_walk_available() {
         } else if avx2 {
             "avx2"
         } else {
-            "portable"
+            "sse2"
         };
         (isa, walks)
     };
-    #[cfg(not(target_arch = "x86_64"))]
+    // NEON is aarch64's baseline.
+    #[cfg(target_arch = "aarch64")]
+    let (isa, walks) = ("neon", vec!["scalar", "lockstep-portable", "lockstep-neon"]);
+    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
     let (isa, walks) = ("portable", vec!["scalar", "lockstep-portable"]);
     assert_eq!(json["isa"], isa);
     assert_eq!(json["walks_available"], serde_json::json!(walks));

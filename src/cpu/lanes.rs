@@ -1,14 +1,16 @@
-//! Registers of 32-bit lanes and the few operations the lockstep sweep needs, written three
-//! times: for any target (`Portable`, arrays of eight the compiler may vectorise), with AVX2
-//! intrinsics (`Avx2`, eight lanes) and with AVX-512 intrinsics (`Avx512`, sixteen). The sweep is
-//! generic over them, so all run the same algorithm on a group of [`GROUP`] lanes (four registers
-//! of eight or two of sixteen); masks are lanes of all ones (true) or zeros (false), as AVX2
-//! compares give them.
+//! Registers of 32-bit lanes and the few operations the lockstep sweep needs, written five
+//! times: for any target (`Portable`, arrays of eight the compiler may vectorise), with the
+//! baseline intrinsics of x86-64 (`Sse2`, four lanes) and of aarch64 (`Neon`, four), and with
+//! AVX2 (`Avx2`, eight) and AVX-512 intrinsics (`Avx512`, sixteen). The sweep is generic over
+//! them, so all run the same algorithm on a group of [`GROUP`] lanes (eight registers of four,
+//! four of eight or two of sixteen); masks are lanes of all ones (true) or zeros (false), as
+//! SSE2, AVX2 and NEON compares give them.
 //!
-//! The intrinsic methods are `#[inline(always)]` and only ever run inside a function compiled
-//! with the matching `#[target_feature]` after run-time detection (see `lockstep::group_avx2`
-//! and `lockstep::group_avx512`), so their intrinsics inline into that code. That is the
-//! invariant their `unsafe` blocks rely on.
+//! The AVX2 and AVX-512 methods are `#[inline(always)]` and only ever run inside a function
+//! compiled with the matching `#[target_feature]` after run-time detection (see
+//! `lockstep::group_avx2` and `lockstep::group_avx512`), so their intrinsics inline into that
+//! code. That is the invariant their `unsafe` blocks rely on. SSE2 and NEON are part of their
+//! architectures, so theirs need no detection.
 
 /// Lanes of a lockstep group: the registers of [`Simd::Regs`] hold this many together.
 pub(crate) const GROUP: usize = 32;

@@ -20,8 +20,8 @@
 //! over 2ʲ consecutive steps, per lane). Per step, for all lanes at once:
 //!
 //! 1. the K window voxels and `EXTRA` (2) more (all R steps when R ≤ K + 8) are tested as masks
-//!    (rank, then within the window the exact integer step test), nearest first, until every
-//!    lane has its blocker: each is one row load, and most blockers lie that near. A voxel's weight is nonzero in one sense
+//!    (rank, then within the window the exact integer step test), nearest first, a register of
+//!    lanes at a time until each of its lanes has its blocker: each is one row load, and most blockers lie that near. A voxel's weight is nonzero in one sense
 //!    only (unless it is flat), so each lane walks the sense it needs and one pass serves both
 //!    (flat voxels walk −ω in a second);
 //! 2. lanes still open with a range left within R are queued.
@@ -39,6 +39,9 @@
 //! Both senses are resolved from the one table (a block of 2ʲ steps ending at p is the block
 //! starting at p − 2ʲ + 1), so it is built once per group and sweep pair. Its levels stop at
 //! ⌊log₂(R − K)⌋. The terms are then formed and added exactly as the line walk adds them.
+//!
+//! Ranks are stored biased (top bit flipped, `load::biased`), so that one signed compare orders
+//! them on every instruction set (SSE2 and AVX2 have no unsigned compare).
 //!
 //! ## Views that need few voxels
 //! A run limited to needed voxels ([`crate::subset`], bricks' halos) marks the others with
