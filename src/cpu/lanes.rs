@@ -236,7 +236,7 @@ pub(crate) fn prefetch<T>(p: *const T) {
 
 /// Operations of the intrinsic implementations that are one intrinsic of (a, b); each use sits
 /// in an impl whose SAFETY comment covers it.
-#[cfg(target_arch = "x86_64")]
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 macro_rules! binary {
     ($($name:ident => $intrinsic:ident),* $(,)?) => {
         $(
@@ -578,18 +578,6 @@ mod neon {
     #[derive(Clone, Copy)]
     pub(crate) struct Neon;
 
-    /// One intrinsic of (a, b).
-    macro_rules! neon_binary {
-        ($($name:ident => $intrinsic:ident),* $(,)?) => {
-            $(
-                #[inline(always)]
-                fn $name(a: Self::R, b: Self::R) -> Self::R {
-                    // SAFETY: see the impl this expands in.
-                    unsafe { $intrinsic(a, b) }
-                }
-            )*
-        };
-    }
     /// A compare of (a, b), its unsigned mask reinterpreted.
     macro_rules! neon_compare {
         ($($name:ident => $intrinsic:ident),* $(,)?) => {
@@ -616,7 +604,7 @@ mod neon {
         fn regs(r: Self::R) -> Self::Regs {
             [r; GROUP / 4]
         }
-        neon_binary! {
+        binary! {
             add => vaddq_s32,
             sub => vsubq_s32,
             mul => vmulq_s32,

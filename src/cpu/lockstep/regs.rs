@@ -21,6 +21,24 @@ macro_rules! lane_ops {
     };
 }
 
+/// Lane operations of [`X`] on each register alone, with any count the operation takes for all
+/// lanes (the shifts'), in a plain loop as [`lane_ops`].
+macro_rules! reg_ops {
+    ($($(#[$doc:meta])* $name:ident($($n:ident: $t:ty),*) => $op:path),* $(,)?) => {
+        $(
+            $(#[$doc])*
+            #[inline(always)]
+            pub(super) fn $name(self, $($n: $t),*) -> Self {
+                let mut out = self;
+                for reg in out.0.as_mut() {
+                    *reg = $op(*reg, $($n),*);
+                }
+                out
+            }
+        )*
+    };
+}
+
 /// The W lanes of a group as W / [`Simd::LANES`] registers.
 pub(super) struct X<S: Simd>(pub(super) S::Regs);
 
@@ -71,49 +89,16 @@ impl<S: Simd> X<S> {
         /// self where the mask is set, else b.
         select(a, b) => S::select,
     }
-    #[inline(always)]
-    pub(super) fn abs(self) -> Self {
-        let mut out = self;
-        for reg in out.0.as_mut() {
-            *reg = S::abs(*reg);
-        }
-        out
-    }
-    /// self << n in every lane (0 ≤ n < 32).
-    #[inline(always)]
-    pub(super) fn shl(self, n: u32) -> Self {
-        let mut out = self;
-        for reg in out.0.as_mut() {
-            *reg = S::shl(*reg, n);
-        }
-        out
-    }
-    /// self >> n in every lane, shifting in zeros (0 ≤ n < 32).
-    #[inline(always)]
-    pub(super) fn shr(self, n: u32) -> Self {
-        let mut out = self;
-        for reg in out.0.as_mut() {
-            *reg = S::shr(*reg, n);
-        }
-        out
-    }
-    /// 1 << self per lane (0 ≤ self < 32).
-    #[inline(always)]
-    pub(super) fn pow2(self) -> Self {
-        let mut out = self;
-        for reg in out.0.as_mut() {
-            *reg = S::pow2(*reg);
-        }
-        out
-    }
-    /// ⌊log₂⌋ per lane, as [`Simd::ilog2`].
-    #[inline(always)]
-    pub(super) fn ilog2(self) -> Self {
-        let mut out = self;
-        for reg in out.0.as_mut() {
-            *reg = S::ilog2(*reg);
-        }
-        out
+    reg_ops! {
+        abs() => S::abs,
+        /// self << n in every lane (0 ≤ n < 32).
+        shl(n: u32) => S::shl,
+        /// self >> n in every lane, shifting in zeros (0 ≤ n < 32).
+        shr(n: u32) => S::shr,
+        /// 1 << self per lane (0 ≤ self < 32).
+        pow2() => S::pow2,
+        /// ⌊log₂⌋ per lane, as [`Simd::ilog2`].
+        ilog2() => S::ilog2,
     }
     #[inline(always)]
     pub(super) fn not(self) -> Self {
