@@ -21,9 +21,10 @@
 //!
 //! 1. the K window voxels and `EXTRA` (2) more (all R steps when R ≤ K + 8) are tested as masks
 //!    (rank, then within the window the exact integer step test), nearest first, a register of
-//!    lanes at a time until each of its lanes has its blocker: each is one row load, and most blockers lie that near. A voxel's weight is nonzero in one sense
-//!    only (unless it is flat), so each lane walks the sense it needs and one pass serves both
-//!    (flat voxels walk −ω in a second);
+//!    lanes at a time until each of its lanes has its blocker: each is one row load, and most
+//!    blockers lie that near. A voxel's weight is nonzero in one sense only (unless it is
+//!    flat), so each lane walks the sense it needs and one pass serves both (flat voxels walk
+//!    −ω in a second);
 //! 2. lanes still open with a range left within R are queued.
 //!
 //! Then the group's queue is searched W at a time, in lockstep. The whole range of each search

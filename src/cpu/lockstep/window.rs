@@ -110,6 +110,10 @@ pub(super) struct Voxel<S: Simd> {
     pub(super) tested: X<S>,
 }
 
+/// Step-test displacement pairs [`window()`] looks up once for all its registers: K = 3 on
+/// cthead at the default step distance.
+const CACHED: usize = 8;
+
 /// The heuristic window of each lane in `need`, toward higher t where `ahead` is set (the ω
 /// sense) and toward lower t elsewhere: returns the steps to the blocker it finds, or 0; lanes
 /// it leaves open with a range past it go to the queue of their sense. The window's voxels and
@@ -140,6 +144,27 @@ pub(super) fn window<R: Rank, S: Simd, const INTERIOR: bool>(
     let n_t = rows.n_t as i32;
     let Levels { reach, lag, .. } = x.steps;
     let direct = x.steps.direct();
+    // The step test's displacements in the two senses at each k ≤ K, where the step lies in the
+    // group's steps: they are the same for every register, so the first `CACHED` are looked up
+    // once here. Displacements are symmetric: a pair is looked up by its lower t.
+    let pair = |k: i32| {
+        let at = |low: i32| x.c.near[low as usize * lag as usize + k as usize - 1];
+        let (in_f, in_r) = (INTERIOR || t + k - t0 < n_t, INTERIOR || t - k >= t0);
+        (
+            if in_f { at(t) } else { None },
+            if in_r { at(t - k) } else { None },
+        )
+    };
+    // (Only steps the walk reaches: past `direct`, t − k may lie before the line.)
+    let tested = if x.c.step_test.is_some() {
+        lag.min(direct)
+    } else {
+        0
+    };
+    let mut pairs = [(None, None); CACHED];
+    for (k, p) in (1..=tested.min(CACHED as i32)).zip(&mut pairs) {
+        *p = pair(k);
+    }
     let mut blocker = zero;
     for r in 0..W / S::LANES {
         let (need, ahead) = (need.reg(r), ahead.reg(r));
@@ -185,11 +210,11 @@ pub(super) fn window<R: Rank, S: Simd, const INTERIOR: bool>(
             // Biased ranks compare as signed numbers (see `load::biased`).
             let higher = S::gt(u.rank.reg(r), S::select(ahead, rank_f, rank_r));
             let mut hit = S::and_not(S::and(open, inside), higher);
-            if x.c.step_test.is_some() && k <= lag {
-                // Displacements are symmetric: the pair is looked up by its lower t.
-                let at = |low: i32| x.c.near[low as usize * lag as usize + k as usize - 1];
-                let df = if in_f { at(t) } else { None };
-                let dr = if in_r { at(vr) } else { None };
+            if k <= tested {
+                let (df, dr) = match pairs.get(k as usize - 1) {
+                    Some(&p) => p,
+                    None => pair(k),
+                };
                 if df.is_some() || dr.is_some() {
                     // Lanes whose sense has a displacement at k.
                     let has = match (df.is_some(), dr.is_some()) {
@@ -207,7 +232,9 @@ pub(super) fn window<R: Rank, S: Simd, const INTERIOR: bool>(
                     ];
                     let dxy = S::select(ahead, S::splat(fxy), S::splat(rxy));
                     let dz = S::select(ahead, S::splat(fz), S::splat(rz));
-                    let [nxy, nz] = u.normal;
+                    // (By reference: destructuring `u.normal` copied both groups of registers
+                    // on the stack at every step.)
+                    let [nxy, nz] = &u.normal;
                     let dot = S::add(S::dot16(nxy.reg(r), dxy), S::dot16(nz.reg(r), dz));
                     let steep = S::gt(S::abs(dot), S::splat(x.tangent));
                     let excused = S::and_not(S::and(u.tested.reg(r), has), steep);
