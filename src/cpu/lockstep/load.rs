@@ -105,18 +105,21 @@ pub(super) fn load<R: Rank, S: Simd, const CONTIGUOUS: bool>(
                 prefetch_lines(x.normals.as_ptr().wrapping_add(i), W);
             }
             if lanes.all_active(t) {
-                let b = base as usize;
-                for (out, &rank) in row.iter_mut().zip(&x.ranks[b..b + W]) {
-                    *out = biased(rank);
-                }
-                if with_normal {
-                    let [nx, ny, nz] = nrow;
-                    for l in (0..W).step_by(S::LANES) {
-                        let at = b + l;
-                        S::deinterleave(
-                            &x.normals[at..],
-                            [&mut nx[l..], &mut ny[l..], &mut nz[l..]],
-                        );
+                copy_row::<R, S>(x, base as usize, row, nrow, with_normal);
+            } else if base >= 0 && base as usize + W <= x.ranks.len() {
+                // A row partly inside the grid: its lanes outside (whose voxels lie in the
+                // neighbouring row or plane) are copied too, then overwritten: cheaper than
+                // testing each lane as it is copied.
+                copy_row::<R, S>(x, base as usize, row, nrow, with_normal);
+                let mut off = !lanes.active_bits::<S>(t) & u32::MAX >> (32 - W);
+                while off != 0 {
+                    let l = off.trailing_zeros() as usize;
+                    off &= off - 1;
+                    row[l] = 0;
+                    if with_normal {
+                        for c in 0..3 {
+                            nrow[c][l] = SKIP_NORMAL[c];
+                        }
                     }
                 }
             } else {
@@ -147,6 +150,30 @@ pub(super) fn load<R: Rank, S: Simd, const CONTIGUOUS: bool>(
                     out[l] = n;
                 }
             }
+        }
+    }
+}
+
+/// Copies the W ranks ([`biased`]) and, `with_normal`, normals from linear index `b` on into a
+/// row of the table and of the normals.
+#[inline(always)]
+fn copy_row<R: Rank, S: Simd>(
+    x: &Ctx<R>,
+    b: usize,
+    row: &mut [i32],
+    nrow: &mut Normals,
+    with_normal: bool,
+) {
+    for (out, &rank) in row.iter_mut().zip(&x.ranks[b..b + W]) {
+        *out = biased(rank);
+    }
+    if with_normal {
+        let [nx, ny, nz] = nrow;
+        for l in (0..W).step_by(S::LANES) {
+            S::deinterleave(
+                &x.normals[b + l..],
+                [&mut nx[l..], &mut ny[l..], &mut nz[l..]],
+            );
         }
     }
 }

@@ -439,6 +439,18 @@ impl Lanes {
         std::array::from_fn(|l| self.start[l] <= t && t < self.end[l])
     }
 
+    /// [`Lanes::active`] as one bit per lane (bit l: lane l), by vector compares.
+    #[inline(always)]
+    fn active_bits<S: Simd>(&self, t: i32) -> u32 {
+        let (after, at) = (S::splat(t + 1), S::splat(t));
+        (0..W / S::LANES).fold(0, |bits, r| {
+            let l = r * S::LANES;
+            let started = S::gt(after, S::load(&self.start[l..]));
+            let ended = S::gt(S::load(&self.end[l..]), at);
+            bits | S::bits(S::and(started, ended)) << l
+        })
+    }
+
     /// The linear index of lane 0's voxel [`PREFETCH_AHEAD`] steps after t (at most the last
     /// step): the row to prefetch at step t.
     #[inline(always)]

@@ -114,6 +114,39 @@ pub(super) struct Voxel<S: Simd> {
 /// cthead at the default step distance.
 const CACHED: usize = 8;
 
+/// The step test's displacements at one k in the two senses, packed as [`Voxel`]'s normals are
+/// (x and y in one lane, z in another): forward xy, z, then reverse xy, z; 0 in a sense that
+/// has none.
+#[derive(Clone, Copy)]
+struct Displacements {
+    forward: bool,
+    reverse: bool,
+    packed: [i32; 4],
+}
+
+impl Displacements {
+    const NONE: Displacements = Displacements {
+        forward: false,
+        reverse: false,
+        packed: [0; 4],
+    };
+
+    #[inline(always)]
+    fn new(forward: Option<[i32; 3]>, reverse: Option<[i32; 3]>) -> Displacements {
+        let (f, r) = (forward.unwrap_or_default(), reverse.unwrap_or_default());
+        Displacements {
+            forward: forward.is_some(),
+            reverse: reverse.is_some(),
+            packed: [
+                (f[0] & 0xffff) | (f[1] << 16),
+                f[2] & 0xffff,
+                (r[0] & 0xffff) | (r[1] << 16),
+                r[2] & 0xffff,
+            ],
+        }
+    }
+}
+
 /// The heuristic window of each lane in `need`, toward higher t where `ahead` is set (the ω
 /// sense) and toward lower t elsewhere: returns the steps to the blocker it finds, or 0; lanes
 /// it leaves open with a range past it go to the queue of their sense. The window's voxels and
@@ -150,7 +183,7 @@ pub(super) fn window<R: Rank, S: Simd, const INTERIOR: bool>(
     let pair = |k: i32| {
         let at = |low: i32| x.c.near[low as usize * lag as usize + k as usize - 1];
         let (in_f, in_r) = (INTERIOR || t + k - t0 < n_t, INTERIOR || t - k >= t0);
-        (
+        Displacements::new(
             if in_f { at(t) } else { None },
             if in_r { at(t - k) } else { None },
         )
@@ -161,7 +194,7 @@ pub(super) fn window<R: Rank, S: Simd, const INTERIOR: bool>(
     } else {
         0
     };
-    let mut pairs = [(None, None); CACHED];
+    let mut pairs = [Displacements::NONE; CACHED];
     for (k, p) in (1..=tested.min(CACHED as i32)).zip(&mut pairs) {
         *p = pair(k);
     }
@@ -211,25 +244,18 @@ pub(super) fn window<R: Rank, S: Simd, const INTERIOR: bool>(
             let higher = S::gt(u.rank.reg(r), S::select(ahead, rank_f, rank_r));
             let mut hit = S::and_not(S::and(open, inside), higher);
             if k <= tested {
-                let (df, dr) = match pairs.get(k as usize - 1) {
+                let d = match pairs.get(k as usize - 1) {
                     Some(&p) => p,
                     None => pair(k),
                 };
-                if df.is_some() || dr.is_some() {
+                if d.forward || d.reverse {
                     // Lanes whose sense has a displacement at k.
-                    let has = match (df.is_some(), dr.is_some()) {
+                    let has = match (d.forward, d.reverse) {
                         (true, true) => all,
                         (true, false) => ahead,
                         _ => S::and_not(all, ahead),
                     };
-                    let (df, dr) = (df.unwrap_or_default(), dr.unwrap_or_default());
-                    // The displacement of each lane's sense, packed as the normals are.
-                    let [fxy, fz, rxy, rz] = [
-                        (df[0] & 0xffff) | (df[1] << 16),
-                        df[2] & 0xffff,
-                        (dr[0] & 0xffff) | (dr[1] << 16),
-                        dr[2] & 0xffff,
-                    ];
+                    let [fxy, fz, rxy, rz] = d.packed;
                     let dxy = S::select(ahead, S::splat(fxy), S::splat(rxy));
                     let dz = S::select(ahead, S::splat(fz), S::splat(rz));
                     // (By reference: destructuring `u.normal` copied both groups of registers
