@@ -1649,6 +1649,12 @@ fn bench_names_the_instruction_set_and_every_walk_available() {
     assert_eq!(json["isa"], isa);
     assert_eq!(json["walks_available"], serde_json::json!(walks));
     assert_eq!(json["best_walk"], format!("lockstep-{isa}"));
+    // By default r-independence is measured with the detected walk (the oracle's rows name no
+    // walk: the top-level field does).
+    assert_eq!(json["measured_walk"], json["best_walk"]);
+    for row in json["radius"].as_array().unwrap() {
+        assert_eq!(row["walk"], json["best_walk"], "{row}");
+    }
     assert!(
         json["cpu"].as_str().is_some_and(|c| !c.is_empty()),
         "{}",
@@ -1658,7 +1664,8 @@ fn bench_names_the_instruction_set_and_every_walk_available() {
 
 /// `bench --stages` times each stage of every lockstep walk asked for (and of no other walk):
 /// every stage a group always runs took time, and the stages' thread time, summed, fits within
-/// the pass's wall time on every thread.
+/// the pass's wall time on every thread. The last walk listed is the one whose r-independence
+/// and oracle speed are measured.
 #[test]
 fn bench_stages_account_for_each_lockstep_walk() {
     let o = vicinity(&[
@@ -1680,6 +1687,12 @@ fn bench_stages_account_for_each_lockstep_walk() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(json["measured_walk"], "lockstep-portable");
+    let radius = json["radius"].as_array().unwrap();
+    assert_eq!(radius.len(), 2, "{radius:?}");
+    for row in radius {
+        assert_eq!(row["walk"], "lockstep-portable", "{row}");
+    }
     let threads = json["threads"].as_f64().unwrap();
     let rows = json["stages"].as_array().unwrap();
     let volumes: Vec<&str> = rows.iter().map(|r| r["volume"].as_str().unwrap()).collect();

@@ -22,7 +22,8 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 256, value_parser = parse_edge)]
     size: usize,
     /// CPU walks to time side by side (default: every one this CPU supports; the first listed
-    /// is the baseline for the speed-up column).
+    /// is the baseline for the speed-up column, and the last is the walk whose independence of
+    /// r and speed over the brute-force oracle are measured).
     #[arg(long, value_delimiter = ',')]
     walks: Vec<Walk>,
     /// Timed passes per figure; the least is reported (the one least disturbed by other load).
@@ -57,6 +58,11 @@ pub fn bench(args: BenchArgs) -> Result<(), Failure> {
         args.walks.clone()
     };
     let best = Walk::best();
+    // The walk whose r-independence and oracle speed-up are measured: the detected one by
+    // default (the last of `Walk::supported`), any other when listed last.
+    let measured = *walks
+        .last()
+        .expect("never empty: the default list holds the line walk");
     let mut volumes: Vec<(String, Volume)> = vec![
         ("phantom 128³".into(), vicinity::synthetic::phantom(128)),
         (
@@ -92,12 +98,12 @@ pub fn bench(args: BenchArgs) -> Result<(), Failure> {
     for (name, volume) in &volumes {
         let field = Field::new(volume)?;
         rows.extend(walk_rows(&args, name, volume, &field, &walks, &pairs)?);
-        radii.push(radius_row(&args, name, &field, best, &pairs)?);
+        radii.push(radius_row(&args, name, &field, measured, &pairs)?);
         if args.stages {
             timed_stages.extend(time_stages(name, &field, &walks, &pairs)?);
         }
     }
-    let speedups = oracle_rows(&args, &volumes[0], best, &pairs)?;
+    let speedups = oracle_rows(&args, &volumes[0], measured, &pairs)?;
     let stages = if args.stages {
         stage_rows(&args, &timed_stages)?
     } else {
@@ -106,7 +112,7 @@ pub fn bench(args: BenchArgs) -> Result<(), Failure> {
     if args.json {
         out!(
             "{}",
-            json!({"threads": threads, "cpu": cpu, "isa": isa.name(), "walks_available": available, "best_walk": best.to_string(), "rows": rows, "radius": radii, "oracle": speedups, "stages": stages})
+            json!({"threads": threads, "cpu": cpu, "isa": isa.name(), "walks_available": available, "best_walk": best.to_string(), "measured_walk": measured.to_string(), "rows": rows, "radius": radii, "oracle": speedups, "stages": stages})
         );
     }
     Ok(())
@@ -148,7 +154,7 @@ fn walk_rows(
     Ok(rows)
 }
 
-/// Independence of r, with the fastest walk: the two radii alternate, so that a change in the
+/// Independence of r, with one walk (the last listed): the two radii alternate, so that a change in the
 /// machine's load falls on both.
 fn radius_row(
     args: &BenchArgs,
@@ -176,7 +182,7 @@ fn radius_row(
     )
 }
 
-/// Speed-up of the fastest walk over the brute-force oracle, per voxel-direction.
+/// Speed-up of a walk (the last listed) over the brute-force oracle, per voxel-direction.
 fn oracle_rows(
     args: &BenchArgs,
     (name, volume): &(String, Volume),
