@@ -154,8 +154,8 @@ fn walk_rows(
     Ok(rows)
 }
 
-/// Independence of r, with one walk (the last listed): the two radii alternate, so that a change in the
-/// machine's load falls on both.
+/// Independence of r, with one walk (the last listed): the two radii alternate, so that a
+/// change in the machine's load falls on both.
 fn radius_row(
     args: &BenchArgs,
     name: &str,

@@ -54,8 +54,7 @@ pub(super) fn classify<R: Rank, S: Simd>(
         need[1][l] = -((w[1] > 0.0) as i32);
         tested[l] = -((heuristic & !skip & !flat) as i32);
         // x and y as the 16-bit halves of one lane, z alone (|q| ≤ 2¹⁴): see `Voxel`.
-        q[0][l] = (quantize(a) & 0xffff) | (quantize(b) << 16);
-        q[1][l] = quantize(c) & 0xffff;
+        [q[0][l], q[1][l]] = pack16([quantize(a), quantize(b), quantize(c)]);
     }
     let [forward, reverse] = blockers;
     if need[0].iter().chain(&need[1]).all(|&m| m == 0) {
@@ -110,13 +109,19 @@ pub(super) struct Voxel<S: Simd> {
     pub(super) tested: X<S>,
 }
 
+/// A vector's x and y as the low and high 16-bit halves of one lane and its z as the low half
+/// of another, as [`Voxel`] holds its normals.
+#[inline(always)]
+fn pack16([x, y, z]: [i32; 3]) -> [i32; 2] {
+    [(x & 0xffff) | (y << 16), z & 0xffff]
+}
+
 /// Step-test displacement pairs [`window()`] looks up once for all its registers: K = 3 on
 /// cthead at the default step distance.
 const CACHED: usize = 8;
 
-/// The step test's displacements at one k in the two senses, packed as [`Voxel`]'s normals are
-/// (x and y in one lane, z in another): forward xy, z, then reverse xy, z; 0 in a sense that
-/// has none.
+/// The step test's displacements at one k in the two senses, each [`pack16`]ed: forward xy, z,
+/// then reverse xy, z; 0 in a sense that has none.
 #[derive(Clone, Copy)]
 struct Displacements {
     forward: bool,
@@ -134,15 +139,11 @@ impl Displacements {
     #[inline(always)]
     fn new(forward: Option<[i32; 3]>, reverse: Option<[i32; 3]>) -> Displacements {
         let (f, r) = (forward.unwrap_or_default(), reverse.unwrap_or_default());
+        let ([fxy, fz], [rxy, rz]) = (pack16(f), pack16(r));
         Displacements {
             forward: forward.is_some(),
             reverse: reverse.is_some(),
-            packed: [
-                (f[0] & 0xffff) | (f[1] << 16),
-                f[2] & 0xffff,
-                (r[0] & 0xffff) | (r[1] << 16),
-                r[2] & 0xffff,
-            ],
+            packed: [fxy, fz, rxy, rz],
         }
     }
 }
