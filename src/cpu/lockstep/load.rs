@@ -7,26 +7,19 @@ use super::*;
 /// need bits; `needs` gets, for each of the group's steps, whether any lane does. None when no
 /// lane needs any.
 #[inline(always)]
-pub(super) fn needed_steps<R>(
+pub(super) fn needed_steps<R, S: Simd>(
     x: &Ctx<R>,
     lanes: &Lanes,
     bits: &NeedBits,
     needs: &mut [bool],
 ) -> Option<[usize; 2]> {
     let [t0, t1] = lanes.any;
-    let active_bits = |t: i32| {
-        lanes
-            .active(t)
-            .iter()
-            .enumerate()
-            .fold(0u64, |m, (l, &a)| m | ((a as u64) << l))
-    };
     let at = |t: i32| {
         let b = bits.lanes(x.base_index[t as usize] + lanes.shift);
         if lanes.all_active(t) {
             b
         } else {
-            b & active_bits(t)
+            b & u64::from(lanes.active_bits::<S>(t))
         }
     };
     let mut steps: Option<[usize; 2]> = None;

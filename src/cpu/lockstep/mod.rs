@@ -543,7 +543,7 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
         |[first, last]: [usize; 2]| [first.saturating_sub(reach), (last + reach + 1).min(n_t)];
     let bits = x.needs.filter(|_| CONTIGUOUS);
     let (first, last, read) = if let Some(bits) = bits {
-        let Some(steps) = needed_steps(x, &lanes, bits, needs) else {
+        let Some(steps) = needed_steps::<R, S>(x, &lanes, bits, needs) else {
             return;
         };
         let read = around(steps);
