@@ -443,12 +443,15 @@ impl Lanes {
     #[inline(always)]
     fn active_bits<S: Simd>(&self, t: i32) -> u32 {
         let (after, at) = (S::splat(t + 1), S::splat(t));
-        (0..W / S::LANES).fold(0, |bits, r| {
-            let l = r * S::LANES;
+        // A plain loop, not a fold: a closure does not inherit the caller's target features, and
+        // the intrinsics in it were left as calls.
+        let mut bits = 0;
+        for l in (0..W).step_by(S::LANES) {
             let started = S::gt(after, S::load(&self.start[l..]));
             let ended = S::gt(S::load(&self.end[l..]), at);
-            bits | S::bits(S::and(started, ended)) << l
-        })
+            bits |= S::bits(S::and(started, ended)) << l;
+        }
+        bits
     }
 
     /// The linear index of lane 0's voxel [`PREFETCH_AHEAD`] steps after t (at most the last
