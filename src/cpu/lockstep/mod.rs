@@ -326,6 +326,9 @@ struct Ctx<'a, R> {
     /// Linear-index distance between adjacent lanes.
     stride: i64,
     tangent: i32,
+    /// The step test's displacement pairs at each step t and k in 1..=K, at t·K + k − 1 (see
+    /// [`window::Displacements`]): the same for every group of the sweep, so formed once here.
+    pairs: Vec<window::Displacements>,
     needs: Option<&'a NeedBits>,
 }
 
@@ -343,6 +346,7 @@ impl<'a, R: Rank> Ctx<'a, R> {
             per_row: c.lines.key_count[0].div_ceil(W),
             stride: layout.strides[0],
             tangent: c.step_test.map_or(0, |t| t.tangent),
+            pairs: window::Displacements::table(c),
             needs: layout.needs,
         }
     }

@@ -116,35 +116,39 @@ fn pack16([x, y, z]: [i32; 3]) -> [i32; 2] {
     [(x & 0xffff) | (y << 16), z & 0xffff]
 }
 
-/// Step-test displacement pairs [`window()`] looks up once for all its registers: K = 3 on
-/// cthead at the default step distance.
-const CACHED: usize = 8;
-
-/// The step test's displacements at one k in the two senses, each [`pack16`]ed: forward xy, z,
-/// then reverse xy, z; 0 in a sense that has none.
+/// The step test's displacements from step t at one k in the two senses, to t + k and to
+/// t − k, each [`pack16`]ed: forward xy, z, then reverse xy, z; 0 in a sense that has none (the
+/// step lies outside every line, or fails the distance test).
 #[derive(Clone, Copy)]
-struct Displacements {
+pub(super) struct Displacements {
     forward: bool,
     reverse: bool,
     packed: [i32; 4],
 }
 
 impl Displacements {
-    const NONE: Displacements = Displacements {
-        forward: false,
-        reverse: false,
-        packed: [0; 4],
-    };
-
-    #[inline(always)]
-    fn new(forward: Option<[i32; 3]>, reverse: Option<[i32; 3]>) -> Displacements {
-        let (f, r) = (forward.unwrap_or_default(), reverse.unwrap_or_default());
-        let ([fxy, fz], [rxy, rz]) = (pack16(f), pack16(r));
-        Displacements {
-            forward: forward.is_some(),
-            reverse: reverse.is_some(),
-            packed: [fxy, fz, rxy, rz],
+    /// Every step's pairs for k in 1..=K, at t·K + k − 1, from the sweep's displacements
+    /// (which hold a pair once, by its lower t). Empty without the step test.
+    pub(super) fn table(c: &SweepConsts) -> Vec<Displacements> {
+        if c.step_test.is_none() {
+            return Vec::new();
         }
+        let (lag, n_a) = (c.lag, c.lines.base_index.len());
+        let at = |low: usize, k: usize| c.near[low * lag + k - 1];
+        (0..n_a)
+            .flat_map(|t| (1..=lag).map(move |k| (t, k)))
+            .map(|(t, k)| {
+                let forward = at(t, k);
+                let reverse = t.checked_sub(k).and_then(|low| at(low, k));
+                let (f, r) = (forward.unwrap_or_default(), reverse.unwrap_or_default());
+                let ([fxy, fz], [rxy, rz]) = (pack16(f), pack16(r));
+                Displacements {
+                    forward: forward.is_some(),
+                    reverse: reverse.is_some(),
+                    packed: [fxy, fz, rxy, rz],
+                }
+            })
+            .collect()
     }
 }
 
@@ -178,27 +182,16 @@ pub(super) fn window<R: Rank, S: Simd, const INTERIOR: bool>(
     let n_t = rows.n_t as i32;
     let Levels { reach, lag, .. } = x.steps;
     let direct = x.steps.direct();
-    // The step test's displacements in the two senses at each k ≤ K, where the step lies in the
-    // group's steps: they are the same for every register, so the first `CACHED` are looked up
-    // once here. Displacements are symmetric: a pair is looked up by its lower t.
-    let pair = |k: i32| {
-        let at = |low: i32| x.c.near[low as usize * lag as usize + k as usize - 1];
-        let (in_f, in_r) = (INTERIOR || t + k - t0 < n_t, INTERIOR || t - k >= t0);
-        Displacements::new(
-            if in_f { at(t) } else { None },
-            if in_r { at(t - k) } else { None },
-        )
-    };
     // (Only steps the walk reaches: past `direct`, t − k may lie before the line.)
     let tested = if x.c.step_test.is_some() {
         lag.min(direct)
     } else {
         0
     };
-    let mut pairs = [Displacements::NONE; CACHED];
-    for (k, p) in (1..=tested.min(CACHED as i32)).zip(&mut pairs) {
-        *p = pair(k);
-    }
+    // The step test's displacements from t in the two senses. One that reaches past the
+    // group's steps is harmless: no lane is inside its line there, so no lane has a hit for it
+    // to excuse.
+    let pairs = &x.pairs[(t * lag) as usize..][..tested as usize];
     let mut blocker = zero;
     for r in 0..W / S::LANES {
         let (need, ahead) = (need.reg(r), ahead.reg(r));
@@ -244,11 +237,7 @@ pub(super) fn window<R: Rank, S: Simd, const INTERIOR: bool>(
             // Biased ranks compare as signed numbers (see `load::biased`).
             let higher = S::gt(u.rank.reg(r), S::select(ahead, rank_f, rank_r));
             let mut hit = S::and_not(S::and(open, inside), higher);
-            if k <= tested {
-                let d = match pairs.get(k as usize - 1) {
-                    Some(&p) => p,
-                    None => pair(k),
-                };
+            if let Some(&d) = pairs.get(k as usize - 1) {
                 if d.forward || d.reverse {
                     // Lanes whose sense has a displacement at k.
                     let has = match (d.forward, d.reverse) {
