@@ -614,7 +614,7 @@ fn group<R: Rank, S: Simd, const CONTIGUOUS: bool>(
     let blockers = [&forward[..voxels], &reverse[..voxels]];
     let weights = weights.each_ref().map(|w| &w[..voxels]);
     let terms_of = (weights, blockers, &mut sums[..voxels]);
-    add_terms::<R, CONTIGUOUS>(x, &lanes, resolved, needs, terms_of, target);
+    add_terms::<R, S, CONTIGUOUS>(x, &lanes, resolved, needs, terms_of, target);
     clock.lap(Stage::Terms);
 }
 

@@ -4,7 +4,7 @@ use super::*;
 
 /// Adds the terms of contiguous row t into the accumulators.
 #[inline(always)]
-pub(super) fn add_row<R: Rank>(
+pub(super) fn add_row<R: Rank, S: Simd>(
     x: &Ctx<R>,
     lanes: &Lanes,
     t: i32,
@@ -22,13 +22,15 @@ pub(super) fn add_row<R: Rank>(
             a[1] += s[1];
         }
     } else {
-        let active = lanes.active(t);
-        for l in 0..W {
-            if active[l] {
-                let a = unsafe { &mut *target.0.add((base + l as i64) as usize) };
-                a[0] += row[l][0];
-                a[1] += row[l][1];
-            }
+        // Only the active lanes, found from their bits: a lane outside its line may hold a voxel
+        // of another group's line, which another thread may be adding to.
+        let mut active = lanes.active_bits::<S>(t);
+        while active != 0 {
+            let l = active.trailing_zeros() as usize;
+            active &= active - 1;
+            let a = unsafe { &mut *target.0.add((base + l as i64) as usize) };
+            a[0] += row[l][0];
+            a[1] += row[l][1];
         }
     }
 }
@@ -120,7 +122,7 @@ fn terms_of<R, const BINARY: bool>(
 /// accumulators: contiguous lanes as each step's terms are formed, strided ones kept in `sums`
 /// and added a line at a time, in memory order. A step where no lane needs light adds nothing.
 #[inline(always)]
-pub(super) fn add_terms<R: Rank, const CONTIGUOUS: bool>(
+pub(super) fn add_terms<R: Rank, S: Simd, const CONTIGUOUS: bool>(
     x: &Ctx<R>,
     lanes: &Lanes,
     resolved: std::ops::Range<i32>,
@@ -152,7 +154,7 @@ pub(super) fn add_terms<R: Rank, const CONTIGUOUS: bool>(
         if CONTIGUOUS {
             // The sums a few rows on (see `load`).
             prefetch_lines(target.0.wrapping_add(lanes.ahead(x, t)), W);
-            add_row(x, lanes, t, &row, target);
+            add_row::<R, S>(x, lanes, t, &row, target);
         } else {
             sums[r..r + W].copy_from_slice(&row);
         }
