@@ -116,12 +116,13 @@ pub(super) fn load<R: Rank, S: Simd, const CONTIGUOUS: bool>(
                     }
                 }
             } else {
-                let active = lanes.active(t);
+                let active = lanes.active_bits::<S>(t);
                 for l in 0..W {
                     let i = (base + l as i64) as usize;
-                    row[l] = if active[l] { biased(x.ranks[i]) } else { 0 };
+                    let on = active >> l & 1 != 0;
+                    row[l] = if on { biased(x.ranks[i]) } else { 0 };
                     if with_normal {
-                        let n = if active[l] { x.normals[i] } else { SKIP_NORMAL };
+                        let n = if on { x.normals[i] } else { SKIP_NORMAL };
                         for c in 0..3 {
                             nrow[c][l] = n[c];
                         }

@@ -438,12 +438,8 @@ impl Lanes {
         (out.any[0] < out.any[1]).then_some(out)
     }
 
-    #[inline(always)]
-    fn active(&self, t: i32) -> Lane<bool> {
-        std::array::from_fn(|l| self.start[l] <= t && t < self.end[l])
-    }
-
-    /// [`Lanes::active`] as one bit per lane (bit l: lane l), by vector compares.
+    /// Which lanes are inside their line at step t, one bit per lane (bit l: lane l), by vector
+    /// compares.
     #[inline(always)]
     fn active_bits<S: Simd>(&self, t: i32) -> u32 {
         let (after, at) = (S::splat(t + 1), S::splat(t));

@@ -182,7 +182,7 @@ pub(super) fn window<R: Rank, S: Simd, const INTERIOR: bool>(
     let n_t = rows.n_t as i32;
     let Levels { reach, lag, .. } = x.steps;
     let direct = x.steps.direct();
-    // (Only steps the walk reaches: past `direct`, t − k may lie before the line.)
+    // (Only the steps the walk reaches, k ≤ `direct`.)
     let tested = if x.c.step_test.is_some() {
         lag.min(direct)
     } else {
