@@ -12,6 +12,7 @@
 # the four-sweep run (the set-up's lines lie outside src/cpu and are not listed).
 #
 #   scripts/walk-profile.sh [walk…]
+#   BIN=/tmp/sweep_count-old scripts/walk-profile.sh [walk…]
 #
 # Needs valgrind (Debian: apt-get install valgrind). Valgrind runs AVX2 code, not AVX-512.
 set -euo pipefail
@@ -20,8 +21,9 @@ walks=("$@")
 [ ${#walks[@]} -gt 0 ] || walks=(scalar lockstep-portable)
 edge=${EDGE:-48}
 lines=${LINES:-0}
-cargo build -q --release --locked --example sweep_count
-bin=target/release/examples/sweep_count
+# BIN counts a build kept from another commit instead (for an A/B of two commits).
+bin=${BIN:-target/release/examples/sweep_count}
+[ -n "${BIN:-}" ] || cargo build -q --release --locked --example sweep_count
 logs=$(mktemp -d)
 trap 'rm -rf "$logs"' EXIT
 

@@ -118,12 +118,13 @@ fn pack16([x, y, z]: [i32; 3]) -> [i32; 2] {
 
 /// The step test's displacements from step t at one k in the two senses, to t + k and to
 /// t − k, each [`pack16`]ed: forward xy, z, then reverse xy, z; 0 in a sense that has none (the
-/// step lies outside every line, or fails the distance test).
+/// step lies outside every line, or fails the distance test). `has` holds, per sense, −1 where
+/// it has one and 0 where not: a lane mask once splat, so that the window picks each lane's
+/// without a branch on which senses have one.
 #[derive(Clone, Copy)]
 pub(super) struct Displacements {
-    forward: bool,
-    reverse: bool,
     packed: [i32; 4],
+    has: [i32; 2],
 }
 
 impl Displacements {
@@ -143,9 +144,8 @@ impl Displacements {
                 let (f, r) = (forward.unwrap_or_default(), reverse.unwrap_or_default());
                 let ([fxy, fz], [rxy, rz]) = (pack16(f), pack16(r));
                 Displacements {
-                    forward: forward.is_some(),
-                    reverse: reverse.is_some(),
                     packed: [fxy, fz, rxy, rz],
+                    has: [-(forward.is_some() as i32), -(reverse.is_some() as i32)],
                 }
             })
             .collect()
@@ -237,25 +237,19 @@ pub(super) fn window<R: Rank, S: Simd, const INTERIOR: bool>(
             // Biased ranks compare as signed numbers (see `load::biased`).
             let higher = S::gt(u.rank.reg(r), S::select(ahead, rank_f, rank_r));
             let mut hit = S::and_not(S::and(open, inside), higher);
-            if let Some(&d) = pairs.get(k as usize - 1) {
-                if d.forward || d.reverse {
-                    // Lanes whose sense has a displacement at k.
-                    let has = match (d.forward, d.reverse) {
-                        (true, true) => all,
-                        (true, false) => ahead,
-                        _ => S::and_not(all, ahead),
-                    };
-                    let [fxy, fz, rxy, rz] = d.packed;
-                    let dxy = S::select(ahead, S::splat(fxy), S::splat(rxy));
-                    let dz = S::select(ahead, S::splat(fz), S::splat(rz));
-                    // (By reference: destructuring `u.normal` copied both groups of registers
-                    // on the stack at every step.)
-                    let [nxy, nz] = &u.normal;
-                    let dot = S::add(S::dot16(nxy.reg(r), dxy), S::dot16(nz.reg(r), dz));
-                    let steep = S::gt(S::abs(dot), S::splat(x.tangent));
-                    let excused = S::and_not(S::and(u.tested.reg(r), has), steep);
-                    hit = S::and_not(hit, excused);
-                }
+            if let Some(d) = pairs.get(k as usize - 1).filter(|d| d.has != [0, 0]) {
+                // Lanes whose sense has a displacement at k.
+                let has = S::select(ahead, S::splat(d.has[0]), S::splat(d.has[1]));
+                let [fxy, fz, rxy, rz] = d.packed;
+                let dxy = S::select(ahead, S::splat(fxy), S::splat(rxy));
+                let dz = S::select(ahead, S::splat(fz), S::splat(rz));
+                // (By reference: destructuring `u.normal` copied both groups of registers on
+                // the stack at every step.)
+                let [nxy, nz] = &u.normal;
+                let dot = S::add(S::dot16(nxy.reg(r), dxy), S::dot16(nz.reg(r), dz));
+                let steep = S::gt(S::abs(dot), S::splat(x.tangent));
+                let excused = S::and_not(S::and(u.tested.reg(r), has), steep);
+                hit = S::and_not(hit, excused);
             }
             found = S::select(hit, S::splat(k), found);
             open = S::and_not(if INTERIOR { open } else { S::and(open, inside) }, hit);
