@@ -105,11 +105,9 @@ fn terms_of<R, const BINARY: bool>(
         } else {
             light_max
         };
-        let on = w > 0.0;
-        [
-            if on { light * w } else { 0.0 },
-            if on { light_max * w } else { 0.0 },
-        ]
+        // A sense the line walk skips (w = 0) gives ±0 here, which changes no sum: light is
+        // finite, and a ±0 added to a sum (+0 or positive) leaves it as it was.
+        [light * w, light_max * w]
     };
     for l in 0..W {
         let f = term(blockers[0][l], lanes.span_end[l] - 1 - t, weights[0][l]);
