@@ -104,17 +104,7 @@ pub(super) fn load<R: Rank, S: Simd, const CONTIGUOUS: bool>(
                 // neighbouring row or plane) are copied too, then overwritten: cheaper than
                 // testing each lane as it is copied.
                 copy_row::<R, S>(x, base as usize, row, nrow, with_normal);
-                let mut off = !lanes.active_bits::<S>(t) & u32::MAX >> (32 - W);
-                while off != 0 {
-                    let l = off.trailing_zeros() as usize;
-                    off &= off - 1;
-                    row[l] = 0;
-                    if with_normal {
-                        for c in 0..3 {
-                            nrow[c][l] = SKIP_NORMAL[c];
-                        }
-                    }
-                }
+                clear_outside::<S>(lanes, t, row, nrow, with_normal);
             } else {
                 let active = lanes.active_bits::<S>(t);
                 for l in 0..W {
@@ -158,8 +148,13 @@ fn copy_row<R: Rank, S: Simd>(
     nrow: &mut Normals,
     with_normal: bool,
 ) {
-    for (out, &rank) in row.iter_mut().zip(&x.ranks[b..b + W]) {
-        *out = biased(rank);
+    // (As arrays of W: over the slices, the loop was unrolled into 32 scalar copies.)
+    let (out, ranks): (&mut Lane<i32>, &Lane<R>) = (
+        (&mut row[..W]).try_into().unwrap(),
+        x.ranks[b..b + W].try_into().unwrap(),
+    );
+    for l in 0..W {
+        out[l] = biased(ranks[l]);
     }
     if with_normal {
         let [nx, ny, nz] = nrow;
@@ -168,6 +163,39 @@ fn copy_row<R: Rank, S: Simd>(
                 &x.normals[b + l..],
                 [&mut nx[l..], &mut ny[l..], &mut nz[l..]],
             );
+        }
+    }
+}
+
+/// Sets the lanes of a row that lie outside their line at step t to rank 0 and, `with_normal`,
+/// [`SKIP_NORMAL`]: a register at a time, by blends, in fewer instructions than a loop over the
+/// lanes outside (such rows are common at the ends of an oblique sweep's groups).
+#[inline(always)]
+fn clear_outside<S: Simd>(
+    lanes: &Lanes,
+    t: i32,
+    row: &mut [i32],
+    nrow: &mut Normals,
+    with_normal: bool,
+) {
+    // (Splat where used: an intrinsic in `map`'s closure would not inherit the target feature.)
+    let skip = SKIP_NORMAL.map(|c| c.to_bits() as i32);
+    for l in (0..W).step_by(S::LANES) {
+        let inside = lanes.inside::<S>(t, l);
+        S::store(
+            S::select(inside, S::load(&row[l..]), S::splat(0)),
+            &mut row[l..],
+        );
+        if with_normal {
+            for (c, skip) in skip.iter().enumerate() {
+                // SAFETY: [f32; W] and [i32; W] have one size and alignment, and every bit
+                // pattern is valid for both.
+                let bits = unsafe { &mut *(&mut nrow[c] as *mut Lane<f32>).cast::<Lane<i32>>() };
+                S::store(
+                    S::select(inside, S::load(&bits[l..]), S::splat(*skip)),
+                    &mut bits[l..],
+                );
+            }
         }
     }
 }

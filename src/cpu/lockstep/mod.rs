@@ -438,18 +438,23 @@ impl Lanes {
         (out.any[0] < out.any[1]).then_some(out)
     }
 
+    /// Which of the [`Simd::LANES`] lanes from lane l are inside their line at step t, as a
+    /// register mask.
+    #[inline(always)]
+    fn inside<S: Simd>(&self, t: i32, l: usize) -> S::R {
+        let started = S::gt(S::splat(t + 1), S::load(&self.start[l..]));
+        S::and(started, S::gt(S::load(&self.end[l..]), S::splat(t)))
+    }
+
     /// Which lanes are inside their line at step t, one bit per lane (bit l: lane l), by vector
     /// compares.
     #[inline(always)]
     fn active_bits<S: Simd>(&self, t: i32) -> u32 {
-        let (after, at) = (S::splat(t + 1), S::splat(t));
         // A plain loop, not a fold: a closure does not inherit the caller's target features, and
         // the intrinsics in it were left as calls.
         let mut bits = 0;
         for l in (0..W).step_by(S::LANES) {
-            let started = S::gt(after, S::load(&self.start[l..]));
-            let ended = S::gt(S::load(&self.end[l..]), at);
-            bits |= S::bits(S::and(started, ended)) << l;
+            bits |= S::bits(self.inside::<S>(t, l)) << l;
         }
         bits
     }
