@@ -361,7 +361,9 @@ fn bad_options_are_refused() {
 mod gpu {
     use super::common::gpu;
     use super::*;
+    use vicinity::gpu::render::Renderer;
     use vicinity::gpu::Gpu;
+    use vicinity::render::RenderParams;
     use vicinity::tf::TransferFunction;
 
     /// Bounds between the renderers: the mean of |Δ| over all 8-bit channels below 1/255, and no
@@ -445,6 +447,147 @@ mod gpu {
             "worst: mean {:.2e}, max {}/255, {:.2e} of channels above 2/255",
             worst.0, worst.1, worst.2
         );
+    }
+
+    /// A resident renderer, as a viewer holds one: frame after frame (other isovalues, views and
+    /// sizes, a volume rendering, then a new light volume) each equals a fresh render of the same
+    /// frame bit for bit, and the CPU mirror within the bounds above. The scene is uploaded once:
+    /// a frame writes only its parameters and table, a new light volume only itself.
+    #[test]
+    fn a_resident_renderer_draws_each_frame_as_a_fresh_one() {
+        let Some(gpu) = gpu() else { return };
+        let n = 32usize;
+        let centre = DVec3::new(15.5, 15.5, 12.0);
+        // A ball on a slab: the slab shades the ball's underside, so the light volume matters.
+        let volume = field([n; 3], |p| {
+            let ball = 9.0 - (p - centre).length();
+            let slab = 3.0 - p.z;
+            ball.max(slab)
+        });
+        let light_of = |directions| {
+            let params = Params {
+                directions,
+                radius: Radius::Voxels(12.0),
+                backend: vicinity::Backend::Cpu,
+                ..Params::default()
+            };
+            vicinity::compute(&volume, &params).unwrap().values
+        };
+        let (coarse, fine) = (light_of(12), light_of(42));
+        let scene = Scene::new(&volume, Some(&coarse)).unwrap();
+        let fine_scene = Scene::new(&volume, Some(&fine)).unwrap();
+        let tf = TransferFunction::parse("-2 0\n0 0.6 1 0.8 0.6\n9 0.9").unwrap();
+        let view = |azimuth, elevation, width, height| View {
+            azimuth,
+            elevation,
+            width,
+            height,
+            ..View::default()
+        };
+        let frames = [
+            (Mode::Iso(0.0), Shading::Modulated, view(30.0, 20.0, 48, 40)),
+            (Mode::Iso(4.0), Shading::Modulated, view(30.0, 20.0, 48, 40)),
+            (Mode::Iso(4.0), Shading::Phong, view(-60.0, 45.0, 48, 40)),
+            (
+                Mode::Volume(tf),
+                Shading::Vicinity,
+                view(-60.0, 45.0, 33, 57),
+            ),
+            (
+                Mode::Iso(0.0),
+                Shading::Separate,
+                view(100.0, -30.0, 64, 64),
+            ),
+        ];
+        let voxels = (n * n * n) as u64;
+        let mut renderer = Renderer::new(&gpu, &scene).unwrap();
+        let mut expected_bytes = 2 * 4 * voxels;
+        assert_eq!(renderer.bytes_uploaded(), expected_bytes);
+        let mut images: Vec<Image> = Vec::new();
+        for (i, (mode, shading, view)) in frames.iter().enumerate() {
+            let options = RenderOptions {
+                mode: mode.clone(),
+                shading: *shading,
+                view: *view,
+                ..RenderOptions::default()
+            };
+            let frame = Frame::new(&scene, &options).unwrap();
+            let resident = renderer.image(&gpu, &frame).unwrap();
+            let fresh = vicinity::gpu::render::render(&gpu, &scene, &frame).unwrap();
+            assert!(resident == fresh, "frame {i} differs from a fresh render");
+            let (mean, max, _) = compare(&gpu, &format!("resident-{i}"), &scene, &options);
+            assert!(
+                mean < MEAN_BOUND && max <= MAX_BOUND,
+                "frame {i}: {mean} {max}"
+            );
+            expected_bytes += (std::mem::size_of::<RenderParams>() + 16 * frame.table.len()) as u64;
+            assert_eq!(renderer.bytes_uploaded(), expected_bytes, "frame {i}");
+            images.push(resident);
+        }
+        // The parameters do reach the kernel: the isovalue alone changes the image.
+        assert!(
+            images[0] != images[1],
+            "iso 0 and iso 4 drew the same image"
+        );
+
+        // The finer light volume replaces the coarse one in place.
+        renderer.set_light(&gpu, &fine).unwrap();
+        expected_bytes += 4 * voxels;
+        let options = RenderOptions::default();
+        let options = RenderOptions {
+            mode: Mode::Iso(0.0),
+            view: view(30.0, 20.0, 48, 40),
+            ..options
+        };
+        let frame = Frame::new(&fine_scene, &options).unwrap();
+        let resident = renderer.image(&gpu, &frame).unwrap();
+        let fresh = vicinity::gpu::render::render(&gpu, &fine_scene, &frame).unwrap();
+        assert!(resident == fresh, "after set_light");
+        assert!(
+            resident != images[0],
+            "the finer light volume changed nothing"
+        );
+        expected_bytes += (std::mem::size_of::<RenderParams>() + 16) as u64;
+        assert_eq!(renderer.bytes_uploaded(), expected_bytes);
+    }
+
+    /// A frame of another scene, shading that needs a light volume the renderer lacks, and a light
+    /// volume of the wrong size are refused; setting one makes the shading drawable.
+    #[test]
+    fn a_resident_renderer_refuses_what_does_not_fit_its_scene() {
+        let Some(gpu) = gpu() else { return };
+        let ball = |n: usize| {
+            let c = DVec3::splat((n - 1) as f64 / 2.0);
+            field([n; 3], move |p| 5.0 - (p - c).length())
+        };
+        let (small, large) = (ball(12), ball(16));
+        let scene = Scene::new(&small, None).unwrap();
+        let mut renderer = Renderer::new(&gpu, &scene).unwrap();
+        assert!(!renderer.has_light());
+        let lit = Scene::new(&large, Some(&vec![0.5; 16 * 16 * 16])).unwrap();
+        let options = RenderOptions {
+            mode: Mode::Iso(0.0),
+            ..RenderOptions::default()
+        };
+        let other = Frame::new(&lit, &options).unwrap();
+        let e = renderer.draw(&gpu, &other).unwrap_err().to_string();
+        assert!(e.contains("16×16×16 scene drawn on a 12×12×12"), "{e}");
+
+        let light = vec![0.75f32; 12 * 12 * 12];
+        let small_lit = Scene::new(&small, Some(&light)).unwrap();
+        let frame = Frame::new(&small_lit, &options).unwrap();
+        let e = renderer.draw(&gpu, &frame).unwrap_err().to_string();
+        assert!(e.contains("needs a light volume"), "{e}");
+        let e = renderer
+            .set_light(&gpu, &light[1..])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("1727 voxels but the scene 1728"), "{e}");
+
+        renderer.set_light(&gpu, &light).unwrap();
+        let image = renderer.image(&gpu, &frame).unwrap();
+        let fresh = vicinity::gpu::render::render(&gpu, &small_lit, &frame).unwrap();
+        assert!(image == fresh);
     }
 
     /// The analytic ball on the GPU matches the closed form as the CPU mirror does.
