@@ -60,6 +60,25 @@ impl Gpu {
     /// adapter is [`Error::BackendUnavailable`]; one that will not give a device is a
     /// [`GpuError`].
     pub fn new(hardware_only: bool) -> Result<Gpu> {
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
+        Gpu::open(&instance, hardware_only, None).map(|(gpu, _)| gpu)
+    }
+
+    /// Opens an adapter of `instance` that can present to `surface` (a window's): the same
+    /// ranking as [`Gpu::new`], lavapipe included. Returns the adapter too, for the surface's
+    /// capabilities.
+    pub fn for_surface(
+        instance: &wgpu::Instance,
+        surface: &wgpu::Surface<'_>,
+    ) -> Result<(Gpu, wgpu::Adapter)> {
+        Gpu::open(instance, false, Some(surface))
+    }
+
+    fn open(
+        instance: &wgpu::Instance,
+        hardware_only: bool,
+        surface: Option<&wgpu::Surface<'_>>,
+    ) -> Result<(Gpu, wgpu::Adapter)> {
         /// Where an address-space limit is set: that a driver may need more than it leaves.
         fn address_space_hint() -> Option<String> {
             crate::host::address_space_headroom().map(|left| {
@@ -70,7 +89,6 @@ impl Gpu {
                 )
             })
         }
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
         let adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
         let rank = |a: &wgpu::Adapter| match a.get_info().device_type {
             wgpu::DeviceType::DiscreteGpu => 0,
@@ -81,6 +99,7 @@ impl Gpu {
         let adapter = adapters
             .into_iter()
             .filter(|a| !hardware_only || rank(a) < 3)
+            .filter(|a| surface.is_none_or(|s| a.is_surface_supported(s)))
             .min_by_key(rank)
             .ok_or_else(|| {
                 let hint = address_space_hint().unwrap_or_else(|| {
@@ -90,6 +109,8 @@ impl Gpu {
                 });
                 Error::BackendUnavailable(if hardware_only {
                     "no hardware GPU adapter found".into()
+                } else if surface.is_some() {
+                    format!("no GPU adapter can present to this window{hint}")
                 } else {
                     format!("no GPU adapter found{hint}")
                 })
@@ -121,7 +142,7 @@ impl Gpu {
                     slot.get_or_insert_with(|| e.to_string());
                 }
             }));
-        Ok(gpu)
+        Ok((gpu, adapter))
     }
 
     /// Wraps a device and queue the caller already owns (a renderer's). Its uncaptured-error

@@ -22,7 +22,7 @@ pub mod texels;
 pub mod trace;
 
 pub use device::Gpu;
-pub use resources::{read_buffer, Chunks};
+pub use resources::{read_buffer, read_mapped, Chunks};
 pub use sweep::{GpuOptions, MAX_RING_DEPTH};
 pub use texels::{light_texture, LightFormat};
 

@@ -231,6 +231,11 @@ impl Renderer {
         Ok(output)
     }
 
+    /// The buffer the last frame was drawn into (see [`Renderer::draw`]); None before the first.
+    pub fn pixels(&self) -> Option<&wgpu::Buffer> {
+        self.pixels.as_ref()
+    }
+
     /// Draws `frame` and reads its image back.
     pub fn image(&mut self, gpu: &Gpu, frame: &Frame) -> Result<Image> {
         let (width, height) = (frame.params.width, frame.params.height);

@@ -27,6 +27,8 @@ mod info;
 mod render;
 mod report;
 mod trace;
+#[cfg(feature = "view")]
+mod view;
 
 use clap::{Parser, Subcommand};
 
@@ -68,6 +70,10 @@ enum Command {
     Slices(render::SlicesArgs),
     /// Compute and render the built-in CT head's skin and bone in the paper's three panels.
     Demo(Box<render::DemoArgs>),
+    /// Open a window on INPUT (the built-in CT head when left out): drag to rotate, wheel to
+    /// zoom, a panel for the isovalue, shading model and light; needs a display.
+    #[cfg(feature = "view")]
+    View(Box<view::ViewCommandArgs>),
     /// Error against run time over directions, occlusion methods, backends and ring depths, on
     /// built-in analytic scenes and real volumes: CSV, Markdown and a log-log plot.
     Report(Box<report::ReportArgs>),
@@ -115,6 +121,8 @@ fn main() -> ExitCode {
         Command::Slices(args) => render::slices(args),
         Command::Demo(args) => render::demo(*args),
         Command::Report(args) => report::report(*args),
+        #[cfg(feature = "view")]
+        Command::View(args) => view::view(*args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -147,9 +155,10 @@ fn quiet_wayland_probe() {
     if std::env::var_os("XDG_RUNTIME_DIR").is_none()
         && std::env::var_os("WAYLAND_DISPLAY").is_none()
     {
-        std::env::set_var(
-            "WAYLAND_DISPLAY",
-            "/nonexistent/vicinity-no-wayland-session",
-        );
+        std::env::set_var("WAYLAND_DISPLAY", NO_WAYLAND_SESSION);
     }
 }
+
+/// The WAYLAND_DISPLAY [`quiet_wayland_probe`] sets: a socket that does not exist.
+#[cfg_attr(not(feature = "view"), allow(dead_code))]
+const NO_WAYLAND_SESSION: &str = "/nonexistent/vicinity-no-wayland-session";

@@ -29,7 +29,7 @@ pub enum ShadingArg {
 
 /// Camera, lighting and renderer choices shared by `render` and `demo`.
 #[derive(Args)]
-pub struct ViewArgs {
+pub(crate) struct ViewArgs {
     /// Camera azimuth about the volume's z axis from +x, and elevation from the xy-plane towards
     /// +z, in degrees (`0,90` looks down −z from above).
     #[arg(
@@ -79,7 +79,7 @@ pub struct ViewArgs {
 
 impl ViewArgs {
     /// The options for `mode`, with `roll` and `zoom` where the command line leaves them out.
-    fn options(&self, mode: Mode, [roll, zoom]: [f64; 2]) -> RenderOptions {
+    pub(crate) fn options(&self, mode: Mode, [roll, zoom]: [f64; 2]) -> RenderOptions {
         let [azimuth, elevation] = self.view;
         let [light_az, light_el] = self.light_dir;
         let [width, height] = self.size;
@@ -143,7 +143,7 @@ pub struct RenderArgs {
 }
 
 /// `--tf`: a file if one exists by that name, else a preset resolved for `volume`.
-fn transfer_function(arg: &str, volume: &Volume) -> Result<TransferFunction, Failure> {
+pub(crate) fn transfer_function(arg: &str, volume: &Volume) -> Result<TransferFunction, Failure> {
     let path = Path::new(arg);
     if path.exists() {
         return Ok(TransferFunction::read(path)?);
@@ -210,7 +210,7 @@ fn check_same_place(
 
 /// The light volume for `volume`: read from `path` (checked against the volume), or computed
 /// with `params` (which say what the view needs) on `engine`.
-fn light_for(
+pub(crate) fn light_for(
     volume: &Volume,
     path: Option<&Path>,
     params: &Params,
@@ -335,7 +335,7 @@ pub fn render(args: RenderArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-fn check_png(path: &Path) -> Result<(), Failure> {
+pub(crate) fn check_png(path: &Path) -> Result<(), Failure> {
     let png = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("png"));
