@@ -1,8 +1,9 @@
 //! `vicinity view`: the real window under Xvfb on lavapipe. A frame shows what `vicinity render`
 //! writes for the same view (the command line the viewer prints), a real drag (xdotool) turns
 //! the view by the amount the drag gives, a click on the isovalue slider changes the surface
-//! while the light volume stays the file it was read from, and without a display the command
-//! fails in one line. With CI=true a missing xvfb-run or xdotool is a failure, never a skip.
+//! while the light volume stays the file it was read from, a light volume computed in the
+//! background shows its coarse direction sets first and ends equal to `compute`'s, closing the
+//! window stops that computation, and without a display the command fails in one line. With CI=true a missing xvfb-run or xdotool is a failure, never a skip.
 
 #![cfg(feature = "view")]
 
@@ -220,12 +221,14 @@ fn a_real_drag_turns_the_view_and_the_slider_moves_the_isovalue() {
     let run = |name: &str, input: &str| {
         let shot = dir.path().join(format!("{name}.png"));
         let out = under_x(&view(&shot, input));
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains("isovalue slider at "), "{stderr}");
         let command = String::from_utf8_lossy(&out.stdout)
             .lines()
             .last()
             .expect("the printed command")
             .to_string();
-        let rect = image_rect(&String::from_utf8_lossy(&out.stderr));
+        let rect = image_rect(&stderr);
         let png = dir.path().join(format!("{name}-render.png"));
         render_printed(&command, &png, &["--backend", "gpu"]);
         let frame = crop(&rgb(&shot), rect);
@@ -234,25 +237,43 @@ fn a_real_drag_turns_the_view_and_the_slider_moves_the_isovalue() {
             max <= MAX_STEP,
             "{name}: a channel {max}/255 off render's PNG"
         );
-        (command, frame)
+        (command, frame, stderr.to_string())
     };
-    let (still, still_frame) = run("still", "true");
+    let (still, still_frame, still_stderr) = run("still", "true");
     assert_eq!(flag(&still, "view"), "-90,10", "{still}");
 
     // Pauses between the steps, so that each reaches the window as its own event.
     let drag = "xdotool mousemove --window $w 410 150; sleep 0.2; xdotool mousedown 1; \
                 sleep 0.1; xdotool mousemove --window $w 440 150; sleep 0.1; \
                 xdotool mousemove --window $w 470 160; sleep 0.1; xdotool mouseup 1";
-    let (turned, turned_frame) = run("drag", drag);
+    let (turned, turned_frame, _) = run("drag", drag);
     // −90 − 0.4·60 = −114, i.e. 246; 10 + 0.4·10 = 14.
     assert_eq!(flag(&turned, "view"), "246,14", "{turned}");
     assert!(turned.contains("--iso 1150 "), "{turned}");
     assert!(difference(&still_frame, &turned_frame).1 > 1.0);
 
-    // A click on the isovalue slider's rail, left of its handle, lowers the isovalue.
-    let click = "xdotool mousemove --window $w 30 142; sleep 0.2; xdotool mousedown 1; \
-                 sleep 0.2; xdotool mouseup 1";
-    let (lowered, lowered_frame) = run("slider", click);
+    // A click on the isovalue slider's rail, left of its handle, lowers the isovalue. The
+    // viewer notes where the slider is ("isovalue slider at X,Y WxH"); its handle sits at
+    // 1150/3926 of the rail, so 5 % in is on the rail, left of it.
+    let at = still_stderr
+        .split("isovalue slider at ")
+        .nth(1)
+        .expect("the slider's note");
+    let numbers: Vec<f64> = at
+        .split(|c: char| !c.is_ascii_digit())
+        .filter(|w| !w.is_empty())
+        .take(4)
+        .map(|w| w.parse().unwrap())
+        .collect();
+    let (x, y) = (
+        numbers[0] + 0.05 * numbers[2],
+        numbers[1] + 0.5 * numbers[3],
+    );
+    let click = format!(
+        "xdotool mousemove --window $w {x:.0} {y:.0}; sleep 0.2; xdotool mousedown 1; \
+         sleep 0.2; xdotool mouseup 1"
+    );
+    let (lowered, lowered_frame, _) = run("slider", &click);
     let iso: f64 = lowered
         .split_whitespace()
         .skip_while(|w| *w != "--iso")
@@ -264,6 +285,98 @@ fn a_real_drag_turns_the_view_and_the_slider_moves_the_isovalue() {
     assert_eq!(flag(&lowered, "view"), "-90,10", "{lowered}");
     assert!(lowered.contains(&format!("--light {}", light.display())));
     assert!(difference(&still_frame, &lowered_frame).1 > 1.0);
+}
+
+/// The `(frame, directions)` of each "frame K shows the light volume of D directions" note.
+fn light_frames(stderr: &str) -> Vec<(u32, usize)> {
+    stderr
+        .lines()
+        .filter_map(|l| l.strip_prefix("vicinity: view: frame "))
+        .filter_map(|l| {
+            let (frame, rest) = l.split_once(" shows the light volume of ")?;
+            let directions = rest.strip_suffix(" directions")?;
+            Some((frame.parse().ok()?, directions.parse().ok()?))
+        })
+        .collect()
+}
+
+#[test]
+fn without_light_the_viewer_shows_coarse_light_first_and_ends_on_computes() {
+    if !have("xvfb-run") {
+        return;
+    }
+    let dir = temp();
+    let compute = |directions: &str| {
+        let path = dir.path().join(format!("light-{directions}.nrrd"));
+        let out = Command::new(bin())
+            .args(["compute", "--directions", directions, "-o"])
+            .arg(&path)
+            .output()
+            .unwrap();
+        assert!(out.status.success());
+        path
+    };
+    let (coarse, fine) = (compute("42"), compute("642"));
+    let shot = dir.path().join("progressive.png");
+    let out = under_x(&format!(
+        "\"$BIN\" view --iso 1150 --size 240x200 --screenshot '{}'",
+        shot.display()
+    ));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    // Each direction set in turn, each in a frame of its own, the one asked for (642) last.
+    let shown = light_frames(&stderr);
+    let directions: Vec<usize> = shown.iter().map(|s| s.1).collect();
+    assert_eq!(directions, [42, 162, 642], "{stderr}");
+    assert!(shown.windows(2).all(|w| w[0].0 < w[1].0), "{stderr}");
+    assert!(stderr.contains("light of 642 directions) ->"), "{stderr}");
+
+    let command = String::from_utf8_lossy(&out.stdout);
+    let command = command.lines().last().expect("the printed command");
+    assert!(!command.contains("--light "), "{command}");
+    let frame = crop(&rgb(&shot), image_rect(&stderr));
+    let with = |light: &Path, name: &str| {
+        let png = dir.path().join(name);
+        let light = light.to_str().unwrap();
+        render_printed(command, &png, &["--light", light, "--backend", "gpu"]);
+        rgb(&png)
+    };
+    // The last frame is shaded with what `compute` writes, not with the coarse set.
+    let (max, mean) = difference(&frame, &with(&fine, "fine.png"));
+    assert!(
+        max <= MAX_STEP && mean < MEAN_STEPS,
+        "against compute's: {max}, {mean}"
+    );
+    let (_, coarse_mean) = difference(&frame, &with(&coarse, "coarse.png"));
+    assert!(
+        coarse_mean > 0.1,
+        "the 42-direction image is the same: {coarse_mean}"
+    );
+}
+
+#[test]
+fn closing_the_window_stops_the_light_computation() {
+    if !have("xvfb-run") || !have("xdotool") {
+        return;
+    }
+    // 10242 directions of the head take many seconds; Ctrl+Q a second after the window opens.
+    let out = under_x(
+        "\"$BIN\" view --iso 1150 --size 200x200 --directions 10242 &
+         pid=$!
+         w=$(xdotool search --sync --onlyvisible --name '^vicinity$' | head -1)
+         sleep 1
+         xdotool windowfocus --sync $w || true
+         xdotool key ctrl+q
+         wait $pid",
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("closed while the light volume was computed; the computation stopped"),
+        "{stderr}"
+    );
+    assert!(
+        !stderr.contains("light volume of 10242 directions in"),
+        "{stderr}"
+    );
 }
 
 #[test]

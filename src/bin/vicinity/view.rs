@@ -99,6 +99,7 @@ pub fn view(args: ViewCommandArgs) -> Result<(), Failure> {
     }
     let event_loop = event_loop()?;
     let (volume, name) = read_input(&args.input, &args.select, &args.raw)?;
+    let volume = Arc::new(volume);
     let (lo, hi) = volume.samples().range().unwrap_or((0.0, 1.0));
     let mode = match (&args.iso, &args.tf) {
         (Some(v), _) => Mode::Iso(*v),
@@ -110,24 +111,35 @@ pub fn view(args: ViewCommandArgs) -> Result<(), Failure> {
     options.shading = args.shading.shading();
     options.validate()?;
     // The light volume serves every isovalue and transfer function, so it is made for all
-    // voxels; computed before the window opens (a progressive one is issue 28's next step).
-    let start = Instant::now();
-    let light = if options.shading.needs_light() || args.light.is_some() {
-        let params = args.engine.params(vicinity::Needed::All);
-        let engine = args.engine.engine()?;
-        let (light, how) = light_for(&volume, args.light.as_deref(), &params, engine)?;
-        note!(
-            "{name}: light volume {how} ({:.2} s)",
-            start.elapsed().as_secs_f64()
-        );
-        Some(light)
-    } else {
-        None
+    // voxels: read at once from --light, or computed in the background, coarse direction sets
+    // first, while the window shows phong shading until the first arrives.
+    let wanted = options.shading;
+    let light = match &args.light {
+        Some(path) => {
+            let engine = args.engine.engine()?;
+            let params = args.engine.params(vicinity::Needed::All);
+            let (light, how) = light_for(&volume, Some(path), &params, engine)?;
+            note!("{name}: light volume {how}");
+            Some(light)
+        }
+        None => {
+            options.shading = Shading::Phong;
+            None
+        }
     };
     let scene = Scene::new(&volume, light.as_deref()).map_err(|e| match &args.input {
         Some(p) => Failure::from(e.with_origin(p)),
         None => e.into(),
     })?;
+    let background = match light {
+        Some(_) => None,
+        None => Some(Background::start(
+            volume.clone(),
+            args.engine.params(vicinity::Needed::All),
+            args.engine.engine()?,
+            event_loop.create_proxy(),
+        )),
+    };
     let mut app = App {
         setup: Some(Setup {
             scene,
@@ -139,6 +151,13 @@ pub fn view(args: ViewCommandArgs) -> Result<(), Failure> {
             light: args.light.clone(),
             tf: tf_arg,
         },
+        wanted: background.as_ref().map(|_| wanted),
+        status: match &background {
+            Some(b) => format!("light: computing {} directions…", b.levels[0]),
+            None => "light: read from --light".into(),
+        },
+        background,
+        queued: Vec::new(),
         options,
         screenshot: args.screenshot.map(|path| Shot {
             path,
@@ -148,9 +167,17 @@ pub fn view(args: ViewCommandArgs) -> Result<(), Failure> {
         running: None,
         failure: None,
     };
-    event_loop
+    let ran = event_loop
         .run_app(&mut app)
-        .map_err(|e| Failure::from(vicinity::Error::BackendUnavailable(e.to_string())))?;
+        .map_err(|e| Failure::from(vicinity::Error::BackendUnavailable(e.to_string())));
+    // A window closed during a computation stops it before its next sweep.
+    if let Some(b) = app.background.take() {
+        b.stop();
+        note!(
+            "vicinity: view: closed while the light volume was computed; the computation stopped"
+        );
+    }
+    ran?;
     match app.failure {
         Some(f) => Err(f),
         None => Ok(()),
@@ -159,7 +186,7 @@ pub fn view(args: ViewCommandArgs) -> Result<(), Failure> {
 
 /// The event loop on the session's display: X11 or Wayland, whichever the environment names.
 /// No display is a one-line error, before the volume is read.
-fn event_loop() -> Result<EventLoop<()>, Failure> {
+fn event_loop() -> Result<EventLoop<Light>, Failure> {
     use winit::platform::x11::EventLoopBuilderExtX11;
     let set = |name| std::env::var_os(name).is_some_and(|v| !v.is_empty());
     // `main` points WAYLAND_DISPLAY at a socket that does not exist when no session is set, to
@@ -173,7 +200,7 @@ fn event_loop() -> Result<EventLoop<()>, Failure> {
              (on a machine without one, run it under xvfb-run)",
         ));
     }
-    let mut builder = EventLoop::builder();
+    let mut builder = EventLoop::with_user_event();
     if !wayland {
         builder.with_x11();
     }
@@ -193,6 +220,14 @@ struct Setup {
 
 struct App {
     setup: Option<Setup>,
+    /// The computation of the light volume, while it runs.
+    background: Option<Background>,
+    /// The shading asked for, shown once the first light volume arrives.
+    wanted: Option<Shading>,
+    /// The light volume's state, for the panel.
+    status: String,
+    /// Light volumes that arrived before the window opened.
+    queued: Vec<Light>,
     /// What `vicinity render` needs besides the options to draw the same view.
     command: CommandLine,
     options: RenderOptions,
@@ -225,19 +260,34 @@ struct Running {
     egui_renderer: egui_wgpu::Renderer,
     info: Vec<String>,
     range: [f64; 2],
-    /// The options and the image rectangle (physical pixels: x, y, width, height) of the image
-    /// in the pixel buffer; None until the first draw.
-    drawn: Option<(RenderOptions, [u32; 4])>,
+    /// The options, the image rectangle (physical pixels: x, y, width, height) and the light
+    /// volume's directions of the image in the pixel buffer; None until the first draw.
+    drawn: Option<(RenderOptions, [u32; 4], usize)>,
     drag: Option<(f64, f64)>,
     cursor: (f64, f64),
     frames: u32,
+    /// Directions of the light volume shown (0: none yet, or read from a file).
+    light_directions: usize,
+    modifiers: winit::keyboard::ModifiersState,
     /// Where the panel's "Save screenshot" asked the next frame to go.
     save: Option<PathBuf>,
     /// The panel asked for the `render` command line of the view.
     print_command: bool,
 }
 
-impl ApplicationHandler for App {
+impl App {
+    /// Whether a light volume that arrives now can replace the one shown.
+    fn can_show_light(&self) -> bool {
+        let Some(r) = &self.running else {
+            return false;
+        };
+        let scripted = self.screenshot.as_ref().is_some_and(|s| s.after.is_some());
+        let shown = r.drawn.as_ref().map(|d| d.2) == Some(r.light_directions);
+        !scripted || shown
+    }
+}
+
+impl ApplicationHandler<Light> for App {
     fn resumed(&mut self, event_loop: &ActiveEventLoop) {
         let Some(setup) = self.setup.take() else {
             return;
@@ -246,11 +296,66 @@ impl ApplicationHandler for App {
             Ok(r) => {
                 r.window.request_redraw();
                 self.running = Some(r);
+                if !self.queued.is_empty() && self.can_show_light() {
+                    let event = self.queued.remove(0);
+                    self.user_event(event_loop, event);
+                }
             }
             Err(f) => {
                 self.failure = Some(f);
                 event_loop.exit();
             }
+        }
+    }
+
+    fn user_event(&mut self, event_loop: &ActiveEventLoop, event: Light) {
+        match event {
+            Light::Progress {
+                directions,
+                done,
+                total,
+            } => self.status = format!("light: {directions} directions, sweep {done}/{total}"),
+            // Before the window opens, and in a scripted run while the last light volume has
+            // not been drawn yet (so that each is shown in at least one frame): kept for later.
+            Light::Ready { .. } if !self.can_show_light() => self.queued.push(event),
+            Light::Ready {
+                directions,
+                values,
+                seconds,
+                last,
+            } => {
+                let Some(r) = self.running.as_mut() else {
+                    return;
+                };
+                if let Err(e) = r.renderer.set_light(&r.gpu, &values) {
+                    self.failure = Some(e.into());
+                    event_loop.exit();
+                    return;
+                }
+                r.scene.light = values;
+                if let Some(shading) = self.wanted.take() {
+                    self.options.shading = shading;
+                }
+                self.status = format!("light: {directions} directions ({seconds:.2} s)");
+                if !last {
+                    self.status += ", computing more…";
+                } else if let Some(b) = self.background.take() {
+                    b.stop();
+                }
+                note!("vicinity: view: light volume of {directions} directions in {seconds:.2} s");
+                r.light_directions = directions;
+                r.window.request_redraw();
+            }
+            Light::Failed(message) => {
+                self.failure = Some(Failure {
+                    code: 1,
+                    message: format!("view: computing the light volume: {message}"),
+                });
+                event_loop.exit();
+            }
+        }
+        if let Some(r) = &self.running {
+            r.window.request_redraw();
         }
     }
 
@@ -263,13 +368,22 @@ impl ApplicationHandler for App {
             r.window.request_redraw();
         }
         match event {
-            WindowEvent::CloseRequested => event_loop.exit(),
+            WindowEvent::CloseRequested | WindowEvent::Destroyed => event_loop.exit(),
             WindowEvent::Resized(size) => {
                 r.config.width = size.width.max(1);
                 r.config.height = size.height.max(1);
                 r.surface.configure(&r.gpu.device, &r.config);
                 r.window.request_redraw();
             }
+            // Ctrl+Q closes the window, as the window manager's close button does.
+            WindowEvent::KeyboardInput { event, .. }
+                if event.state == ElementState::Pressed
+                    && r.modifiers.control_key()
+                    && event.logical_key == Key::Character("q".into()) =>
+            {
+                event_loop.exit()
+            }
+            WindowEvent::ModifiersChanged(m) => r.modifiers = m.state(),
             WindowEvent::KeyboardInput { event, .. }
                 if event.state == ElementState::Pressed
                     && event.logical_key == Key::Named(NamedKey::F12) =>
@@ -312,15 +426,21 @@ impl ApplicationHandler for App {
             }
             WindowEvent::RedrawRequested => {
                 let shot = self.screenshot.as_ref().and_then(|s| {
+                    // A scripted frame count waits for the last light volume too.
                     let due = match s.after {
-                        Some(after) => r.frames + 1 >= after,
+                        Some(after) => {
+                            r.frames + 1 >= after
+                                && self.background.is_none()
+                                && self.queued.is_empty()
+                        }
                         None => s.asked,
                     };
                     due.then(|| s.path.clone())
                 });
                 let scripted = shot.is_some();
                 let shot = shot.or_else(|| r.save.take());
-                match r.frame(&mut self.options, shot.as_deref()) {
+                let describe = self.screenshot.is_some();
+                match r.frame(&mut self.options, &self.status, shot.as_deref(), describe) {
                     Ok(()) if scripted => {
                         print_line(&self.command.render(&self.options));
                         event_loop.exit()
@@ -329,6 +449,12 @@ impl ApplicationHandler for App {
                         if std::mem::take(&mut r.print_command) {
                             print_line(&self.command.render(&self.options));
                         }
+                        if !self.queued.is_empty() && self.can_show_light() {
+                            let event = self.queued.remove(0);
+                            self.user_event(event_loop, event);
+                            return;
+                        }
+                        let r = self.running.as_mut().expect("running");
                         if self.screenshot.as_ref().is_some_and(|s| s.after.is_some()) {
                             r.window.request_redraw();
                         }
@@ -421,12 +547,14 @@ impl Running {
             frames: 0,
             save: None,
             print_command: false,
+            light_directions: 0,
+            modifiers: Default::default(),
         })
     }
 
     /// Whether the cursor is over the image (not the panel).
     fn in_image(&self) -> bool {
-        let Some((_, rect)) = &self.drawn else {
+        let Some((_, rect, _)) = &self.drawn else {
             return false;
         };
         let (x, y) = self.cursor;
@@ -441,7 +569,9 @@ impl Running {
     fn frame(
         &mut self,
         options: &mut RenderOptions,
+        status: &str,
         shot: Option<&std::path::Path>,
+        describe: bool,
     ) -> Result<(), Failure> {
         let input = self.egui_state.take_egui_input(&self.window);
         let ppp = self.egui.pixels_per_point();
@@ -455,11 +585,18 @@ impl Running {
                 .resizable(false)
                 .show(ui, |ui| {
                     egui::ScrollArea::vertical().show(ui, |ui| {
-                        asked = controls(ui, options, info, range, has_light)
+                        asked = controls(ui, options, info, status, range, has_light)
                     })
                 });
             image_rect = ui.available_rect_before_wrap();
         });
+        // For scripted input (tests/view.rs): where the slider is, in physical pixels.
+        if self.frames == 0 && describe {
+            if let Some(r) = asked.slider {
+                let [x, y, w, h] = [r.min.x, r.min.y, r.width(), r.height()].map(|v| v * ppp);
+                note!("vicinity: view: isovalue slider at {x:.0},{y:.0} {w:.0}×{h:.0}");
+            }
+        }
         if asked.save {
             self.save = Some(free_name());
             self.window.request_redraw();
@@ -475,10 +612,17 @@ impl Running {
         let rect = [x0, y0, (sw - x0).max(1), (sh - y0).max(1)];
         options.view.width = rect[2];
         options.view.height = rect[3];
-        if self.drawn.as_ref() != Some(&(options.clone(), rect)) {
+        let light = self.light_directions;
+        if self.drawn.as_ref() != Some(&(options.clone(), rect, light)) {
             let frame = vicinity::render::Frame::new(&self.scene, options)?;
             self.renderer.draw(&self.gpu, &frame)?;
-            self.drawn = Some((options.clone(), rect));
+            if self.drawn.as_ref().map(|d| d.2) != Some(light) && options.shading.needs_light() {
+                note!(
+                    "vicinity: view: frame {} shows the light volume of {light} directions",
+                    self.frames + 1
+                );
+            }
+            self.drawn = Some((options.clone(), rect, light));
         }
 
         let texture = match self.surface.get_current_texture() {
@@ -574,12 +718,13 @@ impl Running {
             let rgb = readback.read(&self.gpu, self.config.format)?;
             figure::write_png(path, &rgb)?;
             note!(
-                "vicinity: view: frame {} ({sw}×{sh}, image at {},{} {}×{}) -> {}",
+                "vicinity: view: frame {} ({sw}×{sh}, image at {},{} {}×{}, light of {} directions) -> {}",
                 self.frames,
                 rect[0],
                 rect[1],
                 rect[2],
                 rect[3],
+                self.light_directions,
                 path.display()
             );
         }
@@ -590,6 +735,8 @@ impl Running {
 /// What the panel's buttons asked for in one frame.
 #[derive(Default)]
 struct Asked {
+    /// Where the isovalue slider is, in points (None in a volume rendering).
+    slider: Option<egui::Rect>,
     save: bool,
     command: bool,
 }
@@ -599,6 +746,7 @@ fn controls(
     ui: &mut egui::Ui,
     options: &mut RenderOptions,
     info: &[String],
+    status: &str,
     [lo, hi]: [f64; 2],
     has_light: bool,
 ) -> Asked {
@@ -606,10 +754,12 @@ fn controls(
     for line in info {
         ui.label(line);
     }
+    ui.label(status);
+    let mut slider = None;
     ui.separator();
     if let Mode::Iso(value) = &mut options.mode {
         ui.label("Isovalue");
-        ui.add(egui::Slider::new(value, lo..=hi));
+        slider = Some(ui.add(egui::Slider::new(value, lo..=hi)).rect);
     } else {
         ui.label("Volume rendering (transfer function from --tf)");
     }
@@ -642,9 +792,10 @@ fn controls(
         "view {:.0},{:.0}  zoom {:.2}",
         v.azimuth, v.elevation, v.zoom
     ));
-    ui.label("drag: rotate, wheel: zoom, F12: screenshot");
+    ui.label("drag: rotate, wheel: zoom, F12: screenshot, Ctrl+Q: quit");
     ui.separator();
     Asked {
+        slider,
         save: ui.button("Save screenshot").clicked(),
         command: ui.button("Print render command").clicked(),
     }
@@ -902,5 +1053,147 @@ impl Readback {
             }
         }
         Ok(image::RgbImage::from_raw(self.width, self.height, rgb).expect("sized above"))
+    }
+}
+
+/// What the background computation tells the window.
+pub enum Light {
+    /// A sweep of the set being computed is done.
+    Progress {
+        directions: usize,
+        done: usize,
+        total: usize,
+    },
+    /// The light volume of one direction set; `last` for the set the options asked for.
+    Ready {
+        directions: usize,
+        values: Vec<f32>,
+        seconds: f64,
+        last: bool,
+    },
+    Failed(String),
+}
+
+/// The light volume computed on a thread, a coarse direction set first.
+struct Background {
+    /// The direction counts, coarse to fine: 42, 162, … up to the one asked for.
+    levels: Vec<usize>,
+    cancel: vicinity::Cancel,
+    thread: std::thread::JoinHandle<()>,
+}
+
+impl Background {
+    fn start(
+        volume: Arc<Volume>,
+        params: vicinity::Params,
+        engine: &'static vicinity::Engine,
+        proxy: winit::event_loop::EventLoopProxy<Light>,
+    ) -> Background {
+        let levels = levels(params.directions);
+        let cancel = vicinity::Cancel::new();
+        let (steps, stop) = (levels.clone(), cancel.clone());
+        let thread = std::thread::spawn(move || {
+            for (i, &directions) in steps.iter().enumerate() {
+                let params = vicinity::Params {
+                    directions,
+                    ..params.clone()
+                };
+                let start = Instant::now();
+                let mut last_note = Instant::now();
+                let mut progress = |done: usize, total: usize| {
+                    if last_note.elapsed().as_millis() >= 100 {
+                        last_note = Instant::now();
+                        let _ = proxy.send_event(Light::Progress {
+                            directions,
+                            done,
+                            total,
+                        });
+                    }
+                };
+                match compute(&volume, &params, engine, stop.clone(), &mut progress) {
+                    Ok(values) => {
+                        let ready = Light::Ready {
+                            directions,
+                            values,
+                            seconds: start.elapsed().as_secs_f64(),
+                            last: i + 1 == steps.len(),
+                        };
+                        if proxy.send_event(ready).is_err() {
+                            return;
+                        }
+                    }
+                    Err(vicinity::Error::Cancelled) => return,
+                    Err(e) => {
+                        let _ = proxy.send_event(Light::Failed(e.to_string()));
+                        return;
+                    }
+                }
+            }
+        });
+        Background {
+            levels,
+            cancel,
+            thread,
+        }
+    }
+
+    /// Stops the computation before its next sweep and waits for the thread.
+    fn stop(self) {
+        self.cancel.cancel();
+        let _ = self.thread.join();
+    }
+}
+
+/// The icosphere sizes from 42 up to `directions` (just `directions` when it is 42 or fewer).
+fn levels(directions: usize) -> Vec<usize> {
+    let mut out: Vec<usize> = [42, 162, 642, 2562]
+        .into_iter()
+        .filter(|&d| d < directions)
+        .collect();
+    out.push(directions);
+    out
+}
+
+/// One light volume of `volume` by the library's run plan, cancellable.
+fn compute(
+    volume: &Volume,
+    params: &vicinity::Params,
+    engine: &vicinity::Engine,
+    cancel: vicinity::Cancel,
+    progress: &mut dyn FnMut(usize, usize),
+) -> vicinity::Result<Vec<f32>> {
+    use vicinity::run::{Input, Limits, Output, Plan};
+    let input = Input::Borrowed {
+        volume,
+        name: String::new(),
+        sources: Vec::new(),
+    };
+    let plan = Plan::new(
+        input,
+        params,
+        engine.backend(),
+        Limits::default(),
+        Output::Memory,
+    )?
+    .with_cancel(cancel);
+    let outcome = plan.run(engine, progress)?;
+    Ok(outcome
+        .light
+        .expect("a run to memory returns its light")
+        .values)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::levels;
+
+    #[test]
+    fn light_levels_go_coarse_to_the_set_asked_for() {
+        assert_eq!(levels(642), [42, 162, 642]);
+        assert_eq!(levels(2562), [42, 162, 642, 2562]);
+        assert_eq!(levels(10242), [42, 162, 642, 2562, 10242]);
+        assert_eq!(levels(162), [42, 162]);
+        assert_eq!(levels(42), [42]);
+        assert_eq!(levels(12), [12]);
     }
 }
