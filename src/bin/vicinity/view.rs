@@ -54,7 +54,8 @@ impl ModelArg {
 pub struct ViewCommandArgs {
     /// The volume (any format `compute` reads; the built-in CT head when left out).
     input: Option<PathBuf>,
-    /// A light volume of INPUT (from `vicinity compute`); without it one is computed first.
+    /// A light volume of INPUT (from `vicinity compute`); without it one is computed in the
+    /// background, coarse direction sets first.
     #[arg(long, value_name = "LIGHT")]
     light: Option<PathBuf>,
     /// Start on the isosurface at this value [default: the middle of the data's range].
