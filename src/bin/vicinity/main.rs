@@ -160,5 +160,4 @@ fn quiet_wayland_probe() {
 }
 
 /// The WAYLAND_DISPLAY [`quiet_wayland_probe`] sets: a socket that does not exist.
-#[cfg_attr(not(feature = "view"), allow(dead_code))]
 const NO_WAYLAND_SESSION: &str = "/nonexistent/vicinity-no-wayland-session";

@@ -185,31 +185,24 @@ pub fn view(args: ViewCommandArgs) -> Result<(), Failure> {
     }
 }
 
-/// The event loop on the session's display: X11 or Wayland, whichever the environment names.
-/// No display is a one-line error, before the volume is read.
+/// The event loop on the session's X11 display (on Wayland, XWayland's). No display is a
+/// one-line error, before the volume is read.
 fn event_loop() -> Result<EventLoop<Light>, Failure> {
     use winit::platform::x11::EventLoopBuilderExtX11;
-    let set = |name| std::env::var_os(name).is_some_and(|v| !v.is_empty());
-    // `main` points WAYLAND_DISPLAY at a socket that does not exist when no session is set, to
-    // quiet Mesa's probe: that is no Wayland display.
-    let fake_wayland =
-        std::env::var_os("WAYLAND_DISPLAY").is_some_and(|v| v == crate::NO_WAYLAND_SESSION);
-    let wayland = set("WAYLAND_DISPLAY") && !fake_wayland || set("WAYLAND_SOCKET");
-    if !wayland && !set("DISPLAY") {
+    if std::env::var_os("DISPLAY").is_none_or(|v| v.is_empty()) {
         return Err(usage(
-            "view needs a display: neither DISPLAY (X11) nor WAYLAND_DISPLAY is set \
-             (on a machine without one, run it under xvfb-run)",
+            "view needs a display: DISPLAY is not set (an X11 display; on Wayland, XWayland \
+             provides one; on a machine without a display, run it under xvfb-run)",
         ));
     }
-    let mut builder = EventLoop::with_user_event();
-    if !wayland {
-        builder.with_x11();
-    }
-    builder.build().map_err(|e| {
-        Failure::from(vicinity::Error::BackendUnavailable(format!(
-            "view: cannot open the display: {e}"
-        )))
-    })
+    EventLoop::with_user_event()
+        .with_x11()
+        .build()
+        .map_err(|e| {
+            Failure::from(vicinity::Error::BackendUnavailable(format!(
+                "view: cannot open the display: {e}"
+            )))
+        })
 }
 
 /// What the window needs before it exists.
