@@ -217,9 +217,10 @@ pub(crate) fn light_for(
     engine: &Engine,
 ) -> Result<(Vec<f32>, String), Failure> {
     if let Some(path) = path {
-        let light = LightVolume::from_volume(vicinity::io::read(path)?, path, volume.dims())?;
-        check_same_place(&volume.geometry, &light.geometry, path)?;
-        return Ok((light.values, format!("read {}", path.display())));
+        return Ok((
+            read_light(volume, path)?,
+            format!("read {}", path.display()),
+        ));
     }
     let (light, stats) = compute_with_stats(volume, params, engine)?;
     Ok((
@@ -231,6 +232,13 @@ pub(crate) fn light_for(
     ))
 }
 
+/// The light volume of `volume` read from `path`, checked to be placed where the volume is.
+pub(crate) fn read_light(volume: &Volume, path: &Path) -> Result<Vec<f32>, Failure> {
+    let light = LightVolume::from_volume(vicinity::io::read(path)?, path, volume.dims())?;
+    check_same_place(&volume.geometry, &light.geometry, path)?;
+    Ok(light.values)
+}
+
 /// The light volume a view needs, by the library's run plan, kept in memory (the volume is
 /// lent, as the renderer shows it afterwards).
 fn compute_with_stats(
@@ -238,20 +246,41 @@ fn compute_with_stats(
     params: &Params,
     engine: &Engine,
 ) -> Result<(LightVolume, vicinity::RunStats), Failure> {
+    Ok(compute_in_memory(
+        volume,
+        params,
+        engine,
+        None,
+        &mut |_, _| {},
+    )?)
+}
+
+/// [`compute_with_stats`] for callers that stop it (`cancel`, checked before each sweep) or show
+/// its progress (sweeps done, of all).
+pub(crate) fn compute_in_memory(
+    volume: &Volume,
+    params: &Params,
+    engine: &Engine,
+    cancel: Option<vicinity::Cancel>,
+    progress: &mut dyn FnMut(usize, usize),
+) -> vicinity::Result<(LightVolume, vicinity::RunStats)> {
     use vicinity::run::{Input, Limits, Output, Plan};
     let input = Input::Borrowed {
         volume,
         name: String::new(),
         sources: Vec::new(),
     };
-    let plan = Plan::new(
+    let mut plan = Plan::new(
         input,
         params,
         engine.backend(),
         Limits::default(),
         Output::Memory,
     )?;
-    let outcome = plan.run(engine, &mut |_, _| {})?;
+    if let Some(cancel) = cancel {
+        plan = plan.with_cancel(cancel);
+    }
+    let outcome = plan.run(engine, progress)?;
     let light = outcome.light.expect("a run to memory returns its light");
     Ok((
         light,

@@ -21,7 +21,7 @@ use winit::keyboard::{Key, NamedKey};
 use winit::window::{Window, WindowId};
 
 use crate::args::{read_input, usage, EngineArgs, Failure, RawArgs, SelectArgs};
-use crate::render::{check_png, light_for, transfer_function, ViewArgs};
+use crate::render::{check_png, compute_in_memory, read_light, transfer_function, ViewArgs};
 
 /// Width of the control panel, in logical pixels.
 const PANEL: f32 = 260.0;
@@ -117,10 +117,8 @@ pub fn view(args: ViewCommandArgs) -> Result<(), Failure> {
     let wanted = options.shading;
     let light = match &args.light {
         Some(path) => {
-            let engine = args.engine.engine()?;
-            let params = args.engine.params(vicinity::Needed::All);
-            let (light, how) = light_for(&volume, Some(path), &params, engine)?;
-            note!("{name}: light volume {how}");
+            let light = read_light(&volume, path)?;
+            note!("{name}: light volume read {}", path.display());
             Some(light)
         }
         None => {
@@ -338,7 +336,6 @@ impl ApplicationHandler<Light> for App {
                 }
                 note!("vicinity: view: light volume of {directions} directions in {seconds:.2} s");
                 r.light_directions = directions;
-                r.window.request_redraw();
             }
             Light::Failed(message) => {
                 self.failure = Some(Failure {
@@ -1104,11 +1101,12 @@ impl Background {
                         });
                     }
                 };
-                match compute(&volume, &params, engine, stop.clone(), &mut progress) {
-                    Ok(values) => {
+                match compute_in_memory(&volume, &params, engine, Some(stop.clone()), &mut progress)
+                {
+                    Ok((light, _)) => {
                         let ready = Light::Ready {
                             directions,
-                            values,
+                            values: light.values,
                             seconds: start.elapsed().as_secs_f64(),
                             last: i + 1 == steps.len(),
                         };
@@ -1146,35 +1144,6 @@ fn levels(directions: usize) -> Vec<usize> {
         .collect();
     out.push(directions);
     out
-}
-
-/// One light volume of `volume` by the library's run plan, cancellable.
-fn compute(
-    volume: &Volume,
-    params: &vicinity::Params,
-    engine: &vicinity::Engine,
-    cancel: vicinity::Cancel,
-    progress: &mut dyn FnMut(usize, usize),
-) -> vicinity::Result<Vec<f32>> {
-    use vicinity::run::{Input, Limits, Output, Plan};
-    let input = Input::Borrowed {
-        volume,
-        name: String::new(),
-        sources: Vec::new(),
-    };
-    let plan = Plan::new(
-        input,
-        params,
-        engine.backend(),
-        Limits::default(),
-        Output::Memory,
-    )?
-    .with_cancel(cancel);
-    let outcome = plan.run(engine, progress)?;
-    Ok(outcome
-        .light
-        .expect("a run to memory returns its light")
-        .values)
 }
 
 #[cfg(test)]
